@@ -1,0 +1,208 @@
+//! The batched environment core: N independent G1 simulations stepped in parallel.
+//!
+//! Each environment owns its `Data`, a seeded RNG, and — when domain randomization is on —
+//! its own copy of the model with its drawn parameters. A policy step writes joint targets
+//! to the position servos and advances `decimation` physics steps; MuJoCo recomputes the
+//! PD force inside every physics step. Environments never share mutable state, so the
+//! result is the same bit for bit whatever the thread count.
+use crate::randomize::{DomainRandomization, RandomizationSample};
+use crate::robot::Robot;
+use mujoco_sys::{Data, Model};
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+use rayon::prelude::*;
+use std::sync::Arc;
+
+/// Per-environment RNG: PCG64 (MCG variant), seeded from (seed, env index).
+pub type EnvRng = Pcg64Mcg;
+
+/// Size and timing of a batch.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BatchConfig {
+    /// Number of environments.
+    pub num_envs: usize,
+    /// Physics steps per policy step.
+    pub decimation: usize,
+    /// Worker threads (rayon pool owned by the batch).
+    pub threads: usize,
+    /// Base seed.
+    pub seed: u64,
+}
+
+/// The mutable part of one environment.
+pub struct EnvState {
+    /// Simulation state.
+    pub data: Data,
+    /// This environment's random stream.
+    pub rng: EnvRng,
+    /// The randomization drawn at the last reset.
+    pub sample: Option<RandomizationSample>,
+    /// Simulation time of the next push.
+    pub next_push: f64,
+    /// Pushes applied since the last reset.
+    pub pushes: u32,
+}
+
+/// One environment: its own model when randomized, and its state.
+pub struct EnvSlot {
+    /// Own model when randomized, else `None` (the robot's shared model is used).
+    model: Option<Model>,
+    /// State.
+    pub state: EnvState,
+}
+
+/// N environments of one robot.
+pub struct BatchedSim {
+    robot: Arc<Robot>,
+    cfg: BatchConfig,
+    dr: Option<DomainRandomization>,
+    envs: Vec<EnvSlot>,
+    pool: rayon::ThreadPool,
+}
+
+/// The RNG of environment `index` under base `seed`.
+pub fn env_rng(seed: u64, index: usize) -> EnvRng {
+    // Distinct, well-mixed 64-bit seeds per environment (SplitMix-style constant).
+    EnvRng::seed_from_u64(seed ^ (index as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15))
+}
+
+impl BatchedSim {
+    /// Creates `cfg.num_envs` environments at the default pose.
+    pub fn new(robot: Arc<Robot>, cfg: BatchConfig, dr: Option<DomainRandomization>) -> BatchedSim {
+        assert!(cfg.num_envs > 0 && cfg.decimation > 0 && cfg.threads > 0);
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(cfg.threads)
+            .thread_name(|i| format!("chase-env-{i}"))
+            .build()
+            .expect("rayon pool");
+        let envs = (0..cfg.num_envs)
+            .map(|i| EnvSlot {
+                model: dr.as_ref().map(|_| (*robot.model).clone()),
+                state: EnvState {
+                    data: Data::new(&robot.model),
+                    rng: env_rng(cfg.seed, i),
+                    sample: None,
+                    next_push: f64::INFINITY,
+                    pushes: 0,
+                },
+            })
+            .collect();
+        let mut sim = BatchedSim {
+            robot,
+            cfg,
+            dr,
+            envs,
+            pool,
+        };
+        let (q, v) = (sim.robot.default_qpos.clone(), vec![0.0; sim.robot.model.nv()]);
+        for i in 0..sim.cfg.num_envs {
+            sim.reset(i, &q, &v);
+        }
+        sim
+    }
+
+    /// The robot.
+    pub fn robot(&self) -> &Arc<Robot> {
+        &self.robot
+    }
+    /// The batch settings.
+    pub fn config(&self) -> &BatchConfig {
+        &self.cfg
+    }
+    /// Number of environments.
+    pub fn num_envs(&self) -> usize {
+        self.envs.len()
+    }
+    /// Policy step duration (s).
+    pub fn policy_dt(&self) -> f64 {
+        self.robot.model.timestep() * self.cfg.decimation as f64
+    }
+    /// State of environment `i`.
+    pub fn env(&self, i: usize) -> &EnvState {
+        &self.envs[i].state
+    }
+    /// The model environment `i` simulates with.
+    pub fn model(&self, i: usize) -> &Model {
+        self.envs[i].model.as_ref().unwrap_or(&self.robot.model)
+    }
+    /// The simulation state of environment `i`.
+    pub fn data(&self, i: usize) -> &Data {
+        &self.envs[i].state.data
+    }
+
+    /// Resets environment `i` to (qpos, qvel) at time 0 with the servos holding the given
+    /// joint angles; redraws its randomization and push timer from its own RNG.
+    pub fn reset(&mut self, i: usize, qpos: &[f64], qvel: &[f64]) {
+        let robot = &self.robot;
+        let EnvSlot { model, state: env } = &mut self.envs[i];
+        if let (Some(dr), Some(model)) = (&self.dr, model.as_mut()) {
+            let s = dr.sample(robot.num_joints(), &mut env.rng);
+            s.apply(robot, model);
+            env.sample = Some(s);
+            env.next_push = if dr.push.enabled {
+                dr.next_push_interval(&mut env.rng)
+            } else {
+                f64::INFINITY
+            };
+        }
+        env.pushes = 0;
+        let model = model.as_ref().unwrap_or(&robot.model);
+        env.data.reset(model);
+        env.data.qpos_mut().copy_from_slice(qpos);
+        env.data.qvel_mut().copy_from_slice(qvel);
+        for (j, &a) in robot.qpos_adr.iter().enumerate() {
+            env.data.ctrl_mut()[j] = qpos[a];
+        }
+        env.data.forward(model);
+    }
+
+    /// One policy step for every environment: `targets` holds `num_joints` joint targets
+    /// per environment, back to back.
+    pub fn step(&mut self, targets: &[f64]) {
+        let nj = self.robot.num_joints();
+        assert_eq!(targets.len(), nj * self.envs.len(), "targets: num_envs x num_joints");
+        let shared = &self.robot.model;
+        let decimation = self.cfg.decimation;
+        let dr = self.dr.as_ref();
+        let envs = &mut self.envs;
+        self.pool.install(|| {
+            envs.par_iter_mut()
+                .zip(targets.par_chunks(nj))
+                .for_each(|(slot, t)| {
+                    let EnvSlot { model, state: env } = slot;
+                    let model = model.as_ref().unwrap_or(shared);
+                    env.data.ctrl_mut().copy_from_slice(t);
+                    for _ in 0..decimation {
+                        env.data.step(model);
+                    }
+                    if let Some(dr) = dr {
+                        if env.data.time() >= env.next_push {
+                            let m = dr.push.max_velocity;
+                            let dvx = env.rng.random_range(-m..=m);
+                            let dvy = env.rng.random_range(-m..=m);
+                            env.data.qvel_mut()[0] += dvx;
+                            env.data.qvel_mut()[1] += dvy;
+                            env.pushes += 1;
+                            env.next_push += dr.next_push_interval(&mut env.rng);
+                        }
+                    }
+                });
+        });
+    }
+
+    /// Runs `f(index, model, state)` on every environment in parallel on the batch's
+    /// pool (for tasks that compute observations or rewards per environment).
+    pub fn for_each_env<F>(&mut self, f: F)
+    where
+        F: Fn(usize, &Model, &mut EnvState) + Sync + Send,
+    {
+        let shared = &self.robot.model;
+        let envs = &mut self.envs;
+        self.pool.install(|| {
+            envs.par_iter_mut().enumerate().for_each(|(i, slot)| {
+                let EnvSlot { model, state } = slot;
+                f(i, model.as_ref().unwrap_or(shared), state)
+            })
+        });
+    }
+}

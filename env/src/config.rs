@@ -1,0 +1,315 @@
+//! Typed configuration of the robot and the simulator, read from TOML.
+//!
+//! Every struct rejects unknown keys, and [`RobotConfig::validate`] checks ranges, so a
+//! typo or a bad value is an error that names the file and the key.
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Errors of reading or checking a configuration.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file cannot be read.
+    #[error("config {path}: {source}")]
+    Io {
+        /// File path.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// TOML syntax, an unknown key or a wrong type (toml names the line and key).
+    #[error("config {path}: {message}")]
+    Parse {
+        /// File path.
+        path: PathBuf,
+        /// toml's message, with line, column and key.
+        message: String,
+    },
+    /// A value outside its valid range.
+    #[error("config {path}: key `{key}`: {message}")]
+    Invalid {
+        /// File path (or `<memory>`).
+        path: PathBuf,
+        /// Dotted key.
+        key: String,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// Reads a TOML file into `T`, naming the file in any error.
+pub fn load_toml<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T, ConfigError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    parse_toml(&text, path)
+}
+
+/// Parses TOML text into `T`; `origin` names the source in errors.
+pub fn parse_toml<T: for<'de> Deserialize<'de>>(text: &str, origin: &Path) -> Result<T, ConfigError> {
+    toml::from_str(text).map_err(|e| ConfigError::Parse {
+        path: origin.to_path_buf(),
+        message: e.to_string().trim_end().to_string(),
+    })
+}
+
+/// Root of the repository (where `configs/` and `.deps/` live).
+pub fn repo_root() -> PathBuf {
+    if let Some(dir) = std::env::var_os("CHASE_ROOT") {
+        return PathBuf::from(dir);
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("env crate sits in the workspace")
+        .to_path_buf()
+}
+
+/// Resolves a config path: absolute as is, relative against the repository root.
+pub fn resolve(path: &Path) -> PathBuf {
+    if path.is_absolute() {
+        path.to_path_buf()
+    } else {
+        repo_root().join(path)
+    }
+}
+
+/// The robot: which file, which joints, PD, pose, collision set and simulator options.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RobotConfig {
+    /// The upstream MJCF (mjlab's 29-DoF G1).
+    pub model_file: PathBuf,
+    /// Joints removed from the tree.
+    pub welded_joints: Vec<String>,
+    /// Drop the visual mesh geoms and mesh assets.
+    pub strip_visual_meshes: bool,
+    /// Body perturbed by torso mass / CoM randomization.
+    pub torso_body: String,
+    /// Pelvis height of the default pose (m).
+    pub base_height: f64,
+    /// Joint PD.
+    pub pd: PdConfig,
+    /// Default joint angles (rad) by joint name; unlisted joints are 0.
+    pub default_pose: BTreeMap<String, f64>,
+    /// Contact geometry.
+    pub collision: CollisionConfig,
+    /// Simulator options.
+    pub sim: SimOptions,
+}
+
+/// Joint PD from armature, natural frequency and damping ratio.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct PdConfig {
+    /// f in K = A (2 pi f)^2 (Hz).
+    pub natural_frequency_hz: f64,
+    /// zeta in D = 2 zeta A (2 pi f).
+    pub damping_ratio: f64,
+    /// Multiplies K and D.
+    pub gain_scale: f64,
+    /// s = factor * effort / K.
+    pub action_scale_factor: f64,
+    /// Motor groups.
+    pub groups: Vec<MotorGroup>,
+}
+
+/// Joints that share one motor type.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct MotorGroup {
+    /// Label.
+    pub name: String,
+    /// Joint names.
+    pub joints: Vec<String>,
+    /// Reflected rotor inertia (kg m^2).
+    pub armature: f64,
+    /// Effort limit (N m).
+    pub effort: f64,
+    /// Velocity limit (rad/s).
+    pub velocity_limit: f64,
+}
+
+/// Foot collision model.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum FootCollision {
+    /// Four spheres per sole.
+    CornerSpheres,
+    /// mjlab's seven capsules per sole.
+    Capsules,
+}
+
+/// Contact geometry of the robot.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CollisionConfig {
+    /// Foot model.
+    pub feet: FootCollision,
+    /// Sole corners (x, y) in the ankle-roll frame, for `corner-spheres`.
+    pub corner_xy: Vec<[f64; 2]>,
+    /// Corner sphere centre height in the ankle-roll frame.
+    pub corner_z: f64,
+    /// Corner sphere radius.
+    pub corner_radius: f64,
+    /// Sliding friction of the feet (they have contact priority over the floor).
+    pub foot_friction: f64,
+    /// Keep the non-foot collision geoms as frictionless floor contacts.
+    pub fall_contacts: bool,
+}
+
+/// Numerical integrator (`mjtIntegrator`).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum Integrator {
+    /// Semi-implicit Euler.
+    Euler,
+    /// Runge-Kutta 4.
+    Rk4,
+    /// Implicit in velocity, full derivatives.
+    Implicit,
+    /// Implicit in velocity without the Coriolis terms (cheap, stable with stiff damping).
+    Implicitfast,
+}
+
+/// Constraint solver (`mjtSolver`).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum Solver {
+    /// Projected Gauss-Seidel.
+    Pgs,
+    /// Conjugate gradient.
+    Cg,
+    /// Newton.
+    Newton,
+}
+
+/// Friction cone (`mjtCone`).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum Cone {
+    /// Pyramidal approximation.
+    Pyramidal,
+    /// Exact elliptic cone.
+    Elliptic,
+}
+
+/// Simulator options that the sim-to-sim suite varies.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SimOptions {
+    /// Physics timestep (s).
+    pub timestep: f64,
+    /// Integrator.
+    pub integrator: Integrator,
+    /// Constraint solver.
+    pub solver: Solver,
+    /// Maximum solver iterations.
+    pub iterations: i32,
+    /// Maximum line-search iterations.
+    pub ls_iterations: i32,
+    /// Friction cone.
+    pub cone: Cone,
+    /// Ratio of frictional to normal constraint impedance.
+    pub impratio: f64,
+}
+
+impl RobotConfig {
+    /// The default robot, `configs/robot/g1.toml`.
+    pub fn default_path() -> PathBuf {
+        repo_root().join("configs/robot/g1.toml")
+    }
+
+    /// Reads and validates a robot config.
+    pub fn load(path: &Path) -> Result<RobotConfig, ConfigError> {
+        let cfg: RobotConfig = load_toml(path)?;
+        cfg.validate(path)?;
+        Ok(cfg)
+    }
+
+    /// Parses and validates a robot config from text.
+    pub fn from_toml_str(text: &str) -> Result<RobotConfig, ConfigError> {
+        let origin = Path::new("<memory>");
+        let cfg: RobotConfig = parse_toml(text, origin)?;
+        cfg.validate(origin)?;
+        Ok(cfg)
+    }
+
+    /// The model file after `CHASE_G1_XML` and root resolution.
+    pub fn model_path(&self) -> PathBuf {
+        match std::env::var_os("CHASE_G1_XML") {
+            Some(p) => PathBuf::from(p),
+            None => resolve(&self.model_file),
+        }
+    }
+
+    /// Checks every range; the error names the key.
+    pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+        let bad = |key: &str, message: String| ConfigError::Invalid {
+            path: path.to_path_buf(),
+            key: key.to_string(),
+            message,
+        };
+        let positive = |key: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(bad(key, format!("must be a positive number, got {v}")))
+            }
+        };
+        positive("base_height", self.base_height)?;
+        positive("pd.natural_frequency_hz", self.pd.natural_frequency_hz)?;
+        positive("pd.damping_ratio", self.pd.damping_ratio)?;
+        positive("pd.gain_scale", self.pd.gain_scale)?;
+        positive("pd.action_scale_factor", self.pd.action_scale_factor)?;
+        if self.pd.groups.is_empty() {
+            return Err(bad("pd.groups", "at least one motor group is needed".into()));
+        }
+        for (i, g) in self.pd.groups.iter().enumerate() {
+            positive(&format!("pd.groups[{i}].armature"), g.armature)?;
+            positive(&format!("pd.groups[{i}].effort"), g.effort)?;
+            positive(&format!("pd.groups[{i}].velocity_limit"), g.velocity_limit)?;
+            if g.joints.is_empty() {
+                return Err(bad(&format!("pd.groups[{i}].joints"), "empty".into()));
+            }
+        }
+        for (name, v) in &self.default_pose {
+            if !v.is_finite() {
+                return Err(bad(&format!("default_pose.{name}"), format!("not finite: {v}")));
+            }
+        }
+        let c = &self.collision;
+        if c.feet == FootCollision::CornerSpheres && c.corner_xy.len() < 3 {
+            return Err(bad("collision.corner_xy", "needs at least 3 corners".into()));
+        }
+        positive("collision.corner_radius", c.corner_radius)?;
+        positive("collision.foot_friction", c.foot_friction)?;
+        self.sim.validate().map_err(|(k, m)| bad(&format!("sim.{k}"), m))?;
+        Ok(())
+    }
+}
+
+impl SimOptions {
+    /// Checks ranges; on error returns (key, message).
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        if !(self.timestep.is_finite() && self.timestep > 0.0 && self.timestep <= 0.05) {
+            return Err((
+                "timestep".into(),
+                format!("must lie in (0, 0.05] s, got {}", self.timestep),
+            ));
+        }
+        if self.iterations < 1 {
+            return Err(("iterations".into(), format!("must be >= 1, got {}", self.iterations)));
+        }
+        if self.ls_iterations < 1 {
+            return Err((
+                "ls_iterations".into(),
+                format!("must be >= 1, got {}", self.ls_iterations),
+            ));
+        }
+        if !(self.impratio.is_finite() && self.impratio >= 1.0) {
+            return Err(("impratio".into(), format!("must be >= 1, got {}", self.impratio)));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,4 @@
+fn main() {
+    let v = mujoco_sys::version_string();
+    println!("{v}");
+}
