@@ -1,4 +1,285 @@
-fn main() {
-    let v = mujoco_sys::version_string();
-    println!("{v}");
+//! The `chase` command line: argument parsing and dispatch only.
+use anyhow::{Context, Result};
+use chase_env::bench::{self, SimBenchConfig, SimBenchRow};
+use chase_env::config::{FootCollision, RobotConfig};
+use chase_env::provenance::{write_atomic, RunRecord};
+use chase_env::{plot, standing, DomainRandomization, Robot};
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::sync::Arc;
+
+#[derive(Parser)]
+#[command(
+    name = "chase",
+    version,
+    about = "Fast, controllable humanoid running on CPU"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Simulate the G1 holding its default pose; print and plot what it did.
+    Sim {
+        /// Robot config.
+        #[arg(long, default_value_os_t = RobotConfig::default_path())]
+        robot: PathBuf,
+        /// Simulated seconds.
+        #[arg(long, default_value_t = 5.0)]
+        seconds: f64,
+        /// Multiplier of the PD gains (1 = running gains, 3 = standing).
+        #[arg(long, default_value_t = 3.0)]
+        gain_scale: f64,
+        /// Output folder.
+        #[arg(long, default_value = "runs/sim")]
+        out: PathBuf,
+    },
+    /// Print the robot's joint table and write the assembled scene MJCF.
+    Robot {
+        /// Robot config.
+        #[arg(long, default_value_os_t = RobotConfig::default_path())]
+        robot: PathBuf,
+        /// Where to write the scene XML.
+        #[arg(long, default_value = "runs/robot/g1_scene.xml")]
+        xml: PathBuf,
+    },
+    /// Benchmarks.
+    Bench {
+        #[command(subcommand)]
+        which: BenchCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// Raw mj_step vs the batched environment (1 and 2 threads), chosen vs full collision.
+    Sim {
+        /// Robot config.
+        #[arg(long, default_value_os_t = RobotConfig::default_path())]
+        robot: PathBuf,
+        /// Environments in the batch.
+        #[arg(long, default_value_t = 64)]
+        envs: usize,
+        /// Physics steps per 50 Hz policy step (timestep = 0.02 / decimation).
+        #[arg(long, default_value_t = 4)]
+        decimation: usize,
+        /// Simulated seconds per environment per row.
+        #[arg(long, default_value_t = 4.0)]
+        seconds: f64,
+        /// Output folder for the JSON report.
+        #[arg(long, default_value = "runs/bench-sim")]
+        out: PathBuf,
+    },
+}
+
+fn main() -> Result<()> {
+    match Cli::parse().command {
+        Command::Sim {
+            robot,
+            seconds,
+            gain_scale,
+            out,
+        } => run_sim(robot, seconds, gain_scale, out),
+        Command::Robot { robot, xml } => run_robot(robot, xml),
+        Command::Bench {
+            which:
+                BenchCommand::Sim {
+                    robot,
+                    envs,
+                    decimation,
+                    seconds,
+                    out,
+                },
+        } => run_bench_sim(robot, envs, decimation, seconds, out),
+    }
+}
+
+fn run_sim(robot_path: PathBuf, seconds: f64, gain_scale: f64, out: PathBuf) -> Result<()> {
+    let mut cfg = RobotConfig::load(&robot_path)?;
+    cfg.pd.gain_scale = gain_scale;
+    cfg.validate(&robot_path)?;
+    let robot = Robot::build(cfg.clone())?;
+    println!(
+        "G1: nq {} nv {} nu {}, timestep {} s, MuJoCo {}",
+        robot.model.nq(),
+        robot.model.nv(),
+        robot.model.nu(),
+        robot.model.timestep(),
+        mujoco_sys::version_string()
+    );
+    let tr = standing::hold_default_pose(&robot, &robot.model, seconds, 0.02);
+    println!(
+        "{:>6} {:>9} {:>12} {:>8}",
+        "t [s]", "pelvis z", "max |dq|", "contacts"
+    );
+    for k in (0..tr.time.len()).step_by(25) {
+        println!(
+            "{:>6.2} {:>9.3} {:>12.4} {:>8}",
+            tr.time[k], tr.pelvis_z[k], tr.max_joint_error[k], tr.contacts[k]
+        );
+    }
+    match tr.fell_at {
+        Some(t) => println!("fell (pelvis < {} m) at {t:.2} s", standing::FALL_HEIGHT),
+        None => println!("stood {seconds} s with gain scale {gain_scale}"),
+    }
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let pts = |ys: &[f64]| tr.time.iter().copied().zip(ys.iter().copied()).collect();
+    plot::line_chart(
+        &out.join("pelvis_height.svg"),
+        &format!("G1 holding its default pose (PD gains x{gain_scale})"),
+        "time [s]",
+        "[m] / [rad]",
+        &[
+            plot::Series {
+                label: "pelvis height [m]",
+                points: pts(&tr.pelvis_z),
+            },
+            plot::Series {
+                label: "max joint error [rad]",
+                points: pts(&tr.max_joint_error),
+            },
+        ],
+    )
+    .map_err(anyhow::Error::msg)?;
+    write_atomic(
+        &out.join("trace.json"),
+        serde_json::to_string(&tr)?.as_bytes(),
+    )?;
+    RunRecord::new(0, serde_json::to_value(&cfg)?).write(&out)?;
+    println!(
+        "wrote {}/pelvis_height.svg, trace.json, run.json",
+        out.display()
+    );
+    Ok(())
+}
+
+fn run_robot(robot_path: PathBuf, xml: PathBuf) -> Result<()> {
+    let robot = Robot::from_config_file(&robot_path)?;
+    println!(
+        "{:>3} {:<28} {:>8} {:>8} {:>8} {:>7} {:>7} {:>6}",
+        "#", "joint", "default", "K", "D", "effort", "scale", "mirror"
+    );
+    for (i, n) in robot.joint_names.iter().enumerate() {
+        let p = robot.mirror.joint_partner[i];
+        println!(
+            "{:>3} {:<28} {:>8.3} {:>8.3} {:>8.3} {:>7.1} {:>7.4} {:>+3}{:>3}",
+            i,
+            n,
+            robot.default_joint_pos[i],
+            robot.kp[i],
+            robot.kd[i],
+            robot.effort[i],
+            robot.action_scale[i],
+            robot.mirror.joint_sign[i] as i32,
+            p
+        );
+    }
+    println!(
+        "model: {} kB, {} geoms, feet {:?}",
+        robot.model.size_bytes() / 1024,
+        robot.model.ngeom(),
+        robot.foot_geoms
+    );
+    write_atomic(&xml, robot.xml.as_bytes())?;
+    println!("wrote {}", xml.display());
+    Ok(())
+}
+
+fn run_bench_sim(
+    robot_path: PathBuf,
+    envs: usize,
+    decimation: usize,
+    seconds: f64,
+    out: PathBuf,
+) -> Result<()> {
+    let mut cfg = RobotConfig::load(&robot_path)?;
+    cfg.sim.timestep = 0.02 / decimation as f64;
+    cfg.validate(&robot_path)?;
+    let bc = SimBenchConfig {
+        num_envs: envs,
+        decimation,
+        seconds,
+        episode_s: 2.0,
+    };
+    let mut rows: Vec<SimBenchRow> = Vec::new();
+    let mut capsules = cfg.clone();
+    capsules.collision.feet = FootCollision::Capsules;
+    for (label, c) in [("chosen", cfg.clone()), ("mjlab capsule feet", capsules)] {
+        let robot = Arc::new(Robot::build(c)?);
+        eprintln!("[bench] {label}: raw mj_step ...");
+        let mut raw = bench::raw_mj_step(&robot, &bc);
+        raw.name = format!("{label}: raw mj_step");
+        rows.push(raw);
+        for threads in [1, 2] {
+            eprintln!("[bench] {label}: batched env, {threads} thread(s) ...");
+            rows.push(bench::batched(
+                &robot,
+                &bc,
+                threads,
+                None,
+                &format!("{label}: env"),
+            ));
+        }
+        if label == "chosen" {
+            eprintln!("[bench] {label}: batched env + domain randomization ...");
+            rows.push(bench::batched(
+                &robot,
+                &bc,
+                2,
+                Some(DomainRandomization::default()),
+                "chosen: env + DR",
+            ));
+            let mut fr = DomainRandomization::default();
+            fr.joint_frictionloss = [0.0, 0.3];
+            rows.push(bench::batched(
+                &robot,
+                &bc,
+                2,
+                Some(fr),
+                "chosen: env + DR + joint friction",
+            ));
+        }
+    }
+    println!(
+        "{:<40} {:>7} {:>3} {:>3} {:>12} {:>11} {:>8} {:>8} {:>8}",
+        "row", "dt", "dec", "thr", "phys st/s", "policy st/s", "us/step", "contacts", "RTF"
+    );
+    for r in &rows {
+        println!(
+            "{:<40} {:>7.4} {:>3} {:>3} {:>12.0} {:>11.0} {:>8.2} {:>8.1} {:>8.0}",
+            r.name,
+            r.timestep,
+            r.decimation,
+            r.threads,
+            r.physics_steps_per_s,
+            r.policy_steps_per_s,
+            r.us_per_physics_step,
+            r.mean_contacts,
+            r.real_time_factor
+        );
+    }
+    let ratio = |a: usize, b: usize| rows[a].physics_steps_per_s / rows[b].physics_steps_per_s;
+    let ratios = serde_json::json!({
+        "chosen_env1_over_raw": ratio(1, 0),
+        "chosen_env2_over_env1": ratio(2, 1),
+        "chosen_envDR_over_env2": ratio(3, 2),
+        "chosen_envDRfriction_over_envDR": ratio(4, 3),
+        "capsules_env1_over_raw": ratio(6, 5),
+        "capsules_env2_over_env1": ratio(7, 6),
+        "chosen_raw_over_capsules_raw": ratio(0, 5),
+    });
+    println!("ratios: {}", serde_json::to_string_pretty(&ratios)?);
+    std::fs::create_dir_all(&out)?;
+    write_atomic(
+        &out.join("bench_sim.json"),
+        serde_json::to_string_pretty(
+            &serde_json::json!({"config": bc, "rows": rows, "ratios": ratios}),
+        )?
+        .as_bytes(),
+    )?;
+    RunRecord::new(1, serde_json::to_value(&cfg)?).write(&out)?;
+    println!("wrote {}/bench_sim.json", out.display());
+    Ok(())
 }

@@ -94,7 +94,10 @@ impl BatchedSim {
             envs,
             pool,
         };
-        let (q, v) = (sim.robot.default_qpos.clone(), vec![0.0; sim.robot.model.nv()]);
+        let (q, v) = (
+            sim.robot.default_qpos.clone(),
+            vec![0.0; sim.robot.model.nv()],
+        );
         for i in 0..sim.cfg.num_envs {
             sim.reset(i, &q, &v);
         }
@@ -160,7 +163,11 @@ impl BatchedSim {
     /// per environment, back to back.
     pub fn step(&mut self, targets: &[f64]) {
         let nj = self.robot.num_joints();
-        assert_eq!(targets.len(), nj * self.envs.len(), "targets: num_envs x num_joints");
+        assert_eq!(
+            targets.len(),
+            nj * self.envs.len(),
+            "targets: num_envs x num_joints"
+        );
         let shared = &self.robot.model;
         let decimation = self.cfg.decimation;
         let dr = self.dr.as_ref();

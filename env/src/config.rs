@@ -47,7 +47,10 @@ pub fn load_toml<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T, ConfigE
 }
 
 /// Parses TOML text into `T`; `origin` names the source in errors.
-pub fn parse_toml<T: for<'de> Deserialize<'de>>(text: &str, origin: &Path) -> Result<T, ConfigError> {
+pub fn parse_toml<T: for<'de> Deserialize<'de>>(
+    text: &str,
+    origin: &Path,
+) -> Result<T, ConfigError> {
     toml::from_str(text).map_err(|e| ConfigError::Parse {
         path: origin.to_path_buf(),
         message: e.to_string().trim_end().to_string(),
@@ -263,7 +266,10 @@ impl RobotConfig {
         positive("pd.gain_scale", self.pd.gain_scale)?;
         positive("pd.action_scale_factor", self.pd.action_scale_factor)?;
         if self.pd.groups.is_empty() {
-            return Err(bad("pd.groups", "at least one motor group is needed".into()));
+            return Err(bad(
+                "pd.groups",
+                "at least one motor group is needed".into(),
+            ));
         }
         for (i, g) in self.pd.groups.iter().enumerate() {
             positive(&format!("pd.groups[{i}].armature"), g.armature)?;
@@ -275,16 +281,24 @@ impl RobotConfig {
         }
         for (name, v) in &self.default_pose {
             if !v.is_finite() {
-                return Err(bad(&format!("default_pose.{name}"), format!("not finite: {v}")));
+                return Err(bad(
+                    &format!("default_pose.{name}"),
+                    format!("not finite: {v}"),
+                ));
             }
         }
         let c = &self.collision;
         if c.feet == FootCollision::CornerSpheres && c.corner_xy.len() < 3 {
-            return Err(bad("collision.corner_xy", "needs at least 3 corners".into()));
+            return Err(bad(
+                "collision.corner_xy",
+                "needs at least 3 corners".into(),
+            ));
         }
         positive("collision.corner_radius", c.corner_radius)?;
         positive("collision.foot_friction", c.foot_friction)?;
-        self.sim.validate().map_err(|(k, m)| bad(&format!("sim.{k}"), m))?;
+        self.sim
+            .validate()
+            .map_err(|(k, m)| bad(&format!("sim.{k}"), m))?;
         Ok(())
     }
 }
@@ -299,7 +313,10 @@ impl SimOptions {
             ));
         }
         if self.iterations < 1 {
-            return Err(("iterations".into(), format!("must be >= 1, got {}", self.iterations)));
+            return Err((
+                "iterations".into(),
+                format!("must be >= 1, got {}", self.iterations),
+            ));
         }
         if self.ls_iterations < 1 {
             return Err((
@@ -308,7 +325,10 @@ impl SimOptions {
             ));
         }
         if !(self.impratio.is_finite() && self.impratio >= 1.0) {
-            return Err(("impratio".into(), format!("must be >= 1, got {}", self.impratio)));
+            return Err((
+                "impratio".into(),
+                format!("must be >= 1, got {}", self.impratio),
+            ));
         }
         Ok(())
     }

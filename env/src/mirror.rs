@@ -52,9 +52,14 @@ impl Mirror {
         let mut joint_partner = Vec::new();
         for name in joint_names {
             let partner = mirror_name(name);
-            let idx = joint_names.iter().position(|n| *n == partner).ok_or_else(|| {
-                crate::robot::RobotError::Mismatch(format!("mirror: joint {name:?} has no partner {partner:?}"))
-            })?;
+            let idx = joint_names
+                .iter()
+                .position(|n| *n == partner)
+                .ok_or_else(|| {
+                    crate::robot::RobotError::Mismatch(format!(
+                        "mirror: joint {name:?} has no partner {partner:?}"
+                    ))
+                })?;
             joint_partner.push(idx);
         }
         let joint_sign = joint_names.iter().map(|n| mirror_sign(n)).collect();

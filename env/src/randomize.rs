@@ -132,13 +132,25 @@ impl DomainRandomization {
         ];
         for (key, r, min) in ranges {
             if !(r[0].is_finite() && r[1].is_finite() && r[0] <= r[1] && r[0] >= min) {
-                return Err(bad(key, format!("need {min} <= lo <= hi, got [{}, {}]", r[0], r[1])));
+                return Err(bad(
+                    key,
+                    format!("need {min} <= lo <= hi, got [{}, {}]", r[0], r[1]),
+                ));
             }
         }
-        for s in ["foot_friction", "torso_mass_scale", "armature_scale", "kp_scale", "kd_scale"] {
+        for s in [
+            "foot_friction",
+            "torso_mass_scale",
+            "armature_scale",
+            "kp_scale",
+            "kd_scale",
+        ] {
             let r = ranges.iter().find(|x| x.0 == s).unwrap().1;
             if r[0] <= 0.0 {
-                return Err(bad(s, format!("must stay positive, got lower bound {}", r[0])));
+                return Err(bad(
+                    s,
+                    format!("must stay positive, got lower bound {}", r[0]),
+                ));
             }
         }
         if self.push.enabled && self.push.interval[0] <= 0.0 {
@@ -168,7 +180,9 @@ impl DomainRandomization {
                 uniform(rng, [-xy, xy]),
                 uniform(rng, [-z, z]),
             ],
-            joint_frictionloss: (0..n).map(|_| uniform(rng, self.joint_frictionloss)).collect(),
+            joint_frictionloss: (0..n)
+                .map(|_| uniform(rng, self.joint_frictionloss))
+                .collect(),
             joint_damping: (0..n).map(|_| uniform(rng, self.joint_damping)).collect(),
             armature_scale: (0..n).map(|_| uniform(rng, self.armature_scale)).collect(),
             kp_scale: (0..n).map(|_| uniform(rng, self.kp_scale)).collect(),
@@ -195,11 +209,14 @@ impl RandomizationSample {
         model.body_mass_mut()[t] = nominal.body_mass()[t] * self.torso_mass_scale;
         // Inertia scales with mass for a uniformly scaled density.
         for k in 0..3 {
-            model.body_inertia_mut()[3 * t + k] = nominal.body_inertia()[3 * t + k] * self.torso_mass_scale;
-            model.body_ipos_mut()[3 * t + k] = nominal.body_ipos()[3 * t + k] + self.torso_com_offset[k];
+            model.body_inertia_mut()[3 * t + k] =
+                nominal.body_inertia()[3 * t + k] * self.torso_mass_scale;
+            model.body_ipos_mut()[3 * t + k] =
+                nominal.body_ipos()[3 * t + k] + self.torso_com_offset[k];
         }
         for (j, &dof) in robot.dof_adr.iter().enumerate() {
-            model.dof_frictionloss_mut()[dof] = nominal.dof_frictionloss()[dof] + self.joint_frictionloss[j];
+            model.dof_frictionloss_mut()[dof] =
+                nominal.dof_frictionloss()[dof] + self.joint_frictionloss[j];
             model.dof_damping_mut()[dof] = nominal.dof_damping()[dof] + self.joint_damping[j];
             model.dof_armature_mut()[dof] = nominal.dof_armature()[dof] * self.armature_scale[j];
             let ng = mujoco_sys::ffi::mjNGAIN as usize;

@@ -230,30 +230,48 @@ impl Robot {
     ) -> Result<Robot, RobotError> {
         let mismatch = RobotError::Mismatch;
         let njnt = model.njnt();
-        if model.raw().jnt_type.is_null() || njnt < 2 || model.jnt_type()[0] != ffi::mjJNT_FREE as i32 {
-            return Err(mismatch("model: the first joint must be the floating base".into()));
+        if model.raw().jnt_type.is_null()
+            || njnt < 2
+            || model.jnt_type()[0] != ffi::mjJNT_FREE as i32
+        {
+            return Err(mismatch(
+                "model: the first joint must be the floating base".into(),
+            ));
         }
         let mut joint_names = Vec::new();
         let (mut qpos_adr, mut dof_adr, mut joint_range) = (vec![], vec![], vec![]);
         for j in 1..njnt {
-            joint_names.push(model.name(ObjType::Joint, j).unwrap_or_default().to_string());
+            joint_names.push(
+                model
+                    .name(ObjType::Joint, j)
+                    .unwrap_or_default()
+                    .to_string(),
+            );
             qpos_adr.push(model.jnt_qposadr()[j] as usize);
             dof_adr.push(model.jnt_dofadr()[j] as usize);
             joint_range.push([model.jnt_range()[2 * j], model.jnt_range()[2 * j + 1]]);
         }
         let n = joint_names.len();
         if model.nu() != n {
-            return Err(mismatch(format!("has {} actuators for {n} joints", model.nu())));
+            return Err(mismatch(format!(
+                "has {} actuators for {n} joints",
+                model.nu()
+            )));
         }
         for (name, _) in &config.default_pose {
             if !joint_names.contains(name) {
-                return Err(mismatch(format!("default_pose.{name}: no such actuated joint")));
+                return Err(mismatch(format!(
+                    "default_pose.{name}: no such actuated joint"
+                )));
             }
         }
         for (gi, g) in config.pd.groups.iter().enumerate() {
             for j in &g.joints {
                 if !joint_names.contains(j) {
-                    return Err(mismatch(format!("pd.groups[{gi}] ({}): no actuated joint {j:?}", g.name)));
+                    return Err(mismatch(format!(
+                        "pd.groups[{gi}] ({}): no actuated joint {j:?}",
+                        g.name
+                    )));
                 }
             }
         }
@@ -301,7 +319,10 @@ impl Robot {
             })
             .collect::<Result<Vec<_>, _>>()?;
         let body = |name: &str| model.require_id(ObjType::Body, name);
-        let foot_bodies = [body("left_ankle_roll_link")?, body("right_ankle_roll_link")?];
+        let foot_bodies = [
+            body("left_ankle_roll_link")?,
+            body("right_ankle_roll_link")?,
+        ];
         let foot_geoms = foot_bodies.map(|b| {
             (0..model.ngeom())
                 .filter(|&g| {
@@ -310,8 +331,8 @@ impl Robot {
                 .collect::<Vec<_>>()
         });
         let pelvis_body = body("pelvis")?;
-        let torso_body = body(&config.torso_body)
-            .map_err(|e| mismatch(format!("torso_body: {e}")))?;
+        let torso_body =
+            body(&config.torso_body).map_err(|e| mismatch(format!("torso_body: {e}")))?;
         let floor_geom = model.require_id(ObjType::Geom, "floor")?;
         let mirror = Mirror::from_model(&model, &joint_names, &qpos_adr, &dof_adr)?;
         Ok(Robot {

@@ -211,7 +211,14 @@ impl Data {
         assert!(i < self.contacts().len(), "contact index out of range");
         let mut out = [0.0; 6];
         // SAFETY: layouts match, i < ncon, out has 6 slots.
-        unsafe { ffi::mj_contactForce(model.as_ptr(), self.ptr.as_ptr(), i as i32, out.as_mut_ptr()) };
+        unsafe {
+            ffi::mj_contactForce(
+                model.as_ptr(),
+                self.ptr.as_ptr(),
+                i as i32,
+                out.as_mut_ptr(),
+            )
+        };
         out
     }
 
@@ -315,7 +322,10 @@ impl Data {
     /// `res = M vec` with the sparse inertia.
     pub fn mul_m(&self, model: &Model, vec: &[f64], res: &mut [f64]) {
         self.check(model);
-        assert!(vec.len() == self.nv && res.len() == self.nv, "mul_m: sizes must be nv");
+        assert!(
+            vec.len() == self.nv && res.len() == self.nv,
+            "mul_m: sizes must be nv"
+        );
         // SAFETY: layouts match; both slices have nv doubles; MuJoCo only reads d.
         unsafe {
             ffi::mj_mulM(
@@ -487,7 +497,10 @@ impl Data {
     ) {
         self.check(model);
         let n = dirs.len() / 3;
-        assert!(dirs.len() == 3 * n && geom.len() == n && dist.len() == n, "multi_ray sizes");
+        assert!(
+            dirs.len() == 3 * n && geom.len() == n && dist.len() == n,
+            "multi_ray sizes"
+        );
         let g = groups.as_ref().map_or(std::ptr::null(), |g| g.as_ptr());
         // SAFETY: layouts match; dirs has 3n doubles, geom and dist n entries each; normals
         // are not requested (NULL).
@@ -518,23 +531,48 @@ impl Data {
     /// Writes the state selected by `sig` into `out` (length `state_size`).
     pub fn get_state(&self, model: &Model, sig: StateSig, out: &mut [f64]) {
         self.check(model);
-        assert_eq!(out.len(), Self::state_size(model, sig), "get_state: wrong length");
+        assert_eq!(
+            out.len(),
+            Self::state_size(model, sig),
+            "get_state: wrong length"
+        );
         // SAFETY: layouts match; out has exactly state_size doubles.
-        unsafe { ffi::mj_getState(model.as_ptr(), self.ptr.as_ptr(), out.as_mut_ptr(), sig.0 as i32) }
+        unsafe {
+            ffi::mj_getState(
+                model.as_ptr(),
+                self.ptr.as_ptr(),
+                out.as_mut_ptr(),
+                sig.0 as i32,
+            )
+        }
     }
 
     /// Restores the state selected by `sig` from `state` (length `state_size`).
     pub fn set_state(&mut self, model: &Model, sig: StateSig, state: &[f64]) {
         self.check(model);
-        assert_eq!(state.len(), Self::state_size(model, sig), "set_state: wrong length");
+        assert_eq!(
+            state.len(),
+            Self::state_size(model, sig),
+            "set_state: wrong length"
+        );
         // SAFETY: layouts match; state has exactly state_size doubles.
-        unsafe { ffi::mj_setState(model.as_ptr(), self.ptr.as_ptr(), state.as_ptr(), sig.0 as i32) }
+        unsafe {
+            ffi::mj_setState(
+                model.as_ptr(),
+                self.ptr.as_ptr(),
+                state.as_ptr(),
+                sig.0 as i32,
+            )
+        }
     }
 }
 
 /// `qpos = qpos ⊕ qvel * dt` on the configuration manifold (quaternions stay unit).
 pub fn integrate_pos(model: &Model, qpos: &mut [f64], qvel: &[f64], dt: f64) {
-    assert!(qpos.len() == model.nq() && qvel.len() == model.nv(), "integrate_pos sizes");
+    assert!(
+        qpos.len() == model.nq() && qvel.len() == model.nv(),
+        "integrate_pos sizes"
+    );
     // SAFETY: qpos has nq and qvel nv doubles (checked).
     unsafe { ffi::mj_integratePos(model.as_ptr(), qpos.as_mut_ptr(), qvel.as_ptr(), dt) }
 }

@@ -243,7 +243,10 @@ impl Spec {
         // SAFETY: el is a live element of this spec, not used after deletion.
         let rc = unsafe { ffi::mjs_delete(self.raw(), el) };
         if rc != 0 {
-            return Err(Error::Spec(format!("cannot delete {what}: {}", self.last_error())));
+            return Err(Error::Spec(format!(
+                "cannot delete {what}: {}",
+                self.last_error()
+            )));
         }
         Ok(())
     }
@@ -291,7 +294,10 @@ impl Spec {
     }
 
     /// Removes every geom for which `pred` is true; returns how many were removed.
-    pub fn delete_geoms_where(&mut self, mut pred: impl FnMut(&GeomEntry) -> bool) -> Result<usize> {
+    pub fn delete_geoms_where(
+        &mut self,
+        mut pred: impl FnMut(&GeomEntry) -> bool,
+    ) -> Result<usize> {
         let listed = self.geoms();
         let els = self.elements(ffi::mjOBJ_GEOM);
         let mut n = 0;
@@ -343,7 +349,11 @@ impl Spec {
             }
             let g = &mut *g;
             if ffi::mjs_setName(g.element, cname.as_ptr()) != 0 {
-                return Err(Error::Spec(format!("geom name {:?}: {}", def.name, self.last_error())));
+                return Err(Error::Spec(format!(
+                    "geom name {:?}: {}",
+                    def.name,
+                    self.last_error()
+                )));
             }
             g.type_ = def.kind.raw();
             g.size = def.size;
@@ -386,7 +396,10 @@ impl Spec {
         unsafe {
             let s = ffi::mjs_addSite(b, std::ptr::null());
             if s.is_null() || ffi::mjs_setName((*s).element, cname.as_ptr()) != 0 {
-                return Err(Error::Spec(format!("cannot add site {name:?}: {}", self.last_error())));
+                return Err(Error::Spec(format!(
+                    "cannot add site {name:?}: {}",
+                    self.last_error()
+                )));
             }
             (*s).pos = pos;
         }
@@ -401,7 +414,10 @@ impl Spec {
         unsafe {
             let b = ffi::mjs_addBody(world, std::ptr::null());
             if b.is_null() || ffi::mjs_setName((*b).element, cname.as_ptr()) != 0 {
-                return Err(Error::Spec(format!("cannot add body {name:?}: {}", self.last_error())));
+                return Err(Error::Spec(format!(
+                    "cannot add body {name:?}: {}",
+                    self.last_error()
+                )));
             }
             (*b).pos = pos;
         }
@@ -457,7 +473,10 @@ impl Spec {
             }
             let a = &mut *a;
             if ffi::mjs_setName(a.element, cname.as_ptr()) != 0 {
-                return Err(Error::Spec(format!("actuator {name:?}: {}", self.last_error())));
+                return Err(Error::Spec(format!(
+                    "actuator {name:?}: {}",
+                    self.last_error()
+                )));
             }
             let mut kv_arr = [kv];
             let msg = ffi::mjs_setToPosition(

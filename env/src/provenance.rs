@@ -1,0 +1,78 @@
+//! What every run records beside its results: command, config, seed, git commit and
+//! library versions, so any figure can be traced back and reproduced.
+use serde::Serialize;
+use std::path::Path;
+use std::process::Command;
+
+/// The record written as `run.json` in a run folder.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunRecord {
+    /// The command line.
+    pub command: Vec<String>,
+    /// Seed of the run.
+    pub seed: u64,
+    /// `git rev-parse HEAD` of the repository, or "unknown".
+    pub git_commit: String,
+    /// Whether the work tree had uncommitted changes.
+    pub git_dirty: bool,
+    /// chase version.
+    pub chase_version: &'static str,
+    /// Loaded MuJoCo library version.
+    pub mujoco_version: String,
+    /// Seconds since the Unix epoch when the run started.
+    pub started_unix: u64,
+    /// The run's configuration, as JSON.
+    pub config: serde_json::Value,
+}
+
+fn git(args: &[&str]) -> Option<String> {
+    let out = Command::new("git")
+        .args(args)
+        .current_dir(crate::config::repo_root())
+        .output()
+        .ok()?;
+    out.status
+        .success()
+        .then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
+}
+
+impl RunRecord {
+    /// A record of the current process with `config`.
+    pub fn new(seed: u64, config: serde_json::Value) -> RunRecord {
+        RunRecord {
+            command: std::env::args().collect(),
+            seed,
+            git_commit: git(&["rev-parse", "HEAD"]).unwrap_or_else(|| "unknown".into()),
+            git_dirty: git(&["status", "--porcelain", "--untracked-files=no"])
+                .map(|s| !s.is_empty())
+                .unwrap_or(false),
+            chase_version: env!("CARGO_PKG_VERSION"),
+            mujoco_version: mujoco_sys::version_string(),
+            started_unix: std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_secs())
+                .unwrap_or(0),
+            config,
+        }
+    }
+
+    /// Writes `run.json` into `dir` (atomically).
+    pub fn write(&self, dir: &Path) -> std::io::Result<()> {
+        let text = serde_json::to_string_pretty(self).map_err(std::io::Error::other)?;
+        write_atomic(&dir.join("run.json"), text.as_bytes())
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename, so a reader never sees
+/// a half-written file and an interrupted write leaves the old file intact.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    if let Some(parent) = path.parent() {
+        std::fs::create_dir_all(parent)?;
+    }
+    let tmp = path.with_extension(format!(
+        "{}.tmp",
+        path.extension().and_then(|e| e.to_str()).unwrap_or("")
+    ));
+    std::fs::write(&tmp, bytes)?;
+    std::fs::rename(&tmp, path)
+}
