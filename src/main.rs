@@ -66,8 +66,11 @@ enum BenchCommand {
         #[arg(long, default_value_t = 4)]
         decimation: usize,
         /// Simulated seconds per environment per row.
-        #[arg(long, default_value_t = 4.0)]
+        #[arg(long, default_value_t = 2.0)]
         seconds: f64,
+        /// Interleaved repetitions per row (the median is reported).
+        #[arg(long, default_value_t = 5)]
+        reps: usize,
         /// Output folder for the JSON report.
         #[arg(long, default_value = "runs/bench-sim")]
         out: PathBuf,
@@ -90,9 +93,10 @@ fn main() -> Result<()> {
                     envs,
                     decimation,
                     seconds,
+                    reps,
                     out,
                 },
-        } => run_bench_sim(robot, envs, decimation, seconds, out),
+        } => run_bench_sim(robot, envs, decimation, seconds, reps, out),
     }
 }
 
@@ -187,13 +191,23 @@ fn run_robot(robot_path: PathBuf, xml: PathBuf) -> Result<()> {
     Ok(())
 }
 
+fn named(mut row: SimBenchRow, name: &str) -> SimBenchRow {
+    row.name = name.to_string();
+    row
+}
+
 fn run_bench_sim(
     robot_path: PathBuf,
     envs: usize,
     decimation: usize,
     seconds: f64,
+    reps: usize,
     out: PathBuf,
 ) -> Result<()> {
+    anyhow::ensure!(
+        reps >= 1 && envs >= 1 && decimation >= 1,
+        "--reps, --envs and --decimation must be >= 1"
+    );
     let mut cfg = RobotConfig::load(&robot_path)?;
     cfg.sim.timestep = 0.02 / decimation as f64;
     cfg.validate(&robot_path)?;
@@ -203,45 +217,67 @@ fn run_bench_sim(
         seconds,
         episode_s: 2.0,
     };
-    let mut rows: Vec<SimBenchRow> = Vec::new();
     let mut capsules = cfg.clone();
     capsules.collision.feet = FootCollision::Capsules;
-    for (label, c) in [("chosen", cfg.clone()), ("mjlab capsule feet", capsules)] {
-        let robot = Arc::new(Robot::build(c)?);
-        eprintln!("[bench] {label}: raw mj_step ...");
-        let mut raw = bench::raw_mj_step(&robot, &bc);
-        raw.name = format!("{label}: raw mj_step");
-        rows.push(raw);
-        for threads in [1, 2] {
-            eprintln!("[bench] {label}: batched env, {threads} thread(s) ...");
-            rows.push(bench::batched(
-                &robot,
-                &bc,
-                threads,
-                None,
-                &format!("{label}: env"),
-            ));
-        }
-        if label == "chosen" {
-            eprintln!("[bench] {label}: batched env + domain randomization ...");
-            rows.push(bench::batched(
-                &robot,
+    let chosen = Arc::new(Robot::build(cfg.clone())?);
+    let capsules = Arc::new(Robot::build(capsules)?);
+    let friction = DomainRandomization {
+        joint_frictionloss: [0.0, 0.3],
+        ..Default::default()
+    };
+    type Job<'a> = Box<dyn Fn() -> SimBenchRow + 'a>;
+    let jobs: Vec<Job> = vec![
+        Box::new(|| named(bench::raw_mj_step(&chosen, &bc), "chosen: raw mj_step")),
+        Box::new(|| bench::batched(&chosen, &bc, 1, None, "chosen: env")),
+        Box::new(|| bench::batched(&chosen, &bc, 2, None, "chosen: env")),
+        Box::new(|| {
+            bench::batched(
+                &chosen,
                 &bc,
                 2,
                 Some(DomainRandomization::default()),
                 "chosen: env + DR",
-            ));
-            let mut fr = DomainRandomization::default();
-            fr.joint_frictionloss = [0.0, 0.3];
-            rows.push(bench::batched(
-                &robot,
+            )
+        }),
+        Box::new(|| {
+            bench::batched(
+                &chosen,
                 &bc,
                 2,
-                Some(fr),
+                Some(friction.clone()),
                 "chosen: env + DR + joint friction",
-            ));
+            )
+        }),
+        Box::new(|| {
+            named(
+                bench::raw_mj_step(&capsules, &bc),
+                "mjlab capsule feet: raw mj_step",
+            )
+        }),
+        Box::new(|| bench::batched(&capsules, &bc, 1, None, "mjlab capsule feet: env")),
+        Box::new(|| bench::batched(&capsules, &bc, 2, None, "mjlab capsule feet: env")),
+    ];
+    // Interleaved repetitions, median per row: this VM's speed drifts by +-20 % over
+    // seconds, so back-to-back rows would compare different machine states.
+    let mut runs: Vec<Vec<SimBenchRow>> = vec![Vec::new(); jobs.len()];
+    for rep in 0..reps {
+        let t0 = std::time::Instant::now();
+        for (i, job) in jobs.iter().enumerate() {
+            runs[i].push(job());
         }
+        let left = t0.elapsed().as_secs_f64() * (reps - rep - 1) as f64;
+        eprintln!(
+            "[bench] repetition {}/{reps} done, about {left:.0} s left",
+            rep + 1
+        );
     }
+    let rows: Vec<SimBenchRow> = runs
+        .into_iter()
+        .map(|mut r| {
+            r.sort_by(|a, b| a.physics_steps_per_s.total_cmp(&b.physics_steps_per_s));
+            r.swap_remove(r.len() / 2)
+        })
+        .collect();
     println!(
         "{:<40} {:>7} {:>3} {:>3} {:>12} {:>11} {:>8} {:>8} {:>8}",
         "row", "dt", "dec", "thr", "phys st/s", "policy st/s", "us/step", "contacts", "RTF"
@@ -275,7 +311,7 @@ fn run_bench_sim(
     write_atomic(
         &out.join("bench_sim.json"),
         serde_json::to_string_pretty(
-            &serde_json::json!({"config": bc, "rows": rows, "ratios": ratios}),
+            &serde_json::json!({"config": bc, "repetitions": reps, "rows": rows, "ratios": ratios}),
         )?
         .as_bytes(),
     )?;

@@ -1,7 +1,7 @@
 //! The batched environment core: N independent G1 simulations stepped in parallel.
 //!
-//! Each environment owns its `Data`, a seeded RNG, and — when domain randomization is on —
-//! its own copy of the model with its drawn parameters. A policy step writes joint targets
+//! Each environment owns its `Data`, a seeded RNG, and its own copy of the model, into which
+//! domain randomization writes its draws. A policy step writes joint targets
 //! to the position servos and advances `decimation` physics steps; MuJoCo recomputes the
 //! PD force inside every physics step. Environments never share mutable state, so the
 //! result is the same bit for bit whatever the thread count.
@@ -45,8 +45,10 @@ pub struct EnvState {
 
 /// One environment: its own model when randomized, and its state.
 pub struct EnvSlot {
-    /// Own model when randomized, else `None` (the robot's shared model is used).
-    model: Option<Model>,
+    /// This environment's copy of the model (55 kB for the mesh-free G1); domain
+    /// randomization writes its draws here. A private copy per environment also keeps
+    /// the threads off each other's cache lines.
+    model: Model,
     /// State.
     pub state: EnvState,
 }
@@ -77,7 +79,7 @@ impl BatchedSim {
             .expect("rayon pool");
         let envs = (0..cfg.num_envs)
             .map(|i| EnvSlot {
-                model: dr.as_ref().map(|_| (*robot.model).clone()),
+                model: (*robot.model).clone(),
                 state: EnvState {
                     data: Data::new(&robot.model),
                     rng: env_rng(cfg.seed, i),
@@ -126,7 +128,7 @@ impl BatchedSim {
     }
     /// The model environment `i` simulates with.
     pub fn model(&self, i: usize) -> &Model {
-        self.envs[i].model.as_ref().unwrap_or(&self.robot.model)
+        &self.envs[i].model
     }
     /// The simulation state of environment `i`.
     pub fn data(&self, i: usize) -> &Data {
@@ -138,7 +140,7 @@ impl BatchedSim {
     pub fn reset(&mut self, i: usize, qpos: &[f64], qvel: &[f64]) {
         let robot = &self.robot;
         let EnvSlot { model, state: env } = &mut self.envs[i];
-        if let (Some(dr), Some(model)) = (&self.dr, model.as_mut()) {
+        if let Some(dr) = &self.dr {
             let s = dr.sample(robot.num_joints(), &mut env.rng);
             s.apply(robot, model);
             env.sample = Some(s);
@@ -149,7 +151,7 @@ impl BatchedSim {
             };
         }
         env.pushes = 0;
-        let model = model.as_ref().unwrap_or(&robot.model);
+        let model = &*model;
         env.data.reset(model);
         env.data.qpos_mut().copy_from_slice(qpos);
         env.data.qvel_mut().copy_from_slice(qvel);
@@ -168,7 +170,6 @@ impl BatchedSim {
             nj * self.envs.len(),
             "targets: num_envs x num_joints"
         );
-        let shared = &self.robot.model;
         let decimation = self.cfg.decimation;
         let dr = self.dr.as_ref();
         let envs = &mut self.envs;
@@ -177,7 +178,6 @@ impl BatchedSim {
                 .zip(targets.par_chunks(nj))
                 .for_each(|(slot, t)| {
                     let EnvSlot { model, state: env } = slot;
-                    let model = model.as_ref().unwrap_or(shared);
                     env.data.ctrl_mut().copy_from_slice(t);
                     for _ in 0..decimation {
                         env.data.step(model);
@@ -203,12 +203,11 @@ impl BatchedSim {
     where
         F: Fn(usize, &Model, &mut EnvState) + Sync + Send,
     {
-        let shared = &self.robot.model;
         let envs = &mut self.envs;
         self.pool.install(|| {
             envs.par_iter_mut().enumerate().for_each(|(i, slot)| {
                 let EnvSlot { model, state } = slot;
-                f(i, model.as_ref().unwrap_or(shared), state)
+                f(i, model, state)
             })
         });
     }

@@ -123,7 +123,6 @@ pub fn batched(
         },
         dr,
     );
-    let nj = robot.num_joints();
     let targets: Vec<f64> = (0..cfg.num_envs)
         .flat_map(|_| robot.default_joint_pos.iter().copied())
         .collect();
@@ -147,7 +146,6 @@ pub fn batched(
             .sum::<usize>();
     }
     let wall = t0.elapsed().as_secs_f64();
-    let _ = nj;
     let steps = (total * cfg.decimation * cfg.num_envs) as f64;
     row(
         name,

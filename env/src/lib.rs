@@ -21,6 +21,7 @@ pub use config::{ConfigError, RobotConfig, SimOptions};
 pub use mirror::Mirror;
 pub use randomize::{DomainRandomization, RandomizationSample};
 pub use robot::{Robot, RobotError};
+pub mod agreement;
 pub mod bench;
 pub mod plot;
 pub mod provenance;

@@ -258,7 +258,7 @@ impl Robot {
                 model.nu()
             )));
         }
-        for (name, _) in &config.default_pose {
+        for name in config.default_pose.keys() {
             if !joint_names.contains(name) {
                 return Err(mismatch(format!(
                     "default_pose.{name}: no such actuated joint"

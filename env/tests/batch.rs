@@ -121,8 +121,10 @@ fn pushes_happen_on_schedule() {
 
 #[test]
 fn bad_randomization_ranges_are_named() {
-    let mut dr = DomainRandomization::default();
-    dr.kp_scale = [1.1, 0.9];
+    let dr = DomainRandomization {
+        kp_scale: [1.1, 0.9],
+        ..Default::default()
+    };
     let err = dr
         .validate(std::path::Path::new("dr.toml"))
         .unwrap_err()

@@ -323,6 +323,8 @@ impl Model {
 
     /// The sizes that fix an `mjData`'s layout; a `Data` may only be used with a model of
     /// the same layout.
+    // The casts are no-ops for MuJoCo 3.17 (sizes are mjtSize) but not for older 3.x.
+    #[allow(clippy::unnecessary_cast)]
     pub(crate) fn layout(&self) -> [i64; 10] {
         let m = self.raw();
         [
