@@ -87,6 +87,9 @@ pub struct RobotConfig {
     pub welded_joints: Vec<String>,
     /// Drop the visual mesh geoms and mesh assets.
     pub strip_visual_meshes: bool,
+    /// Keep the upstream model's sensors (IMU, accelerometer, subtree momentum). They cost
+    /// time every step; observations are computed from the state without them.
+    pub keep_sensors: bool,
     /// Body perturbed by torso mass / CoM randomization.
     pub torso_body: String,
     /// Pelvis height of the default pose (m).

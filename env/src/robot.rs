@@ -106,6 +106,9 @@ impl Robot {
             spec.delete_joint(j)
                 .map_err(|e| RobotError::Mismatch(format!("welded_joints: {e}")))?;
         }
+        if !config.keep_sensors {
+            spec.delete_all_sensors()?;
+        }
         Self::assemble_contacts(&mut spec, &config)?;
         Self::add_actuators(&mut spec, &config)?;
         apply_sim_options(spec.option_mut(), &config.sim);

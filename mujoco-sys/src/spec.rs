@@ -321,6 +321,19 @@ impl Spec {
         Ok(n)
     }
 
+    /// Removes every sensor; returns how many. (An accelerometer or force sensor makes
+    /// every step run `mj_rnePostConstraint`; chase computes what it observes from the
+    /// state instead.)
+    pub fn delete_all_sensors(&mut self) -> Result<usize> {
+        let els = self.elements(ffi::mjOBJ_SENSOR);
+        let n = els.len();
+        for el in els {
+            let name = element_name(el);
+            self.delete(el, &format!("sensor {name:?}"))?;
+        }
+        Ok(n)
+    }
+
     /// Sets the contact properties of the named geom.
     pub fn set_geom_contact(&mut self, name: &str, c: GeomContact) -> Result<()> {
         let el = self.find(ffi::mjOBJ_GEOM, "geom", name)?;
