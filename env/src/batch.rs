@@ -59,7 +59,7 @@ pub struct BatchedSim {
     cfg: BatchConfig,
     dr: Option<DomainRandomization>,
     envs: Vec<EnvSlot>,
-    pool: rayon::ThreadPool,
+    pool: Arc<rayon::ThreadPool>,
 }
 
 /// The RNG of environment `index` under base `seed`.
@@ -76,6 +76,7 @@ impl BatchedSim {
             .num_threads(cfg.threads)
             .thread_name(|i| format!("chase-env-{i}"))
             .build()
+            .map(Arc::new)
             .expect("rayon pool");
         let envs = (0..cfg.num_envs)
             .map(|i| EnvSlot {
@@ -113,6 +114,12 @@ impl BatchedSim {
     /// The batch settings.
     pub fn config(&self) -> &BatchConfig {
         &self.cfg
+    }
+    /// The batch's thread pool. Running a whole rollout loop inside
+    /// `pool.install(|| ...)` keeps the caller on a worker thread, so each `step` starts
+    /// its parallel loop without waking a sleeping thread and waiting for it.
+    pub fn pool(&self) -> Arc<rayon::ThreadPool> {
+        self.pool.clone()
     }
     /// Number of environments.
     pub fn num_envs(&self) -> usize {
@@ -172,28 +179,36 @@ impl BatchedSim {
         );
         let decimation = self.cfg.decimation;
         let dr = self.dr.as_ref();
+        let step_one = |slot: &mut EnvSlot, t: &[f64]| {
+            let EnvSlot { model, state: env } = slot;
+            env.data.ctrl_mut().copy_from_slice(t);
+            for _ in 0..decimation {
+                env.data.step(model);
+            }
+            if let Some(dr) = dr {
+                if env.data.time() >= env.next_push {
+                    let m = dr.push.max_velocity;
+                    let dvx = env.rng.random_range(-m..=m);
+                    let dvy = env.rng.random_range(-m..=m);
+                    env.data.qvel_mut()[0] += dvx;
+                    env.data.qvel_mut()[1] += dvy;
+                    env.pushes += 1;
+                    env.next_push += dr.next_push_interval(&mut env.rng);
+                }
+            }
+        };
+        if self.cfg.threads == 1 {
+            // One thread: step on the caller's thread, no hand-off to a worker.
+            for (slot, t) in self.envs.iter_mut().zip(targets.chunks(nj)) {
+                step_one(slot, t);
+            }
+            return;
+        }
         let envs = &mut self.envs;
         self.pool.install(|| {
             envs.par_iter_mut()
                 .zip(targets.par_chunks(nj))
-                .for_each(|(slot, t)| {
-                    let EnvSlot { model, state: env } = slot;
-                    env.data.ctrl_mut().copy_from_slice(t);
-                    for _ in 0..decimation {
-                        env.data.step(model);
-                    }
-                    if let Some(dr) = dr {
-                        if env.data.time() >= env.next_push {
-                            let m = dr.push.max_velocity;
-                            let dvx = env.rng.random_range(-m..=m);
-                            let dvy = env.rng.random_range(-m..=m);
-                            env.data.qvel_mut()[0] += dvx;
-                            env.data.qvel_mut()[1] += dvy;
-                            env.pushes += 1;
-                            env.next_push += dr.next_push_interval(&mut env.rng);
-                        }
-                    }
-                });
+                .for_each(|(slot, t)| step_one(slot, t));
         });
     }
 

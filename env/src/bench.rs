@@ -131,20 +131,25 @@ pub fn batched(
     let total = (cfg.seconds / policy_dt).round() as usize;
     let q0 = robot.default_qpos.clone();
     let v0 = vec![0.0; robot.model.nv()];
-    let mut contacts = 0usize;
+    let pool = sim.pool();
     let t0 = Instant::now();
-    for k in 0..total {
-        if k % per_episode == 0 && k > 0 {
-            for i in 0..cfg.num_envs {
-                sim.reset(i, &q0, &v0);
+    // The loop runs on the batch's pool, as a training rollout does.
+    let contacts = pool.install(|| {
+        let mut contacts = 0usize;
+        for k in 0..total {
+            if k % per_episode == 0 && k > 0 {
+                for i in 0..cfg.num_envs {
+                    sim.reset(i, &q0, &v0);
+                }
             }
+            sim.step(&targets);
+            // Sampled once per policy step to keep the counting off the hot path.
+            contacts += (0..cfg.num_envs)
+                .map(|i| sim.data(i).contacts().len())
+                .sum::<usize>();
         }
-        sim.step(&targets);
-        // Sampled once per policy step to keep the counting off the hot path.
-        contacts += (0..cfg.num_envs)
-            .map(|i| sim.data(i).contacts().len())
-            .sum::<usize>();
-    }
+        contacts
+    });
     let wall = t0.elapsed().as_secs_f64();
     let steps = (total * cfg.decimation * cfg.num_envs) as f64;
     row(
