@@ -29,8 +29,9 @@ enum Command {
         /// Simulated seconds.
         #[arg(long, default_value_t = 5.0)]
         seconds: f64,
-        /// Multiplier of the PD gains (1 = running gains, 3 = standing).
-        #[arg(long, default_value_t = 3.0)]
+        /// Multiplier of the PD gains (1 = running gains, which topple after about 2 s;
+        /// 10 or more stands, measured).
+        #[arg(long, default_value_t = 12.0)]
         gain_scale: f64,
         /// Output folder.
         #[arg(long, default_value = "runs/sim")]
