@@ -1,11 +1,25 @@
-//! `chase-autonomy`: the autonomy layer for chase.
+//! `chase-autonomy`: the autonomy layer of chase (paper section V-C, DESIGN.md section 7).
 //!
-//! Planned contents (issue "Autonomy layer"): a velocity-command interface (vx, vy, yaw
-//! rate in the body frame), heading and lateral-position P control with noisy 10 Hz
-//! odometry, a simulated Mid-360-like lidar (`mj_multiRay`, already exposed by
-//! `mujoco_sys::Data::multi_ray`), a robot-centred occupancy map, the Poisson safety
-//! function by red-black SOR, a CBF-constrained MPC solved with clarabel, and seeded
-//! obstacle courses with their metrics.
-//!
-//! Nothing is implemented yet.
+//! The stack, from sensing to command:
+//! - [`lidar`]: `mj_multiRay` in a Mid-360-like pattern (or a 2-D ring), noisy,
+//!   range-limited, the robot's own body excluded;
+//! - [`map`]: a robot-centred occupancy grid with a confidence filter and hysteresis;
+//! - [`poisson`]: the Poisson safety function h(x, y, yaw) per yaw slice, red-black SOR,
+//!   warm-started, rayon over slices;
+//! - [`mpc`]: a CBF-constrained MPC (clarabel QPs in an SQP loop, L1 slack so it never
+//!   fails) and the closed-form real-time filter;
+//! - [`control`]: heading and lateral-position P control on noisy, delayed odometry;
+//! - [`command`]: the velocity-command interface every robot implements;
+//! - [`course`]: obstacle courses (file format, generation, MuJoCo scene, the kinematic
+//!   stand-in robot), and [`runner`]: a full run with its metrics.
 #![warn(missing_docs)]
+
+pub mod command;
+pub mod control;
+pub mod course;
+pub mod geometry;
+pub mod lidar;
+pub mod map;
+pub mod mpc;
+pub mod poisson;
+pub mod runner;

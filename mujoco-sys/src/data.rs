@@ -522,6 +522,33 @@ impl Data {
         }
     }
 
+    /// Smallest signed distance between two geoms (negative: penetration), searched up to
+    /// `distmax` (returns `distmax` when farther). Needs `kinematics` first.
+    pub fn geom_distance(
+        &mut self,
+        model: &Model,
+        geom1: usize,
+        geom2: usize,
+        distmax: f64,
+    ) -> f64 {
+        self.check(model);
+        assert!(
+            geom1 < self.ngeom && geom2 < self.ngeom,
+            "geom_distance: geom id out of range"
+        );
+        // SAFETY: layouts match; ids in range; fromto is NULL (allowed).
+        unsafe {
+            ffi::mj_geomDistance(
+                model.as_ptr(),
+                self.ptr.as_ptr(),
+                geom1 as i32,
+                geom2 as i32,
+                distmax,
+                std::ptr::null_mut(),
+            )
+        }
+    }
+
     /// Length of the state vector for `sig`.
     pub fn state_size(model: &Model, sig: StateSig) -> usize {
         // SAFETY: valid model.

@@ -1,0 +1,258 @@
+//! The layered command: forward speed feed-forward, heading P control to the path's
+//! heading, and P control of the lateral offset from the path, on odometry sampled at
+//! 10 Hz with noise and latency (the paper's outdoor runs used lidar odometry).
+use crate::geometry::{wrap_angle, BodyCommand, Pose2};
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
+
+/// A polyline path.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Path {
+    /// Waypoints (x, y).
+    pub points: Vec<[f64; 2]>,
+}
+
+/// Where a pose is relative to the path.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PathFrame {
+    /// Heading of the closest segment.
+    pub heading: f64,
+    /// Signed lateral offset (left of the path positive, m).
+    pub lateral: f64,
+    /// Distance along the path (m).
+    pub along: f64,
+    /// Total length (m).
+    pub length: f64,
+}
+
+impl Path {
+    /// A straight path from (0, 0) along +x.
+    pub fn straight(length: f64) -> Path {
+        Path {
+            points: vec![[0.0, 0.0], [length, 0.0]],
+        }
+    }
+
+    /// Projects (x, y) onto the closest segment.
+    pub fn locate(&self, x: f64, y: f64) -> PathFrame {
+        let mut best = (f64::INFINITY, 0.0, 0.0, 0.0);
+        let mut s0 = 0.0;
+        for w in self.points.windows(2) {
+            let (ax, ay, bx, by) = (w[0][0], w[0][1], w[1][0], w[1][1]);
+            let (dx, dy) = (bx - ax, by - ay);
+            let len = (dx * dx + dy * dy).sqrt().max(1e-12);
+            let t = (((x - ax) * dx + (y - ay) * dy) / (len * len)).clamp(0.0, 1.0);
+            let (px, py) = (ax + t * dx, ay + t * dy);
+            let d = ((x - px).powi(2) + (y - py).powi(2)).sqrt();
+            if d < best.0 - 1e-12 {
+                let lateral = (dx * (y - ay) - dy * (x - ax)) / len;
+                best = (d, dy.atan2(dx), lateral, s0 + t * len);
+            }
+            s0 += len;
+        }
+        PathFrame {
+            heading: best.1,
+            lateral: best.2,
+            along: best.3,
+            length: s0,
+        }
+    }
+}
+
+/// Gains and odometry model of the layered controller.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct LayeredConfig {
+    /// Heading gain (1/s).
+    pub heading_gain: f64,
+    /// Lateral-offset gain (1/s).
+    pub lateral_gain: f64,
+    /// Odometry rate (Hz).
+    pub odometry_hz: f64,
+    /// Odometry latency (s).
+    pub odometry_latency: f64,
+    /// Odometry position noise (m, std).
+    pub odometry_pos_noise: f64,
+    /// Odometry heading noise (rad, std).
+    pub odometry_yaw_noise: f64,
+}
+
+impl Default for LayeredConfig {
+    fn default() -> Self {
+        LayeredConfig {
+            heading_gain: 1.5,
+            lateral_gain: 1.0,
+            odometry_hz: 10.0,
+            odometry_latency: 0.05,
+            odometry_pos_noise: 0.02,
+            odometry_yaw_noise: 0.01,
+        }
+    }
+}
+
+/// The controller with its odometry buffer.
+#[derive(Debug, Clone)]
+pub struct LayeredController {
+    /// Settings.
+    pub config: LayeredConfig,
+    /// The path to follow.
+    pub path: Path,
+    pending: VecDeque<(f64, Pose2)>,
+    odometry: Option<Pose2>,
+    next_sample: f64,
+}
+
+fn gauss(rng: &mut impl Rng, std: f64) -> f64 {
+    if std == 0.0 {
+        return 0.0;
+    }
+    let u1: f64 = rng.random_range(f64::EPSILON..1.0);
+    let u2: f64 = rng.random();
+    std * (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+}
+
+impl LayeredController {
+    /// A controller for `path`.
+    pub fn new(config: LayeredConfig, path: Path) -> LayeredController {
+        LayeredController {
+            config,
+            path,
+            pending: VecDeque::new(),
+            odometry: None,
+            next_sample: 0.0,
+        }
+    }
+
+    /// Feeds the true pose at time `t`; odometry samples it at its rate, adds noise, and
+    /// releases it after the latency.
+    pub fn observe(&mut self, t: f64, truth: Pose2, rng: &mut impl Rng) {
+        if t + 1e-9 >= self.next_sample {
+            let noisy = Pose2 {
+                x: truth.x + gauss(rng, self.config.odometry_pos_noise),
+                y: truth.y + gauss(rng, self.config.odometry_pos_noise),
+                yaw: truth.yaw + gauss(rng, self.config.odometry_yaw_noise),
+            };
+            self.pending
+                .push_back((t + self.config.odometry_latency, noisy));
+            self.next_sample += 1.0 / self.config.odometry_hz;
+        }
+        while let Some(&(ready, pose)) = self.pending.front() {
+            if ready > t + 1e-9 {
+                break;
+            }
+            self.odometry = Some(pose);
+            self.pending.pop_front();
+        }
+    }
+
+    /// The latest released odometry pose.
+    pub fn odometry(&self) -> Option<Pose2> {
+        self.odometry
+    }
+
+    /// The nominal body-frame command at speed `speed` from the latest odometry, holding
+    /// the lateral offset `offset` from the path.
+    pub fn command(&self, speed: f64, offset: f64) -> BodyCommand {
+        let Some(p) = self.odometry else {
+            return BodyCommand::default();
+        };
+        let f = self.path.locate(p.x, p.y);
+        let wz = self.config.heading_gain * wrap_angle(f.heading - p.yaw);
+        // Lateral correction is along the path normal; express it in the body frame.
+        let v_norm = -self.config.lateral_gain * (f.lateral - offset);
+        let rel = wrap_angle(f.heading - p.yaw);
+        BodyCommand {
+            vx: speed * rel.cos() - v_norm * rel.sin(),
+            vy: speed * rel.sin() + v_norm * rel.cos(),
+            wz,
+        }
+    }
+}
+
+/// A local detour on the safety function: when the path ahead is blocked, pick the
+/// lateral offset whose straight line ahead keeps the largest h. This is the layer a
+/// global planner would own; it lets "straight ahead" commands get around walls that a
+/// CBF alone can only stop in front of.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DetourConfig {
+    /// Use detours.
+    pub enabled: bool,
+    /// Look-ahead distance (m).
+    pub lookahead: f64,
+    /// Largest lateral offset from the path considered (m).
+    pub max_offset: f64,
+    /// Spacing of the candidate offsets (m).
+    pub step: f64,
+    /// Keep the current target while its score is at least this share of the best.
+    pub hysteresis: f64,
+}
+
+impl Default for DetourConfig {
+    fn default() -> Self {
+        DetourConfig {
+            enabled: true,
+            lookahead: 2.5,
+            max_offset: 2.0,
+            step: 0.1,
+            hysteresis: 0.8,
+        }
+    }
+}
+
+/// Chooses a lateral offset of the path from h.
+#[derive(Debug, Clone)]
+pub struct Detour {
+    /// Settings.
+    pub config: DetourConfig,
+    /// Current lateral target relative to the path (m).
+    pub offset: f64,
+}
+
+impl Detour {
+    /// No offset yet.
+    pub fn new(config: DetourConfig) -> Detour {
+        Detour {
+            config,
+            offset: 0.0,
+        }
+    }
+
+    /// Updates the offset from the pose relative to the path and h (a function of the
+    /// along/lateral path coordinates); returns it.
+    pub fn update(&mut self, along: f64, lateral: f64, h: impl Fn(f64, f64) -> f64) -> f64 {
+        if !self.config.enabled {
+            return 0.0;
+        }
+        let c = &self.config;
+        let score = |target: f64| {
+            let mut m = f64::INFINITY;
+            for k in 1..=10 {
+                let s = k as f64 / 10.0;
+                let lat = lateral + (target - lateral) * (s / 0.4).min(1.0);
+                m = m.min(h(along + s * c.lookahead, lat));
+            }
+            m
+        };
+        let n = (c.max_offset / c.step).round() as i64;
+        let mut best = (f64::NEG_INFINITY, 0.0);
+        for k in -n..=n {
+            let t = k as f64 * c.step;
+            let s = score(t) - 1e-3 * t.abs();
+            if s > best.0 {
+                best = (s, t);
+            }
+        }
+        let keep_path = score(0.0);
+        let keep_current = score(self.offset);
+        self.offset = if keep_path >= c.hysteresis * best.0 && keep_path > 0.2 {
+            0.0
+        } else if keep_current >= c.hysteresis * best.0 && keep_current > 0.0 {
+            self.offset
+        } else {
+            best.1
+        };
+        self.offset
+    }
+}

@@ -1,0 +1,377 @@
+//! The Poisson safety function h(x, y, yaw) on the occupancy grid.
+//!
+//! For each of `yaw_slices` headings psi_q = q pi / Q (the robot footprint is an ellipse,
+//! symmetric under a half turn, so [0, pi) covers every heading), the occupied cells are
+//! inflated by the footprint rotated to psi_q (a Minkowski sum), and
+//!
+//!   Laplacian(h) = f  on the grid,   h = 0 on free cells touching the inflated obstacles
+//!                                    and on the map border.
+//!
+//! With the "average flux" forcing f = -P / A_free on free cells and +P_c / A_c on
+//! occupied cells (P: length of the Dirichlet boundary, A: area), the divergence theorem
+//! makes the mean outward slope on the boundary 1, so h reads as a smooth distance in
+//! metres; by the maximum principle h > 0 in free space and h < 0 inside obstacles.
+//! The 5-point discretization is solved by red-black SOR, warm-started from the previous
+//! frame's solution shifted with the map; slices are independent and run in parallel.
+use crate::map::{GridFrame, OccupancyMap};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// Solver settings.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct PoissonConfig {
+    /// Yaw slices over [0, pi).
+    pub yaw_slices: usize,
+    /// Footprint length along the robot's x (m).
+    pub footprint_length: f64,
+    /// Footprint width along the robot's y (m).
+    pub footprint_width: f64,
+    /// Inflation of the footprint ellipse's semi-axes.
+    pub inflation: f64,
+    /// SOR relaxation factor.
+    pub omega: f64,
+    /// Most sweeps per solve.
+    pub max_sweeps: usize,
+    /// Stop when the RMS update of a sweep falls below this (m).
+    pub tolerance: f64,
+    /// Half-width in cells of the central differences for the x-y gradient.
+    pub gradient_cells: usize,
+}
+
+impl Default for PoissonConfig {
+    fn default() -> Self {
+        PoissonConfig {
+            yaw_slices: 8,
+            footprint_length: 0.4,
+            footprint_width: 0.55,
+            inflation: 1.35,
+            omega: 1.9,
+            max_sweeps: 60,
+            tolerance: 1e-4,
+            gradient_cells: 2,
+        }
+    }
+}
+
+/// How the right-hand side f is chosen.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Forcing {
+    /// f = -P/A_free in free space, +P_c/A_c in obstacles (h in metres).
+    AverageFlux,
+    /// A constant f in free space (and -f in obstacles), for tests against closed forms.
+    Constant(f64),
+}
+
+/// Statistics of the last solve.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct SolveStats {
+    /// Largest number of sweeps any slice needed.
+    pub max_sweeps: usize,
+    /// Largest final RMS sweep update over the slices (m).
+    pub final_update: f64,
+}
+
+/// One yaw slice.
+#[derive(Debug, Clone)]
+struct Slice {
+    h: Vec<f32>,
+    f: Vec<f32>,
+    dirichlet: Vec<bool>,
+}
+
+/// The safety function over all slices.
+#[derive(Debug, Clone)]
+pub struct PoissonSafety {
+    /// Settings.
+    pub config: PoissonConfig,
+    /// Grid placement of the current solution.
+    pub frame: GridFrame,
+    slices: Vec<Slice>,
+    stencils: Vec<Vec<(i32, i32)>>,
+    /// Statistics of the last solve.
+    pub stats: SolveStats,
+}
+
+fn ellipse_stencil(a: f64, b: f64, psi: f64, res: f64) -> Vec<(i32, i32)> {
+    let r = (a.max(b) / res).ceil() as i32 + 1;
+    let (s, c) = psi.sin_cos();
+    let mut out = vec![];
+    for dj in -r..=r {
+        for di in -r..=r {
+            let (x, y) = (di as f64 * res, dj as f64 * res);
+            // Into the robot frame.
+            let (xr, yr) = (c * x + s * y, -s * x + c * y);
+            if (xr / a).powi(2) + (yr / b).powi(2) <= 1.0 {
+                out.push((di, dj));
+            }
+        }
+    }
+    out
+}
+
+impl PoissonSafety {
+    /// A solver for maps with `frame`'s size.
+    pub fn new(config: PoissonConfig, frame: GridFrame) -> PoissonSafety {
+        let n2 = frame.n * frame.n;
+        let a = config.inflation * config.footprint_length / 2.0;
+        let b = config.inflation * config.footprint_width / 2.0;
+        let q = config.yaw_slices.max(1);
+        let stencils = (0..q)
+            .map(|k| ellipse_stencil(a, b, k as f64 * std::f64::consts::PI / q as f64, frame.res))
+            .collect();
+        PoissonSafety {
+            slices: vec![
+                Slice {
+                    h: vec![0.0; n2],
+                    f: vec![0.0; n2],
+                    dirichlet: vec![true; n2],
+                };
+                q
+            ],
+            config,
+            frame,
+            stencils,
+            stats: SolveStats::default(),
+        }
+    }
+
+    /// Solves for the map's current occupancy, warm-started from the last solution.
+    pub fn solve(&mut self, map: &OccupancyMap, forcing: Forcing) -> SolveStats {
+        self.shift_to(map.frame);
+        let n = self.frame.n;
+        let res = self.frame.res as f32;
+        let cfg = &self.config;
+        let occ = &map.occupied;
+        let results: Vec<(usize, f64)> = self
+            .slices
+            .par_iter_mut()
+            .zip(self.stencils.par_iter())
+            .map(|(slice, stencil)| {
+                let inflated = dilate(occ, n, stencil);
+                setup_slice(slice, &inflated, n, res, forcing);
+                sor(
+                    slice,
+                    n,
+                    res,
+                    cfg.omega as f32,
+                    cfg.max_sweeps,
+                    cfg.tolerance,
+                )
+            })
+            .collect();
+        self.stats = SolveStats {
+            max_sweeps: results.iter().map(|r| r.0).max().unwrap_or(0),
+            final_update: results.iter().map(|r| r.1).fold(0.0, f64::max),
+        };
+        self.stats
+    }
+
+    /// Moves the stored solutions with the map (integer shift), so the next solve starts
+    /// from the last one where the two overlap.
+    fn shift_to(&mut self, frame: GridFrame) {
+        let (di, dj) = (
+            frame.origin_cell.0 - self.frame.origin_cell.0,
+            frame.origin_cell.1 - self.frame.origin_cell.1,
+        );
+        let n = frame.n;
+        if (di, dj) != (0, 0) {
+            for s in &mut self.slices {
+                let old = std::mem::take(&mut s.h);
+                s.h = vec![0.0; n * n];
+                for j in 0..n {
+                    let oj = j as i64 + dj;
+                    if oj < 0 || oj >= n as i64 {
+                        continue;
+                    }
+                    for i in 0..n {
+                        let oi = i as i64 + di;
+                        if oi >= 0 && oi < n as i64 {
+                            s.h[j * n + i] = old[oj as usize * n + oi as usize];
+                        }
+                    }
+                }
+            }
+        }
+        self.frame = frame;
+    }
+
+    /// Number of yaw slices.
+    pub fn num_slices(&self) -> usize {
+        self.slices.len()
+    }
+
+    /// h on the grid of slice `q` (row-major in j).
+    pub fn slice_values(&self, q: usize) -> &[f32] {
+        &self.slices[q].h
+    }
+
+    fn cell_value(&self, q: usize, i: i64, j: i64) -> f64 {
+        let n = self.frame.n as i64;
+        let (ic, jc) = (i.clamp(0, n - 1), j.clamp(0, n - 1));
+        self.slices[q].h[(jc * n + ic) as usize] as f64
+    }
+
+    fn bilinear(&self, q: usize, ci: f64, cj: f64) -> f64 {
+        let (i0, j0) = (ci.floor(), cj.floor());
+        let (ti, tj) = (ci - i0, cj - j0);
+        let (i0, j0) = (i0 as i64, j0 as i64);
+        let v00 = self.cell_value(q, i0, j0);
+        let v10 = self.cell_value(q, i0 + 1, j0);
+        let v01 = self.cell_value(q, i0, j0 + 1);
+        let v11 = self.cell_value(q, i0 + 1, j0 + 1);
+        (1.0 - tj) * ((1.0 - ti) * v00 + ti * v10) + tj * ((1.0 - ti) * v01 + ti * v11)
+    }
+
+    /// h at a world pose, interpolated in (x, y, yaw); off the grid, minus the distance to it.
+    pub fn value(&self, x: f64, y: f64, yaw: f64) -> f64 {
+        let (ci, cj) = self.frame.to_cell(x, y);
+        let n = self.frame.n as f64;
+        let off = (-ci).max(ci - (n - 1.0)).max(-cj).max(cj - (n - 1.0));
+        if off > 0.0 {
+            return -off * self.frame.res;
+        }
+        let q = self.slices.len();
+        let s = wrap_pi(yaw) / std::f64::consts::PI * q as f64;
+        let q0 = s.floor();
+        let t = s - q0;
+        let q0 = (q0 as i64).rem_euclid(q as i64) as usize;
+        let q1 = (q0 + 1) % q;
+        (1.0 - t) * self.bilinear(q0, ci, cj) + t * self.bilinear(q1, ci, cj)
+    }
+
+    /// h and its gradient (dh/dx, dh/dy, dh/dyaw) at a world pose; central differences of
+    /// +-`gradient_cells` cells in x, y and of one slice in yaw.
+    pub fn value_and_gradient(&self, x: f64, y: f64, yaw: f64) -> (f64, [f64; 3]) {
+        let h = self.value(x, y, yaw);
+        let d = self.config.gradient_cells.max(1) as f64 * self.frame.res;
+        let dpsi = std::f64::consts::PI / self.slices.len() as f64;
+        let gx = (self.value(x + d, y, yaw) - self.value(x - d, y, yaw)) / (2.0 * d);
+        let gy = (self.value(x, y + d, yaw) - self.value(x, y - d, yaw)) / (2.0 * d);
+        let gpsi = (self.value(x, y, yaw + dpsi) - self.value(x, y, yaw - dpsi)) / (2.0 * dpsi);
+        (h, [gx, gy, gpsi])
+    }
+}
+
+/// Maps a heading onto [0, pi) (the footprint's half-turn symmetry).
+fn wrap_pi(a: f64) -> f64 {
+    a.rem_euclid(std::f64::consts::PI)
+}
+
+fn dilate(occ: &[bool], n: usize, stencil: &[(i32, i32)]) -> Vec<bool> {
+    let mut out = vec![false; n * n];
+    for j in 0..n {
+        for i in 0..n {
+            if !occ[j * n + i] {
+                continue;
+            }
+            for &(di, dj) in stencil {
+                let (ii, jj) = (i as i64 + di as i64, j as i64 + dj as i64);
+                if ii >= 0 && jj >= 0 && (ii as usize) < n && (jj as usize) < n {
+                    out[jj as usize * n + ii as usize] = true;
+                }
+            }
+        }
+    }
+    out
+}
+
+fn setup_slice(s: &mut Slice, inflated: &[bool], n: usize, res: f32, forcing: Forcing) {
+    let mut boundary_cells = 0usize;
+    let mut free_cells = 0usize;
+    let mut occ_cells = 0usize;
+    for j in 0..n {
+        for i in 0..n {
+            let k = j * n + i;
+            let border = i == 0 || j == 0 || i == n - 1 || j == n - 1;
+            let touches = !inflated[k] && {
+                let mut t = false;
+                for dj in -1i64..=1 {
+                    for di in -1i64..=1 {
+                        let (ii, jj) = (i as i64 + di, j as i64 + dj);
+                        if ii >= 0
+                            && jj >= 0
+                            && (ii as usize) < n
+                            && (jj as usize) < n
+                            && inflated[jj as usize * n + ii as usize]
+                        {
+                            t = true;
+                        }
+                    }
+                }
+                t
+            };
+            s.dirichlet[k] = border || touches;
+            if touches {
+                boundary_cells += 1;
+            }
+            if !s.dirichlet[k] {
+                if inflated[k] {
+                    occ_cells += 1;
+                } else {
+                    free_cells += 1;
+                }
+            }
+        }
+    }
+    let (f_free, f_occ) = match forcing {
+        Forcing::Constant(f) => (f as f32, -f as f32),
+        Forcing::AverageFlux => {
+            let a = res * res;
+            let perimeter = boundary_cells as f32 * res + 4.0 * (n as f32 - 1.0) * res;
+            let obstacle_perimeter = boundary_cells as f32 * res;
+            (
+                -perimeter / (free_cells.max(1) as f32 * a),
+                if occ_cells > 0 {
+                    obstacle_perimeter / (occ_cells as f32 * a)
+                } else {
+                    0.0
+                },
+            )
+        }
+    };
+    for k in 0..n * n {
+        s.f[k] = if s.dirichlet[k] {
+            0.0
+        } else if inflated[k] {
+            f_occ
+        } else {
+            f_free
+        };
+        if s.dirichlet[k] {
+            s.h[k] = 0.0;
+        }
+    }
+}
+
+/// Red-black SOR; returns (sweeps used, final RMS update).
+fn sor(s: &mut Slice, n: usize, res: f32, omega: f32, max_sweeps: usize, tol: f64) -> (usize, f64) {
+    let r2 = res * res;
+    let mut last = f64::INFINITY;
+    for sweep in 1..=max_sweeps {
+        let mut sq = 0.0f64;
+        for color in 0..2 {
+            for j in 1..n - 1 {
+                let start = 1 + (j + color + 1) % 2;
+                let row = j * n;
+                let mut i = start;
+                while i < n - 1 {
+                    let k = row + i;
+                    if !s.dirichlet[k] {
+                        let gs = 0.25
+                            * (s.h[k - 1] + s.h[k + 1] + s.h[k - n] + s.h[k + n] - r2 * s.f[k]);
+                        let d = omega * (gs - s.h[k]);
+                        s.h[k] += d;
+                        sq += (d * d) as f64;
+                    }
+                    i += 2;
+                }
+            }
+        }
+        last = (sq / (n * n) as f64).sqrt();
+        if last < tol {
+            return (sweep, last);
+        }
+    }
+    (max_sweeps, last)
+}

@@ -1,0 +1,319 @@
+//! Runs a course end to end: odometry + layered control -> (lidar -> map -> Poisson at
+//! 10 Hz) -> CBF-MPC + real-time filter at 100 Hz -> the robot, with per-stage timing and
+//! the safety metrics.
+use crate::command::VelocityDriven;
+use crate::control::{Detour, DetourConfig, LayeredConfig, LayeredController, Path};
+use crate::course::{Course, KinematicRobot};
+use crate::geometry::{BodyCommand, Pose2};
+use crate::lidar::{Lidar, LidarConfig};
+use crate::map::{MapConfig, OccupancyMap};
+use crate::mpc::{realtime_filter, CbfMpc, MpcConfig};
+use crate::poisson::{Forcing, PoissonConfig, PoissonSafety};
+use rand::SeedableRng;
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+
+/// The real-time filter after the MPC.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct FilterConfig {
+    /// Apply the closed-form filter.
+    pub enabled: bool,
+    /// Smoothing of the half-Sontag formula.
+    pub sigma: f64,
+    /// CBF rate of the filter (1/s).
+    pub rate: f64,
+    /// First-order low-pass cut-off on the command (rad/s); 0 disables it.
+    pub lowpass_rad_s: f64,
+}
+
+impl Default for FilterConfig {
+    fn default() -> Self {
+        FilterConfig {
+            enabled: true,
+            sigma: 0.1,
+            rate: 4.0,
+            lowpass_rad_s: 0.0,
+        }
+    }
+}
+
+/// Everything a run needs besides the course.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct StackConfig {
+    /// Lidar.
+    pub lidar: LidarConfig,
+    /// Occupancy map.
+    pub map: MapConfig,
+    /// Poisson safety function.
+    pub poisson: PoissonConfig,
+    /// MPC.
+    pub mpc: MpcConfig,
+    /// Real-time filter.
+    pub filter: FilterConfig,
+    /// Layered control.
+    pub control: LayeredConfig,
+    /// Local detours around blocked paths.
+    pub detour: DetourConfig,
+    /// Control rate (Hz) of the MPC and filter.
+    pub control_hz: f64,
+}
+
+impl Default for StackConfig {
+    fn default() -> Self {
+        StackConfig {
+            lidar: LidarConfig::default(),
+            map: MapConfig::default(),
+            poisson: PoissonConfig::default(),
+            mpc: MpcConfig::default(),
+            filter: FilterConfig::default(),
+            control: LayeredConfig::default(),
+            detour: DetourConfig::default(),
+            control_hz: 100.0,
+        }
+    }
+}
+
+/// Seconds spent per stage over a run.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct StageTimes {
+    /// Ray casting.
+    pub lidar: f64,
+    /// Map update.
+    pub map: f64,
+    /// Poisson solve.
+    pub poisson: f64,
+    /// MPC.
+    pub mpc: f64,
+    /// Real-time filter and command shaping.
+    pub filter: f64,
+}
+
+/// One sample of the run, for plots.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct TraceSample {
+    /// Time (s).
+    pub t: f64,
+    /// True pose.
+    pub pose: Pose2,
+    /// Nominal body command.
+    pub nominal: BodyCommand,
+    /// Sent body command.
+    pub sent: BodyCommand,
+    /// Safety function at the true pose.
+    pub h: f64,
+    /// True clearance (m).
+    pub clearance: f64,
+}
+
+/// The outcome of one run.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunResult {
+    /// Course name.
+    pub course: String,
+    /// Nominal speed (m/s).
+    pub speed: f64,
+    /// Safety layer on.
+    pub safety: bool,
+    /// Goal reached in time without collision.
+    pub success: bool,
+    /// Goal reached in time.
+    pub reached_goal: bool,
+    /// Control ticks with at least one robot-obstacle contact.
+    pub collision_ticks: usize,
+    /// Smallest true clearance (m).
+    pub min_clearance: f64,
+    /// Smallest h at the true pose (after the first map).
+    pub min_h: f64,
+    /// Mean forward progress speed (m/s).
+    pub mean_speed: f64,
+    /// Mean |sent - nominal| command (m/s, rad/s combined norm).
+    pub mean_deviation: f64,
+    /// Time to goal or the time limit (s).
+    pub time: f64,
+    /// Simulated seconds.
+    pub sim_time: f64,
+    /// Seconds per stage.
+    pub stage_seconds: StageTimes,
+    /// Largest SOR sweep count of any solve.
+    pub sor_max_sweeps: usize,
+    /// Largest final SOR RMS update of any solve (m).
+    pub sor_final_update: f64,
+    /// MPC solves that fell back to the saturated nominal.
+    pub mpc_failures: usize,
+    /// Samples at 10 Hz (empty unless recorded).
+    #[serde(skip)]
+    pub trace: Vec<TraceSample>,
+    /// The map and safety function at the end (for plots), if recorded.
+    #[serde(skip)]
+    pub snapshot: Option<(OccupancyMap, PoissonSafety)>,
+}
+
+/// Runs `course` at nominal `speed`; `safety = false` sends the layered command unfiltered.
+pub fn run_course(
+    course: &Course,
+    stack: &StackConfig,
+    speed: f64,
+    safety: bool,
+    seed: u64,
+    record: bool,
+) -> Result<RunResult, mujoco_sys::Error> {
+    let mut robot = KinematicRobot::new(course)?;
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed);
+    let mut ctrl = LayeredController::new(stack.control.clone(), Path::straight(course.length));
+    let mut lidar = Lidar::new(stack.lidar.clone());
+    let mut map = OccupancyMap::new(stack.map.clone(), 0.0, 0.0)
+        .map_err(|e| mujoco_sys::Error::Spec(e.to_string()))?;
+    let mut safety_fn = PoissonSafety::new(stack.poisson.clone(), map.frame);
+    let mut mpc = CbfMpc::new(stack.mpc.clone());
+    let mut detour = Detour::new(stack.detour.clone());
+    let mut offset = 0.0;
+    let dt = 1.0 / stack.control_hz;
+    let frame_every = (stack.control_hz / stack.lidar.rate_hz).round().max(1.0) as usize;
+    let time_limit = course.length / speed.max(0.1) * 2.0 + 10.0;
+    let mut times = StageTimes::default();
+    let mut points = Vec::new();
+    let (mut collision_ticks, mut min_clear, mut min_h) = (0usize, f64::INFINITY, f64::INFINITY);
+    let (mut dev_sum, mut ticks, mut mpc_failures) = (0.0, 0usize, 0usize);
+    let (mut sor_sweeps, mut sor_update) = (0usize, 0.0f64);
+    let mut sent = BodyCommand::default();
+    let mut have_map = false;
+    let mut trace = vec![];
+    let mut reached = false;
+    let mut k = 0usize;
+    while robot.time() < time_limit {
+        let truth = robot.pose();
+        ctrl.observe(robot.time(), truth, &mut rng);
+        if safety && k % frame_every == 0 {
+            let t0 = Instant::now();
+            let (origin, rot) = robot.lidar_frame();
+            lidar.scan(
+                &robot.model,
+                &mut robot.data,
+                origin,
+                rot,
+                robot.body as i32,
+                &mut rng,
+                &mut points,
+            );
+            let t1 = Instant::now();
+            map.recentre(truth.x, truth.y);
+            map.update(&points, 1.0 / stack.lidar.rate_hz);
+            let t2 = Instant::now();
+            let st = safety_fn.solve(&map, Forcing::AverageFlux);
+            let t3 = Instant::now();
+            times.lidar += (t1 - t0).as_secs_f64();
+            times.map += (t2 - t1).as_secs_f64();
+            times.poisson += (t3 - t2).as_secs_f64();
+            sor_sweeps = sor_sweeps.max(st.max_sweeps);
+            sor_update = sor_update.max(st.final_update);
+            have_map = true;
+            if let Some(odo) = ctrl.odometry() {
+                let f = ctrl.path.locate(odo.x, odo.y);
+                let path = &ctrl.path;
+                offset = detour.update(f.along, f.lateral, |along, lat| {
+                    let g = path.locate(along.min(f.length), 0.0);
+                    let (s, c) = g.heading.sin_cos();
+                    let base = path.points[0];
+                    // Straight-path coordinates: along the heading, lateral to its left.
+                    let (x, y) = (base[0] + c * along - s * lat, base[1] + s * along + c * lat);
+                    safety_fn.value(x, y, g.heading)
+                });
+            }
+        }
+        let nominal = ctrl.command(speed, offset);
+        let cmd = if safety && have_map {
+            let t0 = Instant::now();
+            let out = mpc.solve(&safety_fn, truth, nominal);
+            if !out.solved {
+                mpc_failures += 1;
+            }
+            let t1 = Instant::now();
+            let mut u = out.u0;
+            let (hv, g) = safety_fn.value_and_gradient(truth.x, truth.y, truth.yaw);
+            if stack.filter.enabled {
+                u = realtime_filter(
+                    u,
+                    hv,
+                    g,
+                    stack.filter.rate,
+                    stack.mpc.weights,
+                    stack.filter.sigma,
+                );
+            }
+            let mut c = stack
+                .mpc
+                .limits
+                .saturate(BodyCommand::from_world(u, truth.yaw));
+            if stack.filter.lowpass_rad_s > 0.0 {
+                let a = 1.0 - (-stack.filter.lowpass_rad_s * dt).exp();
+                c = BodyCommand {
+                    vx: sent.vx + a * (c.vx - sent.vx),
+                    vy: sent.vy + a * (c.vy - sent.vy),
+                    wz: sent.wz + a * (c.wz - sent.wz),
+                };
+            }
+            times.mpc += (t1 - t0).as_secs_f64();
+            times.filter += t1.elapsed().as_secs_f64();
+            min_h = min_h.min(hv);
+            c
+        } else {
+            stack.mpc.limits.saturate(nominal)
+        };
+        sent = cmd;
+        dev_sum += ((cmd.vx - nominal.vx).powi(2)
+            + (cmd.vy - nominal.vy).powi(2)
+            + (cmd.wz - nominal.wz).powi(2))
+        .sqrt();
+        ticks += 1;
+        robot.command(cmd);
+        robot.advance(dt);
+        if robot.obstacle_contacts() > 0 {
+            collision_ticks += 1;
+        }
+        let clear = robot.clearance(2.0);
+        min_clear = min_clear.min(clear);
+        if record && k % frame_every == 0 {
+            trace.push(TraceSample {
+                t: robot.time(),
+                pose: robot.pose(),
+                nominal,
+                sent: cmd,
+                h: if have_map {
+                    safety_fn.value(truth.x, truth.y, truth.yaw)
+                } else {
+                    f64::NAN
+                },
+                clearance: clear,
+            });
+        }
+        k += 1;
+        let p = robot.pose();
+        if ctrl.path.locate(p.x, p.y).along >= course.length - course.goal_radius {
+            reached = true;
+            break;
+        }
+    }
+    let time = robot.time();
+    Ok(RunResult {
+        course: course.name.clone(),
+        speed,
+        safety,
+        success: reached && collision_ticks == 0,
+        reached_goal: reached,
+        collision_ticks,
+        min_clearance: min_clear,
+        min_h,
+        mean_speed: robot.pose().x / time.max(1e-9),
+        mean_deviation: dev_sum / ticks.max(1) as f64,
+        time,
+        sim_time: time,
+        stage_seconds: times,
+        sor_max_sweeps: sor_sweeps,
+        sor_final_update: sor_update,
+        mpc_failures,
+        trace,
+        snapshot: record.then(|| (map, safety_fn)),
+    })
+}
