@@ -255,8 +255,10 @@ fn add_feature(kind: CourseKind, x: f64, rng: &mut impl Rng, out: &mut Vec<Obsta
         }
         CourseKind::Gap => {
             let xw = x + 1.0;
-            let centre = rng.random_range(-0.5..0.5);
-            let width = rng.random_range(1.3..1.7);
+            // Offset so that the straight path is blocked: the robot has to find the gap.
+            let side = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+            let centre = side * rng.random_range(0.9..1.4);
+            let width = rng.random_range(1.4..1.8);
             out.push(Obstacle::Wall {
                 from: [xw, -5.0],
                 to: [xw, centre - width / 2.0],

@@ -36,7 +36,7 @@ impl Default for MapConfig {
     fn default() -> Self {
         MapConfig {
             size_m: 8.0,
-            resolution: 1.0 / 15.0,
+            resolution: 0.1,
             height_band: [0.05, 1.6],
             blur_sigma_cells: 1.0,
             seen_threshold: 1.0,
@@ -98,9 +98,9 @@ impl MapConfig {
         Ok(())
     }
 
-    /// Cells per side.
+    /// Cells per side (rounded to an even number, which the red-black solver needs).
     pub fn cells(&self) -> usize {
-        (self.size_m / self.resolution).round() as usize
+        ((self.size_m / self.resolution).round() as usize).div_ceil(2) * 2
     }
 }
 

@@ -43,8 +43,8 @@ pub struct MpcConfig {
 impl Default for MpcConfig {
     fn default() -> Self {
         MpcConfig {
-            steps: 15,
-            dt: 1.0 / 15.0,
+            steps: 10,
+            dt: 0.1,
             cbf_rate: 2.0,
             weights: [3.0, 3.0, 1.0],
             slack_penalty: 1e4,
@@ -69,12 +69,22 @@ pub struct MpcOutput {
     pub solved: bool,
 }
 
-/// The MPC with its warm start (the previous input sequence).
-#[derive(Debug, Clone)]
+/// The MPC with its warm start (the previous input sequence) and its clarabel solver: the
+/// QP's sparsity pattern is the same every tick, so after the first tick only the numbers
+/// are updated and the symbolic factorization is reused.
 pub struct CbfMpc {
     /// Settings.
     pub config: MpcConfig,
     u_prev: Vec<[f64; 3]>,
+    solver: Option<DefaultSolver<f64>>,
+}
+
+impl std::fmt::Debug for CbfMpc {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CbfMpc")
+            .field("config", &self.config)
+            .finish()
+    }
 }
 
 fn rollout(x0: Pose2, u: &[[f64; 3]], dt: f64) -> Vec<[f64; 3]> {
@@ -92,6 +102,7 @@ impl CbfMpc {
         CbfMpc {
             config,
             u_prev: vec![],
+            solver: None,
         }
     }
 
@@ -187,7 +198,7 @@ impl CbfMpc {
 
     /// Builds and solves the QP; returns the input sequence and the largest slack.
     fn qp(
-        &self,
+        &mut self,
         xbar: &[[f64; 3]],
         lin: &[(f64, [f64; 3])],
         ubar: &[[f64; 3]],
@@ -205,7 +216,9 @@ impl CbfMpc {
             let w = self.weight(xbar[k][2], k);
             for r in 0..3 {
                 for c in r..3 {
-                    if w[r][c] != 0.0 {
+                    // Every entry of the pattern is kept, zero or not, so the pattern is
+                    // fixed across ticks.
+                    if c < 2 || r == 2 {
                         pi.push(3 * k + r);
                         pj.push(3 * k + c);
                         pv.push(2.0 * w[r][c]);
@@ -238,11 +251,9 @@ impl CbfMpc {
                     if j < k {
                         coef -= rho * dt * g0[r];
                     }
-                    if coef != 0.0 {
-                        ai.push(row);
-                        aj.push(3 * j + r);
-                        av.push(-coef);
-                    }
+                    ai.push(row);
+                    aj.push(3 * j + r);
+                    av.push(-coef);
                 }
             }
             ai.push(row);
@@ -280,13 +291,13 @@ impl CbfMpc {
                 ([0.0, 0.0, 1.0], lim.wz),
                 ([0.0, 0.0, -1.0], lim.wz),
             ];
-            for (a, bound) in rows {
-                for r in 0..3 {
-                    if a[r] != 0.0 {
-                        ai.push(row);
-                        aj.push(3 * k + r);
-                        av.push(a[r]);
-                    }
+            for (ri, (a, bound)) in rows.into_iter().enumerate() {
+                // Fixed pattern: x-y entries for the first four rows, yaw for the last two.
+                let cols: &[usize] = if ri < 4 { &[0, 1] } else { &[2] };
+                for &r in cols {
+                    ai.push(row);
+                    aj.push(3 * k + r);
+                    av.push(a[r]);
                 }
                 b.push(bound);
                 row += 1;
@@ -294,12 +305,30 @@ impl CbfMpc {
         }
         let a = CscMatrix::new_from_triplets(row, nz, ai, aj, av);
         let cones = [SupportedConeT::NonnegativeConeT(row)];
+        let _ = &cones;
         let settings = DefaultSettingsBuilder::default()
             .verbose(false)
             .max_iter(50)
+            .tol_gap_abs(1e-5)
+            .tol_gap_rel(1e-5)
+            .tol_feas(1e-5)
+            .equilibrate_max_iter(3)
+            .presolve_enable(false)
             .build()
             .ok()?;
-        let mut solver = DefaultSolver::new(&p, &q, &a, &b, &cones, settings).ok()?;
+        let reuse = match self.solver.as_mut() {
+            Some(sol) => {
+                sol.update_P(&p.nzval).is_ok()
+                    && sol.update_q(&q).is_ok()
+                    && sol.update_A(&a.nzval).is_ok()
+                    && sol.update_b(&b).is_ok()
+            }
+            None => false,
+        };
+        if !reuse {
+            self.solver = Some(DefaultSolver::new(&p, &q, &a, &b, &cones, settings).ok()?);
+        }
+        let solver = self.solver.as_mut()?;
         solver.solve();
         match solver.solution.status {
             SolverStatus::Solved | SolverStatus::AlmostSolved => {

@@ -47,7 +47,7 @@ impl Default for PoissonConfig {
             footprint_width: 0.55,
             inflation: 1.35,
             omega: 1.9,
-            max_sweeps: 60,
+            max_sweeps: 30,
             tolerance: 1e-4,
             gradient_cells: 2,
         }
@@ -72,12 +72,62 @@ pub struct SolveStats {
     pub final_update: f64,
 }
 
-/// One yaw slice.
+/// One yaw slice in red-black layout: cell (i, j) with (i + j) even is red and lives at
+/// `red[j * n/2 + i/2]`, the others at `black[j * n/2 + i/2]`. Each colour's row is then a
+/// contiguous run whose neighbours are contiguous runs of the other colour, so the SOR
+/// inner loop vectorizes. `mask` is 0 on Dirichlet cells, 1 elsewhere; `rhs` = res^2 f / 4.
 #[derive(Debug, Clone)]
 struct Slice {
-    h: Vec<f32>,
-    f: Vec<f32>,
-    dirichlet: Vec<bool>,
+    red: Vec<f32>,
+    black: Vec<f32>,
+    mask_red: Vec<f32>,
+    mask_black: Vec<f32>,
+    rhs_red: Vec<f32>,
+    rhs_black: Vec<f32>,
+}
+
+impl Slice {
+    fn new(n: usize) -> Slice {
+        let h = n * n / 2;
+        Slice {
+            red: vec![0.0; h],
+            black: vec![0.0; h],
+            mask_red: vec![0.0; h],
+            mask_black: vec![0.0; h],
+            rhs_red: vec![0.0; h],
+            rhs_black: vec![0.0; h],
+        }
+    }
+    #[inline]
+    fn get(&self, n: usize, i: usize, j: usize) -> f32 {
+        let k = j * (n / 2) + i / 2;
+        if (i + j) % 2 == 0 {
+            self.red[k]
+        } else {
+            self.black[k]
+        }
+    }
+    fn to_full(&self, n: usize) -> Vec<f32> {
+        let mut out = vec![0.0; n * n];
+        for j in 0..n {
+            for i in 0..n {
+                out[j * n + i] = self.get(n, i, j);
+            }
+        }
+        out
+    }
+    fn set_full(&mut self, n: usize, full: &[f32]) {
+        for j in 0..n {
+            for i in 0..n {
+                let k = j * (n / 2) + i / 2;
+                if (i + j) % 2 == 0 {
+                    self.red[k] = full[j * n + i];
+                } else {
+                    self.black[k] = full[j * n + i];
+                }
+            }
+        }
+    }
 }
 
 /// The safety function over all slices.
@@ -120,15 +170,13 @@ impl PoissonSafety {
         let stencils = (0..q)
             .map(|k| ellipse_stencil(a, b, k as f64 * std::f64::consts::PI / q as f64, frame.res))
             .collect();
+        assert!(
+            frame.n % 2 == 0 && frame.n >= 4,
+            "the grid needs an even number of cells per side"
+        );
+        let _ = n2;
         PoissonSafety {
-            slices: vec![
-                Slice {
-                    h: vec![0.0; n2],
-                    f: vec![0.0; n2],
-                    dirichlet: vec![true; n2],
-                };
-                q
-            ],
+            slices: vec![Slice::new(frame.n); q],
             config,
             frame,
             stencils,
@@ -177,8 +225,8 @@ impl PoissonSafety {
         let n = frame.n;
         if (di, dj) != (0, 0) {
             for s in &mut self.slices {
-                let old = std::mem::take(&mut s.h);
-                s.h = vec![0.0; n * n];
+                let old = s.to_full(n);
+                let mut new = vec![0.0; n * n];
                 for j in 0..n {
                     let oj = j as i64 + dj;
                     if oj < 0 || oj >= n as i64 {
@@ -187,10 +235,11 @@ impl PoissonSafety {
                     for i in 0..n {
                         let oi = i as i64 + di;
                         if oi >= 0 && oi < n as i64 {
-                            s.h[j * n + i] = old[oj as usize * n + oi as usize];
+                            new[j * n + i] = old[oj as usize * n + oi as usize];
                         }
                     }
                 }
+                s.set_full(n, &new);
             }
         }
         self.frame = frame;
@@ -202,14 +251,14 @@ impl PoissonSafety {
     }
 
     /// h on the grid of slice `q` (row-major in j).
-    pub fn slice_values(&self, q: usize) -> &[f32] {
-        &self.slices[q].h
+    pub fn slice_values(&self, q: usize) -> Vec<f32> {
+        self.slices[q].to_full(self.frame.n)
     }
 
     fn cell_value(&self, q: usize, i: i64, j: i64) -> f64 {
         let n = self.frame.n as i64;
         let (ic, jc) = (i.clamp(0, n - 1), j.clamp(0, n - 1));
-        self.slices[q].h[(jc * n + ic) as usize] as f64
+        self.slices[q].get(self.frame.n, ic as usize, jc as usize) as f64
     }
 
     fn bilinear(&self, q: usize, ci: f64, cj: f64) -> f64 {
@@ -277,6 +326,7 @@ fn dilate(occ: &[bool], n: usize, stencil: &[(i32, i32)]) -> Vec<bool> {
 }
 
 fn setup_slice(s: &mut Slice, inflated: &[bool], n: usize, res: f32, forcing: Forcing) {
+    let mut dirichlet = vec![false; n * n];
     let mut boundary_cells = 0usize;
     let mut free_cells = 0usize;
     let mut occ_cells = 0usize;
@@ -301,11 +351,11 @@ fn setup_slice(s: &mut Slice, inflated: &[bool], n: usize, res: f32, forcing: Fo
                 }
                 t
             };
-            s.dirichlet[k] = border || touches;
+            dirichlet[k] = border || touches;
             if touches {
                 boundary_cells += 1;
             }
-            if !s.dirichlet[k] {
+            if !dirichlet[k] {
                 if inflated[k] {
                     occ_cells += 1;
                 } else {
@@ -330,47 +380,138 @@ fn setup_slice(s: &mut Slice, inflated: &[bool], n: usize, res: f32, forcing: Fo
             )
         }
     };
-    for k in 0..n * n {
-        s.f[k] = if s.dirichlet[k] {
-            0.0
-        } else if inflated[k] {
-            f_occ
-        } else {
-            f_free
-        };
-        if s.dirichlet[k] {
-            s.h[k] = 0.0;
+    let w = n / 2;
+    for j in 0..n {
+        for i in 0..n {
+            let k = j * n + i;
+            let f = if dirichlet[k] {
+                0.0
+            } else if inflated[k] {
+                f_occ
+            } else {
+                f_free
+            };
+            let m = if dirichlet[k] { 0.0 } else { 1.0 };
+            let kk = j * w + i / 2;
+            if (i + j) % 2 == 0 {
+                s.mask_red[kk] = m;
+                s.rhs_red[kk] = 0.25 * res * res * f;
+                if dirichlet[k] {
+                    s.red[kk] = 0.0;
+                }
+            } else {
+                s.mask_black[kk] = m;
+                s.rhs_black[kk] = 0.25 * res * res * f;
+                if dirichlet[k] {
+                    s.black[kk] = 0.0;
+                }
+            }
         }
     }
 }
 
+/// Relaxes one colour's row j: `dst` cells take their four neighbours from `src`.
+/// `p` is the column offset of `dst`'s cells in this row (cell i = 2r + p). Written as
+/// zipped slices without a reduction so that the compiler vectorizes it; with `track`, the
+/// squared updates are summed as well (used every few sweeps for the stopping test).
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn relax_row(
+    dst: &mut [f32],
+    src: &[f32],
+    mask: &[f32],
+    rhs: &[f32],
+    j: usize,
+    w: usize,
+    p: usize,
+    omega: f32,
+    track: bool,
+) -> f64 {
+    let row = j * w;
+    let up = &src[row + w..row + 2 * w];
+    let down = &src[row - w..row];
+    let mid = &src[row..row + w];
+    let d = &mut dst[row..row + w];
+    let m = &mask[row..row + w];
+    let q = &rhs[row..row + w];
+    // p = 0: cells r = 1..w, west = mid[r-1], east = mid[r]; p = 1: r = 0..w-1, west =
+    // mid[r], east = mid[r+1].
+    let (r0, r1) = if p == 0 { (1, w) } else { (0, w - 1) };
+    let (west, east) = if p == 0 {
+        (&mid[0..w - 1], &mid[1..w])
+    } else {
+        (&mid[0..w - 1], &mid[1..w])
+    };
+    let it = d[r0..r1]
+        .iter_mut()
+        .zip(&m[r0..r1])
+        .zip(&q[r0..r1])
+        .zip(&up[r0..r1])
+        .zip(&down[r0..r1])
+        .zip(west.iter().zip(east));
+    if track {
+        let mut sq = 0.0f64;
+        for (((((h, m), q), u), dn), (we, ea)) in it {
+            let delta = m * omega * (0.25 * (we + ea + u + dn) - q - *h);
+            *h += delta;
+            sq += (delta * delta) as f64;
+        }
+        sq
+    } else {
+        for (((((h, m), q), u), dn), (we, ea)) in it {
+            *h += m * omega * (0.25 * (we + ea + u + dn) - q - *h);
+        }
+        0.0
+    }
+}
+
 /// Red-black SOR; returns (sweeps used, final RMS update).
-fn sor(s: &mut Slice, n: usize, res: f32, omega: f32, max_sweeps: usize, tol: f64) -> (usize, f64) {
-    let r2 = res * res;
+fn sor(
+    s: &mut Slice,
+    n: usize,
+    _res: f32,
+    omega: f32,
+    max_sweeps: usize,
+    tol: f64,
+) -> (usize, f64) {
+    let w = n / 2;
     let mut last = f64::INFINITY;
     for sweep in 1..=max_sweeps {
+        // The stopping test every 5 sweeps and on the last one.
+        let track = sweep % 5 == 0 || sweep == max_sweeps;
         let mut sq = 0.0f64;
-        for color in 0..2 {
-            for j in 1..n - 1 {
-                let start = 1 + (j + color + 1) % 2;
-                let row = j * n;
-                let mut i = start;
-                while i < n - 1 {
-                    let k = row + i;
-                    if !s.dirichlet[k] {
-                        let gs = 0.25
-                            * (s.h[k - 1] + s.h[k + 1] + s.h[k - n] + s.h[k + n] - r2 * s.f[k]);
-                        let d = omega * (gs - s.h[k]);
-                        s.h[k] += d;
-                        sq += (d * d) as f64;
-                    }
-                    i += 2;
-                }
-            }
+        for j in 1..n - 1 {
+            // Red cells of row j start at column j % 2.
+            sq += relax_row(
+                &mut s.red,
+                &s.black,
+                &s.mask_red,
+                &s.rhs_red,
+                j,
+                w,
+                j % 2,
+                omega,
+                track,
+            );
         }
-        last = (sq / (n * n) as f64).sqrt();
-        if last < tol {
-            return (sweep, last);
+        for j in 1..n - 1 {
+            sq += relax_row(
+                &mut s.black,
+                &s.red,
+                &s.mask_black,
+                &s.rhs_black,
+                j,
+                w,
+                (j + 1) % 2,
+                omega,
+                track,
+            );
+        }
+        if track {
+            last = (sq / (n * n) as f64).sqrt();
+            if last < tol {
+                return (sweep, last);
+            }
         }
     }
     (max_sweeps, last)
