@@ -8,6 +8,8 @@ use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::sync::Arc;
 
+mod course_cli;
+
 #[derive(Parser)]
 #[command(
     name = "chase",
@@ -50,6 +52,68 @@ enum Command {
     Bench {
         #[command(subcommand)]
         which: BenchCommand,
+    },
+    /// Obstacle courses with the autonomy stack (kinematic stand-in robot).
+    Course {
+        #[command(subcommand)]
+        which: CourseCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum CourseCommand {
+    /// Run one course; write a JSON summary and SVG plots.
+    Run {
+        /// A course file (TOML); else one is generated from --kind and --seed.
+        #[arg(long)]
+        course: Option<PathBuf>,
+        /// Kind of generated course: posts, slalom, gap, wall, mixed.
+        #[arg(long, default_value = "mixed")]
+        kind: String,
+        /// Seed of the generated course and of the sensor noise.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Nominal forward speed (m/s).
+        #[arg(long, default_value_t = 2.0)]
+        speed: f64,
+        /// Send the layered command unfiltered (no lidar, map, Poisson, MPC).
+        #[arg(long)]
+        no_safety: bool,
+        /// Stack config.
+        #[arg(long, default_value = "configs/autonomy/stack.toml")]
+        config: PathBuf,
+        /// Output folder.
+        #[arg(long, default_value = "runs/course")]
+        out: PathBuf,
+    },
+    /// Many seeded courses at several speeds, with and without the safety layer, on one core.
+    Bench {
+        /// Seeds per speed.
+        #[arg(long, default_value_t = 50)]
+        seeds: u64,
+        /// Nominal speeds (m/s), comma separated.
+        #[arg(long, default_value = "2.0,3.0", value_delimiter = ',')]
+        speeds: Vec<f64>,
+        /// Kind of generated course.
+        #[arg(long, default_value = "mixed")]
+        kind: String,
+        /// Stack config.
+        #[arg(long, default_value = "configs/autonomy/stack.toml")]
+        config: PathBuf,
+        /// Output folder.
+        #[arg(long, default_value = "runs/course-bench")]
+        out: PathBuf,
+    },
+    /// Write a generated course to a TOML file.
+    Write {
+        /// Kind: posts, slalom, gap, wall, mixed.
+        #[arg(long, default_value = "mixed")]
+        kind: String,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Destination file.
+        file: PathBuf,
     },
 }
 
@@ -98,6 +162,7 @@ fn main() -> Result<()> {
                     out,
                 },
         } => run_bench_sim(robot, envs, decimation, seconds, reps, out),
+        Command::Course { which } => course_cli::run(which),
     }
 }
 

@@ -258,7 +258,7 @@ fn add_feature(kind: CourseKind, x: f64, rng: &mut impl Rng, out: &mut Vec<Obsta
             // Offset so that the straight path is blocked: the robot has to find the gap.
             let side = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
             let centre = side * rng.random_range(0.9..1.4);
-            let width = rng.random_range(1.4..1.8);
+            let width = rng.random_range(1.6..2.0);
             out.push(Obstacle::Wall {
                 from: [xw, -5.0],
                 to: [xw, centre - width / 2.0],

@@ -14,6 +14,7 @@
 //!   stand-in robot), and [`runner`]: a full run with its metrics.
 #![warn(missing_docs)]
 
+pub mod bench;
 pub mod command;
 pub mod control;
 pub mod course;
@@ -22,4 +23,5 @@ pub mod lidar;
 pub mod map;
 pub mod mpc;
 pub mod poisson;
+pub mod report;
 pub mod runner;

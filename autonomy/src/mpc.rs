@@ -43,8 +43,8 @@ pub struct MpcConfig {
 impl Default for MpcConfig {
     fn default() -> Self {
         MpcConfig {
-            steps: 10,
-            dt: 0.1,
+            steps: 8,
+            dt: 0.125,
             cbf_rate: 2.0,
             weights: [3.0, 3.0, 1.0],
             slack_penalty: 1e4,
@@ -125,14 +125,40 @@ impl CbfMpc {
         let dt = self.config.dt;
         let ud = nominal.to_world(x0.yaw);
         let rho = (-self.config.cbf_rate * dt).exp();
-        // Warm start: previous sequence shifted by one step.
-        let mut ubar: Vec<[f64; 3]> = if self.u_prev.len() == n {
+        // Linearization point: the previous sequence shifted by one step, the nominal, or
+        // standing still, whichever violates the nonlinear CBF least. Linearizing along a
+        // rollout that passes through an obstacle would read gradients from its far side;
+        // standing still keeps h constant and so always satisfies the CBF.
+        let cbf_score = |u: &[[f64; 3]]| {
+            let xs = rollout(x0, u, dt);
+            let hs: Vec<f64> = xs.iter().map(|x| h.value(x[0], x[1], x[2])).collect();
+            (0..n)
+                .map(|k| (hs[k + 1] - rho * hs[k]).min(0.0))
+                .sum::<f64>()
+        };
+        let mut candidates: Vec<Vec<[f64; 3]>> = vec![];
+        if self.u_prev.len() == n {
             let mut u = self.u_prev[1..].to_vec();
             u.push(*self.u_prev.last().unwrap());
-            u
-        } else {
-            vec![ud; n]
-        };
+            candidates.push(u);
+        }
+        candidates.push(vec![ud; n]);
+        candidates.push(vec![[0.0; 3]; n]);
+        // Up the gradient of h at 0.5 m/s: the way out when the start is already unsafe.
+        let g = h.value_and_gradient(x0.x, x0.y, x0.yaw).1;
+        let gn = (g[0] * g[0] + g[1] * g[1]).sqrt();
+        if gn > 1e-9 {
+            candidates.push(vec![[0.5 * g[0] / gn, 0.5 * g[1] / gn, 0.0]; n]);
+        }
+        let mut ubar = candidates[0].clone();
+        let mut best_score = cbf_score(&ubar);
+        for c in &candidates[1..] {
+            let sc = cbf_score(c);
+            if sc > best_score + 1e-9 {
+                best_score = sc;
+                ubar = c.clone();
+            }
+        }
         let mut out = MpcOutput {
             u0: ud,
             ..Default::default()
@@ -197,6 +223,7 @@ impl CbfMpc {
     }
 
     /// Builds and solves the QP; returns the input sequence and the largest slack.
+    #[allow(clippy::needless_range_loop)]
     fn qp(
         &mut self,
         xbar: &[[f64; 3]],

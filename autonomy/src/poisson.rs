@@ -42,7 +42,7 @@ pub struct PoissonConfig {
 impl Default for PoissonConfig {
     fn default() -> Self {
         PoissonConfig {
-            yaw_slices: 8,
+            yaw_slices: 6,
             footprint_length: 0.4,
             footprint_width: 0.55,
             inflation: 1.35,
@@ -101,7 +101,7 @@ impl Slice {
     #[inline]
     fn get(&self, n: usize, i: usize, j: usize) -> f32 {
         let k = j * (n / 2) + i / 2;
-        if (i + j) % 2 == 0 {
+        if (i + j).is_multiple_of(2) {
             self.red[k]
         } else {
             self.black[k]
@@ -120,7 +120,7 @@ impl Slice {
         for j in 0..n {
             for i in 0..n {
                 let k = j * (n / 2) + i / 2;
-                if (i + j) % 2 == 0 {
+                if (i + j).is_multiple_of(2) {
                     self.red[k] = full[j * n + i];
                 } else {
                     self.black[k] = full[j * n + i];
@@ -171,7 +171,7 @@ impl PoissonSafety {
             .map(|k| ellipse_stencil(a, b, k as f64 * std::f64::consts::PI / q as f64, frame.res))
             .collect();
         assert!(
-            frame.n % 2 == 0 && frame.n >= 4,
+            frame.n.is_multiple_of(2) && frame.n >= 4,
             "the grid needs an even number of cells per side"
         );
         let _ = n2;
@@ -326,31 +326,22 @@ fn dilate(occ: &[bool], n: usize, stencil: &[(i32, i32)]) -> Vec<bool> {
 }
 
 fn setup_slice(s: &mut Slice, inflated: &[bool], n: usize, res: f32, forcing: Forcing) {
-    let mut dirichlet = vec![false; n * n];
-    let mut boundary_cells = 0usize;
-    let mut free_cells = 0usize;
-    let mut occ_cells = 0usize;
+    // Cells within one cell (8-neighbourhood) of an inflated cell: a separable 3x3 dilation.
+    let mut rows = vec![false; n * n];
     for j in 0..n {
         for i in 0..n {
             let k = j * n + i;
+            rows[k] = inflated[k] || (i > 0 && inflated[k - 1]) || (i + 1 < n && inflated[k + 1]);
+        }
+    }
+    let mut dirichlet = vec![false; n * n];
+    let (mut boundary_cells, mut free_cells, mut occ_cells) = (0usize, 0usize, 0usize);
+    for j in 0..n {
+        for i in 0..n {
+            let k = j * n + i;
+            let near = rows[k] || (j > 0 && rows[k - n]) || (j + 1 < n && rows[k + n]);
             let border = i == 0 || j == 0 || i == n - 1 || j == n - 1;
-            let touches = !inflated[k] && {
-                let mut t = false;
-                for dj in -1i64..=1 {
-                    for di in -1i64..=1 {
-                        let (ii, jj) = (i as i64 + di, j as i64 + dj);
-                        if ii >= 0
-                            && jj >= 0
-                            && (ii as usize) < n
-                            && (jj as usize) < n
-                            && inflated[jj as usize * n + ii as usize]
-                        {
-                            t = true;
-                        }
-                    }
-                }
-                t
-            };
+            let touches = !inflated[k] && near;
             dirichlet[k] = border || touches;
             if touches {
                 boundary_cells += 1;
@@ -393,7 +384,7 @@ fn setup_slice(s: &mut Slice, inflated: &[bool], n: usize, res: f32, forcing: Fo
             };
             let m = if dirichlet[k] { 0.0 } else { 1.0 };
             let kk = j * w + i / 2;
-            if (i + j) % 2 == 0 {
+            if (i + j).is_multiple_of(2) {
                 s.mask_red[kk] = m;
                 s.rhs_red[kk] = 0.25 * res * res * f;
                 if dirichlet[k] {
@@ -437,11 +428,8 @@ fn relax_row(
     // p = 0: cells r = 1..w, west = mid[r-1], east = mid[r]; p = 1: r = 0..w-1, west =
     // mid[r], east = mid[r+1].
     let (r0, r1) = if p == 0 { (1, w) } else { (0, w - 1) };
-    let (west, east) = if p == 0 {
-        (&mid[0..w - 1], &mid[1..w])
-    } else {
-        (&mid[0..w - 1], &mid[1..w])
-    };
+    // The same neighbour runs for both offsets; only the range of cells differs.
+    let (west, east) = (&mid[0..w - 1], &mid[1..w]);
     let it = d[r0..r1]
         .iter_mut()
         .zip(&m[r0..r1])

@@ -185,7 +185,7 @@ pub fn run_course(
     while robot.time() < time_limit {
         let truth = robot.pose();
         ctrl.observe(robot.time(), truth, &mut rng);
-        if safety && k % frame_every == 0 {
+        if safety && k.is_multiple_of(frame_every) {
             let t0 = Instant::now();
             let (origin, rot) = robot.lidar_frame();
             lidar.scan(
@@ -274,7 +274,7 @@ pub fn run_course(
         }
         let clear = robot.clearance(2.0);
         min_clear = min_clear.min(clear);
-        if record && k % frame_every == 0 {
+        if record && k.is_multiple_of(frame_every) {
             trace.push(TraceSample {
                 t: robot.time(),
                 pose: robot.pose(),
@@ -314,6 +314,108 @@ pub fn run_course(
         sor_final_update: sor_update,
         mpc_failures,
         trace,
-        snapshot: record.then(|| (map, safety_fn)),
+        snapshot: record.then_some((map, safety_fn)),
     })
+}
+
+/// Errors of the stack configuration.
+#[derive(Debug, thiserror::Error)]
+pub enum StackConfigError {
+    /// Cannot read the file.
+    #[error("config {path}: {source}")]
+    Io {
+        /// File.
+        path: String,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// TOML syntax, unknown key, wrong type.
+    #[error("config {path}: {message}")]
+    Parse {
+        /// File.
+        path: String,
+        /// toml's message (line, column, key).
+        message: String,
+    },
+    /// A value out of range.
+    #[error("config {path}: key `{key}`: {message}")]
+    Invalid {
+        /// File.
+        path: String,
+        /// Dotted key.
+        key: String,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+impl StackConfig {
+    /// Reads and validates a stack config file.
+    pub fn load(path: &std::path::Path) -> Result<StackConfig, StackConfigError> {
+        let p = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| StackConfigError::Io {
+            path: p.clone(),
+            source,
+        })?;
+        StackConfig::parse(&text, &p)
+    }
+
+    /// Parses and validates config text; `origin` names it in errors.
+    pub fn parse(text: &str, origin: &str) -> Result<StackConfig, StackConfigError> {
+        let c: StackConfig = toml::from_str(text).map_err(|e| StackConfigError::Parse {
+            path: origin.to_string(),
+            message: e.to_string().trim_end().to_string(),
+        })?;
+        c.validate(origin)?;
+        Ok(c)
+    }
+
+    /// Checks the ranges that would make the stack misbehave.
+    pub fn validate(&self, origin: &str) -> Result<(), StackConfigError> {
+        let bad = |key: &str, message: String| StackConfigError::Invalid {
+            path: origin.to_string(),
+            key: key.to_string(),
+            message,
+        };
+        self.map.validate().map_err(|e| bad(&e.key, e.message))?;
+        let p = &self.poisson;
+        if p.yaw_slices == 0 {
+            return Err(bad("poisson.yaw_slices", "must be >= 1".into()));
+        }
+        if !(p.omega > 0.0 && p.omega < 2.0) {
+            return Err(bad(
+                "poisson.omega",
+                format!("SOR needs 0 < omega < 2, got {}", p.omega),
+            ));
+        }
+        if !(p.footprint_length > 0.0 && p.footprint_width > 0.0 && p.inflation >= 1.0) {
+            return Err(bad(
+                "poisson.footprint_length",
+                "footprint must be positive, inflation >= 1".into(),
+            ));
+        }
+        if self.mpc.steps == 0 || self.mpc.dt.is_nan() || self.mpc.dt <= 0.0 {
+            return Err(bad("mpc.steps", "need steps >= 1 and dt > 0".into()));
+        }
+        if !(self.control_hz > 0.0
+            && self.lidar.rate_hz > 0.0
+            && self.lidar.rate_hz <= self.control_hz)
+        {
+            return Err(bad(
+                "control_hz",
+                "need 0 < lidar.rate_hz <= control_hz".into(),
+            ));
+        }
+        if self.lidar.azimuths == 0
+            || self.lidar.elevations == 0
+            || self.lidar.max_range.is_nan()
+            || self.lidar.max_range <= 0.0
+        {
+            return Err(bad(
+                "lidar.azimuths",
+                "need rays and a positive range".into(),
+            ));
+        }
+        Ok(())
+    }
 }

@@ -1,0 +1,275 @@
+//! The stack's parts against the real MuJoCo scene and the real clarabel solver.
+use chase_autonomy::bench::{follow_path, zigzag_path};
+use chase_autonomy::command::VelocityDriven;
+use chase_autonomy::course::{Course, KinematicRobot, Obstacle, COURSE_FORMAT};
+use chase_autonomy::geometry::{BodyCommand, Pose2};
+use chase_autonomy::lidar::Lidar;
+use chase_autonomy::map::OccupancyMap;
+use chase_autonomy::mpc::CbfMpc;
+use chase_autonomy::poisson::{Forcing, PoissonSafety};
+use chase_autonomy::runner::{run_course, StackConfig};
+use rand::SeedableRng;
+
+fn course(obstacles: Vec<Obstacle>, length: f64) -> Course {
+    Course {
+        format: COURSE_FORMAT,
+        name: "test".into(),
+        length,
+        goal_radius: 0.5,
+        obstacle_height: 1.6,
+        obstacles,
+    }
+}
+
+/// Lidar frames folded into a map with the robot at the origin.
+fn sensed_map(c: &Course, frames: usize) -> (OccupancyMap, KinematicRobot) {
+    let stack = StackConfig::default();
+    let mut robot = KinematicRobot::new(c).unwrap();
+    let mut lidar = Lidar::new(stack.lidar.clone());
+    let mut map = OccupancyMap::new(stack.map.clone(), 0.0, 0.0).unwrap();
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(1);
+    let mut pts = vec![];
+    for _ in 0..frames {
+        let (o, r) = robot.lidar_frame();
+        lidar.scan(
+            &robot.model,
+            &mut robot.data,
+            o,
+            r,
+            robot.body as i32,
+            &mut rng,
+            &mut pts,
+        );
+        map.update(&pts, 0.1);
+    }
+    (map, robot)
+}
+
+#[test]
+fn a_post_in_mujoco_appears_in_the_map_at_its_cells() {
+    let c = course(
+        vec![Obstacle::Post {
+            x: 2.0,
+            y: 0.5,
+            radius: 0.3,
+        }],
+        10.0,
+    );
+    let (map, _) = sensed_map(&c, 5);
+    // The visible face of the post is occupied.
+    assert!(map.is_occupied_at(1.72, 0.5) || map.is_occupied_at(1.75, 0.45));
+    let n = map.frame.n;
+    let mut count = 0;
+    for j in 0..n {
+        for i in 0..n {
+            if map.occupied[j * n + i] {
+                count += 1;
+                let (x, y) = map.frame.center(i, j);
+                let d = c.obstacles[0].distance(x, y);
+                assert!(
+                    d < 0.25,
+                    "occupied cell ({x:.2}, {y:.2}) is {d:.2} m from the post"
+                );
+            }
+        }
+    }
+    assert!(count >= 5, "only {count} occupied cells");
+    assert!(!map.is_occupied_at(2.0, -1.5));
+}
+
+#[test]
+fn mpc_returns_the_nominal_command_without_obstacles() {
+    let c = course(vec![], 10.0);
+    let (map, _) = sensed_map(&c, 2);
+    let stack = StackConfig::default();
+    let mut h = PoissonSafety::new(stack.poisson.clone(), map.frame);
+    h.solve(&map, Forcing::AverageFlux);
+    let mut mpc = CbfMpc::new(stack.mpc.clone());
+    let nominal = BodyCommand {
+        vx: 1.0,
+        vy: 0.1,
+        wz: 0.0,
+    };
+    let out = mpc.solve(&h, Pose2::default(), nominal);
+    assert!(out.solved);
+    let u = nominal.to_world(0.0);
+    for r in 0..3 {
+        assert!((out.u0[r] - u[r]).abs() < 1e-3, "{:?} vs {u:?}", out.u0);
+    }
+}
+
+#[test]
+fn mpc_slows_or_turns_in_front_of_a_wall_and_keeps_h_nonnegative() {
+    let c = course(
+        vec![Obstacle::Wall {
+            from: [1.2, -3.0],
+            to: [1.2, 3.0],
+            thickness: 0.2,
+        }],
+        10.0,
+    );
+    let (map, _) = sensed_map(&c, 5);
+    let stack = StackConfig::default();
+    let mut h = PoissonSafety::new(stack.poisson.clone(), map.frame);
+    h.solve(&map, Forcing::AverageFlux);
+    assert!(h.value(0.0, 0.0, 0.0) > 0.0);
+    let mut mpc = CbfMpc::new(stack.mpc.clone());
+    let nominal = BodyCommand {
+        vx: 3.0,
+        vy: 0.0,
+        wz: 0.0,
+    };
+    let mut out = mpc.solve(&h, Pose2::default(), nominal);
+    for _ in 0..5 {
+        out = mpc.solve(&h, Pose2::default(), nominal);
+    }
+    println!("{out:?}");
+    assert!(out.solved);
+    assert!(out.u0[0] < 2.0, "did not slow down: {:?}", out.u0);
+    assert!(
+        out.min_h_pred >= -0.02,
+        "h along the horizon {}",
+        out.min_h_pred
+    );
+}
+
+#[test]
+fn an_infeasible_start_still_returns_a_command() {
+    let c = course(
+        vec![Obstacle::Post {
+            x: 0.9,
+            y: 0.0,
+            radius: 0.3,
+        }],
+        10.0,
+    );
+    let (map, _) = sensed_map(&c, 5);
+    let stack = StackConfig::default();
+    let mut h = PoissonSafety::new(stack.poisson.clone(), map.frame);
+    h.solve(&map, Forcing::AverageFlux);
+    // Start inside the inflated obstacle (h < 0) with velocity limits too tight to raise h
+    // at the CBF's rate: the CBF rows cannot hold, only the slack makes the QP feasible.
+    let start = Pose2 {
+        x: 0.65,
+        y: 0.0,
+        yaw: 0.0,
+    };
+    assert!(h.value(start.x, start.y, start.yaw) < -0.3);
+    let mut cfg = stack.mpc.clone();
+    cfg.limits = chase_autonomy::geometry::VelocityLimits {
+        vx: [-0.01, 0.01],
+        vy: 0.01,
+        wz: 0.01,
+    };
+    let mut mpc = CbfMpc::new(cfg);
+    let out = mpc.solve(
+        &h,
+        start,
+        BodyCommand {
+            vx: 2.0,
+            vy: 0.0,
+            wz: 0.0,
+        },
+    );
+    println!("{out:?}");
+    assert!(out.u0.iter().all(|x| x.is_finite()));
+    assert!(out.solved, "the slack keeps the QP feasible");
+    assert!(
+        out.max_slack > 1e-6,
+        "the slack must be what made it feasible"
+    );
+}
+
+#[test]
+fn a_short_course_runs_end_to_end_and_collides_without_the_safety_layer() {
+    let c = course(
+        vec![
+            Obstacle::Post {
+                x: 4.0,
+                y: 0.1,
+                radius: 0.2,
+            },
+            Obstacle::Wall {
+                from: [8.0, -5.0],
+                to: [8.0, 0.3],
+                thickness: 0.2,
+            },
+        ],
+        12.0,
+    );
+    let stack = StackConfig::default();
+    let on = run_course(&c, &stack, 2.0, true, 0, false).unwrap();
+    println!(
+        "on: success {} clearance {:.3} min h {:.3}",
+        on.success, on.min_clearance, on.min_h
+    );
+    assert!(on.success && on.collision_ticks == 0 && on.min_clearance > 0.0);
+    let off = run_course(&c, &stack, 2.0, false, 0, false).unwrap();
+    assert!(off.collision_ticks > 0, "the unfiltered run must collide");
+}
+
+#[test]
+fn the_kinematic_stand_in_moves_exactly_with_the_command() {
+    let c = course(vec![], 10.0);
+    let mut r = KinematicRobot::new(&c).unwrap();
+    r.command(BodyCommand {
+        vx: 1.0,
+        vy: 0.0,
+        wz: 0.5,
+    });
+    for _ in 0..100 {
+        r.advance(0.01);
+    }
+    // A circle of radius 2 m: after 1 s the heading is 0.5 rad.
+    let p = r.pose();
+    assert!((p.yaw - 0.5).abs() < 1e-12);
+    assert!(
+        (p.x - 2.0 * 0.5f64.sin()).abs() < 1e-9 && (p.y - 2.0 * (1.0 - 0.5f64.cos())).abs() < 1e-9
+    );
+}
+
+#[test]
+fn p_control_follows_a_250_m_zigzag_path() {
+    let r = follow_path(&StackConfig::default(), zigzag_path(7), 3.0, 7).unwrap();
+    println!("{r:?}");
+    assert!(r.finished && (r.length - 250.0).abs() < 1.0);
+    assert!(r.max_lateral < 0.6, "{r:?}");
+}
+
+#[test]
+fn bad_course_input_is_named() {
+    let c = course(
+        vec![Obstacle::Post {
+            x: 0.3,
+            y: 0.0,
+            radius: 0.2,
+        }],
+        10.0,
+    );
+    let err = Course::parse(&c.to_toml(), "bad.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("bad.toml") && err.contains("obstacles[0] overlaps the start"),
+        "{err}"
+    );
+    let text = course(vec![], 10.0)
+        .to_toml()
+        .replace("goal_radius", "goal_radious");
+    let err = Course::parse(&text, "typo.toml").unwrap_err().to_string();
+    assert!(err.contains("goal_radious"), "{err}");
+    let stack =
+        std::fs::read_to_string(chase_env::config::repo_root().join("configs/autonomy/stack.toml"))
+            .unwrap();
+    let err = StackConfig::parse(
+        &stack.replace("resolution = 0.1", "resolution = 0.0"),
+        "stack.toml",
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("map.resolution"), "{err}");
+    let err = StackConfig::parse(&stack.replace("[lidar]", "[lidar]\nfov = 3"), "stack.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("fov"), "{err}");
+}

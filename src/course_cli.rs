@@ -1,0 +1,180 @@
+//! Dispatch of `chase course ...` (the work lives in chase-autonomy).
+use crate::CourseCommand;
+use anyhow::{Context, Result};
+use chase_autonomy::bench::{course_bench, follow_path, sor_error, zigzag_path};
+use chase_autonomy::course::{Course, CourseKind};
+use chase_autonomy::report;
+use chase_autonomy::runner::{run_course, StackConfig};
+use chase_env::config::resolve;
+use chase_env::provenance::{write_atomic, RunRecord};
+use std::path::Path;
+
+fn kind(name: &str) -> Result<CourseKind> {
+    serde_json::from_value(serde_json::Value::String(name.to_string())).map_err(|_| {
+        anyhow::anyhow!("unknown course kind {name:?}: use posts, slalom, gap, wall or mixed")
+    })
+}
+
+fn load_stack(path: &Path) -> Result<StackConfig> {
+    Ok(StackConfig::load(&resolve(path))?)
+}
+
+fn one_core<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("rayon pool")
+        .install(f)
+}
+
+pub fn run(cmd: CourseCommand) -> Result<()> {
+    match cmd {
+        CourseCommand::Write {
+            kind: k,
+            seed,
+            file,
+        } => {
+            let c = Course::generate(kind(&k)?, seed);
+            write_atomic(&file, c.to_toml().as_bytes())?;
+            println!(
+                "wrote {} ({} obstacles, {} m)",
+                file.display(),
+                c.obstacles.len(),
+                c.length
+            );
+            Ok(())
+        }
+        CourseCommand::Run {
+            course,
+            kind: k,
+            seed,
+            speed,
+            no_safety,
+            config,
+            out,
+        } => {
+            anyhow::ensure!(
+                speed > 0.0 && speed.is_finite(),
+                "--speed must be > 0, got {speed}"
+            );
+            let stack = load_stack(&config)?;
+            let c = match course {
+                Some(p) => Course::load(&p)?,
+                None => Course::generate(kind(&k)?, seed),
+            };
+            let r = one_core(|| run_course(&c, &stack, speed, !no_safety, seed, true))?;
+            let s = &r.stage_seconds;
+            let frames = (r.sim_time * stack.lidar.rate_hz).ceil().max(1.0);
+            let ticks = (r.sim_time * stack.control_hz).round().max(1.0);
+            println!(
+                "{}: success {} (goal {}, collision ticks {}), min clearance {:.3} m, min h {:.3}, mean speed {:.2} m/s, mean deviation {:.3}, {:.1} s",
+                c.name, r.success, r.reached_goal, r.collision_ticks, r.min_clearance, r.min_h, r.mean_speed, r.mean_deviation, r.time
+            );
+            let compute = s.lidar + s.map + s.poisson + s.mpc + s.filter;
+            println!(
+                "compute on one core: lidar {:.2} map {:.2} Poisson {:.2} ms/frame; MPC {:.3} filter {:.4} ms/tick; {:.0}x real time; SOR <= {} sweeps, final RMS update {:.1e}",
+                1e3 * s.lidar / frames,
+                1e3 * s.map / frames,
+                1e3 * s.poisson / frames,
+                1e3 * s.mpc / ticks,
+                1e3 * s.filter / ticks,
+                r.sim_time / compute.max(1e-12),
+                r.sor_max_sweeps,
+                r.sor_final_update
+            );
+            let sor = sor_error(&r);
+            if let Some(e) = sor {
+                println!("SOR error vs converged at the last frame: max {:.4} m, within 2 m of the robot {:.4} m", e.max_abs, e.max_abs_near_robot);
+            }
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            report::top_view(&out.join("top_view.svg"), &c, &r).map_err(anyhow::Error::msg)?;
+            report::commands(&out.join("commands.svg"), &r).map_err(anyhow::Error::msg)?;
+            write_atomic(&out.join("course.toml"), c.to_toml().as_bytes())?;
+            write_atomic(
+                &out.join("summary.json"),
+                serde_json::to_string_pretty(&serde_json::json!({"result": r, "sor_error": sor}))?
+                    .as_bytes(),
+            )?;
+            RunRecord::new(seed, serde_json::to_value(&stack)?).write(&out)?;
+            println!(
+                "wrote {}/top_view.svg, commands.svg, course.toml, summary.json, run.json",
+                out.display()
+            );
+            Ok(())
+        }
+        CourseCommand::Bench {
+            seeds,
+            speeds,
+            kind: k,
+            config,
+            out,
+        } => {
+            let stack = load_stack(&config)?;
+            let kind = kind(&k)?;
+            let started = std::time::Instant::now();
+            let total = seeds as usize * speeds.len();
+            let done = std::sync::atomic::AtomicUsize::new(0);
+            let summary = one_core(|| {
+                course_bench(&stack, &speeds, seeds, kind, |line| {
+                    let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                    let el = started.elapsed().as_secs_f64();
+                    eprintln!(
+                        "[{d}/{total}, ETA {:.0} s] {line}",
+                        el / d as f64 * (total - d) as f64
+                    );
+                })
+            })?;
+            let path_result = one_core(|| follow_path(&stack, zigzag_path(7), 3.0, 7))?;
+            println!(
+                "{:>5} {:>5} {:>8} {:>9} {:>10} {:>7} {:>9} {:>9} {:>9} {:>22} {:>14} {:>5}",
+                "speed",
+                "runs",
+                "success",
+                "collided",
+                "min clear",
+                "min h",
+                "speed",
+                "deviation",
+                "unfilt.",
+                "lidar/map/Poisson ms",
+                "MPC/filter ms",
+                "RTF"
+            );
+            for s in &summary {
+                println!(
+                    "{:>5.1} {:>5} {:>7.0}% {:>9} {:>10.3} {:>7.3} {:>9.2} {:>9.3} {:>9} {:>7.2}/{:>5.2}/{:>6.2} {:>7.3}/{:>6.4} {:>5.0}",
+                    s.speed,
+                    s.runs,
+                    100.0 * s.success_rate,
+                    s.runs_with_collision,
+                    s.min_clearance,
+                    s.min_h,
+                    s.mean_speed,
+                    s.mean_deviation,
+                    s.unfiltered_runs_with_collision,
+                    s.ms_per_frame[0],
+                    s.ms_per_frame[1],
+                    s.ms_per_frame[2],
+                    s.ms_per_tick[0],
+                    s.ms_per_tick[1],
+                    s.real_time_factor
+                );
+                if !s.failures.is_empty() {
+                    println!("      failed: {}", s.failures.join(", "));
+                }
+            }
+            println!(
+                "P-control layer on a {:.0} m zig-zag path at 3.0 m/s: max lateral error {:.3} m, RMS {:.3} m, finished {}",
+                path_result.length, path_result.max_lateral, path_result.rms_lateral, path_result.finished
+            );
+            std::fs::create_dir_all(&out)?;
+            write_atomic(
+                &out.join("course_bench.json"),
+                serde_json::to_string_pretty(&serde_json::json!({"kind": kind, "seeds": seeds, "speeds": summary, "path_following": path_result}))?.as_bytes(),
+            )?;
+            RunRecord::new(0, serde_json::to_value(&stack)?).write(&out)?;
+            println!("wrote {}/course_bench.json", out.display());
+            Ok(())
+        }
+    }
+}
