@@ -222,7 +222,8 @@ pub fn run_course(
                 });
             }
         }
-        let nominal = ctrl.command(speed, offset);
+        // The layered command within what the running policy can follow.
+        let nominal = stack.mpc.limits.saturate(ctrl.command(speed, offset));
         let cmd = if safety && have_map {
             let t0 = Instant::now();
             let out = mpc.solve(&safety_fn, truth, nominal);
@@ -259,7 +260,7 @@ pub fn run_course(
             min_h = min_h.min(hv);
             c
         } else {
-            stack.mpc.limits.saturate(nominal)
+            nominal
         };
         sent = cmd;
         dev_sum += ((cmd.vx - nominal.vx).powi(2)
