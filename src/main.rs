@@ -9,6 +9,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 mod course_cli;
+mod retarget_cli;
 
 #[derive(Parser)]
 #[command(
@@ -53,10 +54,43 @@ enum Command {
         #[command(subcommand)]
         which: BenchCommand,
     },
+    /// Dynamic retargeting of LAFAN-G1 clips.
+    Retarget {
+        #[command(subcommand)]
+        which: RetargetCommand,
+    },
     /// Obstacle courses with the autonomy stack (kinematic stand-in robot).
     Course {
         #[command(subcommand)]
         which: CourseCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum RetargetCommand {
+    /// Contact timing and the most periodic running steps of a clip (saved to the cache).
+    Strides {
+        /// Folder of the LAFAN-G1 clips (else CHASE_LAFAN_DIR, else ../shared/data/lafan1_g1).
+        #[arg(long)]
+        clips: Option<PathBuf>,
+        /// Clip file name in that folder.
+        #[arg(long, default_value = "sprint1_subject2.csv")]
+        clip: String,
+        /// Slowest step considered (m/s).
+        #[arg(long, default_value_t = 2.5)]
+        min_speed: f64,
+        /// Candidates printed.
+        #[arg(long, default_value_t = 10)]
+        top: usize,
+        /// Evaluate the step starting in this frame range instead, e.g. 4836..4860.
+        #[arg(long)]
+        frames: Option<String>,
+        /// Contact height threshold above the ground (m).
+        #[arg(long, default_value_t = 0.03)]
+        threshold: f64,
+        /// Cache folder for derived data (never committed).
+        #[arg(long, default_value = "cache/retarget")]
+        cache: PathBuf,
     },
 }
 
@@ -163,6 +197,7 @@ fn main() -> Result<()> {
                 },
         } => run_bench_sim(robot, envs, decimation, seconds, reps, out),
         Command::Course { which } => course_cli::run(which),
+        Command::Retarget { which } => retarget_cli::run(which),
     }
 }
 

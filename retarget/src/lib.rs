@@ -1,13 +1,16 @@
-//! `chase-retarget`: dynamic retargeting for chase.
+//! `chase-retarget`: dynamic retargeting for chase (paper section III, DESIGN.md section 3).
 //!
-//! Planned contents (issue "Dynamic retargeting"): LAFAN-G1 clip loading (the clip folder
-//! comes from a flag, `CHASE_LAFAN_DIR`, or `../shared/data/lafan1_g1`; clips and anything
-//! derived from them are never committed), stride extraction by the mirrored-state
-//! periodicity measure, hybrid multiple-shooting trajectory optimization (single support +
-//! flight, mirrored impact map, friction cones) solved by SQP with clarabel subproblems,
-//! gait-library continuation from 3.6 to 1.2 m/s, Bezier fitting, and the four reference
-//! types of the paper's ablation.
+//! Built so far:
+//! - [`clip`]: LAFAN-G1 CSV loading (errors name the file and line), the map to our 21
+//!   joints, manifold finite-difference velocities with a justified filter; the clip folder
+//!   comes from a flag, `CHASE_LAFAN_DIR`, or `../shared/data/lafan1_g1`. Clips and anything
+//!   derived from them are never committed.
+//! - [`stride`]: contact timing from foot height, and the search for the most periodic
+//!   running step (single support + flight) by the mirrored-state measure.
 //!
-//! Nothing is implemented yet; the joint map it will use (our 21 joints <-> the 29 CSV
-//! columns) already lives in `chase_env::Robot::source_columns`.
+//! To come (the retargeting issue): hybrid trajectory optimization with clarabel, the gait
+//! library by continuation, Bezier outputs and the four reference types of the ablation.
 #![warn(missing_docs)]
+
+pub mod clip;
+pub mod stride;

@@ -1,0 +1,309 @@
+//! Contact timing and the search for the most periodic running step.
+//!
+//! A step (half-stride) runs from the touchdown of foot A, through single support on A and
+//! a flight phase, to the touchdown of foot B. The gait is half-periodic: the state at B's
+//! touchdown, mirrored left-right in the heading frame and shifted back by the step length,
+//! should equal the state at A's touchdown. The score measures how far it is
+//! (the paper's mirrored-state measure).
+use crate::clip::Clip;
+use chase_env::Robot;
+use mujoco_sys::Data;
+use serde::Serialize;
+
+/// Contact detection settings.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct ContactConfig {
+    /// A foot is in contact when its lowest point is within this height above the clip's
+    /// ground level (m).
+    pub threshold: f64,
+    /// Percentile of the lowest-foot heights taken as the ground level.
+    pub ground_percentile: f64,
+}
+
+impl Default for ContactConfig {
+    fn default() -> Self {
+        ContactConfig {
+            threshold: 0.03,
+            ground_percentile: 0.02,
+        }
+    }
+}
+
+/// Per-frame contact state of the left and right foot, with the heights it came from.
+#[derive(Debug, Clone, Serialize)]
+pub struct Contacts {
+    /// Left, right in contact per frame.
+    pub contact: Vec<[bool; 2]>,
+    /// Lowest point of each foot per frame (m).
+    pub foot_height: Vec<[f64; 2]>,
+    /// Ground level used (m).
+    pub ground: f64,
+}
+
+/// Foot heights (lowest contact-geom point of each foot) by forward kinematics.
+pub fn foot_heights(robot: &Robot, clip: &Clip) -> Vec<[f64; 2]> {
+    let m = &robot.model;
+    let mut d = Data::new(m);
+    clip.qpos
+        .iter()
+        .map(|q| {
+            d.qpos_mut().copy_from_slice(q);
+            d.kinematics(m);
+            let low = |side: usize| {
+                robot.foot_geoms[side]
+                    .iter()
+                    .map(|&g| d.geom_xpos()[3 * g + 2] - m.geom_size()[3 * g])
+                    .fold(f64::INFINITY, f64::min)
+            };
+            [low(0), low(1)]
+        })
+        .collect()
+}
+
+/// Contact states from foot heights.
+pub fn detect_contacts(robot: &Robot, clip: &Clip, cfg: ContactConfig) -> Contacts {
+    let foot_height = foot_heights(robot, clip);
+    let mut lows: Vec<f64> = foot_height.iter().map(|h| h[0].min(h[1])).collect();
+    lows.sort_by(f64::total_cmp);
+    let idx = ((lows.len() as f64 * cfg.ground_percentile) as usize).min(lows.len() - 1);
+    let ground = lows[idx];
+    let contact = foot_height
+        .iter()
+        .map(|h| [h[0] < ground + cfg.threshold, h[1] < ground + cfg.threshold])
+        .collect();
+    Contacts {
+        contact,
+        foot_height,
+        ground,
+    }
+}
+
+/// A candidate step.
+#[derive(Debug, Clone, Serialize)]
+pub struct StepCandidate {
+    /// Touchdown frame of the stance foot (start of single support).
+    pub start: usize,
+    /// First frame of flight.
+    pub flight_start: usize,
+    /// Touchdown frame of the other foot (end of the step).
+    pub end: usize,
+    /// Stance foot: 0 left, 1 right.
+    pub stance: usize,
+    /// Average planar speed (m/s).
+    pub speed: f64,
+    /// Step length (m).
+    pub length: f64,
+    /// Heading of the step (rad).
+    pub heading: f64,
+    /// Single-support duration (s).
+    pub t_single: f64,
+    /// Flight duration (s).
+    pub t_flight: f64,
+    /// RMS joint difference start vs mirrored end (rad).
+    pub joint_rms: f64,
+    /// Pelvis height difference (m).
+    pub height_diff: f64,
+    /// Roll and pitch difference in the heading frame (rad).
+    pub tilt_diff: f64,
+    /// RMS of the mirrored velocity difference in the heading frame (joint rad/s and
+    /// base m/s, rad/s mixed).
+    pub velocity_rms: f64,
+    /// Combined score (lower is more periodic).
+    pub score: f64,
+}
+
+/// Errors of the stride search.
+#[derive(Debug, thiserror::Error)]
+pub enum StrideError {
+    /// The frame range holds no single support followed by flight.
+    #[error("frames {first}..={last}: {message}")]
+    NoStep {
+        /// First frame.
+        first: usize,
+        /// Last frame.
+        last: usize,
+        /// What was found instead.
+        message: String,
+    },
+}
+
+/// Rotates a configuration and velocity about z by `-heading` (into the heading frame).
+fn to_heading_frame(q: &[f64], v: &[f64], heading: f64) -> (Vec<f64>, Vec<f64>) {
+    let (s, c) = (-heading).sin_cos();
+    let mut q2 = q.to_vec();
+    q2[0] = c * q[0] - s * q[1];
+    q2[1] = s * q[0] + c * q[1];
+    // Left-multiply the quaternion by the yaw rotation (w, 0, 0, sin(a/2)).
+    let (hs, hc) = (-heading / 2.0).sin_cos();
+    let (w, x, y, z) = (q[3], q[4], q[5], q[6]);
+    q2[3] = hc * w - hs * z;
+    q2[4] = hc * x - hs * y;
+    q2[5] = hc * y + hs * x;
+    q2[6] = hc * z + hs * w;
+    let mut v2 = v.to_vec();
+    v2[0] = c * v[0] - s * v[1];
+    v2[1] = s * v[0] + c * v[1];
+    (q2, v2)
+}
+
+/// Roll and pitch of a w-first quaternion.
+fn roll_pitch(q: &[f64]) -> (f64, f64) {
+    let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
+    let roll = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
+    let pitch = (2.0 * (w * y - z * x)).clamp(-1.0, 1.0).asin();
+    (roll, pitch)
+}
+
+/// Scores the step from `start` (touchdown of `stance`) to `end` (touchdown of the other
+/// foot).
+pub fn score_step(
+    robot: &Robot,
+    clip: &Clip,
+    vel: &[Vec<f64>],
+    start: usize,
+    flight_start: usize,
+    end: usize,
+    stance: usize,
+) -> StepCandidate {
+    let dt = 1.0 / clip.fps;
+    let (q0, q1) = (&clip.qpos[start], &clip.qpos[end]);
+    let (dx, dy) = (q1[0] - q0[0], q1[1] - q0[1]);
+    let heading = dy.atan2(dx);
+    let length = (dx * dx + dy * dy).sqrt();
+    let duration = (end - start) as f64 * dt;
+    let (a, va) = to_heading_frame(q0, &vel[start], heading);
+    let (b, vb) = to_heading_frame(q1, &vel[end], heading);
+    let mut bm = b.clone();
+    let mut vbm = vb.clone();
+    robot.mirror.qpos(&b, &mut bm);
+    robot.mirror.qvel(&vb, &mut vbm);
+    let n = robot.num_joints();
+    let joint_rms = (robot
+        .qpos_adr
+        .iter()
+        .map(|&i| (a[i] - bm[i]).powi(2))
+        .sum::<f64>()
+        / n as f64)
+        .sqrt();
+    let height_diff = (a[2] - bm[2]).abs();
+    let (ra, pa) = roll_pitch(&a[3..7]);
+    let (rb, pb) = roll_pitch(&bm[3..7]);
+    let tilt_diff = ((ra - rb).powi(2) + (pa - pb).powi(2)).sqrt();
+    let nv = va.len();
+    let velocity_rms = ((0..nv)
+        .filter(|&i| i != 5)
+        .map(|i| (va[i] - vbm[i]).powi(2))
+        .sum::<f64>()
+        / (nv - 1) as f64)
+        .sqrt();
+    let score = joint_rms + 2.0 * height_diff + tilt_diff + 0.05 * velocity_rms;
+    StepCandidate {
+        start,
+        flight_start,
+        end,
+        stance,
+        speed: length / duration,
+        length,
+        heading,
+        t_single: (flight_start - start) as f64 * dt,
+        t_flight: (end - flight_start) as f64 * dt,
+        joint_rms,
+        height_diff,
+        tilt_diff,
+        velocity_rms,
+        score,
+    }
+}
+
+/// Parses the phases starting at a touchdown `start` of `stance`: single support (only the
+/// stance foot down), then flight (no foot down), ending at the other foot's touchdown.
+/// Returns (flight_start, end).
+fn step_from(
+    contacts: &Contacts,
+    start: usize,
+    stance: usize,
+    last: usize,
+) -> Result<(usize, usize), String> {
+    let other = 1 - stance;
+    let c = &contacts.contact;
+    let mut k = start;
+    while k <= last && c[k][stance] && !c[k][other] {
+        k += 1;
+    }
+    if k == start {
+        return Err("no single support at the start".into());
+    }
+    if k > last {
+        return Err("single support runs to the end of the range".into());
+    }
+    if c[k][other] {
+        return Err("double support instead of flight: walking, not running".into());
+    }
+    let flight_start = k;
+    while k <= last && !c[k][0] && !c[k][1] {
+        k += 1;
+    }
+    if k > last {
+        return Err("flight runs to the end of the range".into());
+    }
+    if !c[k][other] || c[k][stance] {
+        return Err("the stance foot lands again before the other foot".into());
+    }
+    Ok((flight_start, k))
+}
+
+/// Every step in the clip whose average speed is at least `min_speed`, best score first.
+pub fn find_steps(
+    robot: &Robot,
+    clip: &Clip,
+    contacts: &Contacts,
+    min_speed: f64,
+) -> Vec<StepCandidate> {
+    let vel = clip.velocities(robot);
+    let c = &contacts.contact;
+    let mut out = vec![];
+    for t in 1..clip.len() {
+        for stance in 0..2 {
+            if c[t][stance] && !c[t - 1][stance] {
+                if let Ok((fs, end)) = step_from(contacts, t, stance, clip.len() - 1) {
+                    let cand = score_step(robot, clip, &vel, t, fs, end, stance);
+                    if cand.speed >= min_speed {
+                        out.push(cand);
+                    }
+                }
+            }
+        }
+    }
+    out.sort_by(|a, b| a.score.total_cmp(&b.score));
+    out
+}
+
+/// The step that starts at the first touchdown inside `first..=last` (a user-given range).
+pub fn step_in_range(
+    robot: &Robot,
+    clip: &Clip,
+    contacts: &Contacts,
+    first: usize,
+    last: usize,
+) -> Result<StepCandidate, StrideError> {
+    let c = &contacts.contact;
+    let mut why = String::from("no touchdown in the range");
+    for t in first.max(1)..=last.min(clip.len() - 1) {
+        for stance in 0..2 {
+            if c[t][stance] && !c[t - 1][stance] {
+                match step_from(contacts, t, stance, last.min(clip.len() - 1)) {
+                    Ok((fs, end)) => {
+                        let vel = clip.velocities(robot);
+                        return Ok(score_step(robot, clip, &vel, t, fs, end, stance));
+                    }
+                    Err(e) => why = format!("touchdown at frame {t}: {e}"),
+                }
+            }
+        }
+    }
+    Err(StrideError::NoStep {
+        first,
+        last,
+        message: format!("no single support + flight step ({why})"),
+    })
+}

@@ -1,0 +1,94 @@
+//! Clip loading and stride extraction, on written files and on the real LAFAN-G1 clips.
+use chase_env::Robot;
+use chase_retarget::clip::{clip_dir, Clip, ClipError};
+use chase_retarget::stride::{detect_contacts, find_steps, step_in_range, ContactConfig};
+use std::path::PathBuf;
+
+fn tmp(name: &str, text: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("chase-clip-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn row(x: f64) -> String {
+    let mut f = vec![x, 0.0, 0.78, 0.0, 0.0, 0.0, 1.0];
+    f.extend(std::iter::repeat_n(0.1, 29));
+    f.iter()
+        .map(|v| v.to_string())
+        .collect::<Vec<_>>()
+        .join(",")
+}
+
+#[test]
+fn loads_rows_maps_joints_and_converts_the_quaternion() {
+    let robot = Robot::load_default().unwrap();
+    let p = tmp("ok.csv", &format!("{}\r\n{}\r\n", row(0.0), row(0.1)));
+    let clip = Clip::load(&p, &robot).unwrap();
+    assert_eq!(clip.len(), 2);
+    assert_eq!(&clip.qpos[0][3..7], &[1.0, 0.0, 0.0, 0.0]);
+    assert!(clip.qpos[0][7..].iter().all(|&q| q == 0.1));
+    // Constant velocity is recovered exactly: 0.1 m per frame at 30 fps.
+    let v = clip.velocities(&robot);
+    assert!((v[0][0] - 3.0).abs() < 1e-9 && (v[1][0] - 3.0).abs() < 1e-9);
+}
+
+#[test]
+fn bad_rows_are_named_by_file_and_line() {
+    let robot = Robot::load_default().unwrap();
+    let short = tmp("short.csv", &format!("{}\n{}\n1,2,3\n", row(0.0), row(0.1)));
+    let e = Clip::load(&short, &robot).unwrap_err().to_string();
+    assert!(
+        e.contains("short.csv") && e.contains("line 3") && e.contains("3 columns"),
+        "{e}"
+    );
+    let nan = tmp("nan.csv", &row(0.0).replacen("0.78", "NaN", 1));
+    let e = Clip::load(&nan, &robot).unwrap_err().to_string();
+    assert!(e.contains("line 1") && e.contains("column 2"), "{e}");
+    let quat = tmp("quat.csv", &row(0.0).replacen(",1,", ",0.5,", 1));
+    let e = Clip::load(&quat, &robot).unwrap_err().to_string();
+    assert!(e.contains("norm"), "{e}");
+    let e = Clip::load(std::path::Path::new("/no/such/clip.csv"), &robot).unwrap_err();
+    assert!(matches!(e, ClipError::Io { .. }) && e.to_string().contains("/no/such/clip.csv"));
+}
+
+fn real_clip(name: &str) -> Option<(Robot, Clip)> {
+    let dir = clip_dir(None)?;
+    let robot = Robot::load_default().unwrap();
+    let clip = Clip::load(&dir.join(name), &robot).ok()?;
+    Some((robot, clip))
+}
+
+#[test]
+fn the_sprint_clip_has_periodic_running_steps() {
+    let Some((robot, clip)) = real_clip("sprint1_subject2.csv") else {
+        eprintln!("LAFAN-G1 clips not found (set CHASE_LAFAN_DIR): skipped");
+        return;
+    };
+    let c = detect_contacts(&robot, &clip, ContactConfig::default());
+    // The retarget's feet float about a centimetre above the floor.
+    assert!(c.ground.abs() < 0.03, "ground {}", c.ground);
+    let steps = find_steps(&robot, &clip, &c, 2.5);
+    assert!(steps.len() > 20);
+    let best = &steps[0];
+    assert!(best.t_flight > 0.0 && best.t_single > 0.0 && best.speed >= 2.5);
+    assert!(steps.windows(2).all(|w| w[0].score <= w[1].score));
+    // The README's hand-picked stride near 3.5 m/s.
+    let s = step_in_range(&robot, &clip, &c, 4836, 4860).unwrap();
+    assert!((s.speed - 3.5).abs() < 0.5, "{s:?}");
+    assert!(s.t_flight > 0.0);
+}
+
+#[test]
+fn a_walking_range_has_no_flight_phase() {
+    let Some((robot, clip)) = real_clip("walk1_subject1.csv") else {
+        eprintln!("LAFAN-G1 clips not found (set CHASE_LAFAN_DIR): skipped");
+        return;
+    };
+    let c = detect_contacts(&robot, &clip, ContactConfig::default());
+    let e = step_in_range(&robot, &clip, &c, 1000, 1100)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("no single support + flight"), "{e}");
+}
