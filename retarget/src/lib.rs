@@ -11,6 +11,8 @@
 //! To come (the retargeting issue): hybrid trajectory optimization with clarabel, the gait
 //! library by continuation, Bezier outputs and the four reference types of the ablation.
 #![warn(missing_docs)]
+// Frame- and joint-indexed numeric code reads more clearly with explicit indices.
+#![allow(clippy::needless_range_loop)]
 
 pub mod clip;
 pub mod stride;
