@@ -23,6 +23,7 @@ pub use randomize::{DomainRandomization, RandomizationSample};
 pub use robot::{Robot, RobotError};
 pub mod agreement;
 pub mod bench;
+pub mod bezier;
 pub mod plot;
 pub mod provenance;
 pub mod standing;
