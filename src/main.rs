@@ -92,6 +92,30 @@ enum RetargetCommand {
         #[arg(long, default_value = "cache/retarget")]
         cache: PathBuf,
     },
+    /// The kinematic-retarget reference library: for each speed, the most periodic human
+    /// step near it, made periodic by construction and fitted to Bezier outputs.
+    Kinematic {
+        /// Folder of the LAFAN-G1 clips (else CHASE_LAFAN_DIR, else ../shared/data/lafan1_g1).
+        #[arg(long)]
+        clips: Option<PathBuf>,
+        /// Target speeds (m/s), comma separated.
+        #[arg(long, default_value = "2.6,2.8,3.0,3.2,3.4,3.6", value_delimiter = ',')]
+        speeds: Vec<f64>,
+        /// Accept steps within this much of a target speed (m/s).
+        #[arg(long, default_value_t = 0.1)]
+        tolerance: f64,
+        /// Bezier degree per domain.
+        #[arg(long, default_value_t = 5)]
+        degree: usize,
+        /// Output library (local cache: derived from LAFAN1, never committed).
+        #[arg(long, default_value = "cache/retarget/kinematic-retarget.json")]
+        out: PathBuf,
+    },
+    /// Re-verify a gait library: format, joint order, periodicity of the nodes, continuity.
+    Check {
+        /// The library file.
+        library: PathBuf,
+    },
 }
 
 #[derive(Subcommand)]

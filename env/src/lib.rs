@@ -24,6 +24,7 @@ pub use robot::{Robot, RobotError};
 pub mod agreement;
 pub mod bench;
 pub mod bezier;
+pub mod gait;
 pub mod plot;
 pub mod provenance;
 pub mod standing;

@@ -15,4 +15,5 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod clip;
+pub mod reference;
 pub mod stride;

@@ -1,0 +1,501 @@
+//! Gait libraries: the file format, and evaluation of a reference at any gait phase.
+//!
+//! A gait is one half-stride (a step): single support on the stance foot, then flight,
+//! ending at the other foot's touchdown. The second half-stride is its mirror, so the
+//! phase phi in [0, 1) runs over the full two-step cycle of period 2 (T_ss + T_fl).
+//! Per domain, every output is a Bezier curve in tau = t / T_d with pinned end points:
+//! the 21 joint angles, and the poses (position, quaternion w-first) of the pelvis, both
+//! feet and both hands in the yaw-aligned frame of the stance foot at touchdown, plus
+//! separately fitted velocities (joint rates, frame linear and angular velocity in that
+//! frame). The raw nodes (t, q, v and, for optimized gaits, a, u, contact forces) and the
+//! solver's report are kept beside the curves. JSON, versioned by `format`.
+use crate::bezier::Bezier;
+use crate::mirror::mirror_name;
+use crate::robot::Robot;
+use mujoco_sys::{Data, ObjType};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Version of the library format written by this code.
+pub const GAIT_LIBRARY_FORMAT: u32 = 1;
+
+/// The bodies whose poses are reference outputs.
+pub const OUTPUT_FRAMES: [&str; 5] = [
+    "pelvis",
+    "left_ankle_roll_link",
+    "right_ankle_roll_link",
+    "left_elbow_link",
+    "right_elbow_link",
+];
+
+/// How the reference was made (the paper's Fig. 3 ablation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ReferenceType {
+    /// The human step as retargeted, made periodic by construction.
+    KinematicRetarget,
+    /// Trajectory optimization without dynamics.
+    KinematicOptimization,
+    /// Dynamic trajectory optimization tracking the human step (the method).
+    DynamicHuman,
+    /// Dynamic trajectory optimization on a posture cost only.
+    DynamicPosture,
+}
+
+/// The curves of one output frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FrameCurves {
+    /// Position x, y, z.
+    pub pos: Vec<Bezier>,
+    /// Quaternion w, x, y, z (component-wise, renormalized on evaluation).
+    pub quat: Vec<Bezier>,
+    /// Linear velocity x, y, z.
+    pub lin_vel: Vec<Bezier>,
+    /// Angular velocity x, y, z.
+    pub ang_vel: Vec<Bezier>,
+}
+
+/// One domain of a step.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Domain {
+    /// "single_support" or "flight".
+    pub name: String,
+    /// Duration (s).
+    pub duration: f64,
+    /// Joint angles, one curve per actuated joint.
+    pub joints: Vec<Bezier>,
+    /// Joint rates, fitted separately.
+    pub joint_vel: Vec<Bezier>,
+    /// Output frames in `OUTPUT_FRAMES` order.
+    pub frames: Vec<FrameCurves>,
+}
+
+/// The raw nodes a gait was fitted to.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct Nodes {
+    /// Times from the step's start (s).
+    pub t: Vec<f64>,
+    /// Configurations (nq each).
+    pub q: Vec<Vec<f64>>,
+    /// Velocities (nv each).
+    pub v: Vec<Vec<f64>>,
+    /// Accelerations (optimized gaits).
+    pub a: Vec<Vec<f64>>,
+    /// Joint torques (optimized gaits).
+    pub u: Vec<Vec<f64>>,
+    /// Stance-foot contact forces (optimized gaits).
+    pub forces: Vec<Vec<f64>>,
+}
+
+/// One gait of the library.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Gait {
+    /// Forward speed (m/s): step length / step duration.
+    pub speed: f64,
+    /// Stance foot of the first half-stride: 0 left, 1 right.
+    pub stance: usize,
+    /// Step length (m).
+    pub step_length: f64,
+    /// Single support, then flight.
+    pub domains: Vec<Domain>,
+    /// The fitted nodes.
+    pub nodes: Nodes,
+    /// Largest Bezier fit error over the nodes: (positions m, angles rad).
+    pub fit_error: (f64, f64),
+    /// The producer's report (solver residuals, iterations, times), free form.
+    pub report: serde_json::Value,
+}
+
+/// A library of gaits of one reference type, sorted by speed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GaitLibrary {
+    /// Format version.
+    pub format: u32,
+    /// How the gaits were made.
+    pub reference_type: ReferenceType,
+    /// Joint names in curve order (must match the robot).
+    pub joint_names: Vec<String>,
+    /// Output frames in curve order.
+    pub frames: Vec<String>,
+    /// The gaits, by increasing speed.
+    pub gaits: Vec<Gait>,
+    /// Run record of the producer (config, seed, commit, versions).
+    pub provenance: serde_json::Value,
+}
+
+/// Errors of reading or using a library.
+#[derive(Debug, thiserror::Error)]
+pub enum GaitError {
+    /// Cannot read or write the file.
+    #[error("gait library {path}: {message}")]
+    Io {
+        /// File.
+        path: String,
+        /// What failed.
+        message: String,
+    },
+    /// The file does not fit this robot or this code.
+    #[error("gait library {path}: {message}")]
+    Invalid {
+        /// File.
+        path: String,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// A frame's reference at one instant, in the yaw-aligned stance-foot frame.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FrameRef {
+    /// Position (m).
+    pub pos: [f64; 3],
+    /// Orientation, w-first, unit.
+    pub quat: [f64; 4],
+    /// Linear velocity (m/s).
+    pub lin_vel: [f64; 3],
+    /// Angular velocity (rad/s).
+    pub ang_vel: [f64; 3],
+}
+
+/// The reference at one phase.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Reference {
+    /// Joint angles.
+    pub joints: Vec<f64>,
+    /// Joint rates.
+    pub joint_vel: Vec<f64>,
+    /// Output frames.
+    pub frames: Vec<FrameRef>,
+    /// Domain index (0 single support, 1 flight).
+    pub domain: usize,
+    /// Current stance foot (0 left, 1 right).
+    pub stance: usize,
+    /// Whether this is the mirrored second half-stride.
+    pub mirrored: bool,
+}
+
+impl Gait {
+    /// Duration of one step (s).
+    pub fn step_duration(&self) -> f64 {
+        self.domains.iter().map(|d| d.duration).sum()
+    }
+
+    /// Period of the full two-step cycle (s).
+    pub fn period(&self) -> f64 {
+        2.0 * self.step_duration()
+    }
+
+    /// The reference at phase `phi` (wrapped into [0, 1)). `mirror` is the robot's joint
+    /// reflection (partner, sign) and `frame_partner` the mirror frame of each output.
+    pub fn eval(
+        &self,
+        phi: f64,
+        mirror: &crate::mirror::Mirror,
+        frame_partner: &[usize],
+    ) -> Reference {
+        let t = phi.rem_euclid(1.0) * self.period();
+        let step = self.step_duration();
+        let mirrored = t >= step;
+        let mut ts = if mirrored { t - step } else { t };
+        let mut domain = 0;
+        while domain + 1 < self.domains.len() && ts >= self.domains[domain].duration {
+            ts -= self.domains[domain].duration;
+            domain += 1;
+        }
+        let d = &self.domains[domain];
+        let tau = (ts / d.duration).clamp(0.0, 1.0);
+        let rate = 1.0 / d.duration;
+        let _ = rate;
+        let joints: Vec<f64> = d.joints.iter().map(|b| b.eval(tau)).collect();
+        let joint_vel: Vec<f64> = d.joint_vel.iter().map(|b| b.eval(tau)).collect();
+        let frames: Vec<FrameRef> = d
+            .frames
+            .iter()
+            .map(|f| {
+                let e3 = |c: &[Bezier]| [c[0].eval(tau), c[1].eval(tau), c[2].eval(tau)];
+                let mut q = [
+                    f.quat[0].eval(tau),
+                    f.quat[1].eval(tau),
+                    f.quat[2].eval(tau),
+                    f.quat[3].eval(tau),
+                ];
+                let n = q.iter().map(|x| x * x).sum::<f64>().sqrt().max(1e-12);
+                q.iter_mut().for_each(|x| *x /= n);
+                FrameRef {
+                    pos: e3(&f.pos),
+                    quat: q,
+                    lin_vel: e3(&f.lin_vel),
+                    ang_vel: e3(&f.ang_vel),
+                }
+            })
+            .collect();
+        if !mirrored {
+            return Reference {
+                joints,
+                joint_vel,
+                frames,
+                domain,
+                stance: self.stance,
+                mirrored,
+            };
+        }
+        let mut mj = joints.clone();
+        let mut mjv = joint_vel.clone();
+        mirror.joints(&joints, &mut mj);
+        mirror.joints(&joint_vel, &mut mjv);
+        let mframes = frame_partner
+            .iter()
+            .map(|&p| {
+                let f = frames[p];
+                FrameRef {
+                    pos: [f.pos[0], -f.pos[1], f.pos[2]],
+                    quat: [f.quat[0], -f.quat[1], f.quat[2], -f.quat[3]],
+                    lin_vel: [f.lin_vel[0], -f.lin_vel[1], f.lin_vel[2]],
+                    ang_vel: [-f.ang_vel[0], f.ang_vel[1], -f.ang_vel[2]],
+                }
+            })
+            .collect();
+        Reference {
+            joints: mj,
+            joint_vel: mjv,
+            frames: mframes,
+            domain,
+            stance: 1 - self.stance,
+            mirrored,
+        }
+    }
+}
+
+impl GaitLibrary {
+    /// Reads a library and checks it against `robot`.
+    pub fn load(path: &Path, robot: &Robot) -> Result<GaitLibrary, GaitError> {
+        let p = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| GaitError::Io {
+            path: p.clone(),
+            message: e.to_string(),
+        })?;
+        let lib: GaitLibrary = serde_json::from_str(&text).map_err(|e| GaitError::Invalid {
+            path: p.clone(),
+            message: e.to_string(),
+        })?;
+        lib.check(robot, &p)?;
+        Ok(lib)
+    }
+
+    /// Checks version, joint order and shape.
+    pub fn check(&self, robot: &Robot, origin: &str) -> Result<(), GaitError> {
+        let bad = |message: String| GaitError::Invalid {
+            path: origin.to_string(),
+            message,
+        };
+        if self.format != GAIT_LIBRARY_FORMAT {
+            return Err(bad(format!(
+                "format {} is not supported (expected {GAIT_LIBRARY_FORMAT})",
+                self.format
+            )));
+        }
+        if self.joint_names != robot.joint_names {
+            return Err(bad("joint names or order differ from the robot's".into()));
+        }
+        if self.gaits.is_empty() {
+            return Err(bad("no gaits".into()));
+        }
+        for (i, g) in self.gaits.iter().enumerate() {
+            if g.domains.is_empty()
+                || g.domains.iter().any(|d| {
+                    d.duration.is_nan() || d.duration <= 0.0
+                        || d.joints.len() != self.joint_names.len()
+                        || d.frames.len() != self.frames.len()
+                })
+            {
+                return Err(bad(format!(
+                    "gaits[{i}] ({} m/s): malformed domains",
+                    g.speed
+                )));
+            }
+        }
+        if self.gaits.windows(2).any(|w| w[0].speed > w[1].speed) {
+            return Err(bad("gaits are not sorted by speed".into()));
+        }
+        Ok(())
+    }
+
+    /// Writes the library atomically (a failed write leaves any old file intact).
+    pub fn save(&self, path: &Path) -> Result<(), GaitError> {
+        let text = serde_json::to_string(self).map_err(|e| GaitError::Io {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        crate::provenance::write_atomic(path, text.as_bytes()).map_err(|e| GaitError::Io {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })
+    }
+
+    /// The gait nearest to `speed` (the paper picks by the commanded forward speed).
+    pub fn nearest(&self, speed: f64) -> &Gait {
+        self.gaits
+            .iter()
+            .min_by(|a, b| (a.speed - speed).abs().total_cmp(&(b.speed - speed).abs()))
+            .expect("a checked library has gaits")
+    }
+
+    /// For each output frame, the index of its mirror frame.
+    pub fn frame_partners(&self) -> Vec<usize> {
+        self.frames
+            .iter()
+            .map(|f| {
+                let m = mirror_name(f);
+                self.frames.iter().position(|g| *g == m).unwrap_or(0)
+            })
+            .collect()
+    }
+}
+
+fn yaw_of(q: &[f64]) -> f64 {
+    let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
+    (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
+}
+
+/// Fits a gait to one step's nodes: `t` from 0, `q` and `v` per node, `split` the node index
+/// where flight begins (shared by both domains), `stance` the stance foot.
+#[allow(clippy::too_many_arguments)]
+pub fn fit_gait(
+    robot: &Robot,
+    nodes: Nodes,
+    split: usize,
+    stance: usize,
+    degree: usize,
+    report: serde_json::Value,
+) -> Gait {
+    let m = &robot.model;
+    let mut d = Data::new(m);
+    let nv = m.nv();
+    let frame_ids: Vec<usize> = OUTPUT_FRAMES
+        .iter()
+        .map(|f| m.require_id(ObjType::Body, f).expect("output frame exists"))
+        .collect();
+    // The stance-foot frame at touchdown, yaw-aligned.
+    d.qpos_mut().copy_from_slice(&nodes.q[0]);
+    d.kinematics_com(m);
+    let foot = robot.foot_bodies[stance];
+    let p0 = [
+        d.xpos()[3 * foot],
+        d.xpos()[3 * foot + 1],
+        d.xpos()[3 * foot + 2],
+    ];
+    let yaw = yaw_of(&d.xquat()[4 * foot..4 * foot + 4]);
+    let (s, c) = yaw.sin_cos();
+    let rot = |v: [f64; 3]| [c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2]];
+    let (hs, hc) = (-yaw / 2.0).sin_cos();
+    // Per node: [frame][pos 3, quat 4, lin 3, ang 3].
+    let mut per_node: Vec<Vec<[f64; 13]>> = vec![];
+    let mut jacp = vec![0.0; 3 * nv];
+    let mut jacr = vec![0.0; 3 * nv];
+    for (q, v) in nodes.q.iter().zip(&nodes.v) {
+        d.qpos_mut().copy_from_slice(q);
+        d.kinematics_com(m);
+        let mut frames = vec![];
+        for &b in &frame_ids {
+            let p = rot([
+                d.xpos()[3 * b] - p0[0],
+                d.xpos()[3 * b + 1] - p0[1],
+                d.xpos()[3 * b + 2] - p0[2],
+            ]);
+            let x = &d.xquat()[4 * b..4 * b + 4];
+            // Left-multiply by the inverse stance yaw.
+            let qr = [
+                hc * x[0] - hs * x[3],
+                hc * x[1] - hs * x[2],
+                hc * x[2] + hs * x[1],
+                hc * x[3] + hs * x[0],
+            ];
+            d.jac_body(m, b, Some(&mut jacp), Some(&mut jacr));
+            let mul = |j: &[f64]| {
+                let mut o = [0.0; 3];
+                for r in 0..3 {
+                    o[r] = (0..nv).map(|k| j[r * nv + k] * v[k]).sum();
+                }
+                rot(o)
+            };
+            let (lv, av) = (mul(&jacp), mul(&jacr));
+            let mut row = [0.0; 13];
+            row[..3].copy_from_slice(&p);
+            row[3..7].copy_from_slice(&qr);
+            row[7..10].copy_from_slice(&lv);
+            row[10..13].copy_from_slice(&av);
+            frames.push(row);
+        }
+        per_node.push(frames);
+    }
+    let n = nodes.t.len();
+    let bounds = [(0usize, split), (split, n - 1)];
+    let names = ["single_support", "flight"];
+    let mut err_pos = 0.0f64;
+    let mut err_ang = 0.0f64;
+    let mut domains = vec![];
+    for (di, &(a, b)) in bounds.iter().enumerate() {
+        let (t0, t1) = (nodes.t[a], nodes.t[b]);
+        let tau: Vec<f64> = (a..=b).map(|k| (nodes.t[k] - t0) / (t1 - t0)).collect();
+        let fit = |ys: Vec<f64>| {
+            let samples: Vec<(f64, f64)> = tau.iter().copied().zip(ys).collect();
+            let deg = degree.min(samples.len() + 2).max(1);
+            let bz = Bezier::fit(&samples, deg, 1e-6);
+            let e = bz.max_error(&samples);
+            (bz, e)
+        };
+        let mut joints = vec![];
+        let mut joint_vel = vec![];
+        for (j, (&qa, &va)) in robot.qpos_adr.iter().zip(&robot.dof_adr).enumerate() {
+            let _ = j;
+            let (bz, e) = fit((a..=b).map(|k| nodes.q[k][qa]).collect());
+            err_ang = err_ang.max(e);
+            joints.push(bz);
+            joint_vel.push(fit((a..=b).map(|k| nodes.v[k][va]).collect()).0);
+        }
+        let mut frames = vec![];
+        #[allow(clippy::needless_range_loop)]
+        for f in 0..frame_ids.len() {
+            let comp = |i: usize| fit((a..=b).map(|k| per_node[k][f][i]).collect());
+            let pos: Vec<Bezier> = (0..3)
+                .map(|i| {
+                    let (bz, e) = comp(i);
+                    err_pos = err_pos.max(e);
+                    bz
+                })
+                .collect();
+            let quat = (3..7)
+                .map(|i| {
+                    let (bz, e) = comp(i);
+                    err_ang = err_ang.max(2.0 * e);
+                    bz
+                })
+                .collect();
+            frames.push(FrameCurves {
+                pos,
+                quat,
+                lin_vel: (7..10).map(|i| comp(i).0).collect(),
+                ang_vel: (10..13).map(|i| comp(i).0).collect(),
+            });
+        }
+        domains.push(Domain {
+            name: names[di].to_string(),
+            duration: t1 - t0,
+            joints,
+            joint_vel,
+            frames,
+        });
+    }
+    let (qa, qb) = (&nodes.q[0], &nodes.q[n - 1]);
+    let step_length = ((qb[0] - qa[0]).powi(2) + (qb[1] - qa[1]).powi(2)).sqrt();
+    let duration = nodes.t[n - 1] - nodes.t[0];
+    Gait {
+        speed: step_length / duration,
+        stance,
+        step_length,
+        domains,
+        nodes,
+        fit_error: (err_pos, err_ang),
+        report,
+    }
+}

@@ -1,0 +1,128 @@
+//! The kinematic-retarget library: periodic by construction, continuous when evaluated,
+//! and the same after a save/load round trip.
+use chase_env::gait::{GaitLibrary, ReferenceType, GAIT_LIBRARY_FORMAT, OUTPUT_FRAMES};
+use chase_env::Robot;
+use chase_retarget::clip::{clip_dir, Clip};
+use chase_retarget::reference::kinematic_gait;
+use chase_retarget::stride::{detect_contacts, find_steps, ContactConfig};
+
+fn library() -> Option<(Robot, GaitLibrary)> {
+    let dir = clip_dir(None)?;
+    let robot = Robot::load_default().unwrap();
+    let clip = Clip::load(&dir.join("sprint1_subject2.csv"), &robot).ok()?;
+    let c = detect_contacts(&robot, &clip, ContactConfig::default());
+    let steps = find_steps(&robot, &clip, &c, 2.5);
+    let gaits = steps
+        .iter()
+        .take(2)
+        .map(|s| kinematic_gait(&robot, &clip, s, 5))
+        .collect::<Vec<_>>();
+    let mut gaits = gaits;
+    gaits.sort_by(|a, b| a.speed.total_cmp(&b.speed));
+    let lib = GaitLibrary {
+        format: GAIT_LIBRARY_FORMAT,
+        reference_type: ReferenceType::KinematicRetarget,
+        joint_names: robot.joint_names.clone(),
+        frames: OUTPUT_FRAMES.iter().map(|s| s.to_string()).collect(),
+        gaits,
+        provenance: serde_json::Value::Null,
+    };
+    Some((robot, lib))
+}
+
+#[test]
+fn periodic_by_construction_and_after_loading() {
+    let Some((robot, lib)) = library() else {
+        eprintln!("LAFAN-G1 clips not found (set CHASE_LAFAN_DIR): skipped");
+        return;
+    };
+    let path = std::env::temp_dir().join(format!("chase-lib-{}.json", std::process::id()));
+    lib.save(&path).unwrap();
+    let loaded = GaitLibrary::load(&path, &robot).unwrap();
+    assert!(
+        loaded == lib,
+        "the library changed in the save/load round trip"
+    );
+    for g in &loaded.gaits {
+        let (q0, qn) = (&g.nodes.q[0], g.nodes.q.last().unwrap());
+        let mut m = q0.clone();
+        robot.mirror.qpos(q0, &mut m);
+        m[0] += g.step_length;
+        for i in 0..m.len() {
+            assert!(
+                (m[i] - qn[i]).abs() < 1e-9,
+                "coordinate {i}: {} vs {}",
+                m[i],
+                qn[i]
+            );
+        }
+        println!(
+            "gait {:.2} m/s: fit error {:.4} m / {:.4} rad",
+            g.speed, g.fit_error.0, g.fit_error.1
+        );
+        assert!(
+            g.fit_error.0 < 0.01 && g.fit_error.1 < 0.02,
+            "{:?}",
+            g.fit_error
+        );
+    }
+}
+
+#[test]
+fn evaluation_is_continuous_across_domains_and_the_half_stride() {
+    let Some((robot, lib)) = library() else {
+        eprintln!("LAFAN-G1 clips not found (set CHASE_LAFAN_DIR): skipped");
+        return;
+    };
+    let partners = lib.frame_partners();
+    let g = lib.nearest(3.0);
+    let step = g.step_duration();
+    let boundaries = [
+        g.domains[0].duration / g.period(),
+        step / g.period(),
+        (step + g.domains[0].duration) / g.period(),
+    ];
+    for (k, &phi) in boundaries.iter().enumerate() {
+        let a = g.eval(phi - 1e-9, &robot.mirror, &partners);
+        let b = g.eval(phi + 1e-9, &robot.mirror, &partners);
+        for j in 0..a.joints.len() {
+            assert!(
+                (a.joints[j] - b.joints[j]).abs() < 1e-6,
+                "boundary {k}, joint {j}: {} vs {}",
+                a.joints[j],
+                b.joints[j]
+            );
+        }
+        if k != 1 {
+            // Within a step the stance frame is fixed, so the frame outputs are continuous.
+            for f in 0..a.frames.len() {
+                for i in 0..3 {
+                    assert!((a.frames[f].pos[i] - b.frames[f].pos[i]).abs() < 1e-6);
+                }
+            }
+        } else {
+            // At touchdown the stance foot switches; the pelvis height stays.
+            assert!((a.frames[0].pos[2] - b.frames[0].pos[2]).abs() < 0.02);
+            assert!(b.mirrored && !a.mirrored && a.stance != b.stance);
+        }
+    }
+    // Phase wraps: 1.0 is 0.0.
+    assert_eq!(
+        g.eval(1.0, &robot.mirror, &partners).joints,
+        g.eval(0.0, &robot.mirror, &partners).joints
+    );
+}
+
+#[test]
+fn a_library_for_another_joint_order_is_refused() {
+    let Some((robot, mut lib)) = library() else {
+        eprintln!("LAFAN-G1 clips not found (set CHASE_LAFAN_DIR): skipped");
+        return;
+    };
+    lib.joint_names.swap(0, 1);
+    let err = lib.check(&robot, "lib.json").unwrap_err().to_string();
+    assert!(
+        err.contains("lib.json") && err.contains("joint names"),
+        "{err}"
+    );
+}
