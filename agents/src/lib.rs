@@ -1,11 +1,15 @@
 //! `chase-agents`: PPO in tch (libtorch, CPU) for chase.
 //!
-//! Planned contents (issue "Control-guided RL"): asymmetric actor-critic with ELU MLPs and
-//! a state-independent log std; rollout storage with GAE and timeout bootstrapping; the
-//! clipped-surrogate PPO update with an adaptive KL learning rate; the training runner with
-//! checkpoints and exact resume; TorchScript export with metadata, and a `Policy` that
-//! loads an exported file and checks it against the robot it will drive.
-//!
-//! Nothing is implemented yet; this crate only fixes its place in the dependency graph
-//! (`chase-env` <- `chase-agents` <- `chase-autonomy`).
+//! Split like rsl_rl: [`model`] (the asymmetric actor-critic), [`storage`] (rollouts and
+//! GAE with timeout bootstrapping), [`ppo`] (the algorithm). To come (the RL issue): the
+//! training runner with checkpoints and exact resume, TorchScript export with metadata,
+//! and a `Policy` that loads an exported file and checks it against the robot.
 #![warn(missing_docs)]
+
+pub mod model;
+pub mod ppo;
+pub mod storage;
+
+pub use model::{ActorCritic, ActorCriticConfig};
+pub use ppo::{Ppo, PpoConfig, UpdateStats};
+pub use storage::RolloutStorage;

@@ -303,7 +303,8 @@ impl GaitLibrary {
         for (i, g) in self.gaits.iter().enumerate() {
             if g.domains.is_empty()
                 || g.domains.iter().any(|d| {
-                    d.duration.is_nan() || d.duration <= 0.0
+                    d.duration.is_nan()
+                        || d.duration <= 0.0
                         || d.joints.len() != self.joint_names.len()
                         || d.frames.len() != self.frames.len()
                 })

@@ -1,0 +1,125 @@
+//! The asymmetric actor-critic: an actor MLP on the actor observation with a
+//! state-independent log standard deviation, and a critic MLP on the privileged
+//! observation. ELU activations (authors: hidden sizes [512, 256, 128]).
+use serde::{Deserialize, Serialize};
+use tch::nn::{self, Module};
+use tch::{Kind, Tensor};
+
+/// Network sizes and the initial exploration noise.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActorCriticConfig {
+    /// Actor hidden layer sizes.
+    pub actor_hidden: Vec<i64>,
+    /// Critic hidden layer sizes.
+    pub critic_hidden: Vec<i64>,
+    /// Initial action standard deviation.
+    pub init_std: f64,
+}
+
+impl Default for ActorCriticConfig {
+    fn default() -> Self {
+        ActorCriticConfig {
+            actor_hidden: vec![512, 256, 128],
+            critic_hidden: vec![512, 256, 128],
+            init_std: 1.0,
+        }
+    }
+}
+
+fn mlp(p: nn::Path, input: i64, hidden: &[i64], output: i64) -> nn::Sequential {
+    let mut seq = nn::seq();
+    let mut last = input;
+    for (i, &h) in hidden.iter().enumerate() {
+        seq = seq
+            .add(nn::linear(
+                &p / format!("l{i}"),
+                last,
+                h,
+                Default::default(),
+            ))
+            .add_fn(|x| x.elu());
+        last = h;
+    }
+    seq.add(nn::linear(&p / "out", last, output, Default::default()))
+}
+
+/// The networks (their parameters live in the caller's `VarStore`).
+#[derive(Debug)]
+pub struct ActorCritic {
+    /// Actor: observation -> action mean.
+    pub actor: nn::Sequential,
+    /// Critic: privileged observation -> value.
+    pub critic: nn::Sequential,
+    /// log sigma per action dimension.
+    pub log_std: Tensor,
+    /// Sizes.
+    pub obs_dim: i64,
+    /// Privileged observation size.
+    pub critic_obs_dim: i64,
+    /// Action size.
+    pub act_dim: i64,
+}
+
+impl ActorCritic {
+    /// Builds the networks under `p`.
+    pub fn new(
+        p: &nn::Path,
+        obs_dim: i64,
+        critic_obs_dim: i64,
+        act_dim: i64,
+        cfg: &ActorCriticConfig,
+    ) -> ActorCritic {
+        let actor = mlp(p / "actor", obs_dim, &cfg.actor_hidden, act_dim);
+        let critic = mlp(p / "critic", critic_obs_dim, &cfg.critic_hidden, 1);
+        let log_std = p.var("log_std", &[act_dim], nn::Init::Const(cfg.init_std.ln()));
+        ActorCritic {
+            actor,
+            critic,
+            log_std,
+            obs_dim,
+            critic_obs_dim,
+            act_dim,
+        }
+    }
+
+    /// Action mean for a batch of observations.
+    pub fn mean(&self, obs: &Tensor) -> Tensor {
+        self.actor.forward(obs)
+    }
+
+    /// State values for a batch of privileged observations, shape [batch].
+    pub fn value(&self, critic_obs: &Tensor) -> Tensor {
+        self.critic.forward(critic_obs).squeeze_dim(-1)
+    }
+
+    /// Samples actions: returns (action, log-probability, mean).
+    pub fn act(&self, obs: &Tensor) -> (Tensor, Tensor, Tensor) {
+        let mean = self.mean(obs);
+        let std = self.log_std.exp().expand_as(&mean);
+        let action = &mean + &std * mean.randn_like();
+        let logp = gaussian_log_prob(&action, &mean, &self.log_std);
+        (action, logp, mean)
+    }
+
+    /// Log-probability of `action` and the entropy, under the current policy.
+    pub fn evaluate(&self, obs: &Tensor, action: &Tensor) -> (Tensor, Tensor, Tensor) {
+        let mean = self.mean(obs);
+        let logp = gaussian_log_prob(action, &mean, &self.log_std);
+        // Entropy of a diagonal Gaussian: sum(log sigma) + d/2 (1 + log 2 pi).
+        let d = self.act_dim as f64;
+        let entropy =
+            self.log_std.sum(Kind::Float) + 0.5 * d * (1.0 + (2.0 * std::f64::consts::PI).ln());
+        (logp, entropy, mean)
+    }
+}
+
+/// log N(a; mu, diag(sigma^2)) summed over the last dimension.
+pub fn gaussian_log_prob(action: &Tensor, mean: &Tensor, log_std: &Tensor) -> Tensor {
+    let var = (log_std * 2.0).exp();
+    let d = action.size().last().copied().unwrap_or(1) as f64;
+    let sq = (action - mean).pow_tensor_scalar(2) / var;
+    (sq.sum_dim_intlist(-1, false, Kind::Float) * -0.5)
+        - log_std.sum(Kind::Float)
+        - 0.5 * d * (2.0 * std::f64::consts::PI).ln()
+}

@@ -1,0 +1,210 @@
+//! PPO (clipped surrogate, clipped value loss, entropy bonus, adaptive learning rate on a KL
+//! target, gradient-norm clipping), following the authors' RSL-RL settings by default.
+use crate::model::{ActorCritic, ActorCriticConfig};
+use crate::storage::RolloutStorage;
+use serde::{Deserialize, Serialize};
+use tch::nn::{self, OptimizerConfig};
+use tch::{Kind, Tensor};
+
+/// PPO settings (DESIGN.md section 5).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PpoConfig {
+    /// Surrogate and value clip range.
+    pub clip: f64,
+    /// Clip the value loss around the rollout's values.
+    pub clip_value: bool,
+    /// Value loss coefficient.
+    pub value_coef: f64,
+    /// Entropy bonus coefficient.
+    pub entropy_coef: f64,
+    /// Passes over each rollout.
+    pub epochs: usize,
+    /// Minibatches per pass.
+    pub minibatches: usize,
+    /// Discount.
+    pub gamma: f64,
+    /// GAE lambda.
+    pub lambda: f64,
+    /// Initial learning rate.
+    pub learning_rate: f64,
+    /// Adapt the learning rate to keep the KL near `desired_kl`.
+    pub adaptive_lr: bool,
+    /// KL target.
+    pub desired_kl: f64,
+    /// Gradient norm clip.
+    pub max_grad_norm: f64,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        PpoConfig {
+            clip: 0.2,
+            clip_value: true,
+            value_coef: 1.0,
+            entropy_coef: 0.008,
+            epochs: 5,
+            minibatches: 4,
+            gamma: 0.99,
+            lambda: 0.95,
+            learning_rate: 1e-3,
+            adaptive_lr: true,
+            desired_kl: 0.01,
+            max_grad_norm: 1.0,
+        }
+    }
+}
+
+/// Losses and statistics of one update (means over minibatches).
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct UpdateStats {
+    /// Clipped surrogate loss.
+    pub surrogate: f64,
+    /// Value loss.
+    pub value: f64,
+    /// Policy entropy.
+    pub entropy: f64,
+    /// KL(old || new) estimate.
+    pub kl: f64,
+    /// Learning rate after the update.
+    pub learning_rate: f64,
+    /// Share of samples whose ratio was clipped.
+    pub clip_fraction: f64,
+}
+
+/// The learner: networks, optimizer and the adaptive learning rate.
+pub struct Ppo {
+    /// Settings.
+    pub config: PpoConfig,
+    /// Parameters.
+    pub vs: nn::VarStore,
+    /// Networks.
+    pub model: ActorCritic,
+    /// Adam.
+    pub optimizer: nn::Optimizer,
+    /// Current learning rate.
+    pub learning_rate: f64,
+}
+
+impl Ppo {
+    /// A new learner on the CPU.
+    pub fn new(
+        obs: i64,
+        critic_obs: i64,
+        act: i64,
+        net: &ActorCriticConfig,
+        config: PpoConfig,
+    ) -> Ppo {
+        let vs = nn::VarStore::new(tch::Device::Cpu);
+        let model = ActorCritic::new(&vs.root(), obs, critic_obs, act, net);
+        let optimizer = nn::Adam::default()
+            .build(&vs, config.learning_rate)
+            .expect("Adam");
+        Ppo {
+            learning_rate: config.learning_rate,
+            config,
+            vs,
+            model,
+            optimizer,
+        }
+    }
+
+    /// One PPO update on a filled rollout whose returns are computed.
+    pub fn update(&mut self, s: &RolloutStorage) -> UpdateStats {
+        let c = self.config.clone();
+        let batch = s.rewards.numel() as i64;
+        let flat = |t: &Tensor| {
+            let size = t.size();
+            let rest: Vec<i64> = size[2..].to_vec();
+            let mut shape = vec![batch];
+            shape.extend(rest);
+            t.reshape(shape.as_slice())
+        };
+        let (obs, cobs, act) = (flat(&s.obs), flat(&s.critic_obs), flat(&s.actions));
+        let (old_logp, old_mu, old_v) = (flat(&s.log_probs), flat(&s.means), flat(&s.values));
+        let ret = flat(&s.returns);
+        let adv = flat(&s.advantages);
+        let adv = (&adv - adv.mean(Kind::Float)) / (adv.std(true) + 1e-8);
+        let old_log_std = self.model.log_std.detach().copy();
+        let mb = (batch / c.minibatches.max(1) as i64).max(1);
+        let mut st = UpdateStats::default();
+        let mut count = 0.0;
+        for _ in 0..c.epochs {
+            let perm = Tensor::randperm(batch, (Kind::Int64, tch::Device::Cpu));
+            for m in 0..c.minibatches as i64 {
+                let idx = perm.narrow(0, m * mb, mb.min(batch - m * mb));
+                let (o, co, a) = (
+                    obs.index_select(0, &idx),
+                    cobs.index_select(0, &idx),
+                    act.index_select(0, &idx),
+                );
+                let (lp_old, mu_old, v_old) = (
+                    old_logp.index_select(0, &idx),
+                    old_mu.index_select(0, &idx),
+                    old_v.index_select(0, &idx),
+                );
+                let (r, ad) = (ret.index_select(0, &idx), adv.index_select(0, &idx));
+                let (logp, entropy, mu) = self.model.evaluate(&o, &a);
+                let value = self.model.value(&co);
+                // KL between the old and new diagonal Gaussians, for the learning rate.
+                let kl = tch::no_grad(|| {
+                    let ls = self.model.log_std.detach();
+                    let (s_old, s_new) = (old_log_std.exp(), ls.exp());
+                    ((&ls - &old_log_std)
+                        + (s_old.pow_tensor_scalar(2)
+                            + (&mu_old - mu.detach()).pow_tensor_scalar(2))
+                            / (s_new.pow_tensor_scalar(2) * 2.0)
+                        - 0.5)
+                        .sum_dim_intlist(-1, false, Kind::Float)
+                        .mean(Kind::Float)
+                        .double_value(&[])
+                });
+                if c.adaptive_lr {
+                    if kl > 2.0 * c.desired_kl {
+                        self.learning_rate = (self.learning_rate / 1.5).max(1e-5);
+                    } else if kl < c.desired_kl / 2.0 && kl > 0.0 {
+                        self.learning_rate = (self.learning_rate * 1.5).min(1e-2);
+                    }
+                    self.optimizer.set_lr(self.learning_rate);
+                }
+                let ratio = (&logp - &lp_old).exp();
+                let s1 = &ratio * &ad;
+                let s2 = ratio.clamp(1.0 - c.clip, 1.0 + c.clip) * &ad;
+                let surrogate = -s1.minimum(&s2).mean(Kind::Float);
+                let value_loss = if c.clip_value {
+                    let clipped = &v_old + (&value - &v_old).clamp(-c.clip, c.clip);
+                    (&value - &r)
+                        .pow_tensor_scalar(2)
+                        .maximum(&(clipped - &r).pow_tensor_scalar(2))
+                        .mean(Kind::Float)
+                } else {
+                    (&value - &r).pow_tensor_scalar(2).mean(Kind::Float)
+                };
+                let loss = &surrogate + &value_loss * c.value_coef - &entropy * c.entropy_coef;
+                self.optimizer
+                    .backward_step_clip_norm(&loss, c.max_grad_norm);
+                let clipped = tch::no_grad(|| {
+                    (&ratio - 1.0)
+                        .abs()
+                        .gt(c.clip)
+                        .to_kind(Kind::Float)
+                        .mean(Kind::Float)
+                        .double_value(&[])
+                });
+                st.surrogate += surrogate.double_value(&[]);
+                st.value += value_loss.double_value(&[]);
+                st.entropy += entropy.double_value(&[]);
+                st.kl += kl;
+                st.clip_fraction += clipped;
+                count += 1.0;
+            }
+        }
+        st.surrogate /= count;
+        st.value /= count;
+        st.entropy /= count;
+        st.kl /= count;
+        st.clip_fraction /= count;
+        st.learning_rate = self.learning_rate;
+        st
+    }
+}

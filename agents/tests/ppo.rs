@@ -1,0 +1,92 @@
+//! PPO's parts against closed forms, and a learning check on a contextual bandit.
+use chase_agents::model::gaussian_log_prob;
+use chase_agents::{ActorCriticConfig, Ppo, PpoConfig, RolloutStorage};
+use tch::{Kind, Tensor};
+
+#[test]
+fn gaussian_log_prob_matches_the_closed_form() {
+    let a = Tensor::from_slice(&[0.5f32, -1.0]).view([1, 2]);
+    let mu = Tensor::from_slice(&[0.0f32, 0.0]).view([1, 2]);
+    let ls = Tensor::from_slice(&[0.0f32, (2.0f32).ln()]);
+    let lp = gaussian_log_prob(&a, &mu, &ls).double_value(&[0]);
+    let exact = -0.5 * (0.25 + 0.25) - (2.0f64).ln() - (2.0 * std::f64::consts::PI).ln();
+    assert!((lp - exact).abs() < 1e-5, "{lp} vs {exact}");
+}
+
+#[test]
+fn gae_with_a_failure_and_a_timeout() {
+    // One env, three steps: r = 1 each; V = 0.5, 0.6, 0.7; step 1 times out; last V = 0.8.
+    let mut s = RolloutStorage::new(3, 1, 1, 1, 1);
+    let z = Tensor::zeros([1, 1], (Kind::Float, tch::Device::Cpu));
+    let one = Tensor::ones([1], (Kind::Float, tch::Device::Cpu));
+    for (t, v) in [0.5f32, 0.6, 0.7].iter().enumerate() {
+        let done = if t == 1 { 1.0f32 } else { 0.0 };
+        let val = Tensor::from_slice(&[*v]);
+        let d = Tensor::from_slice(&[done]);
+        s.push(&z, &z, &z, &one, &z, &val, &one, &d, &d);
+    }
+    let (g, l) = (0.9, 0.8);
+    s.compute_returns(&Tensor::from_slice(&[0.8f32]), g, l);
+    // Step 2: delta = 1 + 0.9*0.8 - 0.7.
+    let d2 = 1.0 + g * 0.8 - 0.7;
+    // Step 1 (timeout): reward bootstrapped with its own value, next value cut.
+    let d1 = 1.0 + g * 0.6 - 0.6;
+    // Step 0: continues into step 1.
+    let d0 = 1.0 + g * 0.6 - 0.5;
+    let a = [d0 + g * l * d1, d1, d2];
+    for (t, want) in a.iter().enumerate() {
+        let got = s.advantages.double_value(&[t as i64, 0]);
+        assert!((got - want).abs() < 1e-5, "step {t}: {got} vs {want}");
+    }
+}
+
+#[test]
+fn ppo_learns_a_contextual_bandit() {
+    tch::manual_seed(0);
+    let (envs, steps) = (512, 8);
+    let net = ActorCriticConfig {
+        actor_hidden: vec![32, 32],
+        critic_hidden: vec![32, 32],
+        init_std: 1.0,
+    };
+    let mut ppo = Ppo::new(
+        1,
+        1,
+        1,
+        &net,
+        PpoConfig {
+            entropy_coef: 0.0,
+            ..PpoConfig::default()
+        },
+    );
+    let mut first = None;
+    let mut last = 0.0;
+    for _ in 0..40 {
+        let mut s = RolloutStorage::new(steps, envs, 1, 1, 1);
+        let mut total = 0.0;
+        for _ in 0..steps {
+            let x = Tensor::rand([envs, 1], (Kind::Float, tch::Device::Cpu)) * 2.0 - 1.0;
+            let (a, lp, mu, v) = tch::no_grad(|| {
+                let (a, lp, mu) = ppo.model.act(&x);
+                (a, lp, mu, ppo.model.value(&x))
+            });
+            let r = -(&a - &x * 2.0).pow_tensor_scalar(2).squeeze_dim(-1);
+            total += r.mean(Kind::Float).double_value(&[]);
+            let done = Tensor::ones([envs], (Kind::Float, tch::Device::Cpu));
+            let timeout = Tensor::zeros([envs], (Kind::Float, tch::Device::Cpu));
+            s.push(&x, &x, &a, &lp, &mu, &v, &r, &done, &timeout);
+        }
+        s.compute_returns(
+            &Tensor::zeros([envs], (Kind::Float, tch::Device::Cpu)),
+            0.99,
+            0.95,
+        );
+        ppo.update(&s);
+        last = total / steps as f64;
+        first.get_or_insert(last);
+    }
+    let first = first.unwrap();
+    println!("mean reward {first:.3} -> {last:.3}");
+    assert!(first < -1.5, "start {first}");
+    assert!(last > -0.4, "did not learn: {last}");
+}
