@@ -8,8 +8,10 @@
 
 pub mod model;
 pub mod ppo;
+pub mod runner;
 pub mod storage;
 
 pub use model::{ActorCritic, ActorCriticConfig};
 pub use ppo::{Ppo, PpoConfig, UpdateStats};
+pub use runner::{IterationStats, Runner};
 pub use storage::RolloutStorage;

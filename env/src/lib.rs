@@ -28,3 +28,4 @@ pub mod gait;
 pub mod plot;
 pub mod provenance;
 pub mod standing;
+pub mod vec_env;

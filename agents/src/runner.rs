@@ -1,0 +1,149 @@
+//! The on-policy training loop: collect a rollout with batched inference, compute GAE,
+//! update, log. Works with any `VecEnv`.
+use crate::ppo::{Ppo, UpdateStats};
+use crate::storage::RolloutStorage;
+use chase_env::vec_env::VecEnv;
+use serde::Serialize;
+use std::time::Instant;
+use tch::{Kind, Tensor};
+
+/// Statistics of one iteration.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct IterationStats {
+    /// Iteration index (from 0).
+    pub iteration: usize,
+    /// Samples collected so far.
+    pub samples: u64,
+    /// Mean reward per step in this rollout.
+    pub mean_reward: f64,
+    /// Mean return of the episodes that ended in this rollout (NaN if none).
+    pub mean_episode_return: f64,
+    /// Mean length (steps) of the episodes that ended in this rollout (NaN if none).
+    pub mean_episode_length: f64,
+    /// Collection samples per second.
+    pub collect_sps: f64,
+    /// Learning samples per second.
+    pub learn_sps: f64,
+    /// The update's losses.
+    pub update: UpdateStats,
+}
+
+/// Trains `ppo` on `env` with `steps` per environment per iteration.
+pub struct Runner {
+    /// Steps per environment per iteration.
+    pub steps: usize,
+    storage: RolloutStorage,
+    obs: Vec<f32>,
+    critic_obs: Vec<f32>,
+    episode_return: Vec<f64>,
+    episode_length: Vec<u64>,
+    /// Iterations done.
+    pub iteration: usize,
+    /// Samples collected.
+    pub samples: u64,
+}
+
+fn tensor(data: &[f32], rows: usize, cols: usize) -> Tensor {
+    Tensor::from_slice(data).view([rows as i64, cols as i64])
+}
+
+impl Runner {
+    /// A runner for `env`.
+    pub fn new(env: &mut dyn VecEnv, steps: usize) -> Runner {
+        let n = env.num_envs();
+        env.reset_all();
+        Runner {
+            steps,
+            storage: RolloutStorage::new(
+                steps as i64,
+                n as i64,
+                env.obs_dim() as i64,
+                env.critic_obs_dim() as i64,
+                env.act_dim() as i64,
+            ),
+            obs: vec![0.0; n * env.obs_dim()],
+            critic_obs: vec![0.0; n * env.critic_obs_dim()],
+            episode_return: vec![0.0; n],
+            episode_length: vec![0; n],
+            iteration: 0,
+            samples: 0,
+        }
+    }
+
+    /// One iteration: rollout, returns, update.
+    pub fn iterate(&mut self, env: &mut dyn VecEnv, ppo: &mut Ppo) -> IterationStats {
+        let n = env.num_envs();
+        let (od, cd, ad) = (env.obs_dim(), env.critic_obs_dim(), env.act_dim());
+        let t0 = Instant::now();
+        self.storage.clear();
+        let (mut reward_sum, mut ended_return, mut ended_len, mut ended) = (0.0, 0.0, 0.0, 0usize);
+        let mut actions = vec![0.0f32; n * ad];
+        for _ in 0..self.steps {
+            env.observe(&mut self.obs, &mut self.critic_obs);
+            let (o, co) = (tensor(&self.obs, n, od), tensor(&self.critic_obs, n, cd));
+            let (a, lp, mu, v) = tch::no_grad(|| {
+                let (a, lp, mu) = ppo.model.act(&o);
+                let v = ppo.model.value(&co);
+                (a, lp, mu, v)
+            });
+            a.to_kind(Kind::Float).copy_data(&mut actions, n * ad);
+            let out = env.step(&actions);
+            let r = Tensor::from_slice(&out.rewards);
+            let d = Tensor::from_slice(
+                &out.dones
+                    .iter()
+                    .map(|&b| b as u8 as f32)
+                    .collect::<Vec<_>>(),
+            );
+            let to = Tensor::from_slice(
+                &out.timeouts
+                    .iter()
+                    .map(|&b| b as u8 as f32)
+                    .collect::<Vec<_>>(),
+            );
+            self.storage.push(&o, &co, &a, &lp, &mu, &v, &r, &d, &to);
+            for i in 0..n {
+                reward_sum += out.rewards[i] as f64;
+                self.episode_return[i] += out.rewards[i] as f64;
+                self.episode_length[i] += 1;
+                if out.dones[i] {
+                    ended += 1;
+                    ended_return += self.episode_return[i];
+                    ended_len += self.episode_length[i] as f64;
+                    self.episode_return[i] = 0.0;
+                    self.episode_length[i] = 0;
+                }
+            }
+        }
+        env.observe(&mut self.obs, &mut self.critic_obs);
+        let last_v = tch::no_grad(|| ppo.model.value(&tensor(&self.critic_obs, n, cd)));
+        self.storage
+            .compute_returns(&last_v, ppo.config.gamma, ppo.config.lambda);
+        let collect = t0.elapsed().as_secs_f64();
+        let t1 = Instant::now();
+        let update = ppo.update(&self.storage);
+        let learn = t1.elapsed().as_secs_f64();
+        let batch = (n * self.steps) as f64;
+        self.samples += batch as u64;
+        let stats = IterationStats {
+            iteration: self.iteration,
+            samples: self.samples,
+            mean_reward: reward_sum / batch,
+            mean_episode_return: if ended > 0 {
+                ended_return / ended as f64
+            } else {
+                f64::NAN
+            },
+            mean_episode_length: if ended > 0 {
+                ended_len / ended as f64
+            } else {
+                f64::NAN
+            },
+            collect_sps: batch / collect.max(1e-12),
+            learn_sps: batch / learn.max(1e-12),
+            update,
+        };
+        self.iteration += 1;
+        stats
+    }
+}
