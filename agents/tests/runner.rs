@@ -1,3 +1,4 @@
+#![allow(clippy::needless_range_loop)]
 //! The runner on a small batched control problem: a 1-D point mass driven to the origin.
 use chase_agents::{ActorCriticConfig, Ppo, PpoConfig, Runner};
 use chase_env::vec_env::{StepOutput, VecEnv};
