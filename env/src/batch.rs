@@ -111,6 +111,11 @@ impl BatchedSim {
     pub fn robot(&self) -> &Arc<Robot> {
         &self.robot
     }
+    /// The model and state of environment `i`, for a reset written by hand.
+    pub fn model_data_mut(&mut self, i: usize) -> (&Model, &mut Data) {
+        let EnvSlot { model, state } = &mut self.envs[i];
+        (model, &mut state.data)
+    }
     /// The batch settings.
     pub fn config(&self) -> &BatchConfig {
         &self.cfg
@@ -185,6 +190,9 @@ impl BatchedSim {
             for _ in 0..decimation {
                 env.data.step(model);
             }
+            // mj_step leaves poses of the state before its last integration; tasks read
+            // the current ones.
+            env.data.kinematics_com(model);
             if let Some(dr) = dr {
                 if env.data.time() >= env.next_push {
                     let m = dr.push.max_velocity;

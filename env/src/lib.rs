@@ -28,4 +28,5 @@ pub mod gait;
 pub mod plot;
 pub mod provenance;
 pub mod standing;
+pub mod task;
 pub mod vec_env;

@@ -19,7 +19,8 @@ impl StateSig {
     pub const INTEGRATION: StateSig = StateSig(ffi::mjSTATE_INTEGRATION);
 }
 
-/// An owned simulation state (`mjData`) for one model layout.
+/// An owned simulation state (`mjData`) for one model layout (`Send`, and `Sync` for
+/// concurrent reads).
 ///
 /// Every function takes the model to simulate with; it must have the layout (sizes) of the
 /// model the data was made from — the same model or a `Clone` of it with changed
@@ -40,6 +41,11 @@ pub struct Data {
 // SAFETY: an mjData is a heap block with no thread affinity; it is only touched through
 // `&mut self` (or `&self` for reads), so moving it to another thread is sound.
 unsafe impl Send for Data {}
+// SAFETY: every `&self` method only reads: it hands MuJoCo a pointer to the data for a
+// function declared with `const mjData*` (jacobians, mass-matrix products, contact forces,
+// state copies) or builds a shared slice. Mutation needs `&mut self`, so concurrent
+// `&Data` readers never race with a writer.
+unsafe impl Sync for Data {}
 
 impl Drop for Data {
     fn drop(&mut self) {

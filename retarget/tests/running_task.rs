@@ -1,0 +1,92 @@
+//! The running task on the kinematic-retarget library (it lives in chase-env; its test is
+//! here because building a library needs the clip loader).
+use chase_env::gait::{GaitLibrary, ReferenceType, GAIT_LIBRARY_FORMAT, OUTPUT_FRAMES};
+use chase_env::task::{RunningTask, TaskConfig, ACTOR_OBS, CRITIC_OBS};
+use chase_env::vec_env::VecEnv;
+use chase_env::{DomainRandomization, Robot};
+use chase_retarget::clip::{clip_dir, Clip};
+use chase_retarget::reference::kinematic_gait;
+use chase_retarget::stride::{detect_contacts, find_steps, ContactConfig};
+use std::sync::Arc;
+
+fn task(envs: usize) -> Option<RunningTask> {
+    let dir = clip_dir(None)?;
+    let robot = Robot::load_default().unwrap();
+    let clip = Clip::load(&dir.join("sprint1_subject2.csv"), &robot).ok()?;
+    let c = detect_contacts(&robot, &clip, ContactConfig::default());
+    let steps = find_steps(&robot, &clip, &c, 2.5);
+    let mut gaits: Vec<_> = steps
+        .iter()
+        .take(3)
+        .map(|s| kinematic_gait(&robot, &clip, s, 5))
+        .collect();
+    gaits.sort_by(|a, b| a.speed.total_cmp(&b.speed));
+    let lib = GaitLibrary {
+        format: GAIT_LIBRARY_FORMAT,
+        reference_type: ReferenceType::KinematicRetarget,
+        joint_names: robot.joint_names.clone(),
+        frames: OUTPUT_FRAMES.iter().map(|s| s.to_string()).collect(),
+        gaits,
+        provenance: serde_json::Value::Null,
+    };
+    let cfg = TaskConfig {
+        slowest_reset_share: 0.0,
+        ..TaskConfig::default()
+    };
+    Some(RunningTask::new(
+        Arc::new(robot),
+        lib,
+        cfg,
+        envs,
+        2,
+        3,
+        Some(DomainRandomization::default()),
+    ))
+}
+
+#[test]
+fn reset_observe_step_without_nan() {
+    let Some(mut t) = task(8) else {
+        eprintln!("LAFAN-G1 clips not found (set CHASE_LAFAN_DIR): skipped");
+        return;
+    };
+    assert_eq!(
+        (t.obs_dim(), t.critic_obs_dim(), t.act_dim()),
+        (ACTOR_OBS, CRITIC_OBS, 21)
+    );
+    let n = t.num_envs();
+    let (mut o, mut co) = (vec![0.0; n * ACTOR_OBS], vec![0.0; n * CRITIC_OBS]);
+    t.observe(&mut o, &mut co);
+    assert!(o.iter().chain(&co).all(|x| x.is_finite()));
+    // Right after a reset on the reference the outputs sit on it: V is small. (Resets add
+    // 3 cm of height, and a reset inside flight latches the last stance foot, which has
+    // lifted.)
+    let v = t.clf_values();
+    println!("V after reset: {v:?}");
+    assert!(v.iter().all(|&x| x.is_finite()));
+    let median = {
+        let mut s = v.clone();
+        s.sort_by(f64::total_cmp);
+        s[s.len() / 2]
+    };
+    assert!(
+        median < 2.0,
+        "median V after a reset on the reference: {median}"
+    );
+    let out = t.step(&vec![0.0; n * 21]);
+    println!(
+        "reward terms after one zero-action step: {:?}",
+        t.reward_terms()
+    );
+    assert!(out.rewards.iter().all(|r| r.is_finite()));
+    let mut dones = 0;
+    for _ in 0..150 {
+        let out = t.step(&vec![0.0; n * 21]);
+        dones += out.dones.iter().filter(|&&d| d).count();
+        t.observe(&mut o, &mut co);
+        assert!(o.iter().chain(&co).all(|x| x.is_finite()));
+        assert!(out.rewards.iter().all(|r| r.is_finite()));
+    }
+    // Zero actions hold the default pose: a running robot falls and is reset.
+    assert!(dones > 0, "no episode ended in 3 s of zero actions");
+}
