@@ -59,6 +59,18 @@ enum Command {
         #[command(subcommand)]
         which: RetargetCommand,
     },
+    /// Train the running policy with PPO (config: configs/train/*.toml).
+    Train {
+        /// Training config.
+        #[arg(default_value = "configs/train/running_kinematic.toml")]
+        config: PathBuf,
+        /// Override the number of iterations.
+        #[arg(long)]
+        iterations: Option<usize>,
+        /// Output folder (default runs/train-<unix time>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Obstacle courses with the autonomy stack (kinematic stand-in robot).
     Course {
         #[command(subcommand)]
@@ -222,6 +234,28 @@ fn main() -> Result<()> {
         } => run_bench_sim(robot, envs, decimation, seconds, reps, out),
         Command::Course { which } => course_cli::run(which),
         Command::Retarget { which } => retarget_cli::run(which),
+        Command::Train {
+            config,
+            iterations,
+            out,
+        } => {
+            let mut cfg =
+                chase_agents::train::TrainConfig::load(&chase_env::config::resolve(&config))?;
+            if let Some(n) = iterations {
+                cfg.iterations = n;
+            }
+            let out = out.unwrap_or_else(|| {
+                let t = std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map(|d| d.as_secs())
+                    .unwrap_or(0);
+                PathBuf::from(format!("runs/train-{t}"))
+            });
+            let stats = chase_agents::train::train(&cfg, &out, |line| eprintln!("{line}"))?;
+            let last = stats.last().map(|s| s.mean_reward).unwrap_or(f64::NAN);
+            println!("trained {} iterations, last reward/step {last:.4}; wrote {}/metrics.csv, learning_curve.svg, model.ot, run.json", stats.len(), out.display());
+            Ok(())
+        }
     }
 }
 

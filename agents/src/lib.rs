@@ -10,6 +10,7 @@ pub mod model;
 pub mod ppo;
 pub mod runner;
 pub mod storage;
+pub mod train;
 
 pub use model::{ActorCritic, ActorCriticConfig};
 pub use ppo::{Ppo, PpoConfig, UpdateStats};

@@ -62,11 +62,14 @@ pub struct RewardConfig {
 impl Default for RewardConfig {
     fn default() -> Self {
         RewardConfig {
+            // Authors' [BASE] constants: sigma = lambda_max(P) eta_max^2 with
+            // lambda_max = 4.4641, eta_max = 12; decay scale
+            // M = 0.02 eta_dot_max |P| + alpha lambda_max eta_max^2 with eta_dot_max = 24.
             clf_tracking: 10.0,
-            clf_sigma: 20.0,
+            clf_sigma: 4.4641 * 144.0,
             clf_decay: -5.0,
             clf_alpha: 0.02,
-            clf_decay_scale: 10.0,
+            clf_decay_scale: 0.02 * 24.0 * 4.4641 + 0.02 * 4.4641 * 144.0,
             goal_velocity: 1.0,
             goal_yaw_rate: 1.0,
             goal_sigma: 0.75,

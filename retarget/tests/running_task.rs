@@ -90,3 +90,51 @@ fn reset_observe_step_without_nan() {
     // Zero actions hold the default pose: a running robot falls and is reset.
     assert!(dones > 0, "no episode ended in 3 s of zero actions");
 }
+
+#[test]
+fn a_short_training_run_writes_metrics_and_a_checkpoint() {
+    let Some(dir) = clip_dir(None) else {
+        eprintln!("LAFAN-G1 clips not found (set CHASE_LAFAN_DIR): skipped");
+        return;
+    };
+    let robot = Robot::load_default().unwrap();
+    let clip = Clip::load(&dir.join("sprint1_subject2.csv"), &robot).unwrap();
+    let c = detect_contacts(&robot, &clip, ContactConfig::default());
+    let steps = find_steps(&robot, &clip, &c, 2.5);
+    let lib = GaitLibrary {
+        format: GAIT_LIBRARY_FORMAT,
+        reference_type: ReferenceType::KinematicRetarget,
+        joint_names: robot.joint_names.clone(),
+        frames: OUTPUT_FRAMES.iter().map(|s| s.to_string()).collect(),
+        gaits: vec![kinematic_gait(&robot, &clip, &steps[0], 5)],
+        provenance: serde_json::Value::Null,
+    };
+    let out = std::env::temp_dir().join(format!("chase-train-{}", std::process::id()));
+    let lib_path = out.join("lib.json");
+    lib.save(&lib_path).unwrap();
+    let cfg = chase_agents::train::TrainConfig {
+        library: lib_path,
+        num_envs: 8,
+        steps_per_env: 8,
+        iterations: 2,
+        checkpoint_every: 1,
+        network: chase_agents::ActorCriticConfig {
+            actor_hidden: vec![32],
+            critic_hidden: vec![32],
+            init_std: 1.0,
+        },
+        ..Default::default()
+    };
+    let stats = chase_agents::train::train(&cfg, &out, |_| {}).unwrap();
+    assert_eq!(stats.len(), 2);
+    assert!(stats
+        .iter()
+        .all(|s| s.mean_reward.is_finite() && s.update.value.is_finite()));
+    let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 3);
+    assert!(
+        out.join("model.ot").is_file()
+            && out.join("run.json").is_file()
+            && out.join("learning_curve.svg").is_file()
+    );
+}
