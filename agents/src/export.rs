@@ -1,0 +1,268 @@
+//! TorchScript export of the actor mean with self-describing metadata, and a `Policy`
+//! that loads such a file and refuses a robot it was not made for.
+//!
+//! The metadata is a JSON record stored inside the TorchScript archive as the extra file
+//! `extra/chase_metadata.json`, where `torch.jit.load(path, _extra_files={...})` finds it.
+use crate::model::ActorCritic;
+use chase_env::Robot;
+use serde::{Deserialize, Serialize};
+use std::io::{Read, Write};
+use std::path::Path;
+use tch::{nn, CModule, Kind, Tensor};
+
+/// Name of the metadata record inside the archive.
+pub const METADATA_FILE: &str = "chase_metadata.json";
+
+/// Everything a client needs to run the policy with nothing else.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PolicyMetadata {
+    /// Metadata format version.
+    pub format: u32,
+    /// Actuated joints in action order.
+    pub joint_names: Vec<String>,
+    /// Default joint angles (rad); targets are default + scale * action.
+    pub default_joint_pos: Vec<f64>,
+    /// Action scales per joint.
+    pub action_scale: Vec<f64>,
+    /// PD stiffness per joint (N m / rad).
+    pub kp: Vec<f64>,
+    /// PD damping per joint (N m s / rad).
+    pub kd: Vec<f64>,
+    /// Observation layout: (name, size, scale) in order.
+    pub observation: Vec<(String, usize, f64)>,
+    /// Command scales (vx, vy, yaw rate).
+    pub command_scale: [f64; 3],
+    /// Gait cycle period (s) of the phase clock, per library gait speed.
+    pub gait_periods: Vec<(f64, f64)>,
+    /// Physics timestep (s).
+    pub physics_dt: f64,
+    /// Policy timestep (s).
+    pub policy_dt: f64,
+    /// Hash of the training config.
+    pub config_hash: String,
+}
+
+/// Errors of exporting or loading a policy.
+#[derive(Debug, thiserror::Error)]
+pub enum PolicyError {
+    /// File or archive trouble.
+    #[error("policy {path}: {message}")]
+    File {
+        /// File.
+        path: String,
+        /// What failed.
+        message: String,
+    },
+    /// The policy was made for another robot or observation.
+    #[error("policy {path} does not match the robot: {message}")]
+    Mismatch {
+        /// File.
+        path: String,
+        /// Which field differs.
+        message: String,
+    },
+}
+
+/// A stable 64-bit FNV-1a hash, hex.
+pub fn fnv_hash(text: &str) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in text.bytes() {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
+
+/// The observation layout of the running task's actor (74 numbers).
+pub fn running_observation_layout() -> Vec<(String, usize, f64)> {
+    [
+        ("base_angular_velocity", 3, 1.0),
+        ("projected_gravity", 3, 1.0),
+        ("command_vx_vy_yaw_rate", 3, 2.0),
+        ("joint_position_minus_default", 21, 1.0),
+        ("joint_velocity", 21, 0.05),
+        ("previous_action", 21, 1.0),
+        ("gait_phase_sin_cos", 2, 1.0),
+    ]
+    .iter()
+    .map(|&(n, s, k)| (n.to_string(), s, k))
+    .collect()
+}
+
+impl PolicyMetadata {
+    /// Metadata for `robot` with the running task's observation.
+    pub fn for_robot(
+        robot: &Robot,
+        policy_dt: f64,
+        gait_periods: Vec<(f64, f64)>,
+        config_json: &str,
+    ) -> PolicyMetadata {
+        PolicyMetadata {
+            format: 1,
+            joint_names: robot.joint_names.clone(),
+            default_joint_pos: robot.default_joint_pos.clone(),
+            action_scale: robot.action_scale.clone(),
+            kp: robot.kp.clone(),
+            kd: robot.kd.clone(),
+            observation: running_observation_layout(),
+            command_scale: [2.0, 2.0, 2.0],
+            gait_periods,
+            physics_dt: robot.model.timestep(),
+            policy_dt,
+            config_hash: fnv_hash(config_json),
+        }
+    }
+
+    /// Actor observation size.
+    pub fn obs_dim(&self) -> usize {
+        self.observation.iter().map(|o| o.1).sum()
+    }
+
+    /// Checks the metadata against the robot it will drive; names the first difference.
+    pub fn check(&self, robot: &Robot, path: &str) -> Result<(), PolicyError> {
+        let bad = |message: String| PolicyError::Mismatch {
+            path: path.to_string(),
+            message,
+        };
+        if self.joint_names != robot.joint_names {
+            let i = self
+                .joint_names
+                .iter()
+                .zip(&robot.joint_names)
+                .position(|(a, b)| a != b)
+                .unwrap_or(0);
+            return Err(bad(format!(
+                "joint order: policy has {:?} at action {i}, robot has {:?}",
+                self.joint_names.get(i),
+                robot.joint_names.get(i)
+            )));
+        }
+        let close = |a: &[f64], b: &[f64]| {
+            a.len() == b.len()
+                && a.iter()
+                    .zip(b)
+                    .all(|(x, y)| (x - y).abs() <= 1e-9 * (1.0 + y.abs()))
+        };
+        if !close(&self.default_joint_pos, &robot.default_joint_pos) {
+            return Err(bad("default pose differs".into()));
+        }
+        if !close(&self.action_scale, &robot.action_scale) {
+            return Err(bad("action scales differ".into()));
+        }
+        if !close(&self.kp, &robot.kp) || !close(&self.kd, &robot.kd) {
+            return Err(bad("PD gains differ".into()));
+        }
+        if self.observation != running_observation_layout() {
+            return Err(bad(format!(
+                "observation layout differs ({} numbers)",
+                self.obs_dim()
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// Traces the actor mean (observation -> action) and saves it with `meta` inside.
+pub fn export(
+    vs: &mut nn::VarStore,
+    model: &ActorCritic,
+    meta: &PolicyMetadata,
+    path: &Path,
+) -> Result<(), PolicyError> {
+    let err = |m: String| PolicyError::File {
+        path: path.display().to_string(),
+        message: m,
+    };
+    let example = Tensor::zeros([1, model.obs_dim], (Kind::Float, tch::Device::Cpu));
+    // Freeze while tracing and saving (a traced module saved unfrozen fails to load).
+    vs.freeze();
+    let traced = CModule::create_by_tracing("policy", "forward", &[example], &mut |x| {
+        vec![model.mean(&x[0])]
+    });
+    let tmp = path.with_extension("pt.tmp");
+    let saved = traced.and_then(|m| m.save(&tmp));
+    vs.unfreeze();
+    saved.map_err(|e| err(e.to_string()))?;
+    // Add the metadata record to the archive, next to the archive's other records.
+    let json = serde_json::to_string_pretty(meta).map_err(|e| err(e.to_string()))?;
+    let file = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .open(&tmp)
+        .map_err(|e| err(e.to_string()))?;
+    let mut zip = zip::ZipWriter::new_append(file)
+        .map_err(|e| err(format!("not a TorchScript archive: {e}")))?;
+    let prefix = {
+        let mut names =
+            zip::ZipArchive::new(std::fs::File::open(&tmp).map_err(|e| err(e.to_string()))?)
+                .map_err(|e| err(e.to_string()))?;
+        let first = names
+            .by_index(0)
+            .map_err(|e| err(e.to_string()))?
+            .name()
+            .to_string();
+        first.split('/').next().unwrap_or("policy").to_string()
+    };
+    let opts =
+        zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Stored);
+    zip.start_file(format!("{prefix}/extra/{METADATA_FILE}"), opts)
+        .map_err(|e| err(e.to_string()))?;
+    zip.write_all(json.as_bytes())
+        .map_err(|e| err(e.to_string()))?;
+    zip.finish().map_err(|e| err(e.to_string()))?;
+    std::fs::rename(&tmp, path).map_err(|e| err(e.to_string()))
+}
+
+/// Reads the metadata record of an exported policy.
+pub fn read_metadata(path: &Path) -> Result<PolicyMetadata, PolicyError> {
+    let err = |m: String| PolicyError::File {
+        path: path.display().to_string(),
+        message: m,
+    };
+    let f = std::fs::File::open(path).map_err(|e| err(e.to_string()))?;
+    let mut z =
+        zip::ZipArchive::new(f).map_err(|e| err(format!("not a TorchScript archive: {e}")))?;
+    let name = (0..z.len())
+        .filter_map(|i| z.by_index(i).ok().map(|e| e.name().to_string()))
+        .find(|n| n.ends_with(&format!("extra/{METADATA_FILE}")))
+        .ok_or_else(|| err(format!("no extra/{METADATA_FILE}: not exported by chase")))?;
+    let mut text = String::new();
+    z.by_name(&name)
+        .map_err(|e| err(e.to_string()))?
+        .read_to_string(&mut text)
+        .map_err(|e| err(e.to_string()))?;
+    serde_json::from_str(&text).map_err(|e| err(format!("metadata: {e}")))
+}
+
+/// An exported policy, checked against its robot.
+pub struct Policy {
+    /// The metadata.
+    pub metadata: PolicyMetadata,
+    module: CModule,
+}
+
+impl Policy {
+    /// Loads `path` and checks it against `robot`.
+    pub fn load(path: &Path, robot: &Robot) -> Result<Policy, PolicyError> {
+        let metadata = read_metadata(path)?;
+        metadata.check(robot, &path.display().to_string())?;
+        let module = CModule::load(path).map_err(|e| PolicyError::File {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        Ok(Policy { metadata, module })
+    }
+
+    /// Actions for a batch of observations (rows of `obs_dim`).
+    pub fn act(&self, obs: &[f32]) -> Vec<f32> {
+        let d = self.metadata.obs_dim();
+        assert_eq!(obs.len() % d, 0, "observations must be rows of {d}");
+        let x = Tensor::from_slice(obs).view([(obs.len() / d) as i64, d as i64]);
+        let y = tch::no_grad(|| self.module.forward_ts(&[x])).expect("policy forward");
+        let n = y.numel();
+        let mut out = vec![0.0f32; n];
+        y.to_kind(Kind::Float).copy_data(&mut out, n);
+        out
+    }
+}

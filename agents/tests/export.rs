@@ -1,0 +1,75 @@
+//! Exported policies: same actions as the training actor, metadata inside the file, and a
+//! refusal of the wrong robot.
+use chase_agents::export::{export, read_metadata, Policy, PolicyMetadata};
+use chase_agents::{ActorCriticConfig, Ppo, PpoConfig};
+use chase_env::Robot;
+use tch::{Kind, Tensor};
+
+fn setup() -> (Robot, Ppo, PolicyMetadata) {
+    tch::manual_seed(3);
+    let robot = Robot::load_default().unwrap();
+    let net = ActorCriticConfig {
+        actor_hidden: vec![64, 32],
+        critic_hidden: vec![16],
+        init_std: 1.0,
+    };
+    let ppo = Ppo::new(74, 10, 21, &net, PpoConfig::default());
+    let meta = PolicyMetadata::for_robot(&robot, 0.02, vec![(3.0, 0.6)], "{}");
+    (robot, ppo, meta)
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("chase-export-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d.join(name)
+}
+
+#[test]
+fn exported_policy_matches_the_actor_mean() {
+    let (robot, mut ppo, meta) = setup();
+    let path = tmp("policy.pt");
+    export(&mut ppo.vs, &ppo.model, &meta, &path).unwrap();
+    assert_eq!(read_metadata(&path).unwrap(), meta);
+    let policy = Policy::load(&path, &robot).unwrap();
+    let obs = Tensor::randn([16, 74], (Kind::Float, tch::Device::Cpu));
+    let want = tch::no_grad(|| ppo.model.mean(&obs));
+    let mut flat = vec![0.0f32; 16 * 74];
+    obs.copy_data(&mut flat, 16 * 74);
+    let got = policy.act(&flat);
+    let mut want_v = vec![0.0f32; 16 * 21];
+    want.copy_data(&mut want_v, 16 * 21);
+    let worst = got
+        .iter()
+        .zip(&want_v)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    assert!(worst < 1e-5, "largest difference {worst}");
+}
+
+#[test]
+fn a_policy_for_another_joint_order_is_refused_by_name() {
+    let (robot, mut ppo, mut meta) = setup();
+    meta.joint_names.swap(3, 9);
+    let path = tmp("swapped.pt");
+    export(&mut ppo.vs, &ppo.model, &meta, &path).unwrap();
+    let err = Policy::load(&path, &robot)
+        .err()
+        .expect("must refuse")
+        .to_string();
+    assert!(
+        err.contains("joint order") && err.contains("left_knee_joint"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_corrupt_file_is_an_error_not_a_crash() {
+    let (robot, _, _) = setup();
+    let path = tmp("corrupt.pt");
+    std::fs::write(&path, b"not a torchscript archive").unwrap();
+    let err = Policy::load(&path, &robot)
+        .err()
+        .expect("must fail")
+        .to_string();
+    assert!(err.contains("corrupt.pt"), "{err}");
+}
