@@ -71,6 +71,31 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Export a training run's checkpoint as self-describing TorchScript.
+    Export {
+        /// The run folder (holds run.json and model.ot).
+        run: PathBuf,
+        /// Output file (default RUN/policy.pt).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Run an exported policy on the G1 in MuJoCo; plot commanded vs achieved velocity.
+    Play {
+        /// Exported policy (.pt).
+        policy: PathBuf,
+        /// Gait library for the phase clock.
+        #[arg(long, default_value = "cache/retarget/kinematic-retarget.json")]
+        library: PathBuf,
+        /// Forward speed after a 3 s ramp (m/s).
+        #[arg(long, default_value_t = 3.0)]
+        speed: f64,
+        /// Seconds.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Output folder.
+        #[arg(long, default_value = "runs/play")]
+        out: PathBuf,
+    },
     /// Obstacle courses with the autonomy stack (kinematic stand-in robot).
     Course {
         #[command(subcommand)]
@@ -234,6 +259,71 @@ fn main() -> Result<()> {
         } => run_bench_sim(robot, envs, decimation, seconds, reps, out),
         Command::Course { which } => course_cli::run(which),
         Command::Retarget { which } => retarget_cli::run(which),
+        Command::Export { run, out } => {
+            let out = out.unwrap_or_else(|| run.join("policy.pt"));
+            let meta = chase_agents::play::export_run(&run, &out)?;
+            println!(
+                "wrote {} ({} joints, {} observations, config {})",
+                out.display(),
+                meta.joint_names.len(),
+                meta.obs_dim(),
+                meta.config_hash
+            );
+            Ok(())
+        }
+        Command::Play {
+            policy,
+            library,
+            speed,
+            seconds,
+            out,
+        } => {
+            let log = chase_agents::play::play(
+                &policy,
+                &chase_env::config::resolve(&library),
+                speed,
+                seconds,
+            )?;
+            let last = log.last().copied();
+            std::fs::create_dir_all(&out)?;
+            let pts = |f: &dyn Fn(&chase_agents::play::PlaySample) -> f64| {
+                log.iter().map(|s| (s.t, f(s))).collect::<Vec<_>>()
+            };
+            plot::line_chart(
+                &out.join("velocity.svg"),
+                &format!("{}: commanded vs achieved", policy.display()),
+                "time [s]",
+                "[m/s] / [m]",
+                &[
+                    plot::Series {
+                        label: "vx commanded",
+                        points: pts(&|s| s.command[0]),
+                    },
+                    plot::Series {
+                        label: "vx achieved",
+                        points: pts(&|s| s.achieved[0]),
+                    },
+                    plot::Series {
+                        label: "vy achieved",
+                        points: pts(&|s| s.achieved[1]),
+                    },
+                    plot::Series {
+                        label: "pelvis height",
+                        points: pts(&|s| s.pelvis_z),
+                    },
+                ],
+            )
+            .map_err(anyhow::Error::msg)?;
+            write_atomic(
+                &out.join("play.json"),
+                serde_json::to_string(&log)?.as_bytes(),
+            )?;
+            match last {
+                Some(s) => println!("ran {:.2} s (of {seconds}); last: commanded {:.2} m/s, achieved {:.2} m/s, pelvis {:.2} m; wrote {}/velocity.svg, play.json", s.t, s.command[0], s.achieved[0], s.pelvis_z, out.display()),
+                None => println!("no steps"),
+            }
+            Ok(())
+        }
         Command::Train {
             config,
             iterations,

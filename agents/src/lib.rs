@@ -8,6 +8,7 @@
 
 pub mod export;
 pub mod model;
+pub mod play;
 pub mod ppo;
 pub mod runner;
 pub mod storage;

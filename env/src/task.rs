@@ -377,6 +377,25 @@ impl RunningTask {
         s.map(|x| x / self.tasks.len().max(1) as f64)
     }
 
+    /// Sets environment `i`'s command (vx, vy, yaw rate) and holds it (no resampling, no
+    /// heading control) until the episode ends.
+    pub fn set_command(&mut self, i: usize, command: [f64; 3]) {
+        let t = &mut self.tasks[i];
+        t.command = command;
+        t.heading_control = false;
+        t.next_resample = f64::INFINITY;
+    }
+
+    /// Planar velocity of environment `i`'s base in its heading frame and its yaw rate.
+    pub fn base_velocity(&self, i: usize) -> [f64; 3] {
+        let d = self.sim.data(i);
+        let q = d.qpos();
+        let yaw = yaw_of(&q[3..7]);
+        let (s, c) = yaw.sin_cos();
+        let v = d.qvel();
+        [c * v[0] + s * v[1], -s * v[0] + c * v[1], v[5]]
+    }
+
     /// The CLF value V of every environment at its current state.
     pub fn clf_values(&self) -> Vec<f64> {
         let robot = self.sim.robot();

@@ -1,0 +1,105 @@
+//! `chase export` and `chase play`: a trained checkpoint to a self-describing TorchScript
+//! file, and that file driving the G1 in MuJoCo under commanded velocities.
+use crate::export::{export, fnv_hash, Policy, PolicyMetadata};
+use crate::train::{TrainConfig, TrainError};
+use crate::Ppo;
+use chase_env::gait::GaitLibrary;
+use chase_env::task::{RunningTask, ACTOR_OBS, CRITIC_OBS};
+use chase_env::vec_env::VecEnv;
+use chase_env::Robot;
+use serde::Serialize;
+use std::path::Path;
+use std::sync::Arc;
+
+fn other(e: impl std::fmt::Display) -> TrainError {
+    TrainError::Other(e.to_string())
+}
+
+/// Exports the checkpoint of the run in `run_dir` (its `run.json` config and `model.ot`).
+pub fn export_run(run_dir: &Path, out: &Path) -> Result<PolicyMetadata, TrainError> {
+    let record: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(run_dir.join("run.json"))
+            .map_err(|e| other(format!("{}: {e}", run_dir.join("run.json").display())))?,
+    )
+    .map_err(other)?;
+    let cfg: TrainConfig = serde_json::from_value(record["config"].clone())
+        .map_err(|e| other(format!("run.json config: {e}")))?;
+    let robot = Robot::load_default().map_err(other)?;
+    let lib =
+        GaitLibrary::load(&chase_env::config::resolve(&cfg.library), &robot).map_err(other)?;
+    let mut ppo = Ppo::new(
+        ACTOR_OBS as i64,
+        CRITIC_OBS as i64,
+        robot.num_joints() as i64,
+        &cfg.network,
+        cfg.ppo.clone(),
+    );
+    ppo.vs
+        .load(run_dir.join("model.ot"))
+        .map_err(|e| other(format!("{}: {e}", run_dir.join("model.ot").display())))?;
+    let periods = lib.gaits.iter().map(|g| (g.speed, g.period())).collect();
+    let config_json = serde_json::to_string(&record["config"]).map_err(other)?;
+    let mut meta = PolicyMetadata::for_robot(
+        &robot,
+        robot.model.timestep() * cfg.task.decimation as f64,
+        periods,
+        &config_json,
+    );
+    meta.config_hash = fnv_hash(&config_json);
+    export(&mut ppo.vs, &ppo.model, &meta, out).map_err(other)?;
+    Ok(meta)
+}
+
+/// One logged sample of a play run.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct PlaySample {
+    /// Time (s).
+    pub t: f64,
+    /// Commanded (vx, vy, yaw rate).
+    pub command: [f64; 3],
+    /// Achieved (vx, vy, yaw rate) in the heading frame.
+    pub achieved: [f64; 3],
+    /// Pelvis height (m).
+    pub pelvis_z: f64,
+}
+
+/// Runs `policy_path` on one G1 for `seconds` with forward speed ramped to `speed` over 3 s,
+/// using `library` for the phase clock; stops at the first fall.
+pub fn play(
+    policy_path: &Path,
+    library: &Path,
+    speed: f64,
+    seconds: f64,
+) -> Result<Vec<PlaySample>, TrainError> {
+    let robot = Arc::new(Robot::load_default().map_err(other)?);
+    let policy = Policy::load(policy_path, &robot).map_err(other)?;
+    let lib = GaitLibrary::load(library, &robot).map_err(other)?;
+    let cfg = chase_env::task::TaskConfig {
+        slowest_reset_share: 0.0,
+        episode_s: seconds + 1.0,
+        ..Default::default()
+    };
+    let mut env = RunningTask::new(robot.clone(), lib, cfg, 1, 1, 7, None);
+    let (mut obs, mut cobs) = (vec![0.0f32; ACTOR_OBS], vec![0.0f32; CRITIC_OBS]);
+    let dt = env.dt();
+    let mut log = vec![];
+    let steps = (seconds / dt).round() as usize;
+    for k in 0..steps {
+        let t = k as f64 * dt;
+        let cmd = [speed * (t / 3.0).min(1.0).max(0.3), 0.0, 0.0];
+        env.set_command(0, cmd);
+        env.observe(&mut obs, &mut cobs);
+        let a = policy.act(&obs);
+        let out = env.step(&a);
+        log.push(PlaySample {
+            t: t + dt,
+            command: cmd,
+            achieved: env.base_velocity(0),
+            pelvis_z: env.sim().data(0).qpos()[2],
+        });
+        if out.dones[0] {
+            break;
+        }
+    }
+    Ok(log)
+}
