@@ -86,7 +86,7 @@ pub fn play(
     let steps = (seconds / dt).round() as usize;
     for k in 0..steps {
         let t = k as f64 * dt;
-        let cmd = [speed * (t / 3.0).min(1.0).max(0.3), 0.0, 0.0];
+        let cmd = [speed * (t / 3.0).clamp(0.3, 1.0), 0.0, 0.0];
         env.set_command(0, cmd);
         env.observe(&mut obs, &mut cobs);
         let a = policy.act(&obs);
