@@ -70,6 +70,9 @@ enum Command {
         /// Output folder (default runs/train-<unix time>).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Continue the run in this folder from its last checkpoint (its own config).
+        #[arg(long, conflicts_with = "out")]
+        resume: Option<PathBuf>,
     },
     /// Export a training run's checkpoint as self-describing TorchScript.
     Export {
@@ -328,20 +331,29 @@ fn main() -> Result<()> {
             config,
             iterations,
             out,
+            resume,
         } => {
-            let mut cfg =
-                chase_agents::train::TrainConfig::load(&chase_env::config::resolve(&config))?;
+            let (mut cfg, out, resuming) = match resume {
+                Some(run) => (chase_agents::train::run_config(&run)?, run, true),
+                None => {
+                    let cfg = chase_agents::train::TrainConfig::load(&chase_env::config::resolve(
+                        &config,
+                    ))?;
+                    let out = out.unwrap_or_else(|| {
+                        let t = std::time::SystemTime::now()
+                            .duration_since(std::time::UNIX_EPOCH)
+                            .map(|d| d.as_secs())
+                            .unwrap_or(0);
+                        PathBuf::from(format!("runs/train-{t}"))
+                    });
+                    (cfg, out, false)
+                }
+            };
             if let Some(n) = iterations {
                 cfg.iterations = n;
             }
-            let out = out.unwrap_or_else(|| {
-                let t = std::time::SystemTime::now()
-                    .duration_since(std::time::UNIX_EPOCH)
-                    .map(|d| d.as_secs())
-                    .unwrap_or(0);
-                PathBuf::from(format!("runs/train-{t}"))
-            });
-            let stats = chase_agents::train::train(&cfg, &out, |line| eprintln!("{line}"))?;
+            let stats =
+                chase_agents::train::train(&cfg, &out, resuming, |line| eprintln!("{line}"))?;
             let last = stats.last().map(|s| s.mean_reward).unwrap_or(f64::NAN);
             println!("trained {} iterations, last reward/step {last:.4}; wrote {}/metrics.csv, learning_curve.svg, model.ot, run.json", stats.len(), out.display());
             Ok(())

@@ -6,6 +6,7 @@
 //! and a `Policy` that loads an exported file and checks it against the robot.
 #![warn(missing_docs)]
 
+pub mod adam;
 pub mod export;
 pub mod model;
 pub mod play;

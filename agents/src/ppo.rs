@@ -1,9 +1,10 @@
 //! PPO (clipped surrogate, clipped value loss, entropy bonus, adaptive learning rate on a KL
 //! target, gradient-norm clipping), following the authors' RSL-RL settings by default.
+use crate::adam::Adam;
 use crate::model::{ActorCritic, ActorCriticConfig};
 use crate::storage::RolloutStorage;
 use serde::{Deserialize, Serialize};
-use tch::nn::{self, OptimizerConfig};
+use tch::nn;
 use tch::{Kind, Tensor};
 
 /// PPO settings (DESIGN.md section 5).
@@ -80,8 +81,8 @@ pub struct Ppo {
     pub vs: nn::VarStore,
     /// Networks.
     pub model: ActorCritic,
-    /// Adam.
-    pub optimizer: nn::Optimizer,
+    /// Adam (its state is part of a checkpoint).
+    pub optimizer: Adam,
     /// Current learning rate.
     pub learning_rate: f64,
 }
@@ -97,9 +98,7 @@ impl Ppo {
     ) -> Ppo {
         let vs = nn::VarStore::new(tch::Device::Cpu);
         let model = ActorCritic::new(&vs.root(), obs, critic_obs, act, net);
-        let optimizer = nn::Adam::default()
-            .build(&vs, config.learning_rate)
-            .expect("Adam");
+        let optimizer = Adam::new(&vs);
         Ppo {
             learning_rate: config.learning_rate,
             config,
@@ -165,7 +164,6 @@ impl Ppo {
                     } else if kl < c.desired_kl / 2.0 && kl > 0.0 {
                         self.learning_rate = (self.learning_rate * 1.5).min(1e-2);
                     }
-                    self.optimizer.set_lr(self.learning_rate);
                 }
                 let ratio = (&logp - &lp_old).exp();
                 let s1 = &ratio * &ad;
@@ -182,7 +180,7 @@ impl Ppo {
                 };
                 let loss = &surrogate + &value_loss * c.value_coef - &entropy * c.entropy_coef;
                 self.optimizer
-                    .backward_step_clip_norm(&loss, c.max_grad_norm);
+                    .backward_step(&loss, self.learning_rate, c.max_grad_norm);
                 let clipped = tch::no_grad(|| {
                     (&ratio - 1.0)
                         .abs()

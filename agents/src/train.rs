@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
+use tch::Tensor;
 
 /// A training run's settings (TOML; unknown keys are errors).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -98,17 +99,57 @@ fn csv_header() -> &'static str {
     "iteration,samples,mean_reward,episode_return,episode_length_s,collect_sps,learn_sps,surrogate,value_loss,entropy,kl,learning_rate,clf_tracking,clf_decay,goal_velocity,goal_yaw_rate,contact_position,contact_velocity,regularization\n"
 }
 
+/// Where a run stands, written beside each checkpoint.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct CheckpointInfo {
+    /// Iterations done.
+    pub iteration: usize,
+    /// Samples collected.
+    pub samples: u64,
+    /// Learning rate of the adaptive schedule.
+    pub learning_rate: f64,
+}
+
+/// Reads the config a run was started with (its `run.json`).
+pub fn run_config(run: &Path) -> Result<TrainConfig, TrainError> {
+    let p = run.join("run.json");
+    let text = std::fs::read_to_string(&p)
+        .map_err(|e| TrainError::Other(format!("{}: {e}", p.display())))?;
+    let v: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| TrainError::Other(format!("{}: {e}", p.display())))?;
+    serde_json::from_value(v["config"].clone())
+        .map_err(|e| TrainError::Other(format!("{}: config: {e}", p.display())))
+}
+
 /// Trains; writes `metrics.csv`, `learning_curve.svg`, checkpoints and `run.json` to `out`.
+/// With `resume`, continues the run in `out` from its last checkpoint: the networks, the
+/// Adam moments, the learning rate, the iteration and sample counts are restored exactly,
+/// and torch's random stream is re-seeded per iteration (seed + iteration), so the learner
+/// continues as it would have; the environments restart from fresh episodes (their
+/// simulation state is not part of the checkpoint).
 pub fn train(
     cfg: &TrainConfig,
     out: &Path,
+    resume: bool,
     progress: impl Fn(&str),
 ) -> Result<Vec<IterationStats>, TrainError> {
     let other = |e: &dyn std::fmt::Display| TrainError::Other(e.to_string());
     std::fs::create_dir_all(out).map_err(|e| other(&e))?;
-    RunRecord::new(cfg.seed, serde_json::to_value(cfg).map_err(|e| other(&e))?)
-        .write(out)
-        .map_err(|e| other(&e))?;
+    let info: Option<CheckpointInfo> = if resume {
+        let p = out.join("checkpoint.json");
+        let text = std::fs::read_to_string(&p)
+            .map_err(|e| TrainError::Other(format!("--resume: {}: {e}", p.display())))?;
+        Some(
+            serde_json::from_str(&text)
+                .map_err(|e| TrainError::Other(format!("{}: {e}", p.display())))?,
+        )
+    } else {
+        RunRecord::new(cfg.seed, serde_json::to_value(cfg).map_err(|e| other(&e))?)
+            .write(out)
+            .map_err(|e| other(&e))?;
+        None
+    };
+    let start = info.as_ref().map_or(0, |i| i.iteration);
     tch::manual_seed(cfg.seed as i64);
     let robot = Arc::new(Robot::load_default().map_err(|e| other(&e))?);
     let lib_path = chase_env::config::resolve(&cfg.library);
@@ -116,13 +157,14 @@ pub fn train(
         TrainError::Other(format!("{e} (build one with `chase retarget kinematic`)"))
     })?;
     let dr = cfg.randomize.then(DomainRandomization::default);
+    let env_seed = cfg.seed ^ (start as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
     let mut env = RunningTask::new(
         robot,
         library,
         cfg.task.clone(),
         cfg.num_envs,
         cfg.threads,
-        cfg.seed,
+        env_seed,
         dr,
     );
     let mut ppo = Ppo::new(
@@ -133,13 +175,39 @@ pub fn train(
         cfg.ppo.clone(),
     );
     let mut runner = Runner::new(&mut env, cfg.steps_per_env);
-    let mut csv = std::fs::File::create(out.join("metrics.csv")).map_err(|e| other(&e))?;
-    csv.write_all(csv_header().as_bytes())
-        .map_err(|e| other(&e))?;
+    let mut csv = if let Some(info) = &info {
+        ppo.vs
+            .load(out.join("model.ot"))
+            .map_err(|e| TrainError::Other(format!("{}: {e}", out.join("model.ot").display())))?;
+        let state = Tensor::load_multi(out.join("adam.ot"))
+            .map_err(|e| TrainError::Other(format!("{}: {e}", out.join("adam.ot").display())))?;
+        ppo.optimizer
+            .load_state(&state)
+            .map_err(TrainError::Other)?;
+        ppo.learning_rate = info.learning_rate;
+        runner.iteration = info.iteration;
+        runner.samples = info.samples;
+        progress(&format!(
+            "resuming {} at iteration {} ({} samples)",
+            out.display(),
+            info.iteration,
+            info.samples
+        ));
+        std::fs::OpenOptions::new()
+            .append(true)
+            .open(out.join("metrics.csv"))
+            .map_err(|e| other(&e))?
+    } else {
+        let mut f = std::fs::File::create(out.join("metrics.csv")).map_err(|e| other(&e))?;
+        f.write_all(csv_header().as_bytes())
+            .map_err(|e| other(&e))?;
+        f
+    };
     let dt = env.dt();
     let started = std::time::Instant::now();
     let mut all = vec![];
-    for it in 0..cfg.iterations {
+    for it in start..cfg.iterations {
+        tch::manual_seed(cfg.seed as i64 + it as i64);
         let s = runner.iterate(&mut env, &mut ppo);
         let terms = env.reward_terms();
         let u = s.update;
@@ -168,8 +236,9 @@ pub fn train(
         )
         .map_err(|e| other(&e))?;
         let el = started.elapsed().as_secs_f64();
-        let eta = el / (it + 1) as f64 * (cfg.iterations - it - 1) as f64;
-        let total_sps = s.samples as f64 / el;
+        let done_here = (it + 1 - start) as f64;
+        let eta = el / done_here * (cfg.iterations - it - 1) as f64;
+        let total_sps = done_here * (cfg.num_envs * cfg.steps_per_env) as f64 / el;
         progress(&format!(
             "it {:>5}/{} | {:>6.0} samples/s (collect {:>6.0}, learn {:>6.0}) | reward/step {:>7.4} | episode {:>5.2} s | ETA {:>6.0} s",
             it + 1,
@@ -183,12 +252,24 @@ pub fn train(
         ));
         all.push(s);
         if (it + 1) % cfg.checkpoint_every.max(1) == 0 || it + 1 == cfg.iterations {
+            // Each file is written to a temporary name and renamed, the info last, so an
+            // interruption leaves the previous checkpoint usable.
             let tmp = out.join("model.ot.tmp");
             ppo.vs.save(&tmp).map_err(|e| other(&e))?;
             std::fs::rename(&tmp, out.join("model.ot")).map_err(|e| other(&e))?;
+            let tmp = out.join("adam.ot.tmp");
+            let state = ppo.optimizer.state();
+            let named: Vec<(&str, &Tensor)> = state.iter().map(|(n, t)| (n.as_str(), t)).collect();
+            Tensor::save_multi(&named, &tmp).map_err(|e| other(&e))?;
+            std::fs::rename(&tmp, out.join("adam.ot")).map_err(|e| other(&e))?;
+            let info = CheckpointInfo {
+                iteration: it + 1,
+                samples: s.samples,
+                learning_rate: ppo.learning_rate,
+            };
             write_atomic(
                 &out.join("checkpoint.json"),
-                serde_json::to_string_pretty(&serde_json::json!({"iteration": it + 1, "samples": s.samples, "learning_rate": ppo.learning_rate}))
+                serde_json::to_string_pretty(&info)
                     .map_err(|e| other(&e))?
                     .as_bytes(),
             )

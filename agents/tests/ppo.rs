@@ -90,3 +90,35 @@ fn ppo_learns_a_contextual_bandit() {
     assert!(first < -1.5, "start {first}");
     assert!(last > -0.4, "did not learn: {last}");
 }
+
+#[test]
+fn adam_state_survives_a_save_and_load() {
+    tch::manual_seed(5);
+    let net = ActorCriticConfig {
+        actor_hidden: vec![8],
+        critic_hidden: vec![8],
+        init_std: 1.0,
+    };
+    let mut a = Ppo::new(3, 3, 2, &net, PpoConfig::default());
+    let x = Tensor::randn([16, 3], (Kind::Float, tch::Device::Cpu));
+    for _ in 0..3 {
+        let loss = a.model.mean(&x).pow_tensor_scalar(2).sum(Kind::Float)
+            + a.model.value(&x).sum(Kind::Float);
+        a.optimizer.backward_step(&loss, 1e-2, 1.0);
+    }
+    let path = std::env::temp_dir().join(format!("chase-adam-{}.ot", std::process::id()));
+    let state = a.optimizer.state();
+    let named: Vec<(&str, &Tensor)> = state.iter().map(|(n, t)| (n.as_str(), t)).collect();
+    Tensor::save_multi(&named, &path).unwrap();
+    let mut b = Ppo::new(3, 3, 2, &net, PpoConfig::default());
+    b.optimizer
+        .load_state(&Tensor::load_multi(&path).unwrap())
+        .unwrap();
+    let sb = b.optimizer.state();
+    assert_eq!(sb.len(), state.len());
+    for ((n1, t1), (n2, t2)) in state.iter().zip(&sb) {
+        assert_eq!(n1, n2);
+        assert!(t1.equal(t2), "{n1} differs");
+    }
+    assert_eq!(b.optimizer.t, 3);
+}

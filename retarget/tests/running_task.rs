@@ -125,7 +125,7 @@ fn a_short_training_run_writes_metrics_and_a_checkpoint() {
         },
         ..Default::default()
     };
-    let stats = chase_agents::train::train(&cfg, &out, |_| {}).unwrap();
+    let stats = chase_agents::train::train(&cfg, &out, false, |_| {}).unwrap();
     assert_eq!(stats.len(), 2);
     assert!(stats
         .iter()
