@@ -85,6 +85,12 @@ impl TrainConfig {
             path: path.display().to_string(),
             message: e.to_string().trim_end().to_string(),
         })?;
+        c.task
+            .validate()
+            .map_err(|(key, message)| TrainError::Config {
+                path: path.display().to_string(),
+                message: format!("key `{key}`: {message}"),
+            })?;
         if c.num_envs == 0 || c.steps_per_env == 0 || c.threads == 0 {
             return Err(TrainError::Config {
                 path: path.display().to_string(),

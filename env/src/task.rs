@@ -104,8 +104,16 @@ pub struct TaskConfig {
     pub wz: [f64; 2],
     /// Commands are resampled after this many seconds (uniform).
     pub resample_s: [f64; 2],
-    /// Share of environments whose yaw rate comes from heading P control (target 0).
-    pub heading_control_share: f64,
+    /// Shares of the command groups: open loop, heading P control (yaw rate from the
+    /// heading error to 0), heading P plus lateral-position P(D) control (lateral velocity
+    /// from the offset to a target line); they must sum to 1.
+    pub command_shares: [f64; 3],
+    /// Lateral P gain range (1/s).
+    pub lateral_kp: [f64; 2],
+    /// Lateral D gain range.
+    pub lateral_kd: [f64; 2],
+    /// Range of the lateral target line around the start (m).
+    pub lateral_target: [f64; 2],
     /// Share of resets that start on the slowest gait.
     pub slowest_reset_share: f64,
     /// Observation noise amplitudes: angular velocity, gravity, joint position, joint velocity.
@@ -124,11 +132,47 @@ impl Default for TaskConfig {
             vy: [-0.75, 0.75],
             wz: [-0.75, 0.75],
             resample_s: [7.0, 10.0],
-            heading_control_share: 0.8,
+            command_shares: [0.2, 0.25, 0.55],
+            lateral_kp: [1.2, 1.8],
+            lateral_kd: [0.2, 0.4],
+            lateral_target: [-0.5, 0.5],
             slowest_reset_share: 0.4,
             noise: [0.2, 0.05, 0.01, 0.5],
             rewards: RewardConfig::default(),
         }
+    }
+}
+
+impl TaskConfig {
+    /// Checks ranges and shares; on error returns (key, message).
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        let sum: f64 = self.command_shares.iter().sum();
+        if (sum - 1.0).abs() > 1e-6 || self.command_shares.iter().any(|&x| x < 0.0) {
+            return Err((
+                "task.command_shares".into(),
+                format!("must be >= 0 and sum to 1, got {sum}"),
+            ));
+        }
+        for (k, r) in [
+            ("task.vx", self.vx),
+            ("task.vy", self.vy),
+            ("task.wz", self.wz),
+            ("task.resample_s", self.resample_s),
+            ("task.lateral_kp", self.lateral_kp),
+            ("task.lateral_kd", self.lateral_kd),
+            ("task.lateral_target", self.lateral_target),
+        ] {
+            if r[0].is_nan() || r[1].is_nan() || r[0] >= r[1] {
+                return Err((k.into(), format!("need lo < hi, got [{}, {}]", r[0], r[1])));
+            }
+        }
+        if self.decimation == 0 || self.episode_s <= 0.0 {
+            return Err((
+                "task.decimation".into(),
+                "decimation >= 1 and episode_s > 0".into(),
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -170,6 +214,8 @@ struct EnvTask {
     steps: u64,
     command: [f64; 3],
     heading_control: bool,
+    /// (target y, kp, kd) of the lateral-position P(D) group.
+    lateral: Option<(f64, f64, f64)>,
     next_resample: f64,
     prev_action: Vec<f64>,
     action: Vec<f64>,
@@ -383,6 +429,7 @@ impl RunningTask {
         let t = &mut self.tasks[i];
         t.command = command;
         t.heading_control = false;
+        t.lateral = None;
         t.next_resample = f64::INFINITY;
     }
 
@@ -437,7 +484,15 @@ impl RunningTask {
         let vx = rng.random_range(cfg.vx[0]..cfg.vx[1]);
         let vy = rng.random_range(cfg.vy[0]..cfg.vy[1]);
         let wz = rng.random_range(cfg.wz[0]..cfg.wz[1]);
-        let heading = rng.random_bool(cfg.heading_control_share);
+        let group: f64 = rng.random();
+        let heading = group >= cfg.command_shares[0];
+        let lateral = (group >= cfg.command_shares[0] + cfg.command_shares[1]).then(|| {
+            (
+                rng.random_range(cfg.lateral_target[0]..cfg.lateral_target[1]),
+                rng.random_range(cfg.lateral_kp[0]..cfg.lateral_kp[1]),
+                rng.random_range(cfg.lateral_kd[0]..cfg.lateral_kd[1]),
+            )
+        });
         let slowest = rng.random_bool(cfg.slowest_reset_share);
         let resample = rng.random_range(cfg.resample_s[0]..cfg.resample_s[1]);
         let gi = if slowest { 0 } else { self.gait_index(vx) };
@@ -463,6 +518,7 @@ impl RunningTask {
             phase_offset: t0,
             command: [vx, vy, wz],
             heading_control: heading,
+            lateral,
             next_resample: resample,
             prev_action: vec![0.0; robot.num_joints()],
             action: vec![0.0; robot.num_joints()],
@@ -837,6 +893,12 @@ impl VecEnv for RunningTask {
                     let next = t_now + rng.random_range(c.resample_s[0]..c.resample_s[1]);
                     self.tasks[i].command = cmd;
                     self.tasks[i].next_resample = next;
+                }
+                if let Some((y_target, kp, kd)) = self.tasks[i].lateral {
+                    let d = self.sim.data(i);
+                    let vy = (kp * (y_target - d.qpos()[1]) - kd * d.qvel()[1])
+                        .clamp(self.config.vy[0], self.config.vy[1]);
+                    self.tasks[i].command[1] = vy;
                 }
                 self.latch(i, false);
             }

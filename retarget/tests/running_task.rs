@@ -138,3 +138,34 @@ fn a_short_training_run_writes_metrics_and_a_checkpoint() {
             && out.join("learning_curve.svg").is_file()
     );
 }
+
+#[test]
+fn bad_training_configs_are_named() {
+    let dir = std::env::temp_dir().join(format!("chase-traincfg-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let text = std::fs::read_to_string(
+        chase_env::config::repo_root().join("configs/train/running_kinematic.toml"),
+    )
+    .unwrap();
+    let p = dir.join("typo.toml");
+    std::fs::write(&p, text.replace("num_envs =", "num_env =")).unwrap();
+    let e = chase_agents::train::TrainConfig::load(&p)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("typo.toml") && e.contains("num_env"), "{e}");
+    let p = dir.join("shares.toml");
+    std::fs::write(&p, text.replace("    0.55,\n]", "    0.65,\n]")).unwrap();
+    let e = chase_agents::train::TrainConfig::load(&p)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("task.command_shares"), "{e}");
+    let p = dir.join("reward.toml");
+    std::fs::write(&p, text.replace("clf_tracking =", "clf_trackin =")).unwrap();
+    let e = chase_agents::train::TrainConfig::load(&p)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("clf_trackin"),
+        "an unknown reward name must be named: {e}"
+    );
+}
