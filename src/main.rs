@@ -217,6 +217,18 @@ enum CourseCommand {
 
 #[derive(Subcommand)]
 enum BenchCommand {
+    /// End-to-end PPO throughput on the running task (collection, learning; 1 and 2 threads).
+    Train {
+        /// Training config (network sizes, envs, steps).
+        #[arg(default_value = "configs/train/running_kinematic.toml")]
+        config: PathBuf,
+        /// Measured iterations per thread count (after one warm-up).
+        #[arg(long, default_value_t = 5)]
+        iterations: usize,
+        /// Output folder.
+        #[arg(long, default_value = "runs/bench-train")]
+        out: PathBuf,
+    },
     /// Raw mj_step vs the batched environment (1 and 2 threads), chosen vs full collision.
     Sim {
         /// Robot config.
@@ -261,6 +273,42 @@ fn main() -> Result<()> {
                 },
         } => run_bench_sim(robot, envs, decimation, seconds, reps, out),
         Command::Course { which } => course_cli::run(which),
+        Command::Bench {
+            which:
+                BenchCommand::Train {
+                    config,
+                    iterations,
+                    out,
+                },
+        } => {
+            let cfg = chase_agents::train::TrainConfig::load(&chase_env::config::resolve(&config))?;
+            let rows = chase_agents::bench::bench_train(&cfg, &[1, 2], iterations)?;
+            println!(
+                "{:>7} {:>6} {:>14} {:>12} {:>12}",
+                "threads", "envs", "collect [1/s]", "learn [1/s]", "total [1/s]"
+            );
+            for r in &rows {
+                println!(
+                    "{:>7} {:>6} {:>14.0} {:>12.0} {:>12.0}",
+                    r.threads, r.num_envs, r.collect_sps, r.learn_sps, r.total_sps
+                );
+            }
+            println!(
+                "2 threads / 1 thread: {:.2}x total",
+                rows[1].total_sps / rows[0].total_sps
+            );
+            std::fs::create_dir_all(&out)?;
+            write_atomic(
+                &out.join("bench_train.json"),
+                serde_json::to_string_pretty(
+                    &serde_json::json!({"rows": rows, "iterations": iterations}),
+                )?
+                .as_bytes(),
+            )?;
+            RunRecord::new(cfg.seed, serde_json::to_value(&cfg)?).write(&out)?;
+            println!("wrote {}/bench_train.json", out.display());
+            Ok(())
+        }
         Command::Retarget { which } => retarget_cli::run(which),
         Command::Export { run, out } => {
             let out = out.unwrap_or_else(|| run.join("policy.pt"));

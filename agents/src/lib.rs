@@ -7,6 +7,7 @@
 #![warn(missing_docs)]
 
 pub mod adam;
+pub mod bench;
 pub mod export;
 pub mod model;
 pub mod play;
