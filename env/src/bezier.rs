@@ -19,6 +19,21 @@ pub fn bernstein(m: usize, tau: f64) -> Vec<f64> {
         .collect()
 }
 
+/// Writes the M + 1 Bernstein polynomials of degree M at tau into `out` (no allocation).
+pub fn bernstein_into(m: usize, tau: f64, out: &mut [f64]) {
+    // de Casteljau-style recurrence: b_{j,k}(tau) built up degree by degree.
+    out[0] = 1.0;
+    for k in 1..=m {
+        let mut prev = 0.0;
+        for j in 0..k {
+            let cur = out[j];
+            out[j] = prev + (1.0 - tau) * cur;
+            prev = tau * cur;
+        }
+        out[k] = prev;
+    }
+}
+
 /// A scalar Bezier curve.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Bezier {
@@ -30,6 +45,13 @@ impl Bezier {
     /// Degree M.
     pub fn degree(&self) -> usize {
         self.coeffs.len() - 1
+    }
+
+    /// y from precomputed Bernstein values of this curve's degree (`bernstein_into`), so
+    /// that many curves of one domain share one basis evaluation.
+    #[inline]
+    pub fn eval_basis(&self, basis: &[f64]) -> f64 {
+        self.coeffs.iter().zip(basis).map(|(a, b)| a * b).sum()
     }
 
     /// y(tau).

@@ -204,28 +204,41 @@ impl Gait {
         }
         let d = &self.domains[domain];
         let tau = (ts / d.duration).clamp(0.0, 1.0);
-        let rate = 1.0 / d.duration;
-        let _ = rate;
-        let joints: Vec<f64> = d.joints.iter().map(|b| b.eval(tau)).collect();
-        let joint_vel: Vec<f64> = d.joint_vel.iter().map(|b| b.eval(tau)).collect();
+        // One basis per degree, shared by every curve of the domain.
+        let mut bases: Vec<(usize, [f64; 16])> = vec![];
+        let mut basis_of = |m: usize| -> [f64; 16] {
+            if let Some(b) = bases.iter().find(|b| b.0 == m) {
+                return b.1;
+            }
+            let mut b = [0.0; 16];
+            crate::bezier::bernstein_into(m, tau, &mut b[..=m]);
+            bases.push((m, b));
+            b
+        };
+        let mut ev = |c: &Bezier| c.eval_basis(&basis_of(c.degree()));
+        let joints: Vec<f64> = d.joints.iter().map(&mut ev).collect();
+        let joint_vel: Vec<f64> = d.joint_vel.iter().map(&mut ev).collect();
         let frames: Vec<FrameRef> = d
             .frames
             .iter()
             .map(|f| {
-                let e3 = |c: &[Bezier]| [c[0].eval(tau), c[1].eval(tau), c[2].eval(tau)];
+                let mut e3 = |c: &[Bezier]| [ev(&c[0]), ev(&c[1]), ev(&c[2])];
+                let pos = e3(&f.pos);
+                let lin_vel = e3(&f.lin_vel);
+                let ang_vel = e3(&f.ang_vel);
                 let mut q = [
-                    f.quat[0].eval(tau),
-                    f.quat[1].eval(tau),
-                    f.quat[2].eval(tau),
-                    f.quat[3].eval(tau),
+                    ev(&f.quat[0]),
+                    ev(&f.quat[1]),
+                    ev(&f.quat[2]),
+                    ev(&f.quat[3]),
                 ];
                 let n = q.iter().map(|x| x * x).sum::<f64>().sqrt().max(1e-12);
                 q.iter_mut().for_each(|x| *x /= n);
                 FrameRef {
-                    pos: e3(&f.pos),
+                    pos,
                     quat: q,
-                    lin_vel: e3(&f.lin_vel),
-                    ang_vel: e3(&f.ang_vel),
+                    lin_vel,
+                    ang_vel,
                 }
             })
             .collect();

@@ -34,3 +34,18 @@ fn few_samples_stay_well_posed_with_the_regularizer() {
     assert!(b.coeffs.iter().all(|c| c.is_finite()));
     assert!(b.max_error(&samples) < 1e-3);
 }
+
+#[test]
+fn the_allocation_free_basis_matches_the_binomial_form() {
+    use chase_env::bezier::bernstein_into;
+    for m in [1, 3, 5, 7] {
+        for tau in [0.0, 0.2, 0.5, 0.9, 1.0] {
+            let mut b = [0.0; 16];
+            bernstein_into(m, tau, &mut b[..=m]);
+            let want = bernstein(m, tau);
+            for j in 0..=m {
+                assert!((b[j] - want[j]).abs() < 1e-14, "m {m} tau {tau} j {j}");
+            }
+        }
+    }
+}
