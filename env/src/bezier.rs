@@ -25,9 +25,9 @@ pub fn bernstein_into(m: usize, tau: f64, out: &mut [f64]) {
     out[0] = 1.0;
     for k in 1..=m {
         let mut prev = 0.0;
-        for j in 0..k {
-            let cur = out[j];
-            out[j] = prev + (1.0 - tau) * cur;
+        for o in out.iter_mut().take(k) {
+            let cur = *o;
+            *o = prev + (1.0 - tau) * cur;
             prev = tau * cur;
         }
         out[k] = prev;

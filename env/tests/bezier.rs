@@ -43,8 +43,8 @@ fn the_allocation_free_basis_matches_the_binomial_form() {
             let mut b = [0.0; 16];
             bernstein_into(m, tau, &mut b[..=m]);
             let want = bernstein(m, tau);
-            for j in 0..=m {
-                assert!((b[j] - want[j]).abs() < 1e-14, "m {m} tau {tau} j {j}");
+            for (j, w) in want.iter().enumerate() {
+                assert!((b[j] - w).abs() < 1e-14, "m {m} tau {tau} j {j}");
             }
         }
     }
