@@ -225,6 +225,10 @@ struct EnvTask {
     latch_key: (usize, bool),
     foot_touchdown: [f64; 3],
     reward_terms: [f64; 8],
+    /// Reference and actual outputs at the current state, computed by `step` for its
+    /// rewards and reused by the next `observe` (None after a reset, a latch or a new
+    /// command).
+    cache: Option<(Reference, Vec<f64>, Vec<f64>)>,
 }
 
 fn quat_mul(a: [f64; 4], b: [f64; 4]) -> [f64; 4] {
@@ -433,6 +437,12 @@ impl RunningTask {
         t.next_resample = f64::INFINITY;
     }
 
+    /// Drops the outputs cached by `step` (the next `observe` recomputes them); for tests
+    /// that check the cache against a fresh computation.
+    pub fn clear_output_cache(&mut self) {
+        self.tasks.iter_mut().for_each(|t| t.cache = None);
+    }
+
     /// Planar velocity of environment `i`'s base in its heading frame and its yaw rate.
     pub fn base_velocity(&self, i: usize) -> [f64; 3] {
         let d = self.sim.data(i);
@@ -555,14 +565,26 @@ impl RunningTask {
     }
 
     /// Latches the stance-foot frame when the reference enters a new single support.
-    fn latch(&mut self, i: usize, force: bool) {
-        let (gi, phi) = self.phase(i);
-        let r = self.library.gaits[gi].eval(phi, &self.sim.robot().mirror, &self.frame_partners);
-        let key = (r.stance, r.mirrored);
+    /// Returns whether the frame was (re)latched.
+    fn latch(&mut self, i: usize, force: bool) -> bool {
+        let (domain, stance, mirrored) = match &self.tasks[i].cache {
+            Some((r, _, _)) => (r.domain, r.stance, r.mirrored),
+            None => {
+                let (gi, phi) = self.phase(i);
+                let r = self.library.gaits[gi].eval(
+                    phi,
+                    &self.sim.robot().mirror,
+                    &self.frame_partners,
+                );
+                (r.domain, r.stance, r.mirrored)
+            }
+        };
+        let key = (stance, mirrored);
         let t = &mut self.tasks[i];
-        if force || (r.domain == 0 && key != t.latch_key) {
+        if force || (domain == 0 && key != t.latch_key) {
+            let r_stance = stance;
             let d = self.sim.data(i);
-            let foot = self.sim.robot().foot_bodies[r.stance];
+            let foot = self.sim.robot().foot_bodies[r_stance];
             t.latch_pos = [
                 d.xpos()[3 * foot],
                 d.xpos()[3 * foot + 1],
@@ -575,7 +597,10 @@ impl RunningTask {
                 d.xpos()[3 * foot + 2],
             ];
             t.latch_key = key;
+            t.cache = None;
+            return true;
         }
+        false
     }
 }
 
@@ -617,7 +642,15 @@ impl VecEnv for RunningTask {
                     let d = sim.data(i);
                     let g = lib.nearest(t.command[0]);
                     let phi = ((t.steps as f64 * dt + t.phase_offset) / g.period()).rem_euclid(1.0);
-                    let r = g.eval(phi, &robot.mirror, partners);
+                    // The outputs `step` computed for this state, else computed here.
+                    let (r, ya, dya) = t.cache.clone().unwrap_or_else(|| {
+                        let r = g.eval(phi, &robot.mirror, partners);
+                        let nv = robot.model.nv();
+                        let mut jac = (vec![0.0; 3 * nv], vec![0.0; 3 * nv]);
+                        let (ya, dya) =
+                            actual_outputs(&robot, d, frames, t.latch_pos, t.latch_yaw, &mut jac);
+                        (r, ya, dya)
+                    });
                     let q = d.qpos();
                     let v = d.qvel();
                     let quat = [q[3], q[4], q[5], q[6]];
@@ -711,10 +744,6 @@ impl VecEnv for RunningTask {
                     put(co, &mut k, (r.stance == 0) as u8 as f64);
                     put(co, &mut k, (r.stance == 1) as u8 as f64);
                     let (yd, dyd) = desired_outputs(&r);
-                    let nv = robot.model.nv();
-                    let mut jac = (vec![0.0; 3 * nv], vec![0.0; 3 * nv]);
-                    let (ya, dya) =
-                        actual_outputs(&robot, d, frames, t.latch_pos, t.latch_yaw, &mut jac);
                     for x in yd.iter().chain(&ya) {
                         put(co, &mut k, *x);
                     }
@@ -869,6 +898,7 @@ impl VecEnv for RunningTask {
                     let mut terms = terms;
                     terms[7] = total;
                     t.reward_terms = terms;
+                    t.cache = Some((r, ya, dya));
                     (total, failed, timeout && !failed, terms)
                 })
                 .collect()
@@ -893,6 +923,8 @@ impl VecEnv for RunningTask {
                     let next = t_now + rng.random_range(c.resample_s[0]..c.resample_s[1]);
                     self.tasks[i].command = cmd;
                     self.tasks[i].next_resample = next;
+                    // Another command may pick another gait: the cached reference is stale.
+                    self.tasks[i].cache = None;
                 }
                 if let Some((y_target, kp, kd)) = self.tasks[i].lateral {
                     let d = self.sim.data(i);

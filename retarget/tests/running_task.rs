@@ -89,6 +89,15 @@ fn reset_observe_step_without_nan() {
     }
     // Zero actions hold the default pose: a running robot falls and is reset.
     assert!(dones > 0, "no episode ended in 3 s of zero actions");
+    // The outputs `step` caches for `observe` equal a fresh computation.
+    t.step(&vec![0.1; n * 21]);
+    t.observe(&mut o, &mut co);
+    let (o1, co1) = (o.clone(), co.clone());
+    t.clear_output_cache();
+    t.observe(&mut o, &mut co);
+    assert_eq!(co1, co, "cached and recomputed critic observations differ");
+    // The actor noise is drawn per (env, step): identical too.
+    assert_eq!(o1, o);
 }
 
 #[test]
