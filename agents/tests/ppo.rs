@@ -87,7 +87,10 @@ fn ppo_learns_a_contextual_bandit() {
     }
     let first = first.unwrap();
     println!("mean reward {first:.3} -> {last:.3}");
-    assert!(first < -1.5, "start {first}");
+    // The start depends on the random initialization (the tests of this binary share
+    // torch's global generator, in parallel), but the exploration noise alone (sigma = 1)
+    // costs 1 per step, so the start is below -0.9 whatever the draw.
+    assert!(first < -0.9, "start {first}");
     assert!(last > -0.4, "did not learn: {last}");
 }
 
