@@ -282,28 +282,31 @@ pub fn train(
             .map_err(|e| other(&e))?;
         }
     }
-    let pts = |f: &dyn Fn(&IterationStats) -> f64| {
-        all.iter()
-            .map(|s| (s.samples as f64, f(s)))
-            .filter(|p| p.1.is_finite())
-            .collect::<Vec<_>>()
-    };
+    learning_curve(out).map_err(|e| other(&e))?;
+    Ok(all)
+}
+
+/// Draws `learning_curve.svg` from the whole `metrics.csv` of a run (resumed runs included).
+pub fn learning_curve(run: &Path) -> Result<(), String> {
+    let text = std::fs::read_to_string(run.join("metrics.csv")).map_err(|e| format!("{}: {e}", run.join("metrics.csv").display()))?;
+    let (mut reward, mut length) = (vec![], vec![]);
+    for line in text.lines().skip(1) {
+        let f: Vec<f64> = line.split(',').map(|x| x.parse().unwrap_or(f64::NAN)).collect();
+        if f.len() > 4 {
+            reward.push((f[1], f[2]));
+            if f[4].is_finite() {
+                length.push((f[1], f[4] / 20.0));
+            }
+        }
+    }
     chase_env::plot::line_chart(
-        &out.join("learning_curve.svg"),
+        &run.join("learning_curve.svg"),
         "running task: learning curve",
         "samples",
-        "reward per step / episode length [s]",
+        "reward per step / episode length [s] / 20",
         &[
-            chase_env::plot::Series {
-                label: "mean reward per step",
-                points: pts(&|s| s.mean_reward),
-            },
-            chase_env::plot::Series {
-                label: "episode length [s] / 20",
-                points: pts(&|s| s.mean_episode_length * dt / 20.0),
-            },
+            chase_env::plot::Series { label: "mean reward per step", points: reward },
+            chase_env::plot::Series { label: "episode length [s] / 20", points: length },
         ],
     )
-    .map_err(|e| other(&e))?;
-    Ok(all)
 }
