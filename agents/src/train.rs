@@ -288,10 +288,14 @@ pub fn train(
 
 /// Draws `learning_curve.svg` from the whole `metrics.csv` of a run (resumed runs included).
 pub fn learning_curve(run: &Path) -> Result<(), String> {
-    let text = std::fs::read_to_string(run.join("metrics.csv")).map_err(|e| format!("{}: {e}", run.join("metrics.csv").display()))?;
+    let text = std::fs::read_to_string(run.join("metrics.csv"))
+        .map_err(|e| format!("{}: {e}", run.join("metrics.csv").display()))?;
     let (mut reward, mut length) = (vec![], vec![]);
     for line in text.lines().skip(1) {
-        let f: Vec<f64> = line.split(',').map(|x| x.parse().unwrap_or(f64::NAN)).collect();
+        let f: Vec<f64> = line
+            .split(',')
+            .map(|x| x.parse().unwrap_or(f64::NAN))
+            .collect();
         if f.len() > 4 {
             reward.push((f[1], f[2]));
             if f[4].is_finite() {
@@ -305,8 +309,14 @@ pub fn learning_curve(run: &Path) -> Result<(), String> {
         "samples",
         "reward per step / episode length [s] / 20",
         &[
-            chase_env::plot::Series { label: "mean reward per step", points: reward },
-            chase_env::plot::Series { label: "episode length [s] / 20", points: length },
+            chase_env::plot::Series {
+                label: "mean reward per step",
+                points: reward,
+            },
+            chase_env::plot::Series {
+                label: "episode length [s] / 20",
+                points: length,
+            },
         ],
     )
 }
