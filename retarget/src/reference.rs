@@ -1,28 +1,10 @@
 //! The kinematic-retarget reference type: a human step as it is, moved into the heading
 //! frame and made periodic by construction, fitted to Bezier outputs.
 use crate::clip::Clip;
-use crate::stride::StepCandidate;
+use crate::stride::{to_heading_frame, StepCandidate};
 use chase_env::gait::{fit_gait, Gait, Nodes};
 use chase_env::Robot;
 use mujoco_sys::{differentiate_pos, integrate_pos};
-
-/// Rotates a configuration and velocity about z by `-heading` and shifts it by `offset`.
-fn place(q: &[f64], v: &[f64], heading: f64, offset: [f64; 2]) -> (Vec<f64>, Vec<f64>) {
-    let (s, c) = (-heading).sin_cos();
-    let mut q2 = q.to_vec();
-    q2[0] = c * q[0] - s * q[1] + offset[0];
-    q2[1] = s * q[0] + c * q[1] + offset[1];
-    let (hs, hc) = (-heading / 2.0).sin_cos();
-    let (w, x, y, z) = (q[3], q[4], q[5], q[6]);
-    q2[3] = hc * w - hs * z;
-    q2[4] = hc * x - hs * y;
-    q2[5] = hc * y + hs * x;
-    q2[6] = hc * z + hs * w;
-    let mut v2 = v.to_vec();
-    v2[0] = c * v[0] - s * v[1];
-    v2[1] = s * v[0] + c * v[1];
-    (q2, v2)
-}
 
 /// Nodes of `step` in the heading frame, made half-periodic: the last node becomes the
 /// mirrored first node shifted by the step length, and the difference is spread linearly
@@ -44,7 +26,7 @@ pub fn periodic_nodes(robot: &Robot, clip: &Clip, step: &StepCandidate) -> Nodes
     let mut q: Vec<Vec<f64>> = vec![];
     let mut v: Vec<Vec<f64>> = vec![];
     for k in a..=b {
-        let (qq, vv) = place(&clip.qpos[k], &vel[k], step.heading, [0.0, 0.0]);
+        let (qq, vv) = to_heading_frame(&clip.qpos[k], &vel[k], step.heading);
         let r = rel(&clip.qpos[k]);
         let mut qq = qq;
         qq[0] = r[0];

@@ -128,7 +128,7 @@ pub enum StrideError {
 }
 
 /// Rotates a configuration and velocity about z by `-heading` (into the heading frame).
-fn to_heading_frame(q: &[f64], v: &[f64], heading: f64) -> (Vec<f64>, Vec<f64>) {
+pub fn to_heading_frame(q: &[f64], v: &[f64], heading: f64) -> (Vec<f64>, Vec<f64>) {
     let (s, c) = (-heading).sin_cos();
     let mut q2 = q.to_vec();
     q2[0] = c * q[0] - s * q[1];
