@@ -1,7 +1,7 @@
 //! Dispatch of `chase retarget ...` (the work lives in chase-retarget).
 use crate::RetargetCommand;
 use anyhow::{bail, Context, Result};
-use chase_env::gait::{GaitLibrary, ReferenceType, GAIT_LIBRARY_FORMAT, OUTPUT_FRAMES};
+use chase_env::gait::{GaitLibrary, ReferenceType};
 use chase_env::provenance::write_atomic;
 use chase_env::provenance::RunRecord;
 use chase_env::Robot;
@@ -110,18 +110,15 @@ pub fn run(cmd: RetargetCommand) -> Result<()> {
                 gaits.push(g);
             }
             anyhow::ensure!(!gaits.is_empty(), "no gait could be built");
-            gaits.sort_by(|a, b| a.speed.total_cmp(&b.speed));
-            let lib = GaitLibrary {
-                format: GAIT_LIBRARY_FORMAT,
-                reference_type: ReferenceType::KinematicRetarget,
-                joint_names: robot.joint_names.clone(),
-                frames: OUTPUT_FRAMES.iter().map(|s| s.to_string()).collect(),
+            let lib = GaitLibrary::new(
+                ReferenceType::KinematicRetarget,
+                &robot,
                 gaits,
-                provenance: serde_json::to_value(RunRecord::new(
+                serde_json::to_value(RunRecord::new(
                     0,
                     serde_json::json!({"speeds": speeds, "tolerance": tolerance, "degree": degree}),
                 ))?,
-            };
+            );
             lib.save(&out)?;
             println!(
                 "wrote {} ({} gaits; derived from LAFAN1: local only, never committed)",

@@ -280,6 +280,24 @@ impl Gait {
 }
 
 impl GaitLibrary {
+    /// A library of `gaits` for `robot` (sorted by speed), with the standard output frames.
+    pub fn new(
+        reference_type: ReferenceType,
+        robot: &Robot,
+        mut gaits: Vec<Gait>,
+        provenance: serde_json::Value,
+    ) -> GaitLibrary {
+        gaits.sort_by(|a, b| a.speed.total_cmp(&b.speed));
+        GaitLibrary {
+            format: GAIT_LIBRARY_FORMAT,
+            reference_type,
+            joint_names: robot.joint_names.clone(),
+            frames: OUTPUT_FRAMES.iter().map(|s| s.to_string()).collect(),
+            gaits,
+            provenance,
+        }
+    }
+
     /// Reads a library and checks it against `robot`.
     pub fn load(path: &Path, robot: &Robot) -> Result<GaitLibrary, GaitError> {
         let p = path.display().to_string();
@@ -366,7 +384,8 @@ impl GaitLibrary {
     }
 }
 
-fn yaw_of(q: &[f64]) -> f64 {
+/// Heading (yaw) of a w-first quaternion.
+pub(crate) fn yaw_of(q: &[f64]) -> f64 {
     let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
     (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
 }

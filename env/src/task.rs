@@ -9,7 +9,7 @@
 //! p12 = sqrt(q1 r), p22 = sqrt(r (q2 + 2 p12)), p11 = p12 p22 / r; V = sum eta^T P eta.
 #![allow(clippy::needless_range_loop)]
 use crate::batch::{BatchConfig, BatchedSim};
-use crate::gait::{GaitLibrary, Reference, OUTPUT_FRAMES};
+use crate::gait::{yaw_of, GaitLibrary, Reference, OUTPUT_FRAMES};
 use crate::randomize::DomainRandomization;
 use crate::robot::Robot;
 use crate::vec_env::{StepOutput, VecEnv};
@@ -253,10 +253,6 @@ fn box_minus(act: [f64; 4], des: [f64; 4]) -> [f64; 3] {
     }
     let angle = 2.0 * s.atan2(d[0]);
     [angle * d[1] / s, angle * d[2] / s, angle * d[3] / s]
-}
-
-fn yaw_of(q: &[f64]) -> f64 {
-    (2.0 * (q[0] * q[3] + q[1] * q[2])).atan2(1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]))
 }
 
 /// Actual outputs of a robot state in the latched stance frame: (y 56, dy 51).

@@ -1,6 +1,6 @@
 //! The kinematic-retarget library: periodic by construction, continuous when evaluated,
 //! and the same after a save/load round trip.
-use chase_env::gait::{GaitLibrary, ReferenceType, GAIT_LIBRARY_FORMAT, OUTPUT_FRAMES};
+use chase_env::gait::{GaitLibrary, ReferenceType};
 use chase_env::Robot;
 use chase_retarget::clip::{clip_dir, Clip};
 use chase_retarget::reference::kinematic_gait;
@@ -17,16 +17,13 @@ fn library() -> Option<(Robot, GaitLibrary)> {
         .take(2)
         .map(|s| kinematic_gait(&robot, &clip, s, 5))
         .collect::<Vec<_>>();
-    let mut gaits = gaits;
-    gaits.sort_by(|a, b| a.speed.total_cmp(&b.speed));
-    let lib = GaitLibrary {
-        format: GAIT_LIBRARY_FORMAT,
-        reference_type: ReferenceType::KinematicRetarget,
-        joint_names: robot.joint_names.clone(),
-        frames: OUTPUT_FRAMES.iter().map(|s| s.to_string()).collect(),
+
+    let lib = GaitLibrary::new(
+        ReferenceType::KinematicRetarget,
+        &robot,
         gaits,
-        provenance: serde_json::Value::Null,
-    };
+        serde_json::Value::Null,
+    );
     Some((robot, lib))
 }
 

@@ -1,6 +1,6 @@
 //! The running task on the kinematic-retarget library (it lives in chase-env; its test is
 //! here because building a library needs the clip loader).
-use chase_env::gait::{GaitLibrary, ReferenceType, GAIT_LIBRARY_FORMAT, OUTPUT_FRAMES};
+use chase_env::gait::{GaitLibrary, ReferenceType};
 use chase_env::task::{RunningTask, TaskConfig, ACTOR_OBS, CRITIC_OBS};
 use chase_env::vec_env::VecEnv;
 use chase_env::{DomainRandomization, Robot};
@@ -15,20 +15,17 @@ fn task(envs: usize) -> Option<RunningTask> {
     let clip = Clip::load(&dir.join("sprint1_subject2.csv"), &robot).ok()?;
     let c = detect_contacts(&robot, &clip, ContactConfig::default());
     let steps = find_steps(&robot, &clip, &c, 2.5);
-    let mut gaits: Vec<_> = steps
+    let gaits: Vec<_> = steps
         .iter()
         .take(3)
         .map(|s| kinematic_gait(&robot, &clip, s, 5))
         .collect();
-    gaits.sort_by(|a, b| a.speed.total_cmp(&b.speed));
-    let lib = GaitLibrary {
-        format: GAIT_LIBRARY_FORMAT,
-        reference_type: ReferenceType::KinematicRetarget,
-        joint_names: robot.joint_names.clone(),
-        frames: OUTPUT_FRAMES.iter().map(|s| s.to_string()).collect(),
+    let lib = GaitLibrary::new(
+        ReferenceType::KinematicRetarget,
+        &robot,
         gaits,
-        provenance: serde_json::Value::Null,
-    };
+        serde_json::Value::Null,
+    );
     let cfg = TaskConfig {
         slowest_reset_share: 0.0,
         ..TaskConfig::default()
@@ -110,14 +107,13 @@ fn a_short_training_run_writes_metrics_and_a_checkpoint() {
     let clip = Clip::load(&dir.join("sprint1_subject2.csv"), &robot).unwrap();
     let c = detect_contacts(&robot, &clip, ContactConfig::default());
     let steps = find_steps(&robot, &clip, &c, 2.5);
-    let lib = GaitLibrary {
-        format: GAIT_LIBRARY_FORMAT,
-        reference_type: ReferenceType::KinematicRetarget,
-        joint_names: robot.joint_names.clone(),
-        frames: OUTPUT_FRAMES.iter().map(|s| s.to_string()).collect(),
-        gaits: vec![kinematic_gait(&robot, &clip, &steps[0], 5)],
-        provenance: serde_json::Value::Null,
-    };
+    let gaits = vec![kinematic_gait(&robot, &clip, &steps[0], 5)];
+    let lib = GaitLibrary::new(
+        ReferenceType::KinematicRetarget,
+        &robot,
+        gaits,
+        serde_json::Value::Null,
+    );
     let out = std::env::temp_dir().join(format!("chase-train-{}", std::process::id()));
     let lib_path = out.join("lib.json");
     lib.save(&lib_path).unwrap();
