@@ -145,6 +145,25 @@ impl GridFrame {
     }
 }
 
+/// An n x n row-major grid moved by whole cells: cell (i, j) of the result is cell
+/// (i + di, j + dj) of `old`, default where that falls outside.
+pub fn shift_grid<T: Copy + Default>(old: &[T], n: usize, di: i64, dj: i64) -> Vec<T> {
+    let mut out = vec![T::default(); n * n];
+    for j in 0..n {
+        let oj = j as i64 + dj;
+        if oj < 0 || oj >= n as i64 {
+            continue;
+        }
+        for i in 0..n {
+            let oi = i as i64 + di;
+            if oi >= 0 && oi < n as i64 {
+                out[j * n + i] = old[oj as usize * n + oi as usize];
+            }
+        }
+    }
+    out
+}
+
 /// The occupancy map.
 #[derive(Debug, Clone)]
 pub struct OccupancyMap {
@@ -198,25 +217,8 @@ impl OccupancyMap {
         if di == 0 && dj == 0 {
             return;
         }
-        let old_c = std::mem::take(&mut self.confidence);
-        let old_o = std::mem::take(&mut self.occupied);
-        self.confidence = vec![0.0; n * n];
-        self.occupied = vec![false; n * n];
-        for j in 0..n {
-            let oj = j as i64 + dj;
-            if oj < 0 || oj >= n as i64 {
-                continue;
-            }
-            for i in 0..n {
-                let oi = i as i64 + di;
-                if oi < 0 || oi >= n as i64 {
-                    continue;
-                }
-                let src = oj as usize * n + oi as usize;
-                self.confidence[j * n + i] = old_c[src];
-                self.occupied[j * n + i] = old_o[src];
-            }
-        }
+        self.confidence = shift_grid(&self.confidence, n, di, dj);
+        self.occupied = shift_grid(&self.occupied, n, di, dj);
         self.frame = new;
     }
 

@@ -225,20 +225,7 @@ impl PoissonSafety {
         let n = frame.n;
         if (di, dj) != (0, 0) {
             for s in &mut self.slices {
-                let old = s.to_full(n);
-                let mut new = vec![0.0; n * n];
-                for j in 0..n {
-                    let oj = j as i64 + dj;
-                    if oj < 0 || oj >= n as i64 {
-                        continue;
-                    }
-                    for i in 0..n {
-                        let oi = i as i64 + di;
-                        if oi >= 0 && oi < n as i64 {
-                            new[j * n + i] = old[oj as usize * n + oi as usize];
-                        }
-                    }
-                }
+                let new = crate::map::shift_grid(&s.to_full(n), n, di, dj);
                 s.set_full(n, &new);
             }
         }
