@@ -151,6 +151,52 @@ enum RetargetCommand {
         #[arg(long, default_value = "cache/retarget/kinematic-retarget.json")]
         out: PathBuf,
     },
+    /// Dynamically feasible gait library by hybrid trajectory optimization (SQP with
+    /// clarabel), continued from the first speed to the last, resumable.
+    Optimize {
+        /// Folder of the LAFAN-G1 clips (else CHASE_LAFAN_DIR, else ../shared/data/lafan1_g1).
+        #[arg(long)]
+        clips: Option<PathBuf>,
+        /// dynamic (the method), kinematic (no dynamics rows) or posture (no human data).
+        #[arg(long, default_value = "dynamic")]
+        formulation: String,
+        /// Speeds in continuation order (m/s), comma separated.
+        #[arg(
+            long,
+            default_value = "3.6,3.4,3.2,3.0,2.8,2.6,2.4,2.2,2.0,1.8,1.6,1.4,1.2",
+            value_delimiter = ','
+        )]
+        speeds: Vec<f64>,
+        /// Clip of the human step.
+        #[arg(long, default_value = "sprint1_subject2.csv")]
+        clip: String,
+        /// Frame range of the human step, e.g. 4314..4323 (default: the most periodic
+        /// step of the clip within 0.15 m/s of the first speed).
+        #[arg(long)]
+        frames: Option<String>,
+        /// Intervals in single support.
+        #[arg(long, default_value_t = 10)]
+        single_support: usize,
+        /// Intervals in flight.
+        #[arg(long, default_value_t = 5)]
+        flight: usize,
+        /// Multiplier on the G1's torque limits (an ablation knob; 1 = the robot's).
+        #[arg(long, default_value_t = 1.0)]
+        effort_scale: f64,
+        /// SQP iteration limit per gait.
+        #[arg(long, default_value_t = 150)]
+        max_iter: usize,
+        /// Bezier degree per domain.
+        #[arg(long, default_value_t = 5)]
+        degree: usize,
+        /// Output library (default cache/retarget/<formulation>.json; never committed).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Work folder of finished gaits, reports and plots (default
+        /// cache/retarget/<formulation>/); a rerun resumes from it.
+        #[arg(long)]
+        work: Option<PathBuf>,
+    },
     /// Re-verify a gait library: format, joint order, periodicity of the nodes, continuity.
     Check {
         /// The library file.

@@ -6,7 +6,10 @@ use chase_env::provenance::write_atomic;
 use chase_env::provenance::RunRecord;
 use chase_env::Robot;
 use chase_retarget::clip::{clip_dir, Clip};
+use chase_retarget::library::{continuation, GaitRow, SolvedGait};
 use chase_retarget::reference::kinematic_gait;
+use chase_retarget::trajopt::{Formulation, TrajOptConfig};
+use std::path::PathBuf;
 use chase_retarget::stride::{
     detect_contacts, find_steps, step_in_range, ContactConfig, StepCandidate,
 };
@@ -124,6 +127,139 @@ pub fn run(cmd: RetargetCommand) -> Result<()> {
                 "wrote {} ({} gaits; derived from LAFAN1: local only, never committed)",
                 out.display(),
                 lib.gaits.len()
+            );
+            Ok(())
+        }
+        RetargetCommand::Optimize {
+            clips,
+            formulation,
+            speeds,
+            clip,
+            frames,
+            single_support,
+            flight,
+            max_iter,
+            effort_scale,
+            degree,
+            out,
+            work,
+        } => {
+            let form = match formulation.as_str() {
+                "dynamic" => Formulation::Dynamic,
+                "kinematic" => Formulation::Kinematic,
+                "posture" => Formulation::Posture,
+                other => bail!("--formulation {other:?}: expected dynamic, kinematic or posture"),
+            };
+            anyhow::ensure!(!speeds.is_empty(), "--speeds: give at least one speed");
+            for &v in &speeds {
+                anyhow::ensure!(v > 0.0 && v.is_finite(), "--speeds: {v} must be > 0");
+            }
+            anyhow::ensure!(
+                single_support >= 2 && flight >= 1,
+                "--single-support must be >= 2 and --flight >= 1"
+            );
+            let dir = clip_folder(clips.as_deref())?;
+            let robot = Robot::load_default()?;
+            let c = Clip::load(&dir.join(&clip), &robot)?;
+            let contacts = detect_contacts(&robot, &c, ContactConfig::default());
+            let step = match frames {
+                Some(range) => {
+                    let (a, b) = parse_range(&range)?;
+                    step_in_range(&robot, &c, &contacts, a, b)?
+                }
+                None => find_steps(&robot, &c, &contacts, 0.5)
+                    .into_iter()
+                    .filter(|s| (s.speed - speeds[0]).abs() <= 0.15)
+                    .min_by(|a, b| a.score.total_cmp(&b.score))
+                    .with_context(|| {
+                        format!("{clip}: no running step within 0.15 m/s of {} m/s", speeds[0])
+                    })?,
+            };
+            println!(
+                "human step {}:{}-{} ({:.2} m/s, T_ss {:.3} s, T_fl {:.3} s, stance {})",
+                clip,
+                step.start,
+                step.end,
+                step.speed,
+                step.t_single,
+                step.t_flight,
+                ["left", "right"][step.stance]
+            );
+            let config = TrajOptConfig {
+                single_support_intervals: single_support,
+                flight_intervals: flight,
+                effort_scale,
+                sqp: chase_retarget::sqp::SqpSettings {
+                    max_iter,
+                    ..TrajOptConfig::default().sqp
+                },
+                ..TrajOptConfig::default()
+            };
+            let work = work.unwrap_or_else(|| PathBuf::from(format!("cache/retarget/{formulation}")));
+            let out = out.unwrap_or_else(|| PathBuf::from(format!("cache/retarget/{formulation}.json")));
+            let solved = continuation(
+                &robot,
+                &c,
+                &step,
+                &speeds,
+                &config,
+                form,
+                degree,
+                &work,
+                |speed, log| {
+                    if log.iter % 5 == 0 || log.accepted && log.violation < 1e-6 {
+                        eprint!(
+                            "\r  {speed:.2} m/s  it {:>3}  cost {:.3e}  violation {:.2e}  radius {:.1e}  {}   ",
+                            log.iter,
+                            log.cost,
+                            log.violation,
+                            log.trust_radius,
+                            if log.accepted { "step" } else { "reject" }
+                        );
+                    }
+                },
+                |row| {
+                    eprintln!();
+                    print_row(row);
+                },
+            )
+            .map_err(anyhow::Error::msg)?;
+            let rows: Vec<GaitRow> = solved.iter().map(|(_, r)| r.clone()).collect();
+            write_atomic(
+                &work.join("summary.json"),
+                serde_json::to_string_pretty(&rows)?.as_bytes(),
+            )?;
+            plot_gaits(&robot, &solved, &work)?;
+            let gaits: Vec<_> = solved
+                .into_iter()
+                .filter(|(_, r)| r.converged)
+                .map(|(s, _)| s.gait)
+                .collect();
+            let failed: Vec<String> = rows
+                .iter()
+                .filter(|r| !r.converged)
+                .map(|r| format!("{:.2}", r.speed))
+                .collect();
+            if !failed.is_empty() {
+                println!("not converged (left out of the library): {} m/s", failed.join(", "));
+            }
+            anyhow::ensure!(!gaits.is_empty(), "no gait converged: no library written");
+            let lib = GaitLibrary::new(
+                form.reference_type(),
+                &robot,
+                gaits,
+                serde_json::to_value(RunRecord::new(
+                    0,
+                    serde_json::json!({"config": config, "speeds": speeds, "clip": clip,
+                        "frames": [step.start, step.end], "degree": degree}),
+                ))?,
+            );
+            lib.save(&out)?;
+            println!(
+                "wrote {} ({} gaits; plots and per-gait reports in {}; derived from LAFAN1: local only)",
+                out.display(),
+                lib.gaits.len(),
+                work.display()
             );
             Ok(())
         }
@@ -245,4 +381,103 @@ pub fn run(cmd: RetargetCommand) -> Result<()> {
             Ok(())
         }
     }
+}
+
+fn parse_range(range: &str) -> Result<(usize, usize)> {
+    range
+        .split_once("..")
+        .and_then(|(a, b)| {
+            Some((
+                a.parse::<usize>().ok()?,
+                b.trim_start_matches('=').parse::<usize>().ok()?,
+            ))
+        })
+        .with_context(|| format!("--frames {range:?}: expected FIRST..LAST"))
+}
+
+fn print_row(r: &GaitRow) {
+    let v = &r.violations;
+    println!(
+        "{:>5.2} m/s  {:<13} {:>4} it {:>7.1} s  eq {:.1e} (dyn {:.1e} N m)  ineq {:.1e}  RMS vs human {:.3} rad / {:.3} m  peak torque {:.0} N m",
+        r.speed,
+        if r.resumed { "(resumed)" } else if r.converged { "converged" } else { "NOT converged" },
+        r.iterations,
+        r.seconds,
+        v.max_equality_scaled(),
+        v.dynamics,
+        v.max_inequality(),
+        r.rms_joint,
+        r.rms_pelvis,
+        r.peak_torque
+    );
+}
+
+/// Per-gait SVG plots and the library-wide plot.
+fn plot_gaits(robot: &Robot, solved: &[(SolvedGait, GaitRow)], work: &std::path::Path) -> Result<()> {
+    use chase_env::plot::{line_chart, Series};
+    let err = |e: String| anyhow::anyhow!(e);
+    for (s, row) in solved {
+        let dir = work.join(format!("gait-{:.2}", row.speed));
+        std::fs::create_dir_all(&dir)?;
+        let t = &s.gait.nodes.t;
+        let names = ["left_knee_joint", "left_hip_pitch_joint", "right_knee_joint", "right_hip_pitch_joint"];
+        let mut series = vec![];
+        let labels: Vec<(String, String)> = names
+            .iter()
+            .map(|n| (format!("{n} optimized"), format!("{n} human")))
+            .collect();
+        for (n, (lo, lh)) in names.iter().zip(&labels) {
+            let Some(j) = robot.joint_names.iter().position(|x| x == n) else { continue };
+            let qa = robot.qpos_adr[j];
+            series.push(Series { label: lo, points: t.iter().zip(&s.gait.nodes.q).map(|(t, q)| (*t, q[qa])).collect() });
+            series.push(Series { label: lh, points: t.iter().zip(&s.target.ref_q).map(|(t, q)| (*t, q[qa])).collect() });
+        }
+        line_chart(&dir.join("joints.svg"), "joint angles: optimized vs human", "t [s]", "rad", &series).map_err(err)?;
+        let pel = vec![
+            Series { label: "optimized", points: t.iter().zip(&s.gait.nodes.q).map(|(t, q)| (*t, q[2])).collect() },
+            Series { label: "human", points: t.iter().zip(&s.target.ref_q).map(|(t, q)| (*t, q[2])).collect() },
+        ];
+        line_chart(&dir.join("pelvis_height.svg"), "pelvis height", "t [s]", "m", &pel).map_err(err)?;
+        let mut d = mujoco_sys::Data::new(&robot.model);
+        let mut feet = [vec![], vec![]];
+        for (tk, q) in t.iter().zip(&s.gait.nodes.q) {
+            d.qpos_mut().copy_from_slice(q);
+            d.kinematics_com(&robot.model);
+            for f in 0..2 {
+                feet[f].push((*tk, d.xpos()[3 * robot.foot_bodies[f] + 2]));
+            }
+        }
+        let [fl, fr] = feet;
+        line_chart(&dir.join("foot_heights.svg"), "foot heights (ankle-roll link origins)", "t [s]", "m",
+            &[Series { label: "left", points: fl }, Series { label: "right", points: fr }]).map_err(err)?;
+        let mu = chase_retarget::library::optimized_report(&s.gait).map(|r| r.config.friction).unwrap_or(0.7);
+        let (mut fz, mut ft, mut cone) = (vec![], vec![], vec![]);
+        for (tk, f) in t.iter().zip(&s.gait.nodes.forces) {
+            let z: f64 = (0..4).map(|c| f[3 * c + 2]).sum();
+            let tan: f64 = (0..4).map(|c| (f[3 * c].powi(2) + f[3 * c + 1].powi(2)).sqrt()).sum();
+            fz.push((*tk, z));
+            ft.push((*tk, tan));
+            cone.push((*tk, mu * z));
+        }
+        line_chart(&dir.join("ground_forces.svg"), "stance-foot ground reaction vs friction cone", "t [s]", "N",
+            &[Series { label: "normal", points: fz }, Series { label: "tangential (sum of corners)", points: ft },
+              Series { label: "cone limit mu * normal", points: cone }]).map_err(err)?;
+        let mut tq = vec![];
+        let tl: Vec<String> = names.iter().map(|n| n.replace("_joint", "")).collect();
+        let lim_label: Vec<String> = names.iter().map(|n| format!("{} limit", n.replace("_joint", ""))).collect();
+        for (i, n) in names.iter().enumerate() {
+            let Some(j) = robot.joint_names.iter().position(|x| x == n) else { continue };
+            tq.push(Series { label: &tl[i], points: t.iter().zip(&s.gait.nodes.u).map(|(t, u)| (*t, u[j])).collect() });
+            tq.push(Series { label: &lim_label[i], points: vec![(t[0], robot.effort[j]), (*t.last().unwrap_or(&0.0), robot.effort[j])] });
+        }
+        line_chart(&dir.join("torques.svg"), "joint torques vs limits", "t [s]", "N m", &tq).map_err(err)?;
+        write_atomic(&dir.join("summary.json"), serde_json::to_string_pretty(row)?.as_bytes())?;
+    }
+    let pts = |f: &dyn Fn(&GaitRow) -> f64| solved.iter().map(|(_, r)| (r.speed, f(r))).collect::<Vec<_>>();
+    line_chart(&work.join("library_step.svg"), "step length and stride time vs speed", "speed [m/s]", "m, s",
+        &[Series { label: "step length [m]", points: pts(&|r| r.step_length) },
+          Series { label: "stride time [s]", points: pts(&|r| 2.0 * r.step_time) }]).map_err(err)?;
+    line_chart(&work.join("library_torque.svg"), "peak joint torque vs speed", "speed [m/s]", "N m",
+        &[Series { label: "peak |torque|", points: pts(&|r| r.peak_torque) }]).map_err(err)?;
+    Ok(())
 }

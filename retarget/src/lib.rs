@@ -15,5 +15,8 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod clip;
+pub mod library;
 pub mod reference;
+pub mod sqp;
 pub mod stride;
+pub mod trajopt;

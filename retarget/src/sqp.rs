@@ -1,0 +1,735 @@
+//! A trust-region Sl1QP solver (Fletcher's elastic SQP) for nonlinear least-squares
+//! programs on a manifold, with clarabel QP/SOCP subproblems.
+//!
+//! The program is
+//!
+//! ```text
+//! min_x  1/2 ||r(x)||^2
+//! s.t.   c(x) = 0                    (nonlinear equalities, elastic)
+//!        g(x) <= 0                   (nonlinear inequalities, elastic)
+//!        l_i + a_i . dx >= 0         (rows linear in the step, exact)
+//!        (s_0, s_1, s_2) in SOC      (rows linear in the step, exact)
+//! ```
+//!
+//! where `x` lives on a manifold and a step `dx` is a tangent vector applied by
+//! [`Problem::retract`]. Each iteration solves, in the scaled step `d` (`dx = D d`, `D` the
+//! problem's variable scales),
+//!
+//! ```text
+//! min_d  1/2 ||r + J_r D d||^2 + (mu/2) ||d||^2 + rho (1'p + 1'm + 1't)
+//! s.t.   c + J_c D d = m - p,   g + J_g D d <= t,   p, m, t >= 0,   |d|_inf <= Delta,
+//!        the exact linear and cone rows,
+//! ```
+//!
+//! a Gauss-Newton model of the exact L1 merit `phi(x) = 1/2 ||r||^2 + rho (||c||_1 +
+//! ||g^+||_1)`: the subproblem is always feasible (the slacks absorb any linearized
+//! equality), so infeasible starts are fine. A step is taken when the actual merit
+//! reduction is at least `accept_ratio` of the model's; the trust radius `Delta` grows after
+//! good steps that reach it and shrinks after rejected ones. If the iterates stall with the
+//! constraints still violated, `rho` grows.
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+};
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+
+/// Sparse matrix triplets (row, column, value); duplicates are summed.
+#[derive(Debug, Clone, Default)]
+pub struct Triplets {
+    /// Row indices.
+    pub rows: Vec<usize>,
+    /// Column indices.
+    pub cols: Vec<usize>,
+    /// Values.
+    pub vals: Vec<f64>,
+}
+
+impl Triplets {
+    /// Adds one entry (zeros are skipped).
+    pub fn push(&mut self, r: usize, c: usize, v: f64) {
+        if v != 0.0 {
+            self.rows.push(r);
+            self.cols.push(c);
+            self.vals.push(v);
+        }
+    }
+
+    /// Appends `other` with its rows shifted by `row0`.
+    pub fn append_shifted(&mut self, other: &Triplets, row0: usize) {
+        self.rows.extend(other.rows.iter().map(|r| r + row0));
+        self.cols.extend_from_slice(&other.cols);
+        self.vals.extend_from_slice(&other.vals);
+    }
+
+    /// `y += J x` for a matrix with these entries.
+    pub fn mul_add(&self, x: &[f64], y: &mut [f64]) {
+        for ((&r, &c), &v) in self.rows.iter().zip(&self.cols).zip(&self.vals) {
+            y[r] += v * x[c];
+        }
+    }
+}
+
+/// A row linear in the step: `value + sum coef_j dx_j`.
+#[derive(Debug, Clone, Default)]
+pub struct LinearRow {
+    /// Value at the current point.
+    pub value: f64,
+    /// (tangent index, coefficient) pairs.
+    pub coefs: Vec<(usize, f64)>,
+}
+
+impl LinearRow {
+    /// The row's value after the step `dx`.
+    pub fn at(&self, dx: &[f64]) -> f64 {
+        self.value + self.coefs.iter().map(|&(j, a)| a * dx[j]).sum::<f64>()
+    }
+}
+
+/// Everything the solver needs at one point. Jacobians are with respect to the tangent
+/// step `dx` and may be empty when not requested.
+#[derive(Debug, Clone, Default)]
+pub struct Evaluation {
+    /// Cost residuals r (cost = 1/2 ||r||^2).
+    pub residual: Vec<f64>,
+    /// d r / d dx.
+    pub residual_jac: Triplets,
+    /// Equalities c(x) = 0.
+    pub eq: Vec<f64>,
+    /// d c / d dx.
+    pub eq_jac: Triplets,
+    /// Inequalities g(x) <= 0.
+    pub ineq: Vec<f64>,
+    /// d g / d dx.
+    pub ineq_jac: Triplets,
+    /// Exact rows `value + a . dx >= 0` (linear in the step, kept feasible).
+    pub nonneg: Vec<LinearRow>,
+    /// Exact second-order cones of three rows each: `||(s_1, s_2)|| <= s_0`.
+    pub cones: Vec<[LinearRow; 3]>,
+}
+
+impl Evaluation {
+    /// 1/2 ||r||^2.
+    pub fn cost(&self) -> f64 {
+        0.5 * self.residual.iter().map(|r| r * r).sum::<f64>()
+    }
+
+    /// ||c||_1 + ||g^+||_1.
+    pub fn violation_l1(&self) -> f64 {
+        self.eq.iter().map(|c| c.abs()).sum::<f64>()
+            + self.ineq.iter().map(|g| g.max(0.0)).sum::<f64>()
+    }
+
+    /// max(|c|_inf, max g^+).
+    pub fn violation_inf(&self) -> f64 {
+        let e = self.eq.iter().fold(0.0f64, |m, c| m.max(c.abs()));
+        self.ineq.iter().fold(e, |m, g| m.max(*g))
+    }
+}
+
+/// A program for [`solve`].
+pub trait Problem: Sync {
+    /// A point (it may hold manifold coordinates).
+    type Point: Clone + Send + Sync;
+    /// Tangent dimension (number of step variables).
+    fn tangent_dim(&self) -> usize;
+    /// Typical magnitude of each step variable (the solver works in `dx / scale`).
+    fn var_scale(&self) -> Vec<f64>;
+    /// Residuals, constraints and (with `jacobians`) their derivatives at `x`.
+    fn evaluate(&self, x: &Self::Point, jacobians: bool) -> Evaluation;
+    /// `x` moved by the tangent step `dx`.
+    fn retract(&self, x: &Self::Point, dx: &[f64]) -> Self::Point;
+}
+
+/// SQP settings (defaults in brackets).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SqpSettings {
+    /// Maximum SQP iterations [100].
+    pub max_iter: usize,
+    /// Constraint tolerance on the infinity norm of c and g^+ [1e-7].
+    pub tol_feas: f64,
+    /// Stop when the model predicts a merit reduction below `tol_opt (1 + phi)` [1e-12].
+    pub tol_opt: f64,
+    /// ... or when the largest scaled step component is below this [1e-7].
+    pub tol_step: f64,
+    /// ... or, once feasible, when the cost fell by less than this fraction over the last
+    /// `stall_window` iterations (Gauss-Newton converges only linearly in the directions
+    /// along the constraints, where it lacks their curvature) [1e-3].
+    pub tol_cost_stall: f64,
+    /// Iterations of that window [10].
+    pub stall_window: usize,
+    /// Initial trust radius in scaled units [1.0].
+    pub trust_radius: f64,
+    /// Largest trust radius [1000].
+    pub max_trust_radius: f64,
+    /// Initial L1 penalty rho [100].
+    pub penalty: f64,
+    /// Largest penalty [1e5].
+    pub max_penalty: f64,
+    /// Proximal weight mu on the scaled step (keeps the Gauss-Newton Hessian definite) [1e-8].
+    pub proximal: f64,
+    /// Accept a step when actual / predicted merit reduction exceeds this [0.1].
+    pub accept_ratio: f64,
+    /// Trust region in the 2-norm of the scaled step (one second-order cone) instead of
+    /// the infinity norm (a box) [true].
+    pub l2_trust_region: bool,
+}
+
+impl Default for SqpSettings {
+    fn default() -> Self {
+        SqpSettings {
+            max_iter: 100,
+            tol_feas: 1e-7,
+            tol_opt: 1e-12,
+            tol_step: 1e-7,
+            tol_cost_stall: 1e-3,
+            stall_window: 10,
+            trust_radius: 1.0,
+            max_trust_radius: 1000.0,
+            penalty: 100.0,
+            max_penalty: 1e5,
+            proximal: 1e-8,
+            accept_ratio: 0.1,
+            l2_trust_region: true,
+        }
+    }
+}
+
+/// One SQP iteration, for progress and reports.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct IterationLog {
+    /// Iteration number (from 0).
+    pub iter: usize,
+    /// Cost 1/2 ||r||^2 after the iteration.
+    pub cost: f64,
+    /// Infinity-norm constraint violation after the iteration.
+    pub violation: f64,
+    /// Trust radius used.
+    pub trust_radius: f64,
+    /// Penalty used.
+    pub penalty: f64,
+    /// actual / predicted merit reduction.
+    pub ratio: f64,
+    /// Whether the step was taken.
+    pub accepted: bool,
+    /// clarabel's status for the subproblem.
+    pub qp_status: String,
+    /// Seconds in the subproblem solve.
+    pub qp_seconds: f64,
+}
+
+/// The outcome of [`solve`].
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SqpReport {
+    /// Whether the tolerances were met.
+    pub converged: bool,
+    /// Why it stopped.
+    pub reason: String,
+    /// Iterations run.
+    pub iterations: usize,
+    /// Final cost.
+    pub cost: f64,
+    /// Final infinity-norm violation.
+    pub violation: f64,
+    /// Wall time (s).
+    pub seconds: f64,
+    /// Seconds spent evaluating the problem (residuals and derivatives).
+    pub eval_seconds: f64,
+    /// Seconds spent in clarabel.
+    pub qp_seconds: f64,
+    /// Per-iteration log.
+    pub log: Vec<IterationLog>,
+}
+
+/// Upper-triangular CSC from triplets, summing duplicates.
+fn csc(m: usize, n: usize, t: &Triplets, upper_only: bool) -> CscMatrix<f64> {
+    let mut e: Vec<(usize, usize, f64)> = t
+        .rows
+        .iter()
+        .zip(&t.cols)
+        .zip(&t.vals)
+        .filter(|((r, c), _)| !upper_only || r <= c)
+        .map(|((&r, &c), &v)| (c, r, v))
+        .collect();
+    e.sort_unstable_by(|a, b| (a.0, a.1).cmp(&(b.0, b.1)));
+    let mut colptr = vec![0usize; n + 1];
+    let mut rowval = Vec::with_capacity(e.len());
+    let mut nzval: Vec<f64> = Vec::with_capacity(e.len());
+    let mut last: Option<(usize, usize)> = None;
+    for (c, r, v) in e {
+        if last == Some((c, r)) {
+            *nzval.last_mut().expect("entry") += v;
+            continue;
+        }
+        last = Some((c, r));
+        colptr[c + 1] += 1;
+        rowval.push(r);
+        nzval.push(v);
+    }
+    for c in 0..n {
+        colptr[c + 1] += colptr[c];
+    }
+    CscMatrix::new(m, n, colptr, rowval, nzval)
+}
+
+/// `||c + J_c dx||_1 + ||(g + J_g dx)^+||_1`.
+fn linearized_violation(ev: &Evaluation, dx: &[f64]) -> f64 {
+    let mut c = ev.eq.clone();
+    ev.eq_jac.mul_add(dx, &mut c);
+    let mut g = ev.ineq.clone();
+    ev.ineq_jac.mul_add(dx, &mut g);
+    c.iter().map(|x| x.abs()).sum::<f64>() + g.iter().map(|x| x.max(0.0)).sum::<f64>()
+}
+
+/// The Gauss-Newton model's merit at step `dx` (cost + rho * linearized violation).
+fn model_merit(ev: &Evaluation, dx: &[f64], rho: f64) -> f64 {
+    let mut r = ev.residual.clone();
+    ev.residual_jac.mul_add(dx, &mut r);
+    let mut c = ev.eq.clone();
+    ev.eq_jac.mul_add(dx, &mut c);
+    let mut g = ev.ineq.clone();
+    ev.ineq_jac.mul_add(dx, &mut g);
+    0.5 * r.iter().map(|x| x * x).sum::<f64>()
+        + rho
+            * (c.iter().map(|x| x.abs()).sum::<f64>()
+                + g.iter().map(|x| x.max(0.0)).sum::<f64>())
+}
+
+/// Solves the subproblem; returns the tangent step `dx` and clarabel's status.
+fn subproblem(
+    ev: &Evaluation,
+    scale: &[f64],
+    radius: f64,
+    rho: f64,
+    mu: f64,
+    l2: bool,
+) -> (Option<Vec<f64>>, String) {
+    let n = scale.len();
+    let (me, mi) = (ev.eq.len(), ev.ineq.len());
+    let nz = n + 2 * me + mi;
+    let scaled = |t: &Triplets| Triplets {
+        rows: t.rows.clone(),
+        cols: t.cols.clone(),
+        vals: t
+            .vals
+            .iter()
+            .zip(&t.cols)
+            .map(|(v, &c)| v * scale[c])
+            .collect(),
+    };
+    // P = D J_r' J_r D + mu I, upper triangle; q = D J_r' r.
+    let jr = scaled(&ev.residual_jac);
+    let mut by_row: Vec<Vec<(usize, f64)>> = vec![vec![]; ev.residual.len()];
+    for ((&r, &c), &v) in jr.rows.iter().zip(&jr.cols).zip(&jr.vals) {
+        by_row[r].push((c, v));
+    }
+    let mut p = Triplets::default();
+    let mut q = vec![0.0; nz];
+    for (r, row) in by_row.iter().enumerate() {
+        for &(i, a) in row {
+            q[i] += a * ev.residual[r];
+            for &(j, b) in row {
+                if i <= j {
+                    p.push(i, j, a * b);
+                }
+            }
+        }
+    }
+    for i in 0..n {
+        p.push(i, i, mu);
+    }
+    for qi in q.iter_mut().skip(n) {
+        *qi = rho;
+    }
+    let pm = csc(nz, nz, &p, true);
+    // Constraints A z + s = b.
+    let mut a = Triplets::default();
+    let mut b = vec![];
+    let mut row = 0;
+    // Zero cone: J_c D d + p - m = -c.
+    let jc = scaled(&ev.eq_jac);
+    a.append_shifted(&jc, 0);
+    for k in 0..me {
+        a.push(k, n + k, 1.0);
+        a.push(k, n + me + k, -1.0);
+        b.push(-ev.eq[k]);
+    }
+    row += me;
+    let zero_rows = row;
+    // Nonnegative cone: J_g D d - t <= -g; -p, -m, -t <= 0; |d| <= radius; exact rows.
+    let jg = scaled(&ev.ineq_jac);
+    a.append_shifted(&jg, row);
+    for k in 0..mi {
+        a.push(row + k, n + 2 * me + k, -1.0);
+        b.push(-ev.ineq[k]);
+    }
+    row += mi;
+    for k in 0..(2 * me + mi) {
+        a.push(row + k, n + k, -1.0);
+        b.push(0.0);
+    }
+    row += 2 * me + mi;
+    if !l2 {
+        for i in 0..n {
+            a.push(row, i, 1.0);
+            b.push(radius);
+            a.push(row + 1, i, -1.0);
+            b.push(radius);
+            row += 2;
+        }
+    }
+    for lr in &ev.nonneg {
+        for &(j, c) in &lr.coefs {
+            a.push(row, j, -c * scale[j]);
+        }
+        b.push(lr.value);
+        row += 1;
+    }
+    let nonneg_rows = row - zero_rows;
+    for cone in &ev.cones {
+        for lr in cone {
+            for &(j, c) in &lr.coefs {
+                a.push(row, j, -c * scale[j]);
+            }
+            b.push(lr.value);
+            row += 1;
+        }
+    }
+    if l2 {
+        // ||d||_2 <= radius: (radius, d) in the (n+1)-dimensional second-order cone.
+        b.push(radius);
+        row += 1;
+        for i in 0..n {
+            a.push(row, i, -1.0);
+            b.push(0.0);
+            row += 1;
+        }
+    }
+    let am = csc(row, nz, &a, false);
+    let mut cones = vec![
+        SupportedConeT::ZeroConeT(zero_rows),
+        SupportedConeT::NonnegativeConeT(nonneg_rows),
+    ];
+    cones.extend(ev.cones.iter().map(|_| SupportedConeT::SecondOrderConeT(3)));
+    if l2 {
+        cones.push(SupportedConeT::SecondOrderConeT(n + 1));
+    }
+    let settings = DefaultSettingsBuilder::default()
+        .verbose(false)
+        .max_iter(200)
+        .tol_gap_abs(1e-11)
+        .tol_gap_rel(1e-10)
+        .tol_feas(1e-10)
+        .build()
+        .expect("valid clarabel settings");
+    let mut solver = match DefaultSolver::new(&pm, &q, &am, &b, &cones, settings) {
+        Ok(s) => s,
+        Err(e) => return (None, format!("setup: {e:?}")),
+    };
+    solver.solve();
+    let status = format!("{:?}", solver.solution.status);
+    match solver.solution.status {
+        SolverStatus::Solved | SolverStatus::AlmostSolved | SolverStatus::MaxIterations => {
+            let dx: Vec<f64> = (0..n).map(|i| solver.solution.x[i] * scale[i]).collect();
+            if dx.iter().all(|v| v.is_finite()) {
+                (Some(dx), status)
+            } else {
+                (None, status)
+            }
+        }
+        _ => (None, status),
+    }
+}
+
+/// Solves `problem` from `x0`. `progress` sees each iteration's log line.
+pub fn solve<P: Problem>(
+    problem: &P,
+    x0: P::Point,
+    settings: &SqpSettings,
+    mut progress: impl FnMut(&IterationLog),
+) -> (P::Point, SqpReport) {
+    let start = Instant::now();
+    let scale = problem.var_scale();
+    assert_eq!(scale.len(), problem.tangent_dim(), "one scale per tangent variable");
+    let mut eval_s = 0.0;
+    let mut qp_s = 0.0;
+    let timed = |x: &P::Point, jac: bool, acc: &mut f64| {
+        let t = Instant::now();
+        let e = problem.evaluate(x, jac);
+        *acc += t.elapsed().as_secs_f64();
+        e
+    };
+    let mut x = x0;
+    let mut ev = timed(&x, true, &mut eval_s);
+    let mut radius = settings.trust_radius;
+    let mut rho = settings.penalty;
+    let mut log = vec![];
+    let mut converged = false;
+    let mut reason = "iteration limit".to_string();
+    let mut stalls = 0;
+    for iter in 0..settings.max_iter {
+        let t = Instant::now();
+        let (mut dx, mut status) = subproblem(&ev, &scale, radius, rho, settings.proximal, settings.l2_trust_region);
+        // Steering: when the step does not even halve the linearized violation, the
+        // penalty is too small for the constraints' multipliers; raise it and re-solve.
+        let v0 = ev.violation_l1();
+        for _ in 0..1 {
+            let Some(d) = dx.as_ref() else { break };
+            if v0 <= settings.tol_feas || rho >= settings.max_penalty {
+                break;
+            }
+            if linearized_violation(&ev, d) <= 0.5 * v0 {
+                break;
+            }
+            rho = (10.0 * rho).min(settings.max_penalty);
+            (dx, status) = subproblem(&ev, &scale, radius, rho, settings.proximal, settings.l2_trust_region);
+        }
+        let qp_time = t.elapsed().as_secs_f64();
+        qp_s += qp_time;
+        let phi = ev.cost() + rho * v0;
+        let mut entry = IterationLog {
+            iter,
+            cost: ev.cost(),
+            violation: ev.violation_inf(),
+            trust_radius: radius,
+            penalty: rho,
+            ratio: 0.0,
+            accepted: false,
+            qp_status: status.clone(),
+            qp_seconds: qp_time,
+        };
+        let Some(dx) = dx else {
+            radius *= 0.25;
+            progress(&entry);
+            log.push(entry);
+            if radius < 1e-12 {
+                reason = format!("subproblem failed ({status})");
+                break;
+            }
+            continue;
+        };
+        let pred = phi - model_merit(&ev, &dx, rho);
+        let feasible = ev.violation_inf() <= settings.tol_feas;
+        let dmax = dx
+            .iter()
+            .zip(&scale)
+            .fold(0.0f64, |m, (d, s)| m.max((d / s).abs()));
+        // The step's length in the trust region's norm.
+        let dnorm = if settings.l2_trust_region {
+            dx.iter().zip(&scale).map(|(d, s)| (d / s).powi(2)).sum::<f64>().sqrt()
+        } else {
+            dmax
+        };
+        if pred <= settings.tol_opt * (1.0 + phi.abs()) || dmax <= settings.tol_step {
+            if feasible {
+                converged = true;
+                reason = "converged".into();
+                progress(&entry);
+                log.push(entry);
+                break;
+            }
+            // Stalled while infeasible: the penalty is too small for this point.
+            if rho < settings.max_penalty {
+                rho *= 10.0;
+                stalls += 1;
+                progress(&entry);
+                log.push(entry);
+                continue;
+            }
+            reason = "stalled infeasible at the largest penalty".into();
+            progress(&entry);
+            log.push(entry);
+            break;
+        }
+        let mut x_new = problem.retract(&x, &dx);
+        let mut ev_new = timed(&x_new, false, &mut eval_s);
+        let mut phi_new = ev_new.cost() + rho * ev_new.violation_l1();
+        let mut ratio = (phi - phi_new) / pred;
+        if !(ratio >= 0.75) {
+            // Second-order correction (against the Maratos effect): the least-norm step,
+            // with the Jacobians at x, that removes the constraint values at x + dx.
+            let t = Instant::now();
+            // Only the nonlinear part of the constraints is corrected: the rows the model
+            // left at c + J dx (slacked) stay there.
+            let mut lin = ev.eq.clone();
+            ev.eq_jac.mul_add(&dx, &mut lin);
+            let mut fix = Evaluation {
+                residual: vec![0.0; scale.len()],
+                eq: ev_new.eq.iter().zip(&lin).map(|(c, l)| c - l).collect(),
+                eq_jac: ev.eq_jac.clone(),
+                ineq: ev_new.ineq.clone(),
+                ineq_jac: ev.ineq_jac.clone(),
+                nonneg: ev_new.nonneg.clone(),
+                cones: ev_new.cones.clone(),
+                ..Evaluation::default()
+            };
+            for (i, s) in scale.iter().enumerate() {
+                fix.residual_jac.push(i, i, 1.0 / s);
+            }
+            let (dc, _) = subproblem(&fix, &scale, radius, rho, settings.proximal, settings.l2_trust_region);
+            qp_s += t.elapsed().as_secs_f64();
+            if let Some(dc) = dc {
+                let x_c = problem.retract(&x_new, &dc);
+                let ev_c = timed(&x_c, false, &mut eval_s);
+                let phi_c = ev_c.cost() + rho * ev_c.violation_l1();
+                let ratio_c = (phi - phi_c) / pred;
+                if ratio_c >= settings.accept_ratio && !(ratio_c <= ratio) {
+                    x_new = x_c;
+                    ev_new = ev_c;
+                    phi_new = phi_c;
+                    ratio = ratio_c;
+                }
+            }
+        }
+        let _ = (&ev_new, phi_new);
+        entry.ratio = ratio;
+        if ratio.is_finite() && ratio >= settings.accept_ratio {
+            x = x_new;
+            ev = timed(&x, true, &mut eval_s);
+            entry.accepted = true;
+            entry.cost = ev.cost();
+            entry.violation = ev.violation_inf();
+            if ratio > 0.5 && dnorm > 0.9 * radius {
+                radius = (2.0 * radius).min(settings.max_trust_radius);
+            }
+        } else {
+            radius = 0.5 * dnorm.min(radius);
+        }
+        progress(&entry);
+        log.push(entry);
+        let w = settings.stall_window;
+        if ev.violation_inf() <= settings.tol_feas && log.len() > w {
+            let before = log[log.len() - 1 - w].cost;
+            if before - ev.cost() <= settings.tol_cost_stall * before.abs().max(1e-12) {
+                converged = true;
+                reason = format!(
+                    "feasible; cost fell by less than {} in {w} iterations",
+                    settings.tol_cost_stall
+                );
+                break;
+            }
+        }
+        if radius < 1e-12 {
+            reason = "trust region collapsed".into();
+            converged = ev.violation_inf() <= settings.tol_feas;
+            break;
+        }
+    }
+    let _ = stalls;
+    let report = SqpReport {
+        converged,
+        reason,
+        iterations: log.len(),
+        cost: ev.cost(),
+        violation: ev.violation_inf(),
+        seconds: start.elapsed().as_secs_f64(),
+        eval_seconds: eval_s,
+        qp_seconds: qp_s,
+        log,
+    };
+    (x, report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// min (x-2)^2 + (y-1)^2 on the unit circle, with y >= x^2 - 1 (inactive) and the
+    /// exact cone ||(x, y)|| <= 2: the solution is (2, 1) / sqrt(5).
+    struct Circle;
+
+    impl Problem for Circle {
+        type Point = [f64; 2];
+        fn tangent_dim(&self) -> usize {
+            2
+        }
+        fn var_scale(&self) -> Vec<f64> {
+            vec![1.0, 1.0]
+        }
+        fn evaluate(&self, x: &[f64; 2], _: bool) -> Evaluation {
+            let mut e = Evaluation {
+                residual: vec![x[0] - 2.0, x[1] - 1.0],
+                eq: vec![x[0] * x[0] + x[1] * x[1] - 1.0],
+                ineq: vec![x[0] * x[0] - 1.0 - x[1]],
+                ..Evaluation::default()
+            };
+            e.residual_jac.push(0, 0, 1.0);
+            e.residual_jac.push(1, 1, 1.0);
+            e.eq_jac.push(0, 0, 2.0 * x[0]);
+            e.eq_jac.push(0, 1, 2.0 * x[1]);
+            e.ineq_jac.push(0, 0, 2.0 * x[0]);
+            e.ineq_jac.push(0, 1, -1.0);
+            let row = |v: f64, j: Option<usize>| LinearRow {
+                value: v,
+                coefs: j.map(|j| vec![(j, 1.0)]).unwrap_or_default(),
+            };
+            e.cones.push([row(2.0, None), row(x[0], Some(0)), row(x[1], Some(1))]);
+            e
+        }
+        fn retract(&self, x: &[f64; 2], dx: &[f64]) -> [f64; 2] {
+            [x[0] + dx[0], x[1] + dx[1]]
+        }
+    }
+
+    #[test]
+    fn sqp_finds_the_known_solution_from_an_infeasible_start() {
+        let settings = SqpSettings {
+            tol_cost_stall: 0.0,
+            ..SqpSettings::default()
+        };
+        let (x, rep) = solve(&Circle, [-1.5, -0.5], &settings, |_| {});
+        assert!(rep.converged, "{rep:?}");
+        let s = 5f64.sqrt();
+        // Linear convergence along the circle (the Gauss-Newton Hessian lacks the
+        // constraint's curvature): 1e-4 here, while the constraint holds to 1e-7.
+        assert!((x[0] - 2.0 / s).abs() < 1e-4 && (x[1] - 1.0 / s).abs() < 1e-4, "{x:?}");
+        assert!(rep.violation < 1e-7);
+    }
+
+    /// An active exact cone: min (x-3)^2 + (y-4)^2 with ||(x, y)|| <= 1 gives (0.6, 0.8).
+    struct InCone;
+
+    impl Problem for InCone {
+        type Point = [f64; 2];
+        fn tangent_dim(&self) -> usize {
+            2
+        }
+        fn var_scale(&self) -> Vec<f64> {
+            vec![1.0, 1.0]
+        }
+        fn evaluate(&self, x: &[f64; 2], _: bool) -> Evaluation {
+            let mut e = Evaluation {
+                residual: vec![x[0] - 3.0, x[1] - 4.0],
+                ..Evaluation::default()
+            };
+            e.residual_jac.push(0, 0, 1.0);
+            e.residual_jac.push(1, 1, 1.0);
+            e.cones.push([
+                LinearRow {
+                    value: 1.0,
+                    coefs: vec![],
+                },
+                LinearRow {
+                    value: x[0],
+                    coefs: vec![(0, 1.0)],
+                },
+                LinearRow {
+                    value: x[1],
+                    coefs: vec![(1, 1.0)],
+                },
+            ]);
+            e
+        }
+        fn retract(&self, x: &[f64; 2], dx: &[f64]) -> [f64; 2] {
+            [x[0] + dx[0], x[1] + dx[1]]
+        }
+    }
+
+    #[test]
+    fn exact_cones_hold_at_the_solution() {
+        let (x, rep) = solve(&InCone, [0.0, 0.0], &SqpSettings::default(), |_| {});
+        assert!(rep.converged, "{rep:?}");
+        assert!((x[0] - 0.6).abs() < 1e-6 && (x[1] - 0.8).abs() < 1e-6, "{x:?}");
+    }
+}

@@ -1,0 +1,1167 @@
+//! Hybrid multiple-shooting optimization of one running half-stride (paper section III,
+//! DESIGN.md section 3.3), solved by the elastic SQP of [`crate::sqp`] with clarabel.
+//!
+//! Nodes `k = 0..=N` on a fixed grid: single support on `0..Ns` (step `h_s = T_ss / Ns`),
+//! flight on `Ns..N` (`h_f = T_fl / (N - Ns)`), the other foot's impact at `N`.
+//!
+//! Decision variables: per node `q_k` (on the manifold, stepped in the tangent space),
+//! `v_k`; for `k < N` the acceleration `a_k` and the 21 torques `u_k`; for `k < Ns` the
+//! forces `f_k` at the four sole corners of the stance foot (world frame); at the impact
+//! the post-impact velocity `v+` and the landing foot's impulse wrench `Lambda` (6).
+//!
+//! Constraints (`(.)` marks the row scale; all others are in SI units):
+//! - semi-implicit Euler: `v_{k+1} = v_k + h a_k`, `q_{k+1} = q_k (+) h v_{k+1}`;
+//! - inverse dynamics `(1/10 N m)`: `ID(q_k, v_k, a_k) = B u_k + sum_c J_c(q_k)' f_{k,c}`,
+//!   where `ID` is `mj_inverse` on a copy of the model with contacts and actuators
+//!   disabled (so forces enter only as decision variables), derivatives from
+//!   `mjd_inverseFD`;
+//! - stance foot fixed and flat for `k <= Ns`: foot position = `p_s`, orientation error
+//!   `log(R_s' R) = 0`;
+//! - friction cones `||(f_x, f_y)|| <= mu f_z` per corner (exact second-order cones), which
+//!   include `f_z >= 0`;
+//! - the swing foot's corners above the ground plus `swing_clearance` away from the
+//!   domain ends; the stance foot's corners above the ground in flight; feet apart
+//!   laterally by `min_foot_separation`;
+//! - impact at `N`: `M(q_N) (v+ - v_N) = J_L(q_N)' Lambda`, `J_L(q_N) v+ = 0`, `Lambda_z >=
+//!   0` inside its friction cone;
+//! - periodicity on the mirrored state: `q_0 = Mirror(q_N) - L e_x`, `v_0 = Mirror(v+)`,
+//!   with `L = v_des (T_ss + T_fl)`;
+//! - joint, joint-velocity and torque limits (exact linear rows).
+//!
+//! Cost: weighted tracking of the human state (joint angles, base pose with `x` scaled by
+//! `L / L_human`, velocities) plus small regularization of `u`, `a`, forces and impulse.
+//! The posture variant tracks the default pose moving at `v_des` instead; the kinematic
+//! variant drops the inverse-dynamics and impact-momentum rows.
+use crate::sqp::{Evaluation, LinearRow, Problem, SqpReport, SqpSettings, Triplets};
+use chase_env::gait::ReferenceType;
+use chase_env::Robot;
+use mujoco_sys::{differentiate_pos, ffi, integrate_pos, Data, Model};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// Row scale of the inverse-dynamics rows (N m per scaled unit).
+pub const TORQUE_ROW_SCALE: f64 = 10.0;
+
+/// Which problem to pose.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Formulation {
+    /// Dynamics rows, human tracking cost (the method).
+    Dynamic,
+    /// No dynamics rows, human tracking cost.
+    Kinematic,
+    /// Dynamics rows, posture cost only (no human data in the cost or the initial guess).
+    Posture,
+}
+
+impl Formulation {
+    /// The library's reference type.
+    pub fn reference_type(self) -> ReferenceType {
+        match self {
+            Formulation::Dynamic => ReferenceType::DynamicHuman,
+            Formulation::Kinematic => ReferenceType::KinematicOptimization,
+            Formulation::Posture => ReferenceType::DynamicPosture,
+        }
+    }
+
+    fn dynamics(self) -> bool {
+        self != Formulation::Kinematic
+    }
+}
+
+/// Standard deviations that normalize the cost residuals (defaults in brackets).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CostScales {
+    /// Joint angle tracking (rad) [0.1].
+    pub joint: f64,
+    /// Base position tracking (m) [0.05].
+    pub base_position: f64,
+    /// Base orientation tracking (rad) [0.1].
+    pub base_orientation: f64,
+    /// Joint rate tracking (rad/s) [3.0].
+    pub joint_velocity: f64,
+    /// Base velocity tracking (m/s, rad/s) [0.5].
+    pub base_velocity: f64,
+    /// Torque regularization (N m) [60].
+    pub torque: f64,
+    /// Acceleration regularization (rad/s^2, m/s^2) [300].
+    pub acceleration: f64,
+    /// Contact force regularization (N) [1500].
+    pub force: f64,
+    /// Impulse regularization (N s) [100].
+    pub impulse: f64,
+}
+
+impl Default for CostScales {
+    fn default() -> Self {
+        CostScales {
+            joint: 0.1,
+            base_position: 0.05,
+            base_orientation: 0.1,
+            joint_velocity: 3.0,
+            base_velocity: 0.5,
+            torque: 60.0,
+            acceleration: 300.0,
+            force: 1500.0,
+            impulse: 100.0,
+        }
+    }
+}
+
+/// Settings of the half-stride problem (defaults in brackets).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrajOptConfig {
+    /// Intervals in single support [10].
+    pub single_support_intervals: usize,
+    /// Intervals in flight [5].
+    pub flight_intervals: usize,
+    /// Friction coefficient of the cones [0.7].
+    pub friction: f64,
+    /// Swing-foot sole clearance away from the domain ends (m) [0.02].
+    pub swing_clearance: f64,
+    /// Least lateral distance between the feet (m) [0.1].
+    pub min_foot_separation: f64,
+    /// Finite-difference step (tangent units) [1e-6].
+    pub fd_eps: f64,
+    /// Multiplier on the robot's torque limits (1 = the G1's) [1.0].
+    pub effort_scale: f64,
+    /// Acceleration regularization scale of the kinematic homotopy stage that seeds the
+    /// dynamic problem (smaller = smoother seed) [30].
+    pub homotopy_acceleration: f64,
+    /// Cost normalization.
+    pub cost: CostScales,
+    /// The SQP.
+    pub sqp: SqpSettings,
+}
+
+impl Default for TrajOptConfig {
+    fn default() -> Self {
+        TrajOptConfig {
+            single_support_intervals: 10,
+            flight_intervals: 5,
+            friction: 0.7,
+            swing_clearance: 0.02,
+            min_foot_separation: 0.1,
+            fd_eps: 1e-6,
+            effort_scale: 1.0,
+            homotopy_acceleration: 30.0,
+            cost: CostScales::default(),
+            sqp: SqpSettings {
+                max_iter: 150,
+                ..SqpSettings::default()
+            },
+        }
+    }
+}
+
+/// What one half-stride must do, with the reference it tracks.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct HalfStrideTarget {
+    /// Desired forward speed (m/s).
+    pub speed: f64,
+    /// Single-support duration (s).
+    pub t_single: f64,
+    /// Flight duration (s).
+    pub t_flight: f64,
+    /// Stance foot: 0 left, 1 right.
+    pub stance: usize,
+    /// Reference configurations on the grid (N + 1).
+    pub ref_q: Vec<Vec<f64>>,
+    /// Reference velocities on the grid (N + 1).
+    pub ref_v: Vec<Vec<f64>>,
+    /// Stance-foot body position (world).
+    pub stance_pos: [f64; 3],
+    /// Stance-foot yaw (rad).
+    pub stance_yaw: f64,
+}
+
+impl HalfStrideTarget {
+    /// Step length L = v (T_ss + T_fl).
+    pub fn step_length(&self) -> f64 {
+        self.speed * (self.t_single + self.t_flight)
+    }
+}
+
+/// A half-stride trajectory: the decision variables.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Trajectory {
+    /// Configurations (N + 1, nq each).
+    pub q: Vec<Vec<f64>>,
+    /// Velocities (N + 1); `v[N]` is pre-impact.
+    pub v: Vec<Vec<f64>>,
+    /// Accelerations (N).
+    pub a: Vec<Vec<f64>>,
+    /// Joint torques (N, 21 each).
+    pub u: Vec<Vec<f64>>,
+    /// Stance-foot corner forces (Ns, 12 each: corner-major x, y, z, world frame).
+    pub f: Vec<Vec<f64>>,
+    /// Post-impact velocity.
+    pub v_plus: Vec<f64>,
+    /// Landing-foot impulse wrench (force 3, torque 3; world frame, at the foot origin).
+    pub impulse: Vec<f64>,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct NodeOffsets {
+    dq: usize,
+    v: usize,
+    a: Option<usize>,
+    u: Option<usize>,
+    f: Option<usize>,
+}
+
+/// The robot-specific geometry the problem and the checker share.
+#[derive(Debug, Clone)]
+pub struct FootGeometry {
+    /// Corner sphere centres in each foot's body frame.
+    pub corners: [Vec<[f64; 3]>; 2],
+    /// Corner sphere radius (m).
+    pub radius: f64,
+    /// Foot-body height when the sole is flat on the ground (m).
+    pub z_flat: f64,
+}
+
+impl FootGeometry {
+    /// Reads the four corner spheres of each foot from the robot model.
+    pub fn of(robot: &Robot) -> FootGeometry {
+        let m = &robot.model;
+        let mut corners: [Vec<[f64; 3]>; 2] = [vec![], vec![]];
+        let mut radius = 0.0;
+        for f in 0..2 {
+            for &g in &robot.foot_geoms[f] {
+                if m.geom_type()[g] == ffi::mjGEOM_SPHERE as i32 {
+                    let p = &m.geom_pos()[3 * g..3 * g + 3];
+                    corners[f].push([p[0], p[1], p[2]]);
+                    radius = m.geom_size()[3 * g];
+                }
+            }
+        }
+        assert!(
+            corners[0].len() == 4 && corners[1].len() == 4,
+            "the trajectory optimizer expects four corner spheres per foot (robot config feet = corner spheres)"
+        );
+        let mean_z = corners[0].iter().map(|c| c[2]).sum::<f64>() / 4.0;
+        FootGeometry {
+            corners,
+            radius,
+            z_flat: radius - mean_z,
+        }
+    }
+}
+
+/// The model copy the optimizer and the checker use: contacts and actuators disabled.
+pub fn dynamics_model(robot: &Robot) -> Model {
+    let mut m = (*robot.model).clone();
+    m.raw_mut().opt.disableflags |= (ffi::mjDSBL_CONTACT
+        | ffi::mjDSBL_ACTUATION) as i32;
+    m
+}
+
+fn quat_conj(q: &[f64]) -> [f64; 4] {
+    [q[0], -q[1], -q[2], -q[3]]
+}
+
+fn quat_mul(a: &[f64], b: &[f64]) -> [f64; 4] {
+    [
+        a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+        a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+        a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+        a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
+    ]
+}
+
+/// Rotation vector of a unit quaternion (the box-minus against identity).
+pub fn quat_log(q: &[f64; 4]) -> [f64; 3] {
+    let s = if q[0] < 0.0 { -1.0 } else { 1.0 };
+    let (w, v) = (s * q[0], [s * q[1], s * q[2], s * q[3]]);
+    let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    if n < 1e-12 {
+        return [2.0 * v[0], 2.0 * v[1], 2.0 * v[2]];
+    }
+    let k = 2.0 * n.atan2(w) / n;
+    [k * v[0], k * v[1], k * v[2]]
+}
+
+/// Yaw quaternion (w-first).
+pub fn yaw_quat(yaw: f64) -> [f64; 4] {
+    let (s, c) = (0.5 * yaw).sin_cos();
+    [c, 0.0, 0.0, s]
+}
+
+/// World position of a point given in a body's frame (after kinematics).
+fn body_point(d: &Data, body: usize, local: &[f64; 3]) -> [f64; 3] {
+    let p = &d.xpos()[3 * body..3 * body + 3];
+    let r = &d.xmat()[9 * body..9 * body + 9];
+    let mut w = [0.0; 3];
+    for i in 0..3 {
+        w[i] = p[i] + r[3 * i] * local[0] + r[3 * i + 1] * local[1] + r[3 * i + 2] * local[2];
+    }
+    w
+}
+
+/// Kinematic outputs of one node, shared by the problem and the checker:
+/// `[stance foot position - p_s (3), log(R_s' R_foot) (3), swing corner z (4),
+/// stance corner z (4), y_left - y_right (1)]`.
+pub fn kinematic_outputs(
+    robot: &Robot,
+    model: &Model,
+    d: &mut Data,
+    geo: &FootGeometry,
+    q: &[f64],
+    stance: usize,
+    stance_pos: &[f64; 3],
+    stance_yaw: f64,
+) -> [f64; 15] {
+    d.qpos_mut().copy_from_slice(q);
+    d.kinematics_com(model);
+    let mut out = [0.0; 15];
+    let sb = robot.foot_bodies[stance];
+    for i in 0..3 {
+        out[i] = d.xpos()[3 * sb + i] - stance_pos[i];
+    }
+    let qs = yaw_quat(stance_yaw);
+    let err = quat_mul(&quat_conj(&qs), &d.xquat()[4 * sb..4 * sb + 4]);
+    out[3..6].copy_from_slice(&quat_log(&err));
+    let swing = 1 - stance;
+    for (c, local) in geo.corners[swing].iter().enumerate() {
+        out[6 + c] = body_point(d, robot.foot_bodies[swing], local)[2];
+    }
+    for (c, local) in geo.corners[stance].iter().enumerate() {
+        out[10 + c] = body_point(d, sb, local)[2];
+    }
+    let (l, r) = (robot.foot_bodies[0], robot.foot_bodies[1]);
+    out[14] = d.xpos()[3 * l + 1] - d.xpos()[3 * r + 1];
+    out
+}
+
+/// `sum_c J_c(q)' f_c` for the stance foot's corners (after kinematics).
+fn contact_generalized_force(
+    robot: &Robot,
+    model: &Model,
+    d: &Data,
+    geo: &FootGeometry,
+    stance: usize,
+    f: &[f64],
+    out: &mut [f64],
+) {
+    let nv = model.nv();
+    out.iter_mut().for_each(|x| *x = 0.0);
+    let body = robot.foot_bodies[stance];
+    let mut jacp = vec![0.0; 3 * nv];
+    for (c, local) in geo.corners[stance].iter().enumerate() {
+        let p = body_point(d, body, local);
+        d.jac(model, p, body, Some(&mut jacp), None);
+        for j in 0..nv {
+            out[j] += (0..3).map(|r| jacp[r * nv + j] * f[3 * c + r]).sum::<f64>();
+        }
+    }
+}
+
+/// Generalized force of a wrench (force, torque) on a body's origin: `J_p' F + J_r' tau`,
+/// and `J v` into `jv` (6) when given.
+fn body_wrench(
+    model: &Model,
+    d: &Data,
+    body: usize,
+    w: &[f64],
+    out: &mut [f64],
+    v: Option<(&[f64], &mut [f64])>,
+) {
+    let nv = model.nv();
+    let mut jp = vec![0.0; 3 * nv];
+    let mut jr = vec![0.0; 3 * nv];
+    d.jac_body(model, body, Some(&mut jp), Some(&mut jr));
+    for j in 0..nv {
+        out[j] = (0..3)
+            .map(|r| jp[r * nv + j] * w[r] + jr[r * nv + j] * w[3 + r])
+            .sum::<f64>();
+    }
+    if let Some((v, jv)) = v {
+        for r in 0..3 {
+            jv[r] = (0..nv).map(|j| jp[r * nv + j] * v[j]).sum();
+            jv[3 + r] = (0..nv).map(|j| jr[r * nv + j] * v[j]).sum();
+        }
+    }
+}
+
+/// Inverse dynamics `ID(q, v, a)` (contacts and actuators disabled in `model`).
+pub fn inverse_dynamics(model: &Model, d: &mut Data, q: &[f64], v: &[f64], a: &[f64]) -> Vec<f64> {
+    d.qpos_mut().copy_from_slice(q);
+    d.qvel_mut().copy_from_slice(v);
+    d.qacc_mut().copy_from_slice(a);
+    d.inverse(model);
+    d.qfrc_inverse().to_vec()
+}
+
+/// The mirrored, shifted configuration `Mirror(q) - L e_x`.
+pub fn mirrored_shifted(robot: &Robot, q: &[f64], length: f64) -> Vec<f64> {
+    let mut out = q.to_vec();
+    robot.mirror.qpos(q, &mut out);
+    out[0] -= length;
+    out
+}
+
+/// The half-stride program.
+pub struct HalfStrideProblem<'a> {
+    robot: &'a Robot,
+    model: Model,
+    config: TrajOptConfig,
+    formulation: Formulation,
+    target: HalfStrideTarget,
+    geo: FootGeometry,
+    nodes: Vec<NodeOffsets>,
+    v_plus: usize,
+    impulse: usize,
+    dim: usize,
+    mirror_v: Vec<f64>,
+}
+
+impl<'a> HalfStrideProblem<'a> {
+    /// Poses the program for `target`.
+    pub fn new(
+        robot: &'a Robot,
+        config: TrajOptConfig,
+        formulation: Formulation,
+        target: HalfStrideTarget,
+    ) -> Self {
+        let model = dynamics_model(robot);
+        let (nv, nj) = (model.nv(), robot.num_joints());
+        let (ns, n) = (
+            config.single_support_intervals,
+            config.single_support_intervals + config.flight_intervals,
+        );
+        assert_eq!(target.ref_q.len(), n + 1, "reference must have N + 1 nodes");
+        let mut nodes = vec![];
+        let mut off = 0;
+        for k in 0..=n {
+            let mut o = NodeOffsets {
+                dq: off,
+                v: off + nv,
+                a: None,
+                u: None,
+                f: None,
+            };
+            off += 2 * nv;
+            if k < n {
+                o.a = Some(off);
+                o.u = Some(off + nv);
+                off += nv + nj;
+            }
+            if k < ns {
+                o.f = Some(off);
+                off += 12;
+            }
+            nodes.push(o);
+        }
+        let v_plus = off;
+        let impulse = off + nv;
+        let dim = impulse + 6;
+        let mut mirror_v = vec![0.0; nv * nv];
+        let mut e = vec![0.0; nv];
+        let mut out = vec![0.0; nv];
+        for j in 0..nv {
+            e.iter_mut().for_each(|x| *x = 0.0);
+            e[j] = 1.0;
+            robot.mirror.qvel(&e, &mut out);
+            for i in 0..nv {
+                mirror_v[i * nv + j] = out[i];
+            }
+        }
+        HalfStrideProblem {
+            geo: FootGeometry::of(robot),
+            robot,
+            model,
+            config,
+            formulation,
+            target,
+            nodes,
+            v_plus,
+            impulse,
+            dim,
+            mirror_v,
+        }
+    }
+
+    /// Number of nodes minus one.
+    pub fn n(&self) -> usize {
+        self.config.single_support_intervals + self.config.flight_intervals
+    }
+
+    fn ns(&self) -> usize {
+        self.config.single_support_intervals
+    }
+
+    /// Step of interval k.
+    pub fn h(&self, k: usize) -> f64 {
+        if k < self.ns() {
+            self.target.t_single / self.ns() as f64
+        } else {
+            self.target.t_flight / self.config.flight_intervals as f64
+        }
+    }
+
+    /// Node times from the half-stride's start.
+    pub fn times(&self) -> Vec<f64> {
+        let mut t = vec![0.0];
+        for k in 0..self.n() {
+            t.push(t[k] + self.h(k));
+        }
+        t
+    }
+
+    /// The target.
+    pub fn target(&self) -> &HalfStrideTarget {
+        &self.target
+    }
+
+    /// Swing clearance required at node k.
+    fn clearance(&self, k: usize) -> f64 {
+        if k >= 2 && k + 2 <= self.n() {
+            self.config.swing_clearance
+        } else {
+            0.0
+        }
+    }
+
+    /// A dynamically consistent initial guess from the reference (or from a neighbour's
+    /// solution `warm`, with the base x and forward velocity rescaled to this speed).
+    pub fn initial_guess(&self, warm: Option<(&Trajectory, f64)>) -> Trajectory {
+        let n = self.n();
+        if let Some((w, old_speed)) = warm {
+            let mut t = w.clone();
+            let s = self.target.speed / old_speed;
+            for k in 0..=n {
+                t.q[k][0] *= s;
+                t.v[k][0] *= s;
+            }
+            for a in &mut t.a {
+                a[0] *= s;
+            }
+            t.v_plus[0] *= s;
+            return self.clamp(t);
+        }
+        self.seed(self.target.ref_q.clone(), self.target.ref_v.clone(), None)
+    }
+
+    /// A guess from configurations and velocities: accelerations by differences, corner
+    /// forces carrying the inverse-dynamics vertical base force, torques from the
+    /// inverse-dynamics joint rows; `v_plus` from periodicity unless given.
+    pub fn seed(&self, q: Vec<Vec<f64>>, v: Vec<Vec<f64>>, v_plus: Option<Vec<f64>>) -> Trajectory {
+        let (nv, nj) = (self.model.nv(), self.robot.num_joints());
+        let n = self.n();
+        let mut d = Data::new(&self.model);
+        let mut a = vec![];
+        let mut u = vec![];
+        let mut f = vec![];
+        let mut jf = vec![0.0; nv];
+        for k in 0..n {
+            let ak: Vec<f64> = (0..nv).map(|i| (v[k + 1][i] - v[k][i]) / self.h(k)).collect();
+            let id = inverse_dynamics(&self.model, &mut d, &q[k], &v[k], &ak);
+            let mut fk = vec![0.0; 12];
+            if k < self.ns() {
+                for c in 0..4 {
+                    fk[3 * c + 2] = id[2].max(50.0) / 4.0;
+                }
+                contact_generalized_force(
+                    self.robot,
+                    &self.model,
+                    &d,
+                    &self.geo,
+                    self.target.stance,
+                    &fk,
+                    &mut jf,
+                );
+                f.push(fk);
+            } else {
+                jf.iter_mut().for_each(|x| *x = 0.0);
+            }
+            let uk: Vec<f64> = (0..nj)
+                .map(|j| {
+                    let dof = self.robot.dof_adr[j];
+                    id[dof] - jf[dof]
+                })
+                .collect();
+            a.push(ak);
+            u.push(uk);
+        }
+        let v_plus = v_plus.unwrap_or_else(|| {
+            let mut vp = vec![0.0; nv];
+            self.robot.mirror.qvel(&v[0], &mut vp);
+            vp
+        });
+        self.clamp(Trajectory {
+            q,
+            v,
+            a,
+            u,
+            f,
+            v_plus,
+            impulse: vec![0.0, 0.0, 5.0, 0.0, 0.0, 0.0],
+        })
+    }
+
+    /// Moves a trajectory inside the exact bounds (joint, velocity and torque limits,
+    /// friction cones) so that the first subproblem is feasible.
+    fn clamp(&self, mut t: Trajectory) -> Trajectory {
+        let r = self.robot;
+        for k in 0..t.q.len() {
+            for j in 0..r.num_joints() {
+                let [lo, hi] = r.joint_range[j];
+                let qa = r.qpos_adr[j];
+                t.q[k][qa] = t.q[k][qa].clamp(lo + 1e-4, hi - 1e-4);
+                let da = r.dof_adr[j];
+                let vl = r.velocity_limit[j] * 0.999;
+                t.v[k][da] = t.v[k][da].clamp(-vl, vl);
+            }
+        }
+        for u in &mut t.u {
+            for j in 0..r.num_joints() {
+                let e = r.effort[j] * self.config.effort_scale * 0.999;
+                u[j] = u[j].clamp(-e, e);
+            }
+        }
+        let mu = self.config.friction;
+        for f in &mut t.f {
+            for c in 0..4 {
+                f[3 * c + 2] = f[3 * c + 2].max(1.0);
+                let tan = (f[3 * c].powi(2) + f[3 * c + 1].powi(2)).sqrt();
+                let lim = 0.999 * mu * f[3 * c + 2];
+                if tan > lim {
+                    f[3 * c] *= lim / tan;
+                    f[3 * c + 1] *= lim / tan;
+                }
+            }
+        }
+        t.impulse[2] = t.impulse[2].max(1e-3);
+        let tan = (t.impulse[0].powi(2) + t.impulse[1].powi(2)).sqrt();
+        let lim = 0.999 * mu * t.impulse[2];
+        if tan > lim {
+            t.impulse[0] *= lim / tan;
+            t.impulse[1] *= lim / tan;
+        }
+        t
+    }
+
+    /// Central finite-difference Jacobian of `f` over the tangent of `q`, written as
+    /// triplets at (row0 + i, col0 + j).
+    fn fd_q(
+        &self,
+        q: &[f64],
+        mut f: impl FnMut(&[f64]) -> Vec<f64>,
+        row0: usize,
+        col0: usize,
+        out: &mut Triplets,
+    ) {
+        let nv = self.model.nv();
+        let eps = self.config.fd_eps;
+        let mut dq = vec![0.0; nv];
+        for j in 0..nv {
+            dq.iter_mut().for_each(|x| *x = 0.0);
+            dq[j] = eps;
+            let mut qp = q.to_vec();
+            integrate_pos(&self.model, &mut qp, &dq, 1.0);
+            let mut qm = q.to_vec();
+            integrate_pos(&self.model, &mut qm, &dq, -1.0);
+            let (fp, fm) = (f(&qp), f(&qm));
+            for i in 0..fp.len() {
+                out.push(row0 + i, col0 + j, (fp[i] - fm[i]) / (2.0 * eps));
+            }
+        }
+    }
+
+    /// The rows of node k (and of interval k -> k+1 when k < N).
+    fn node_block(&self, x: &Trajectory, k: usize, jac: bool, d: &mut Data) -> Evaluation {
+        let (m, r) = (&self.model, self.robot);
+        let (nv, nj) = (m.nv(), r.num_joints());
+        let n = self.n();
+        let o = self.nodes[k];
+        let mut e = Evaluation::default();
+        let tgt = &self.target;
+        // --- Equalities.
+        if k < n {
+            let h = self.h(k);
+            let o1 = self.nodes[k + 1];
+            let oa = o.a.expect("a");
+            // v_{k+1} - v_k - h a_k.
+            let row0 = e.eq.len();
+            for i in 0..nv {
+                e.eq.push(x.v[k + 1][i] - x.v[k][i] - h * x.a[k][i]);
+                if jac {
+                    e.eq_jac.push(row0 + i, o1.v + i, 1.0);
+                    e.eq_jac.push(row0 + i, o.v + i, -1.0);
+                    e.eq_jac.push(row0 + i, oa + i, -h);
+                }
+            }
+            // (q_k (+) h v_{k+1}) (-) ... : differentiate(pred -> q_{k+1}).
+            let pos = |qk: &[f64], vk1: &[f64], qk1: &[f64]| {
+                let mut pred = qk.to_vec();
+                integrate_pos(m, &mut pred, vk1, h);
+                let mut res = vec![0.0; nv];
+                differentiate_pos(m, &mut res, 1.0, &pred, qk1);
+                res
+            };
+            let row0 = e.eq.len();
+            e.eq.extend(pos(&x.q[k], &x.v[k + 1], &x.q[k + 1]));
+            if jac {
+                self.fd_q(&x.q[k], |q| pos(q, &x.v[k + 1], &x.q[k + 1]), row0, o.dq, &mut e.eq_jac);
+                self.fd_q(&x.q[k + 1], |q| pos(&x.q[k], &x.v[k + 1], q), row0, o1.dq, &mut e.eq_jac);
+                let eps = self.config.fd_eps;
+                for j in 0..nv {
+                    let mut vp = x.v[k + 1].clone();
+                    vp[j] += eps;
+                    let mut vm = x.v[k + 1].clone();
+                    vm[j] -= eps;
+                    let (fp, fm) = (pos(&x.q[k], &vp, &x.q[k + 1]), pos(&x.q[k], &vm, &x.q[k + 1]));
+                    for i in 0..nv {
+                        e.eq_jac.push(row0 + i, o1.v + j, (fp[i] - fm[i]) / (2.0 * eps));
+                    }
+                }
+            }
+            if self.formulation.dynamics() {
+                // ID(q, v, a) - B u - J_c' f, scaled.
+                let ou = o.u.expect("u");
+                let id = inverse_dynamics(m, d, &x.q[k], &x.v[k], &x.a[k]);
+                let mut jf = vec![0.0; nv];
+                let in_stance = k < self.ns();
+                if in_stance {
+                    contact_generalized_force(r, m, d, &self.geo, tgt.stance, &x.f[k], &mut jf);
+                }
+                let mut res = id.clone();
+                for i in 0..nv {
+                    res[i] -= jf[i];
+                }
+                for j in 0..nj {
+                    res[r.dof_adr[j]] -= x.u[k][j];
+                }
+                let s = 1.0 / TORQUE_ROW_SCALE;
+                let row0 = e.eq.len();
+                e.eq.extend(res.iter().map(|v| v * s));
+                if jac {
+                    let nv2 = nv * nv;
+                    let (mut dq, mut dv, mut da) =
+                        (vec![0.0; nv2], vec![0.0; nv2], vec![0.0; nv2]);
+                    // inverse_fd works at the Data's current (qpos, qvel, qacc).
+                    d.qpos_mut().copy_from_slice(&x.q[k]);
+                    d.qvel_mut().copy_from_slice(&x.v[k]);
+                    d.qacc_mut().copy_from_slice(&x.a[k]);
+                    d.inverse_fd(m, self.config.fd_eps, false, Some(&mut dq), Some(&mut dv), Some(&mut da));
+                    for i in 0..nv {
+                        for j in 0..nv {
+                            // Transposed layout: entry (j, i) is d f_i / d x_j.
+                            e.eq_jac.push(row0 + i, o.dq + j, s * dq[j * nv + i]);
+                            e.eq_jac.push(row0 + i, o.v + j, s * dv[j * nv + i]);
+                            e.eq_jac.push(row0 + i, o.a.expect("a") + j, s * da[j * nv + i]);
+                        }
+                    }
+                    for j in 0..nj {
+                        e.eq_jac.push(row0 + r.dof_adr[j], ou + j, -s);
+                    }
+                    if in_stance {
+                        let of = o.f.expect("f");
+                        let fk = x.f[k].clone();
+                        let mut jc = vec![0.0; nv];
+                        let mut fd = Triplets::default();
+                        self.fd_q(
+                            &x.q[k],
+                            |q| {
+                                d.qpos_mut().copy_from_slice(q);
+                                d.kinematics_com(m);
+                                contact_generalized_force(r, m, d, &self.geo, tgt.stance, &fk, &mut jc);
+                                jc.clone()
+                            },
+                            0,
+                            0,
+                            &mut fd,
+                        );
+                        for ((&ri, &ci), &v) in fd.rows.iter().zip(&fd.cols).zip(&fd.vals) {
+                            e.eq_jac.push(row0 + ri, o.dq + ci, -s * v);
+                        }
+                        // d/d f: -J_c'.
+                        d.qpos_mut().copy_from_slice(&x.q[k]);
+                        d.kinematics_com(m);
+                        let body = r.foot_bodies[tgt.stance];
+                        let mut jacp = vec![0.0; 3 * nv];
+                        for (c, local) in self.geo.corners[tgt.stance].iter().enumerate() {
+                            let p = body_point(d, body, local);
+                            d.jac(m, p, body, Some(&mut jacp), None);
+                            for rr in 0..3 {
+                                for i in 0..nv {
+                                    e.eq_jac.push(row0 + i, of + 3 * c + rr, -s * jacp[rr * nv + i]);
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        // Kinematic outputs.
+        let kin = |q: &[f64], d: &mut Data| {
+            kinematic_outputs(r, m, d, &self.geo, q, tgt.stance, &tgt.stance_pos, tgt.stance_yaw).to_vec()
+        };
+        let y = kin(&x.q[k], d);
+        let mut ky = Triplets::default();
+        if jac {
+            self.fd_q(&x.q[k], |q| kin(q, d), 0, 0, &mut ky);
+        }
+        let ky_rows: Vec<Vec<(usize, f64)>> = {
+            let mut rows = vec![vec![]; 15];
+            for ((&ri, &ci), &v) in ky.rows.iter().zip(&ky.cols).zip(&ky.vals) {
+                rows[ri].push((ci, v));
+            }
+            rows
+        };
+        let put_eq = |e: &mut Evaluation, i: usize, value: f64| {
+            let row = e.eq.len();
+            e.eq.push(value);
+            for &(c, v) in &ky_rows[i] {
+                e.eq_jac.push(row, o.dq + c, v);
+            }
+        };
+        if k <= self.ns() {
+            for i in 0..6 {
+                put_eq(&mut e, i, y[i]);
+            }
+        }
+        // --- Inequalities (g <= 0).
+        let put_in = |e: &mut Evaluation, i: usize, value: f64, sign: f64| {
+            let row = e.ineq.len();
+            e.ineq.push(value);
+            for &(c, v) in &ky_rows[i] {
+                e.ineq_jac.push(row, o.dq + c, sign * v);
+            }
+        };
+        let rad = self.geo.radius;
+        if k < n {
+            let clr = self.clearance(k);
+            for c in 0..4 {
+                put_in(&mut e, 6 + c, rad + clr - y[6 + c], -1.0);
+            }
+        }
+        if k > self.ns() {
+            for c in 0..4 {
+                put_in(&mut e, 10 + c, rad - y[10 + c], -1.0);
+            }
+        }
+        put_in(&mut e, 14, self.config.min_foot_separation - y[14], -1.0);
+        // --- Exact rows: joint, velocity and torque limits.
+        for j in 0..nj {
+            let [lo, hi] = r.joint_range[j];
+            let (qa, da) = (r.qpos_adr[j], r.dof_adr[j]);
+            let qj = x.q[k][qa];
+            e.nonneg.push(LinearRow { value: qj - lo, coefs: vec![(o.dq + da, 1.0)] });
+            e.nonneg.push(LinearRow { value: hi - qj, coefs: vec![(o.dq + da, -1.0)] });
+            let vl = r.velocity_limit[j];
+            let vj = x.v[k][da];
+            e.nonneg.push(LinearRow { value: vl - vj, coefs: vec![(o.v + da, -1.0)] });
+            e.nonneg.push(LinearRow { value: vl + vj, coefs: vec![(o.v + da, 1.0)] });
+            if let Some(ou) = o.u {
+                let (uj, lim) = (x.u[k][j], r.effort[j] * self.config.effort_scale);
+                e.nonneg.push(LinearRow { value: lim - uj, coefs: vec![(ou + j, -1.0)] });
+                e.nonneg.push(LinearRow { value: lim + uj, coefs: vec![(ou + j, 1.0)] });
+            }
+        }
+        if let Some(of) = o.f {
+            let mu = self.config.friction;
+            for c in 0..4 {
+                let fc = &x.f[k][3 * c..3 * c + 3];
+                e.cones.push([
+                    LinearRow { value: mu * fc[2], coefs: vec![(of + 3 * c + 2, mu)] },
+                    LinearRow { value: fc[0], coefs: vec![(of + 3 * c, 1.0)] },
+                    LinearRow { value: fc[1], coefs: vec![(of + 3 * c + 1, 1.0)] },
+                ]);
+            }
+        }
+        // --- Cost residuals, normalized by 1 / sqrt(N + 1).
+        let cs = &self.config.cost;
+        let w = 1.0 / ((n + 1) as f64).sqrt();
+        let mut err = vec![0.0; nv];
+        let (q_d, v_d) = self.reference(k);
+        differentiate_pos(m, &mut err, 1.0, &q_d, &x.q[k]);
+        for i in 0..nv {
+            let sig = if i < 3 {
+                cs.base_position
+            } else if i < 6 {
+                cs.base_orientation
+            } else {
+                cs.joint
+            };
+            let row = e.residual.len();
+            e.residual.push(w * err[i] / sig);
+            e.residual_jac.push(row, o.dq + i, w / sig);
+        }
+        for i in 0..nv {
+            let sig = if i < 6 { cs.base_velocity } else { cs.joint_velocity };
+            let row = e.residual.len();
+            e.residual.push(w * (x.v[k][i] - v_d[i]) / sig);
+            e.residual_jac.push(row, o.v + i, w / sig);
+        }
+        if let (Some(oa), Some(ou)) = (o.a, o.u) {
+            for i in 0..nv {
+                let row = e.residual.len();
+                e.residual.push(w * x.a[k][i] / cs.acceleration);
+                e.residual_jac.push(row, oa + i, w / cs.acceleration);
+            }
+            for j in 0..nj {
+                let row = e.residual.len();
+                e.residual.push(w * x.u[k][j] / cs.torque);
+                e.residual_jac.push(row, ou + j, w / cs.torque);
+            }
+        }
+        if let Some(of) = o.f {
+            for i in 0..12 {
+                let row = e.residual.len();
+                e.residual.push(w * x.f[k][i] / cs.force);
+                e.residual_jac.push(row, of + i, w / cs.force);
+            }
+        }
+        e
+    }
+
+    /// The reference the cost tracks at node k: the human (x scaled to this step length)
+    /// or, for the posture formulation, the default pose moving at the desired speed.
+    fn reference(&self, k: usize) -> (Vec<f64>, Vec<f64>) {
+        let t = &self.target;
+        if self.formulation == Formulation::Posture {
+            let mut q = self.robot.default_qpos.clone();
+            q[0] = t.speed * self.times()[k];
+            q[1] = 0.0;
+            let mut v = vec![0.0; self.model.nv()];
+            v[0] = t.speed;
+            (q, v)
+        } else {
+            (t.ref_q[k].clone(), t.ref_v[k].clone())
+        }
+    }
+
+    /// Impact and periodicity rows.
+    fn boundary_block(&self, x: &Trajectory, jac: bool, d: &mut Data) -> Evaluation {
+        let (m, r) = (&self.model, self.robot);
+        let nv = m.nv();
+        let n = self.n();
+        let (o0, on) = (self.nodes[0], self.nodes[n]);
+        let (ovp, oim) = (self.v_plus, self.impulse);
+        let landing = r.foot_bodies[1 - self.target.stance];
+        let mut e = Evaluation::default();
+        // Impact: M(q_N)(v+ - v_N) - J_L' Lambda (momentum rows), J_L v+ (velocity rows).
+        let impact = |q: &[f64], vp: &[f64], vn: &[f64], lam: &[f64], d: &mut Data| {
+            let zero = vec![0.0; nv];
+            inverse_dynamics(m, d, q, &zero, &zero);
+            let dv: Vec<f64> = (0..nv).map(|i| vp[i] - vn[i]).collect();
+            let mut mom = vec![0.0; nv];
+            d.mul_m(m, &dv, &mut mom);
+            let mut jl = vec![0.0; nv];
+            let mut jv = vec![0.0; 6];
+            body_wrench(m, d, landing, lam, &mut jl, Some((vp, &mut jv)));
+            let mut out: Vec<f64> = (0..nv).map(|i| mom[i] - jl[i]).collect();
+            out.extend(jv);
+            out
+        };
+        let dynamics = self.formulation.dynamics();
+        let imp = impact(&x.q[n], &x.v_plus, &x.v[n], &x.impulse, d);
+        let skip = if dynamics { 0 } else { nv };
+        let row0 = e.eq.len();
+        e.eq.extend_from_slice(&imp[skip..]);
+        if jac {
+            let mut fd = Triplets::default();
+            self.fd_q(&x.q[n], |q| impact(q, &x.v_plus, &x.v[n], &x.impulse, d), 0, 0, &mut fd);
+            for ((&ri, &ci), &v) in fd.rows.iter().zip(&fd.cols).zip(&fd.vals) {
+                if ri >= skip {
+                    e.eq_jac.push(row0 + ri - skip, on.dq + ci, v);
+                }
+            }
+            // Linear parts by unit perturbations (exact: the rows are linear in them).
+            for j in 0..nv {
+                let mut vp = x.v_plus.clone();
+                vp[j] += 1.0;
+                let a = impact(&x.q[n], &vp, &x.v[n], &x.impulse, d);
+                for i in skip..a.len() {
+                    e.eq_jac.push(row0 + i - skip, ovp + j, a[i] - imp[i]);
+                    if i < nv {
+                        // d/d v_N = -M.
+                        e.eq_jac.push(row0 + i - skip, on.v + j, -(a[i] - imp[i]));
+                    }
+                }
+            }
+            for j in 0..6 {
+                let mut lam = x.impulse.clone();
+                lam[j] += 1.0;
+                let a = impact(&x.q[n], &x.v_plus, &x.v[n], &lam, d);
+                for i in skip..nv {
+                    e.eq_jac.push(row0 + i - skip, oim + j, a[i] - imp[i]);
+                }
+            }
+        }
+        // Periodicity: Mirror(q_N) - L e_x (-) q_0, and v_0 - Mirror(v+).
+        let length = self.target.step_length();
+        let per = |q0: &[f64], qn: &[f64]| {
+            let target = mirrored_shifted(r, qn, length);
+            let mut res = vec![0.0; nv];
+            differentiate_pos(m, &mut res, 1.0, q0, &target);
+            res
+        };
+        let row0 = e.eq.len();
+        e.eq.extend(per(&x.q[0], &x.q[n]));
+        if jac {
+            self.fd_q(&x.q[0], |q| per(q, &x.q[n]), row0, o0.dq, &mut e.eq_jac);
+            self.fd_q(&x.q[n], |q| per(&x.q[0], q), row0, on.dq, &mut e.eq_jac);
+        }
+        let row0 = e.eq.len();
+        for i in 0..nv {
+            let mv: f64 = (0..nv).map(|j| self.mirror_v[i * nv + j] * x.v_plus[j]).sum();
+            e.eq.push(x.v[0][i] - mv);
+            if jac {
+                e.eq_jac.push(row0 + i, o0.v + i, 1.0);
+                for j in 0..nv {
+                    e.eq_jac.push(row0 + i, ovp + j, -self.mirror_v[i * nv + j]);
+                }
+            }
+        }
+        // Impulse: inside its friction cone (so Lambda_z >= 0).
+        let mu = self.config.friction;
+        let lam = &x.impulse;
+        e.cones.push([
+            LinearRow { value: mu * lam[2], coefs: vec![(oim + 2, mu)] },
+            LinearRow { value: lam[0], coefs: vec![(oim, 1.0)] },
+            LinearRow { value: lam[1], coefs: vec![(oim + 1, 1.0)] },
+        ]);
+        let cs = &self.config.cost;
+        for j in 0..6 {
+            let row = e.residual.len();
+            e.residual.push(lam[j] / cs.impulse);
+            e.residual_jac.push(row, oim + j, 1.0 / cs.impulse);
+        }
+        e
+    }
+
+    /// Tangent dimension.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+}
+
+impl Problem for HalfStrideProblem<'_> {
+    type Point = Trajectory;
+
+    fn tangent_dim(&self) -> usize {
+        self.dim
+    }
+
+    fn var_scale(&self) -> Vec<f64> {
+        let (nv, nj) = (self.model.nv(), self.robot.num_joints());
+        let mut s = vec![0.0; self.dim];
+        for o in &self.nodes {
+            s[o.dq..o.dq + nv].iter_mut().for_each(|x| *x = 0.05);
+            s[o.v..o.v + nv].iter_mut().for_each(|x| *x = 0.5);
+            if let Some(a) = o.a {
+                s[a..a + nv].iter_mut().for_each(|x| *x = 10.0);
+            }
+            if let Some(u) = o.u {
+                s[u..u + nj].iter_mut().for_each(|x| *x = 10.0);
+            }
+            if let Some(f) = o.f {
+                s[f..f + 12].iter_mut().for_each(|x| *x = 50.0);
+            }
+        }
+        s[self.v_plus..self.v_plus + nv].iter_mut().for_each(|x| *x = 0.5);
+        s[self.impulse..self.impulse + 6].iter_mut().for_each(|x| *x = 5.0);
+        s
+    }
+
+    fn evaluate(&self, x: &Trajectory, jac: bool) -> Evaluation {
+        let n = self.n();
+        let blocks: Vec<Evaluation> = (0..=n + 1)
+            .into_par_iter()
+            .map_init(
+                || Data::new(&self.model),
+                |d, b| {
+                    if b <= n {
+                        self.node_block(x, b, jac, d)
+                    } else {
+                        self.boundary_block(x, jac, d)
+                    }
+                },
+            )
+            .collect();
+        let mut e = Evaluation::default();
+        for b in blocks {
+            let (r0, e0, i0) = (e.residual.len(), e.eq.len(), e.ineq.len());
+            e.residual.extend(b.residual);
+            e.residual_jac.append_shifted(&b.residual_jac, r0);
+            e.eq.extend(b.eq);
+            e.eq_jac.append_shifted(&b.eq_jac, e0);
+            e.ineq.extend(b.ineq);
+            e.ineq_jac.append_shifted(&b.ineq_jac, i0);
+            e.nonneg.extend(b.nonneg);
+            e.cones.extend(b.cones);
+        }
+        e
+    }
+
+    fn retract(&self, x: &Trajectory, dx: &[f64]) -> Trajectory {
+        let (nv, nj) = (self.model.nv(), self.robot.num_joints());
+        let mut t = x.clone();
+        for (k, o) in self.nodes.iter().enumerate() {
+            integrate_pos(&self.model, &mut t.q[k], &dx[o.dq..o.dq + nv], 1.0);
+            for i in 0..nv {
+                t.v[k][i] += dx[o.v + i];
+            }
+            if let Some(a) = o.a {
+                for i in 0..nv {
+                    t.a[k][i] += dx[a + i];
+                }
+            }
+            if let Some(u) = o.u {
+                for j in 0..nj {
+                    t.u[k][j] += dx[u + j];
+                }
+            }
+            if let Some(f) = o.f {
+                for i in 0..12 {
+                    t.f[k][i] += dx[f + i];
+                }
+            }
+        }
+        for i in 0..nv {
+            t.v_plus[i] += dx[self.v_plus + i];
+        }
+        for i in 0..6 {
+            t.impulse[i] += dx[self.impulse + i];
+        }
+        t
+    }
+}
+
+/// Solves one half-stride; `progress` sees each SQP iteration.
+pub fn solve_half_stride(
+    problem: &HalfStrideProblem<'_>,
+    warm: Option<(&Trajectory, f64)>,
+    progress: impl FnMut(&crate::sqp::IterationLog),
+) -> (Trajectory, SqpReport) {
+    let mut progress = progress;
+    if warm.is_none() && problem.formulation.dynamics() {
+        // Homotopy: the kinematic problem (no dynamics rows) first, from the human
+        // reference; its solution seeds the dynamic problem. Its iterations are logged
+        // (and counted) with the dynamic ones.
+        let mut kin_config = problem.config.clone();
+        kin_config.cost.acceleration = kin_config.homotopy_acceleration;
+        let kin = HalfStrideProblem::new(
+            problem.robot,
+            kin_config,
+            Formulation::Kinematic,
+            problem.target.clone(),
+        );
+        let (k, rep_k) = crate::sqp::solve(&kin, kin.initial_guess(None), &kin.config.sqp, &mut progress);
+        let x0 = problem.seed(k.q, k.v, Some(k.v_plus));
+        let (x, mut rep) = crate::sqp::solve(problem, x0, &problem.config.sqp, &mut progress);
+        rep.iterations += rep_k.iterations;
+        rep.seconds += rep_k.seconds;
+        rep.eval_seconds += rep_k.eval_seconds;
+        rep.qp_seconds += rep_k.qp_seconds;
+        rep.reason = format!("kinematic stage: {} in {} it; dynamic: {}", rep_k.reason, rep_k.iterations, rep.reason);
+        return (x, rep);
+    }
+    let x0 = problem.initial_guess(warm);
+    crate::sqp::solve(problem, x0, &problem.config.sqp, progress)
+}
