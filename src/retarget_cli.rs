@@ -6,7 +6,7 @@ use chase_env::provenance::write_atomic;
 use chase_env::provenance::RunRecord;
 use chase_env::Robot;
 use chase_retarget::clip::{clip_dir, Clip};
-use chase_retarget::library::{continuation, GaitRow, SolvedGait};
+use chase_retarget::library::{assemble, continuation, optimized_report, verify, GaitRow, SolvedGait};
 use chase_retarget::reference::kinematic_gait;
 use chase_retarget::trajopt::{Formulation, TrajOptConfig};
 use std::path::PathBuf;
@@ -230,11 +230,6 @@ pub fn run(cmd: RetargetCommand) -> Result<()> {
                 serde_json::to_string_pretty(&rows)?.as_bytes(),
             )?;
             plot_gaits(&robot, &solved, &work)?;
-            let gaits: Vec<_> = solved
-                .into_iter()
-                .filter(|(_, r)| r.converged)
-                .map(|(s, _)| s.gait)
-                .collect();
             let failed: Vec<String> = rows
                 .iter()
                 .filter(|r| !r.converged)
@@ -243,17 +238,17 @@ pub fn run(cmd: RetargetCommand) -> Result<()> {
             if !failed.is_empty() {
                 println!("not converged (left out of the library): {} m/s", failed.join(", "));
             }
-            anyhow::ensure!(!gaits.is_empty(), "no gait converged: no library written");
-            let lib = GaitLibrary::new(
-                form.reference_type(),
+            let lib = assemble(
                 &robot,
-                gaits,
+                form,
+                solved,
                 serde_json::to_value(RunRecord::new(
                     0,
                     serde_json::json!({"config": config, "speeds": speeds, "clip": clip,
                         "frames": [step.start, step.end], "degree": degree}),
                 ))?,
-            );
+            )
+            .map_err(anyhow::Error::msg)?;
             lib.save(&out)?;
             println!(
                 "wrote {} ({} gaits; plots and per-gait reports in {}; derived from LAFAN1: local only)",
@@ -308,6 +303,20 @@ pub fn run(cmd: RetargetCommand) -> Result<()> {
                     );
                 }
                 worst = worst.max(periodicity).max(jump);
+                if let Some(rep) = optimized_report(g) {
+                    // Optimized gaits: every constraint again, from the stored nodes.
+                    let v = verify(&robot, &g.nodes, &rep);
+                    println!(
+                        "  {:.2} m/s: independent check (mj_inverse on the nodes): equality {:.1e} scaled (dynamics {:.1e} N m, stance {:.1e}, impact {:.1e}, periodicity {:.1e}, integration {:.1e}), inequality {:.1e}",
+                        g.speed, v.max_equality_scaled(), v.dynamics, v.stance_foot, v.impact, v.periodicity, v.integration, v.max_inequality()
+                    );
+                    anyhow::ensure!(
+                        v.max_equality_scaled() <= 1e-6 && v.max_inequality() <= 1e-6,
+                        "{}: the {:.2} m/s gait violates its constraints: {v:?}",
+                        library.display(),
+                        g.speed
+                    );
+                }
                 println!(
                     "  {:.2} m/s: step {:.3} m in {:.3} s, periodicity error {:.1e}, largest joint jump at a boundary {:.1e} rad, fit {:.4} m / {:.4} rad",
                     g.speed, g.step_length, step, periodicity, jump, g.fit_error.0, g.fit_error.1

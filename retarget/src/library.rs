@@ -547,3 +547,36 @@ pub fn continuation(
     }
     Ok(out)
 }
+
+/// Assembles the library from the converged gaits only; an error (and no library) when
+/// none converged. Gaits that did not converge are named in the error or, when others did,
+/// left out (the caller prints them from the rows).
+pub fn assemble(
+    robot: &Robot,
+    formulation: Formulation,
+    solved: Vec<(SolvedGait, GaitRow)>,
+    provenance: serde_json::Value,
+) -> Result<chase_env::gait::GaitLibrary, String> {
+    let failed: Vec<String> = solved
+        .iter()
+        .filter(|(_, r)| !r.converged)
+        .map(|(_, r)| format!("{:.2}", r.speed))
+        .collect();
+    let gaits: Vec<Gait> = solved
+        .into_iter()
+        .filter(|(_, r)| r.converged)
+        .map(|(s, _)| s.gait)
+        .collect();
+    if gaits.is_empty() {
+        return Err(format!(
+            "no gait converged ({} m/s): no library written",
+            failed.join(", ")
+        ));
+    }
+    Ok(chase_env::gait::GaitLibrary::new(
+        formulation.reference_type(),
+        robot,
+        gaits,
+        provenance,
+    ))
+}
