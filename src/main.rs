@@ -180,6 +180,9 @@ enum RetargetCommand {
         /// Intervals in flight.
         #[arg(long, default_value_t = 5)]
         flight: usize,
+        /// Box (infinity-norm) trust region instead of the 2-norm one.
+        #[arg(long)]
+        box_trust_region: bool,
         /// Multiplier on the G1's torque limits (an ablation knob; 1 = the robot's).
         #[arg(long, default_value_t = 1.0)]
         effort_scale: f64,

@@ -139,6 +139,7 @@ pub fn run(cmd: RetargetCommand) -> Result<()> {
             single_support,
             flight,
             max_iter,
+            box_trust_region,
             effort_scale,
             degree,
             out,
@@ -191,6 +192,7 @@ pub fn run(cmd: RetargetCommand) -> Result<()> {
                 effort_scale,
                 sqp: chase_retarget::sqp::SqpSettings {
                     max_iter,
+                    l2_trust_region: !box_trust_region,
                     ..TrajOptConfig::default().sqp
                 },
                 ..TrajOptConfig::default()
@@ -409,7 +411,12 @@ fn print_row(r: &GaitRow) {
     println!(
         "{:>5.2} m/s  {:<13} {:>4} it {:>7.1} s  eq {:.1e} (dyn {:.1e} N m)  ineq {:.1e}  RMS vs human {:.3} rad / {:.3} m  peak torque {:.0} N m",
         r.speed,
-        if r.resumed { "(resumed)" } else if r.converged { "converged" } else { "NOT converged" },
+        match (r.resumed, r.converged, r.optimal) {
+            (true, _, _) => "(resumed)",
+            (_, true, true) => "converged",
+            (_, true, false) => "feasible",
+            _ => "NOT feasible",
+        },
         r.iterations,
         r.seconds,
         v.max_equality_scaled(),

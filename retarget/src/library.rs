@@ -76,6 +76,29 @@ pub fn target_from_step(
     }
 }
 
+/// The target without human data (posture formulation): the human step's durations and
+/// stance foot only, the stance foot placed under the hip of the default pose, yaw 0; the
+/// reference the cost tracks is the default pose moving at `speed` (see the problem).
+pub fn posture_target(robot: &Robot, step: &StepCandidate, speed: f64, config: &TrajOptConfig) -> HalfStrideTarget {
+    let m = &robot.model;
+    let n = config.single_support_intervals + config.flight_intervals;
+    let mut d = Data::new(m);
+    d.qpos_mut().copy_from_slice(&robot.default_qpos);
+    d.kinematics_com(m);
+    let b = robot.foot_bodies[step.stance];
+    let geo = FootGeometry::of(robot);
+    HalfStrideTarget {
+        speed,
+        t_single: step.t_single,
+        t_flight: step.t_flight,
+        stance: step.stance,
+        ref_q: vec![robot.default_qpos.clone(); n + 1],
+        ref_v: vec![vec![0.0; m.nv()]; n + 1],
+        stance_pos: [d.xpos()[3 * b], d.xpos()[3 * b + 1], geo.z_flat],
+        stance_yaw: 0.0,
+    }
+}
+
 /// The largest violation of each kind, recomputed from stored nodes.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct Violations {
@@ -418,8 +441,11 @@ pub fn load_solved(path: &Path) -> Option<SolvedGait> {
 pub struct GaitRow {
     /// Desired speed (m/s).
     pub speed: f64,
-    /// Tolerances met.
+    /// Feasible: every constraint within 1e-6 by the independent check (this decides
+    /// whether the gait enters the library).
     pub converged: bool,
+    /// The SQP also stopped on its optimality test (else on its iteration limit).
+    pub optimal: bool,
     /// SQP iterations.
     pub iterations: usize,
     /// Wall time (s); 0 when resumed from the work folder.
@@ -456,9 +482,9 @@ pub fn gait_row(g: &SolvedGait, seconds: f64, resumed: bool) -> GaitRow {
         .fold(0.0f64, |m, u| m.max(u.abs()));
     GaitRow {
         speed: rep.speed,
-        converged: rep.sqp.converged
-            && rep.violations.max_equality_scaled() <= 1e-6
+        converged: rep.violations.max_equality_scaled() <= 1e-6
             && rep.violations.max_inequality() <= 1e-6,
+        optimal: rep.sqp.converged,
         iterations: rep.sqp.iterations,
         seconds,
         violations: rep.violations.clone(),
@@ -523,7 +549,11 @@ pub fn continuation(
                 continue;
             }
         }
-        let target = target_from_step(robot, clip, step, speed, config);
+        let target = if formulation == Formulation::Posture {
+            posture_target(robot, step, speed, config)
+        } else {
+            target_from_step(robot, clip, step, speed, config)
+        };
         let t = std::time::Instant::now();
         let (solved, _) = optimize_gait(
             robot,

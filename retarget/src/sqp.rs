@@ -155,7 +155,7 @@ pub struct SqpSettings {
     pub tol_step: f64,
     /// ... or, once feasible, when the cost fell by less than this fraction over the last
     /// `stall_window` iterations (Gauss-Newton converges only linearly in the directions
-    /// along the constraints, where it lacks their curvature) [1e-3].
+    /// along the constraints, where it lacks their curvature) [1e-2].
     pub tol_cost_stall: f64,
     /// Iterations of that window [10].
     pub stall_window: usize,
@@ -174,6 +174,9 @@ pub struct SqpSettings {
     /// Trust region in the 2-norm of the scaled step (one second-order cone) instead of
     /// the infinity norm (a box) [true].
     pub l2_trust_region: bool,
+    /// clarabel's sparse LDL factorization ["qdldl"; "faer" needs clarabel's faer-sparse
+    /// feature and measured 2.3x slower on the half-stride problem].
+    pub linear_solver: String,
 }
 
 impl Default for SqpSettings {
@@ -183,7 +186,7 @@ impl Default for SqpSettings {
             tol_feas: 1e-7,
             tol_opt: 1e-12,
             tol_step: 1e-7,
-            tol_cost_stall: 1e-3,
+            tol_cost_stall: 1e-2,
             stall_window: 10,
             trust_radius: 1.0,
             max_trust_radius: 1000.0,
@@ -192,6 +195,7 @@ impl Default for SqpSettings {
             proximal: 1e-8,
             accept_ratio: 0.1,
             l2_trust_region: true,
+            linear_solver: "qdldl".into(),
         }
     }
 }
@@ -304,6 +308,7 @@ fn subproblem(
     rho: f64,
     mu: f64,
     l2: bool,
+    linear_solver: &str,
 ) -> (Option<Vec<f64>>, String) {
     let n = scale.len();
     let (me, mi) = (ev.eq.len(), ev.ineq.len());
@@ -421,6 +426,7 @@ fn subproblem(
         .tol_gap_abs(1e-11)
         .tol_gap_rel(1e-10)
         .tol_feas(1e-10)
+        .direct_solve_method(linear_solver.to_string())
         .build()
         .expect("valid clarabel settings");
     let mut solver = match DefaultSolver::new(&pm, &q, &am, &b, &cones, settings) {
@@ -470,7 +476,7 @@ pub fn solve<P: Problem>(
     let mut stalls = 0;
     for iter in 0..settings.max_iter {
         let t = Instant::now();
-        let (mut dx, mut status) = subproblem(&ev, &scale, radius, rho, settings.proximal, settings.l2_trust_region);
+        let (mut dx, mut status) = subproblem(&ev, &scale, radius, rho, settings.proximal, settings.l2_trust_region, &settings.linear_solver);
         // Steering: when the step does not even halve the linearized violation, the
         // penalty is too small for the constraints' multipliers; raise it and re-solve.
         let v0 = ev.violation_l1();
@@ -483,7 +489,7 @@ pub fn solve<P: Problem>(
                 break;
             }
             rho = (10.0 * rho).min(settings.max_penalty);
-            (dx, status) = subproblem(&ev, &scale, radius, rho, settings.proximal, settings.l2_trust_region);
+            (dx, status) = subproblem(&ev, &scale, radius, rho, settings.proximal, settings.l2_trust_region, &settings.linear_solver);
         }
         let qp_time = t.elapsed().as_secs_f64();
         qp_s += qp_time;
@@ -567,7 +573,7 @@ pub fn solve<P: Problem>(
             for (i, s) in scale.iter().enumerate() {
                 fix.residual_jac.push(i, i, 1.0 / s);
             }
-            let (dc, _) = subproblem(&fix, &scale, radius, rho, settings.proximal, settings.l2_trust_region);
+            let (dc, _) = subproblem(&fix, &scale, radius, rho, settings.proximal, settings.l2_trust_region, &settings.linear_solver);
             qp_s += t.elapsed().as_secs_f64();
             if let Some(dc) = dc {
                 let x_c = problem.retract(&x_new, &dc);

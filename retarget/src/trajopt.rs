@@ -409,6 +409,9 @@ pub struct HalfStrideProblem<'a> {
     model: Model,
     config: TrajOptConfig,
     formulation: Formulation,
+    /// Track the default pose instead of the human (the posture formulation and its
+    /// kinematic homotopy stage).
+    posture: bool,
     target: HalfStrideTarget,
     geo: FootGeometry,
     nodes: Vec<NodeOffsets>,
@@ -475,6 +478,7 @@ impl<'a> HalfStrideProblem<'a> {
             model,
             config,
             formulation,
+            posture: formulation == Formulation::Posture,
             target,
             nodes,
             v_plus,
@@ -541,6 +545,10 @@ impl<'a> HalfStrideProblem<'a> {
             }
             t.v_plus[0] *= s;
             return self.clamp(t);
+        }
+        if self.posture {
+            let (q, v): (Vec<_>, Vec<_>) = (0..=n).map(|k| self.reference(k)).unzip();
+            return self.seed(q, v, None);
         }
         self.seed(self.target.ref_q.clone(), self.target.ref_v.clone(), None)
     }
@@ -923,7 +931,7 @@ impl<'a> HalfStrideProblem<'a> {
     /// or, for the posture formulation, the default pose moving at the desired speed.
     fn reference(&self, k: usize) -> (Vec<f64>, Vec<f64>) {
         let t = &self.target;
-        if self.formulation == Formulation::Posture {
+        if self.posture {
             let mut q = self.robot.default_qpos.clone();
             q[0] = t.speed * self.times()[k];
             q[1] = 0.0;
@@ -1146,12 +1154,13 @@ pub fn solve_half_stride(
         // (and counted) with the dynamic ones.
         let mut kin_config = problem.config.clone();
         kin_config.cost.acceleration = kin_config.homotopy_acceleration;
-        let kin = HalfStrideProblem::new(
+        let mut kin = HalfStrideProblem::new(
             problem.robot,
             kin_config,
             Formulation::Kinematic,
             problem.target.clone(),
         );
+        kin.posture = problem.posture;
         let (k, rep_k) = crate::sqp::solve(&kin, kin.initial_guess(None), &kin.config.sqp, &mut progress);
         let x0 = problem.seed(k.q, k.v, Some(k.v_plus));
         let (x, mut rep) = crate::sqp::solve(problem, x0, &problem.config.sqp, &mut progress);
