@@ -409,7 +409,7 @@ fn parse_range(range: &str) -> Result<(usize, usize)> {
 fn print_row(r: &GaitRow) {
     let v = &r.violations;
     println!(
-        "{:>5.2} m/s  {:<13} {:>4} it {:>7.1} s  eq {:.1e} (dyn {:.1e} N m)  ineq {:.1e}  RMS vs human {:.3} rad / {:.3} m  peak torque {:.0} N m",
+        "{:>5.2} m/s  {:<13} {:>4} it {:>7.1} s  eq {:.1e} (dyn {:.1e} N m)  ineq {:.1e}  RMS vs human {:.3} rad / {:.3} m  peak torque {:.0} N m  fit {:.4} m / {:.4} rad  flight clearance {:.3} m",
         r.speed,
         match (r.resumed, r.converged, r.optimal) {
             (true, _, _) => "(resumed)",
@@ -424,7 +424,10 @@ fn print_row(r: &GaitRow) {
         v.max_inequality(),
         r.rms_joint,
         r.rms_pelvis,
-        r.peak_torque
+        r.peak_torque,
+        r.fit_error.0,
+        r.fit_error.1,
+        r.flight_min_height
     );
 }
 

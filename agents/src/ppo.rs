@@ -35,6 +35,10 @@ pub struct PpoConfig {
     pub desired_kl: f64,
     /// Gradient norm clip.
     pub max_grad_norm: f64,
+    /// Weight of the symmetry (mirror) loss `||mu(M_o o) - M_a mu(o)||^2` with the robot's
+    /// left-right mirror (0 = off; needs [`Ppo::set_symmetry`]).
+    #[serde(default)]
+    pub symmetry_coef: f64,
 }
 
 impl Default for PpoConfig {
@@ -51,6 +55,7 @@ impl Default for PpoConfig {
             learning_rate: 1e-3,
             adaptive_lr: true,
             desired_kl: 0.01,
+            symmetry_coef: 0.0,
             max_grad_norm: 1.0,
         }
     }
@@ -71,6 +76,8 @@ pub struct UpdateStats {
     pub learning_rate: f64,
     /// Share of samples whose ratio was clipped.
     pub clip_fraction: f64,
+    /// Symmetry loss (0 when off).
+    pub symmetry: f64,
 }
 
 /// The learner: networks, optimizer and the adaptive learning rate.
@@ -85,6 +92,8 @@ pub struct Ppo {
     pub optimizer: Adam,
     /// Current learning rate.
     pub learning_rate: f64,
+    /// Observation and action mirrors as (index, sign) tensors, for the symmetry loss.
+    symmetry: Option<[Tensor; 4]>,
 }
 
 impl Ppo {
@@ -100,12 +109,31 @@ impl Ppo {
         let model = ActorCritic::new(&vs.root(), obs, critic_obs, act, net);
         let optimizer = Adam::new(&vs);
         Ppo {
+            symmetry: None,
             learning_rate: config.learning_rate,
             config,
             vs,
             model,
             optimizer,
         }
+    }
+
+    /// Sets the mirrors the symmetry loss uses: `out[i] = sign[i] * x[perm[i]]` for the
+    /// actor observation and for the action.
+    pub fn set_symmetry(
+        &mut self,
+        obs_perm: &[usize],
+        obs_sign: &[f32],
+        act_perm: &[usize],
+        act_sign: &[f32],
+    ) {
+        let idx = |p: &[usize]| Tensor::from_slice(&p.iter().map(|&i| i as i64).collect::<Vec<_>>());
+        self.symmetry = Some([
+            idx(obs_perm),
+            Tensor::from_slice(obs_sign),
+            idx(act_perm),
+            Tensor::from_slice(act_sign),
+        ]);
     }
 
     /// One PPO update on a filled rollout whose returns are computed.
@@ -178,7 +206,14 @@ impl Ppo {
                 } else {
                     (&value - &r).pow_tensor_scalar(2).mean(Kind::Float)
                 };
-                let loss = &surrogate + &value_loss * c.value_coef - &entropy * c.entropy_coef;
+                let mut loss = &surrogate + &value_loss * c.value_coef - &entropy * c.entropy_coef;
+                if let (true, Some([op, os, ap, asg])) = (c.symmetry_coef > 0.0, &self.symmetry) {
+                    let mirrored = self.model.mean(&(o.index_select(1, op) * os));
+                    let target = (mu.index_select(1, ap) * asg).detach();
+                    let sym = (mirrored - target).pow_tensor_scalar(2).mean(Kind::Float);
+                    st.symmetry += sym.double_value(&[]);
+                    loss = loss + sym * c.symmetry_coef;
+                }
                 self.optimizer
                     .backward_step(&loss, self.learning_rate, c.max_grad_norm);
                 let clipped = tch::no_grad(|| {
@@ -202,6 +237,7 @@ impl Ppo {
         st.entropy /= count;
         st.kl /= count;
         st.clip_fraction /= count;
+        st.symmetry /= count;
         st.learning_rate = self.learning_rate;
         st
     }

@@ -180,6 +180,14 @@ pub fn train(
         &cfg.network,
         cfg.ppo.clone(),
     );
+    if cfg.ppo.symmetry_coef > 0.0 {
+        let robot = env.sim().robot().clone();
+        let (om, am) = (
+            chase_env::symmetry::actor_obs_mirror(&robot.mirror),
+            chase_env::symmetry::action_mirror(&robot.mirror),
+        );
+        ppo.set_symmetry(&om.perm, &om.sign, &am.perm, &am.sign);
+    }
     let mut runner = Runner::new(&mut env, cfg.steps_per_env);
     let mut csv = if let Some(info) = &info {
         ppo.vs

@@ -125,3 +125,66 @@ fn adam_state_survives_a_save_and_load() {
     }
     assert_eq!(b.optimizer.t, 3);
 }
+
+/// With zero advantages, the symmetry loss alone makes the actor odd under the mirror
+/// x -> -x, a -> -a.
+#[test]
+fn the_symmetry_loss_makes_the_policy_mirror_symmetric() {
+    let net = ActorCriticConfig {
+        actor_hidden: vec![16, 16],
+        critic_hidden: vec![16],
+        init_std: 1.0,
+    };
+    let mut ppo = Ppo::new(
+        1,
+        1,
+        1,
+        &net,
+        PpoConfig {
+            entropy_coef: 0.0,
+            adaptive_lr: false,
+            symmetry_coef: 1.0,
+            ..PpoConfig::default()
+        },
+    );
+    ppo.set_symmetry(&[0], &[-1.0], &[0], &[-1.0]);
+    let xs = Tensor::from_slice(&[0.25f32, 0.5, 1.0]).reshape([3, 1]);
+    let asym = |ppo: &Ppo| {
+        tch::no_grad(|| {
+            (ppo.model.mean(&xs) + ppo.model.mean(&(-&xs)))
+                .abs()
+                .max()
+                .double_value(&[])
+        })
+    };
+    // Push the initial actor off symmetry with a bias.
+    tch::no_grad(|| {
+        for (name, mut p) in ppo.vs.variables() {
+            if name.contains("bias") && name.contains("actor") {
+                let _ = p.fill_(0.3);
+            }
+        }
+    });
+    let before = asym(&ppo);
+    let envs = 128;
+    for _ in 0..10 {
+        let mut s = RolloutStorage::new(4, envs, 1, 1, 1);
+        for _ in 0..4 {
+            let x = Tensor::rand([envs, 1], (Kind::Float, tch::Device::Cpu)) * 2.0 - 1.0;
+            let (a, lp, mu, v) = tch::no_grad(|| {
+                let (a, lp, mu) = ppo.model.act(&x);
+                (a, lp, mu, ppo.model.value(&x))
+            });
+            let r = Tensor::zeros([envs], (Kind::Float, tch::Device::Cpu));
+            let done = Tensor::zeros([envs], (Kind::Float, tch::Device::Cpu));
+            s.push(&x, &x, &a, &lp, &mu, &v, &r, &done, &done);
+        }
+        s.compute_returns(&Tensor::zeros([envs], (Kind::Float, tch::Device::Cpu)), 0.99, 0.95);
+        let st = ppo.update(&s);
+        assert!(st.symmetry.is_finite());
+    }
+    let after = asym(&ppo);
+    println!("max |mu(x) + mu(-x)|: {before:.4} -> {after:.4}");
+    assert!(before > 0.05, "the bias did not break the symmetry: {before}");
+    assert!(after < 0.2 * before, "not symmetric: {before} -> {after}");
+}

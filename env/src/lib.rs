@@ -28,5 +28,6 @@ pub mod gait;
 pub mod plot;
 pub mod provenance;
 pub mod standing;
+pub mod symmetry;
 pub mod task;
 pub mod vec_env;

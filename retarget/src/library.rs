@@ -10,7 +10,7 @@ use crate::stride::StepCandidate;
 use crate::trajopt::{
     kinematic_outputs, mirrored_shifted, quat_log, solve_half_stride, yaw_quat, dynamics_model,
     inverse_dynamics, FootGeometry, Formulation, HalfStrideProblem, HalfStrideTarget,
-    TrajOptConfig, Trajectory, TORQUE_ROW_SCALE,
+    TrajOptConfig, Trajectory, TORQUE_ROW_SCALE, swing_clearance_at, stance_clearance_at,
 };
 use chase_env::gait::{fit_gait, Gait, Nodes};
 use chase_env::Robot;
@@ -284,15 +284,16 @@ pub fn verify(robot: &Robot, nodes: &Nodes, rep: &OptimizedReport) -> Violations
         if k <= ns {
             y[..6].iter().for_each(|v| upd(&mut viol.stance_foot, *v));
         }
-        let clr = if k >= 2 && k + 2 <= n { rep.config.swing_clearance } else { 0.0 };
+        let clr = swing_clearance_at(&rep.config, k, n);
         if k < n {
             for c in 0..4 {
                 viol.clearance = viol.clearance.max(geo.radius + clr - y[6 + c]);
             }
         }
         if k > ns {
+            let clr = stance_clearance_at(&rep.config, k, n);
             for c in 0..4 {
-                viol.clearance = viol.clearance.max(geo.radius - y[10 + c]);
+                viol.clearance = viol.clearance.max(geo.radius + clr - y[10 + c]);
             }
         }
         viol.clearance = viol.clearance.max(rep.config.min_foot_separation - y[14]);
@@ -464,11 +465,43 @@ pub struct GaitRow {
     pub step_time: f64,
     /// Whether it came from the work folder.
     pub resumed: bool,
+    /// Largest Bezier fit error over the outputs (m, rad).
+    pub fit_error: (f64, f64),
+    /// Lowest sole-corner height of both feet in flight (m): > 0 is a real flight phase.
+    pub flight_min_height: f64,
 }
 
 /// The report of an optimized gait, read back from its `Gait::report`.
 pub fn optimized_report(gait: &Gait) -> Option<OptimizedReport> {
     serde_json::from_value(gait.report.clone()).ok()
+}
+
+/// Lowest sole-corner height of both feet over the flight nodes strictly between lift-off
+/// and touchdown (m).
+fn flight_clearance(g: &SolvedGait, rep: &OptimizedReport) -> f64 {
+    let robot = match Robot::load_default() {
+        Ok(r) => r,
+        Err(_) => return f64::NAN,
+    };
+    let m = &robot.model;
+    let geo = FootGeometry::of(&robot);
+    let mut d = Data::new(m);
+    let ns = rep.config.single_support_intervals;
+    let n = g.gait.nodes.q.len() - 1;
+    let mut low = f64::INFINITY;
+    for q in &g.gait.nodes.q[ns + 1..n] {
+        d.qpos_mut().copy_from_slice(q);
+        d.kinematics_com(m);
+        for f in 0..2 {
+            let b = robot.foot_bodies[f];
+            for c in &geo.corners[f] {
+                let r = &d.xmat()[9 * b..9 * b + 9];
+                let z = d.xpos()[3 * b + 2] + r[6] * c[0] + r[7] * c[1] + r[8] * c[2] - geo.radius;
+                low = low.min(z);
+            }
+        }
+    }
+    low
 }
 
 /// The table row of a solved gait.
@@ -494,6 +527,8 @@ pub fn gait_row(g: &SolvedGait, seconds: f64, resumed: bool) -> GaitRow {
         step_length: g.target.step_length(),
         step_time: rep.t_single + rep.t_flight,
         resumed,
+        fit_error: g.gait.fit_error,
+        flight_min_height: flight_clearance(g, &rep),
     }
 }
 
@@ -539,12 +574,11 @@ pub fn continuation(
                         && r.config.flight_intervals == config.flight_intervals
                 })
                 .unwrap_or(false);
-            if same {
-                let row = gait_row(&done, 0.0, true);
+            let row = gait_row(&done, 0.0, true);
+            // A finished feasible gait is kept; an infeasible one is solved again.
+            if same && row.converged {
                 on_gait(&row);
-                if row.converged {
-                    warm = Some((done.trajectory.clone(), speed));
-                }
+                warm = Some((done.trajectory.clone(), speed));
                 out.push((done, row));
                 continue;
             }

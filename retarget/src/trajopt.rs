@@ -121,6 +121,10 @@ pub struct TrajOptConfig {
     pub friction: f64,
     /// Swing-foot sole clearance away from the domain ends (m) [0.02].
     pub swing_clearance: f64,
+    /// Sole clearance of both feet at the flight nodes strictly between lift-off and
+    /// touchdown (m), so that flight is real flight [0.01].
+    #[serde(default = "default_flight_clearance")]
+    pub flight_clearance: f64,
     /// Least lateral distance between the feet (m) [0.1].
     pub min_foot_separation: f64,
     /// Finite-difference step (tangent units) [1e-6].
@@ -136,6 +140,10 @@ pub struct TrajOptConfig {
     pub sqp: SqpSettings,
 }
 
+fn default_flight_clearance() -> f64 {
+    0.01
+}
+
 impl Default for TrajOptConfig {
     fn default() -> Self {
         TrajOptConfig {
@@ -143,6 +151,7 @@ impl Default for TrajOptConfig {
             flight_intervals: 5,
             friction: 0.7,
             swing_clearance: 0.02,
+            flight_clearance: 0.01,
             min_foot_separation: 0.1,
             fd_eps: 1e-6,
             effort_scale: 1.0,
@@ -248,6 +257,28 @@ impl FootGeometry {
             radius,
             z_flat: radius - mean_z,
         }
+    }
+}
+
+/// Swing-foot sole clearance required at node k of N: `swing_clearance` away from the
+/// domain ends, at least `flight_clearance` strictly inside flight.
+pub fn swing_clearance_at(config: &TrajOptConfig, k: usize, n: usize) -> f64 {
+    let mut c = 0.0;
+    if k >= 2 && k + 2 <= n {
+        c = config.swing_clearance;
+    }
+    if k > config.single_support_intervals && k < n {
+        c = c.max(config.flight_clearance);
+    }
+    c
+}
+
+/// Stance-foot (lifting-off) sole clearance required at flight node k of N.
+pub fn stance_clearance_at(config: &TrajOptConfig, k: usize, n: usize) -> f64 {
+    if k > config.single_support_intervals && k < n {
+        config.flight_clearance
+    } else {
+        0.0
     }
 }
 
@@ -520,13 +551,9 @@ impl<'a> HalfStrideProblem<'a> {
         &self.target
     }
 
-    /// Swing clearance required at node k.
+    /// Swing-foot clearance required at node k.
     fn clearance(&self, k: usize) -> f64 {
-        if k >= 2 && k + 2 <= self.n() {
-            self.config.swing_clearance
-        } else {
-            0.0
-        }
+        swing_clearance_at(&self.config, k, self.n())
     }
 
     /// A dynamically consistent initial guess from the reference (or from a neighbour's
@@ -649,6 +676,45 @@ impl<'a> HalfStrideProblem<'a> {
             t.impulse[0] *= lim / tan;
             t.impulse[1] *= lim / tan;
         }
+        t
+    }
+
+    /// Puts variables that the interior-point subproblem left a hair outside their exact
+    /// bounds (torque, joint and velocity limits, friction cones; violations of order 1e-8)
+    /// back on them, so that the stored gait satisfies every bound exactly.
+    fn project(&self, mut t: Trajectory) -> Trajectory {
+        let r = self.robot;
+        for k in 0..t.q.len() {
+            for j in 0..r.num_joints() {
+                let [lo, hi] = r.joint_range[j];
+                let qa = r.qpos_adr[j];
+                t.q[k][qa] = t.q[k][qa].clamp(lo, hi);
+                let (da, vl) = (r.dof_adr[j], r.velocity_limit[j]);
+                t.v[k][da] = t.v[k][da].clamp(-vl, vl);
+            }
+        }
+        for u in &mut t.u {
+            for j in 0..r.num_joints() {
+                let e = r.effort[j] * self.config.effort_scale;
+                u[j] = u[j].clamp(-e, e);
+            }
+        }
+        let mu = self.config.friction;
+        let cone = |f: &mut [f64]| {
+            f[2] = f[2].max(0.0);
+            let tan = (f[0] * f[0] + f[1] * f[1]).sqrt();
+            if tan > mu * f[2] {
+                let s = mu * f[2] / tan;
+                f[0] *= s;
+                f[1] *= s;
+            }
+        };
+        for f in &mut t.f {
+            for c in 0..4 {
+                cone(&mut f[3 * c..3 * c + 3]);
+            }
+        }
+        cone(&mut t.impulse[..3]);
         t
     }
 
@@ -848,8 +914,9 @@ impl<'a> HalfStrideProblem<'a> {
             }
         }
         if k > self.ns() {
+            let clr = stance_clearance_at(&self.config, k, n);
             for c in 0..4 {
-                put_in(&mut e, 10 + c, rad - y[10 + c], -1.0);
+                put_in(&mut e, 10 + c, rad + clr - y[10 + c], -1.0);
             }
         }
         put_in(&mut e, 14, self.config.min_foot_separation - y[14], -1.0);
@@ -1137,7 +1204,7 @@ impl Problem for HalfStrideProblem<'_> {
         for i in 0..6 {
             t.impulse[i] += dx[self.impulse + i];
         }
-        t
+        self.project(t)
     }
 }
 
