@@ -280,11 +280,11 @@ pub fn run(cmd: RetargetCommand) -> Result<()> {
                 let mut m = q0.clone();
                 robot.mirror.qpos(q0, &mut m);
                 m[0] += g.step_length;
-                let periodicity = m
-                    .iter()
-                    .zip(qn)
-                    .map(|(a, b)| (a - b).abs())
-                    .fold(0.0, f64::max);
+                // On the manifold (a quaternion is compared as a rotation, not by its
+                // coordinates).
+                let mut diff = vec![0.0; robot.model.nv()];
+                mujoco_sys::differentiate_pos(&robot.model, &mut diff, 1.0, &m, qn);
+                let periodicity = diff.iter().map(|a| a.abs()).fold(0.0, f64::max);
                 let mut jump = 0.0f64;
                 let step = g.step_duration();
                 for phi in [

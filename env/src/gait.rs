@@ -520,7 +520,9 @@ pub fn fit_gait(
         });
     }
     let (qa, qb) = (&nodes.q[0], &nodes.q[n - 1]);
-    let step_length = ((qb[0] - qa[0]).powi(2) + (qb[1] - qa[1]).powi(2)).sqrt();
+    // The advance along the heading (x) axis: the shift of the mirrored periodicity
+    // q_N = Mirror(q_0) + L e_x (the pelvis also moves laterally, by -2 y_0).
+    let step_length = qb[0] - qa[0];
     let duration = nodes.t[n - 1] - nodes.t[0];
     Gait {
         speed: step_length / duration,

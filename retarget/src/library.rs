@@ -566,7 +566,17 @@ pub fn continuation(
             return Err(format!("speed {speed}: must be > 0"));
         }
         let path = gait_file(work, speed);
-        if let Some(done) = load_solved(&path) {
+        if let Some(mut done) = load_solved(&path) {
+            // Re-fit the Bezier outputs from the stored nodes (cheap), so a resumed gait
+            // always has the current fit.
+            done.gait = fit_gait(
+                robot,
+                done.gait.nodes.clone(),
+                config.single_support_intervals,
+                done.target.stance,
+                degree,
+                done.gait.report.clone(),
+            );
             let same = optimized_report(&done.gait)
                 .map(|r| {
                     r.formulation == formulation
