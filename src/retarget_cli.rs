@@ -6,13 +6,15 @@ use chase_env::provenance::write_atomic;
 use chase_env::provenance::RunRecord;
 use chase_env::Robot;
 use chase_retarget::clip::{clip_dir, Clip};
-use chase_retarget::library::{assemble, continuation, optimized_report, verify, GaitRow, SolvedGait};
+use chase_retarget::library::{
+    assemble, continuation, optimized_report, verify, GaitRow, SolvedGait,
+};
 use chase_retarget::reference::kinematic_gait;
-use chase_retarget::trajopt::{Formulation, TrajOptConfig};
-use std::path::PathBuf;
 use chase_retarget::stride::{
     detect_contacts, find_steps, step_in_range, ContactConfig, StepCandidate,
 };
+use chase_retarget::trajopt::{Formulation, TrajOptConfig};
+use std::path::PathBuf;
 
 fn print_steps(steps: &[&StepCandidate]) {
     println!(
@@ -173,7 +175,10 @@ pub fn run(cmd: RetargetCommand) -> Result<()> {
                     .filter(|s| (s.speed - speeds[0]).abs() <= 0.15)
                     .min_by(|a, b| a.score.total_cmp(&b.score))
                     .with_context(|| {
-                        format!("{clip}: no running step within 0.15 m/s of {} m/s", speeds[0])
+                        format!(
+                            "{clip}: no running step within 0.15 m/s of {} m/s",
+                            speeds[0]
+                        )
                     })?,
             };
             println!(
@@ -197,8 +202,10 @@ pub fn run(cmd: RetargetCommand) -> Result<()> {
                 },
                 ..TrajOptConfig::default()
             };
-            let work = work.unwrap_or_else(|| PathBuf::from(format!("cache/retarget/{formulation}")));
-            let out = out.unwrap_or_else(|| PathBuf::from(format!("cache/retarget/{formulation}.json")));
+            let work =
+                work.unwrap_or_else(|| PathBuf::from(format!("cache/retarget/{formulation}")));
+            let out =
+                out.unwrap_or_else(|| PathBuf::from(format!("cache/retarget/{formulation}.json")));
             let solved = continuation(
                 &robot,
                 &c,
@@ -238,7 +245,10 @@ pub fn run(cmd: RetargetCommand) -> Result<()> {
                 .map(|r| format!("{:.2}", r.speed))
                 .collect();
             if !failed.is_empty() {
-                println!("not converged (left out of the library): {} m/s", failed.join(", "));
+                println!(
+                    "not converged (left out of the library): {} m/s",
+                    failed.join(", ")
+                );
             }
             let lib = assemble(
                 &robot,
@@ -432,31 +442,84 @@ fn print_row(r: &GaitRow) {
 }
 
 /// Per-gait SVG plots and the library-wide plot.
-fn plot_gaits(robot: &Robot, solved: &[(SolvedGait, GaitRow)], work: &std::path::Path) -> Result<()> {
+fn plot_gaits(
+    robot: &Robot,
+    solved: &[(SolvedGait, GaitRow)],
+    work: &std::path::Path,
+) -> Result<()> {
     use chase_env::plot::{line_chart, Series};
     let err = |e: String| anyhow::anyhow!(e);
     for (s, row) in solved {
         let dir = work.join(format!("gait-{:.2}", row.speed));
         std::fs::create_dir_all(&dir)?;
         let t = &s.gait.nodes.t;
-        let names = ["left_knee_joint", "left_hip_pitch_joint", "right_knee_joint", "right_hip_pitch_joint"];
+        let names = [
+            "left_knee_joint",
+            "left_hip_pitch_joint",
+            "right_knee_joint",
+            "right_hip_pitch_joint",
+        ];
         let mut series = vec![];
         let labels: Vec<(String, String)> = names
             .iter()
             .map(|n| (format!("{n} optimized"), format!("{n} human")))
             .collect();
         for (n, (lo, lh)) in names.iter().zip(&labels) {
-            let Some(j) = robot.joint_names.iter().position(|x| x == n) else { continue };
+            let Some(j) = robot.joint_names.iter().position(|x| x == n) else {
+                continue;
+            };
             let qa = robot.qpos_adr[j];
-            series.push(Series { label: lo, points: t.iter().zip(&s.gait.nodes.q).map(|(t, q)| (*t, q[qa])).collect() });
-            series.push(Series { label: lh, points: t.iter().zip(&s.target.ref_q).map(|(t, q)| (*t, q[qa])).collect() });
+            series.push(Series {
+                label: lo,
+                points: t
+                    .iter()
+                    .zip(&s.gait.nodes.q)
+                    .map(|(t, q)| (*t, q[qa]))
+                    .collect(),
+            });
+            series.push(Series {
+                label: lh,
+                points: t
+                    .iter()
+                    .zip(&s.target.ref_q)
+                    .map(|(t, q)| (*t, q[qa]))
+                    .collect(),
+            });
         }
-        line_chart(&dir.join("joints.svg"), "joint angles: optimized vs human", "t [s]", "rad", &series).map_err(err)?;
+        line_chart(
+            &dir.join("joints.svg"),
+            "joint angles: optimized vs human",
+            "t [s]",
+            "rad",
+            &series,
+        )
+        .map_err(err)?;
         let pel = vec![
-            Series { label: "optimized", points: t.iter().zip(&s.gait.nodes.q).map(|(t, q)| (*t, q[2])).collect() },
-            Series { label: "human", points: t.iter().zip(&s.target.ref_q).map(|(t, q)| (*t, q[2])).collect() },
+            Series {
+                label: "optimized",
+                points: t
+                    .iter()
+                    .zip(&s.gait.nodes.q)
+                    .map(|(t, q)| (*t, q[2]))
+                    .collect(),
+            },
+            Series {
+                label: "human",
+                points: t
+                    .iter()
+                    .zip(&s.target.ref_q)
+                    .map(|(t, q)| (*t, q[2]))
+                    .collect(),
+            },
         ];
-        line_chart(&dir.join("pelvis_height.svg"), "pelvis height", "t [s]", "m", &pel).map_err(err)?;
+        line_chart(
+            &dir.join("pelvis_height.svg"),
+            "pelvis height",
+            "t [s]",
+            "m",
+            &pel,
+        )
+        .map_err(err)?;
         let mut d = mujoco_sys::Data::new(&robot.model);
         let mut feet = [vec![], vec![]];
         for (tk, q) in t.iter().zip(&s.gait.nodes.q) {
@@ -467,36 +530,129 @@ fn plot_gaits(robot: &Robot, solved: &[(SolvedGait, GaitRow)], work: &std::path:
             }
         }
         let [fl, fr] = feet;
-        line_chart(&dir.join("foot_heights.svg"), "foot heights (ankle-roll link origins)", "t [s]", "m",
-            &[Series { label: "left", points: fl }, Series { label: "right", points: fr }]).map_err(err)?;
-        let mu = chase_retarget::library::optimized_report(&s.gait).map(|r| r.config.friction).unwrap_or(0.7);
+        line_chart(
+            &dir.join("foot_heights.svg"),
+            "foot heights (ankle-roll link origins)",
+            "t [s]",
+            "m",
+            &[
+                Series {
+                    label: "left",
+                    points: fl,
+                },
+                Series {
+                    label: "right",
+                    points: fr,
+                },
+            ],
+        )
+        .map_err(err)?;
+        let mu = chase_retarget::library::optimized_report(&s.gait)
+            .map(|r| r.config.friction)
+            .unwrap_or(0.7);
         let (mut fz, mut ft, mut cone) = (vec![], vec![], vec![]);
         for (tk, f) in t.iter().zip(&s.gait.nodes.forces) {
             let z: f64 = (0..4).map(|c| f[3 * c + 2]).sum();
-            let tan: f64 = (0..4).map(|c| (f[3 * c].powi(2) + f[3 * c + 1].powi(2)).sqrt()).sum();
+            let tan: f64 = (0..4)
+                .map(|c| (f[3 * c].powi(2) + f[3 * c + 1].powi(2)).sqrt())
+                .sum();
             fz.push((*tk, z));
             ft.push((*tk, tan));
             cone.push((*tk, mu * z));
         }
-        line_chart(&dir.join("ground_forces.svg"), "stance-foot ground reaction vs friction cone", "t [s]", "N",
-            &[Series { label: "normal", points: fz }, Series { label: "tangential (sum of corners)", points: ft },
-              Series { label: "cone limit mu * normal", points: cone }]).map_err(err)?;
+        line_chart(
+            &dir.join("ground_forces.svg"),
+            "stance-foot ground reaction vs friction cone",
+            "t [s]",
+            "N",
+            &[
+                Series {
+                    label: "normal",
+                    points: fz,
+                },
+                Series {
+                    label: "tangential (sum of corners)",
+                    points: ft,
+                },
+                Series {
+                    label: "cone limit mu * normal",
+                    points: cone,
+                },
+            ],
+        )
+        .map_err(err)?;
         let mut tq = vec![];
         let tl: Vec<String> = names.iter().map(|n| n.replace("_joint", "")).collect();
-        let lim_label: Vec<String> = names.iter().map(|n| format!("{} limit", n.replace("_joint", ""))).collect();
+        let lim_label: Vec<String> = names
+            .iter()
+            .map(|n| format!("{} limit", n.replace("_joint", "")))
+            .collect();
         for (i, n) in names.iter().enumerate() {
-            let Some(j) = robot.joint_names.iter().position(|x| x == n) else { continue };
-            tq.push(Series { label: &tl[i], points: t.iter().zip(&s.gait.nodes.u).map(|(t, u)| (*t, u[j])).collect() });
-            tq.push(Series { label: &lim_label[i], points: vec![(t[0], robot.effort[j]), (*t.last().unwrap_or(&0.0), robot.effort[j])] });
+            let Some(j) = robot.joint_names.iter().position(|x| x == n) else {
+                continue;
+            };
+            tq.push(Series {
+                label: &tl[i],
+                points: t
+                    .iter()
+                    .zip(&s.gait.nodes.u)
+                    .map(|(t, u)| (*t, u[j]))
+                    .collect(),
+            });
+            tq.push(Series {
+                label: &lim_label[i],
+                points: vec![
+                    (t[0], robot.effort[j]),
+                    (*t.last().unwrap_or(&0.0), robot.effort[j]),
+                ],
+            });
         }
-        line_chart(&dir.join("torques.svg"), "joint torques vs limits", "t [s]", "N m", &tq).map_err(err)?;
-        write_atomic(&dir.join("summary.json"), serde_json::to_string_pretty(row)?.as_bytes())?;
+        line_chart(
+            &dir.join("torques.svg"),
+            "joint torques vs limits",
+            "t [s]",
+            "N m",
+            &tq,
+        )
+        .map_err(err)?;
+        write_atomic(
+            &dir.join("summary.json"),
+            serde_json::to_string_pretty(row)?.as_bytes(),
+        )?;
     }
-    let pts = |f: &dyn Fn(&GaitRow) -> f64| solved.iter().map(|(_, r)| (r.speed, f(r))).collect::<Vec<_>>();
-    line_chart(&work.join("library_step.svg"), "step length and stride time vs speed", "speed [m/s]", "m, s",
-        &[Series { label: "step length [m]", points: pts(&|r| r.step_length) },
-          Series { label: "stride time [s]", points: pts(&|r| 2.0 * r.step_time) }]).map_err(err)?;
-    line_chart(&work.join("library_torque.svg"), "peak joint torque vs speed", "speed [m/s]", "N m",
-        &[Series { label: "peak |torque|", points: pts(&|r| r.peak_torque) }]).map_err(err)?;
+    let pts = |f: &dyn Fn(&GaitRow) -> f64| {
+        solved
+            .iter()
+            .map(|(_, r)| (r.speed, f(r)))
+            .collect::<Vec<_>>()
+    };
+    line_chart(
+        &work.join("library_step.svg"),
+        "step length and stride time vs speed",
+        "speed [m/s]",
+        "m, s",
+        &[
+            Series {
+                label: "step length [m]",
+                points: pts(&|r| r.step_length),
+            },
+            Series {
+                label: "stride time [s]",
+                points: pts(&|r| 2.0 * r.step_time),
+            },
+        ],
+    )
+    .map_err(err)?;
+    line_chart(
+        &work.join("library_torque.svg"),
+        "peak joint torque vs speed",
+        "speed [m/s]",
+        "N m",
+        &[Series {
+            label: "peak |torque|",
+            points: pts(&|r| r.peak_torque),
+        }],
+    )
+    .map_err(err)?;
     Ok(())
 }

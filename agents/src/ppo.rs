@@ -127,7 +127,8 @@ impl Ppo {
         act_perm: &[usize],
         act_sign: &[f32],
     ) {
-        let idx = |p: &[usize]| Tensor::from_slice(&p.iter().map(|&i| i as i64).collect::<Vec<_>>());
+        let idx =
+            |p: &[usize]| Tensor::from_slice(&p.iter().map(|&i| i as i64).collect::<Vec<_>>());
         self.symmetry = Some([
             idx(obs_perm),
             Tensor::from_slice(obs_sign),

@@ -102,7 +102,7 @@ impl TrainConfig {
 }
 
 fn csv_header() -> &'static str {
-    "iteration,samples,mean_reward,episode_return,episode_length_s,collect_sps,learn_sps,surrogate,value_loss,entropy,kl,learning_rate,clf_tracking,clf_decay,goal_velocity,goal_yaw_rate,contact_position,contact_velocity,regularization\n"
+    "iteration,samples,mean_reward,episode_return,episode_length_s,collect_sps,learn_sps,surrogate,value_loss,entropy,kl,learning_rate,clf_tracking,clf_decay,goal_velocity,goal_yaw_rate,contact_position,contact_velocity,regularization,mimic\n"
 }
 
 /// Where a run stands, written beside each checkpoint.
@@ -207,9 +207,20 @@ pub fn train(
             info.iteration,
             info.samples
         ));
+        // A run from before the mimic column gets it (0) on its earlier rows.
+        let path = out.join("metrics.csv");
+        let text = std::fs::read_to_string(&path).map_err(|e| other(&e))?;
+        if !text.starts_with(csv_header().trim_end()) {
+            let mut fixed = csv_header().to_string();
+            for line in text.lines().skip(1) {
+                fixed.push_str(line);
+                fixed.push_str(",0\n");
+            }
+            chase_env::provenance::write_atomic(&path, fixed.as_bytes()).map_err(|e| other(&e))?;
+        }
         std::fs::OpenOptions::new()
             .append(true)
-            .open(out.join("metrics.csv"))
+            .open(&path)
             .map_err(|e| other(&e))?
     } else {
         let mut f = std::fs::File::create(out.join("metrics.csv")).map_err(|e| other(&e))?;
@@ -227,7 +238,7 @@ pub fn train(
         let u = s.update;
         writeln!(
             csv,
-            "{},{},{:.6},{:.6},{:.4},{:.1},{:.1},{:.6},{:.6},{:.5},{:.6},{:.3e},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
+            "{},{},{:.6},{:.6},{:.4},{:.1},{:.1},{:.6},{:.6},{:.5},{:.6},{:.3e},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
             s.iteration,
             s.samples,
             s.mean_reward,
@@ -246,7 +257,8 @@ pub fn train(
             terms[3],
             terms[4],
             terms[5],
-            terms[6]
+            terms[6],
+            terms[7]
         )
         .map_err(|e| other(&e))?;
         let el = started.elapsed().as_secs_f64();

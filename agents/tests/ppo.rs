@@ -179,12 +179,19 @@ fn the_symmetry_loss_makes_the_policy_mirror_symmetric() {
             let done = Tensor::zeros([envs], (Kind::Float, tch::Device::Cpu));
             s.push(&x, &x, &a, &lp, &mu, &v, &r, &done, &done);
         }
-        s.compute_returns(&Tensor::zeros([envs], (Kind::Float, tch::Device::Cpu)), 0.99, 0.95);
+        s.compute_returns(
+            &Tensor::zeros([envs], (Kind::Float, tch::Device::Cpu)),
+            0.99,
+            0.95,
+        );
         let st = ppo.update(&s);
         assert!(st.symmetry.is_finite());
     }
     let after = asym(&ppo);
     println!("max |mu(x) + mu(-x)|: {before:.4} -> {after:.4}");
-    assert!(before > 0.05, "the bias did not break the symmetry: {before}");
+    assert!(
+        before > 0.05,
+        "the bias did not break the symmetry: {before}"
+    );
     assert!(after < 0.2 * before, "not symmetric: {before} -> {after}");
 }

@@ -57,6 +57,43 @@ pub struct RewardConfig {
     pub joint_limit: f64,
     /// Contacts of non-foot geoms with the floor.
     pub undesired_contact: f64,
+    /// Weight of each of the 10 mimic groups exp(-||z - z_d||^2 / sigma_z) (the paper's
+    /// mimic ablation: 1.5 each with the CLF terms at 0) [0 = off].
+    #[serde(default)]
+    pub mimic: f64,
+    /// sigma_z of the mimic groups, in order: joint positions, joint velocities, pelvis
+    /// position, pelvis orientation, pelvis linear velocity, pelvis angular velocity, body
+    /// positions, body orientations, body linear velocities, body angular velocities (feet
+    /// and elbows), all in the yaw-aligned stance-foot frame.
+    #[serde(default = "default_mimic_sigma")]
+    pub mimic_sigma: [f64; 10],
+}
+
+fn default_mimic_sigma() -> [f64; 10] {
+    [0.5, 50.0, 0.05, 0.2, 1.0, 2.0, 0.1, 0.5, 2.0, 8.0]
+}
+
+/// The 10 mimic group errors `||z - z_d||^2` from the per-output errors `eta` (joints,
+/// then pelvis, then the other four frames, each frame position 3 and rotation 3).
+pub fn mimic_errors(e: &[(f64, f64)]) -> [f64; 10] {
+    let mut g = [0.0; 10];
+    for &(x, xd) in &e[..21] {
+        g[0] += x * x;
+        g[1] += xd * xd;
+    }
+    for f in 0..5 {
+        let base = 21 + 6 * f;
+        let off = if f == 0 { 2 } else { 6 };
+        for k in 0..3 {
+            let (p, v) = e[base + k];
+            let (r, w) = e[base + 3 + k];
+            g[off] += p * p;
+            g[off + 1] += r * r;
+            g[off + 2] += v * v;
+            g[off + 3] += w * w;
+        }
+    }
+    g
 }
 
 impl Default for RewardConfig {
@@ -82,6 +119,8 @@ impl Default for RewardConfig {
             torque_limit: -1.0,
             joint_limit: -1.0,
             undesired_contact: -0.1,
+            mimic: 0.0,
+            mimic_sigma: default_mimic_sigma(),
         }
     }
 }
@@ -120,6 +159,11 @@ pub struct TaskConfig {
     pub noise: [f64; 4],
     /// Rewards.
     pub rewards: RewardConfig,
+    /// The "adjust" velocity method: the reference itself is shifted by the commanded
+    /// lateral velocity and turned by the commanded yaw rate over each step (about the
+    /// stance foot), in the training loop [false].
+    #[serde(default)]
+    pub adjust_reference: bool,
 }
 
 impl Default for TaskConfig {
@@ -139,6 +183,7 @@ impl Default for TaskConfig {
             slowest_reset_share: 0.4,
             noise: [0.2, 0.05, 0.01, 0.5],
             rewards: RewardConfig::default(),
+            adjust_reference: false,
         }
     }
 }
@@ -224,7 +269,7 @@ struct EnvTask {
     latch_yaw: f64,
     latch_key: (usize, bool),
     foot_touchdown: [f64; 3],
-    reward_terms: [f64; 8],
+    reward_terms: [f64; 9],
     /// Reference and actual outputs at the current state, computed by `step` for its
     /// rewards and reused by the next `observe` (None after a reset, a latch or a new
     /// command).
@@ -298,6 +343,33 @@ fn actual_outputs(
         dy.extend(mul(&jac.1));
     }
     (y, dy)
+}
+
+/// The "adjust" velocity method on one reference: every output frame but the stance foot,
+/// `tau` seconds into the step, is turned by `wz tau` about the stance foot and shifted by
+/// `vy tau` sideways; velocities gain the matching `(0, vy, 0) + wz e_z x p` and `wz e_z`.
+pub fn adjust_reference(r: &mut Reference, vy: f64, wz: f64, tau: f64) {
+    let (s, c) = (wz * tau).sin_cos();
+    let (hs, hc) = (0.5 * wz * tau).sin_cos();
+    let turn = [hc, 0.0, 0.0, hs];
+    let stance_frame = 1 + r.stance;
+    for (i, f) in r.frames.iter_mut().enumerate() {
+        if i == stance_frame {
+            continue;
+        }
+        let p = f.pos;
+        let rp = [c * p[0] - s * p[1], s * p[0] + c * p[1] + vy * tau, p[2]];
+        let v = f.lin_vel;
+        f.lin_vel = [
+            c * v[0] - s * v[1] - wz * rp[1],
+            s * v[0] + c * v[1] + vy + wz * rp[0],
+            v[2],
+        ];
+        f.pos = rp;
+        f.quat = quat_mul(turn, f.quat);
+        let w = f.ang_vel;
+        f.ang_vel = [c * w[0] - s * w[1], s * w[0] + c * w[1], w[2] + wz];
+    }
 }
 
 /// Desired outputs (y 56, dy 51) from a reference.
@@ -412,11 +484,11 @@ impl RunningTask {
 
     /// Mean of each reward term over the environments at the last step: CLF tracking, CLF
     /// decay, goal velocity, goal yaw rate, contact position, contact velocity,
-    /// regularization, total.
-    pub fn reward_terms(&self) -> [f64; 8] {
-        let mut s = [0.0; 8];
+    /// regularization, mimic, total.
+    pub fn reward_terms(&self) -> [f64; 9] {
+        let mut s = [0.0; 9];
         for t in &self.tasks {
-            for k in 0..8 {
+            for k in 0..9 {
                 s[k] += t.reward_terms[k];
             }
         }
@@ -459,7 +531,11 @@ impl RunningTask {
                 let g = self.library.nearest(t.command[0]);
                 let phi =
                     ((t.steps as f64 * self.dt() + t.phase_offset) / g.period()).rem_euclid(1.0);
-                let r = g.eval(phi, &robot.mirror, &self.frame_partners);
+                let mut r = g.eval(phi, &robot.mirror, &self.frame_partners);
+                if self.config.adjust_reference {
+                    let tau = (phi * g.period()).rem_euclid(g.step_duration());
+                    adjust_reference(&mut r, t.command[1], t.command[2], tau);
+                }
                 let mut jac = (vec![0.0; 3 * nv], vec![0.0; 3 * nv]);
                 let (ya, dya) = actual_outputs(
                     robot,
@@ -623,6 +699,7 @@ impl VecEnv for RunningTask {
     fn observe(&mut self, obs: &mut [f32], critic_obs: &mut [f32]) {
         let robot = self.sim.robot().clone();
         let noise = self.config.noise;
+        let adjust = self.config.adjust_reference;
         let lib = &self.library;
         let partners = &self.frame_partners;
         let frames = &self.frame_ids;
@@ -640,7 +717,11 @@ impl VecEnv for RunningTask {
                     let phi = ((t.steps as f64 * dt + t.phase_offset) / g.period()).rem_euclid(1.0);
                     // The outputs `step` computed for this state, else computed here.
                     let (r, ya, dya) = t.cache.clone().unwrap_or_else(|| {
-                        let r = g.eval(phi, &robot.mirror, partners);
+                        let mut r = g.eval(phi, &robot.mirror, partners);
+                        if adjust {
+                            let tau = (phi * g.period()).rem_euclid(g.step_duration());
+                            adjust_reference(&mut r, t.command[1], t.command[2], tau);
+                        }
                         let nv = robot.model.nv();
                         let mut jac = (vec![0.0; 3 * nv], vec![0.0; 3 * nv]);
                         let (ya, dya) =
@@ -782,7 +863,7 @@ impl VecEnv for RunningTask {
         let sim = &self.sim;
         let non_foot = &self.non_foot_geoms;
         let pool = sim.pool();
-        let results: Vec<(f64, bool, bool, [f64; 8])> = pool.install(|| {
+        let results: Vec<(f64, bool, bool, [f64; 9])> = pool.install(|| {
             self.tasks
                 .par_iter_mut()
                 .enumerate()
@@ -791,7 +872,11 @@ impl VecEnv for RunningTask {
                     let d = sim.data(i);
                     let g = lib.nearest(t.command[0]);
                     let phi = ((t.steps as f64 * dt + t.phase_offset) / g.period()).rem_euclid(1.0);
-                    let r = g.eval(phi, &robot.mirror, partners);
+                    let mut r = g.eval(phi, &robot.mirror, partners);
+                    if cfg.adjust_reference {
+                        let tau = (phi * g.period()).rem_euclid(g.step_duration());
+                        adjust_reference(&mut r, t.command[1], t.command[2], tau);
+                    }
                     let nv = robot.model.nv();
                     let mut jac = (vec![0.0; 3 * nv], vec![0.0; 3 * nv]);
                     let (ya, dya) =
@@ -808,6 +893,16 @@ impl VecEnv for RunningTask {
                     let dv = if t.steps > 1 { v - t.prev_v } else { 0.0 };
                     t.prev_v = v;
                     let tracking = (-v / rc.clf_sigma).exp();
+                    let mimic: f64 = if rc.mimic != 0.0 {
+                        mimic_errors(&e)
+                            .iter()
+                            .zip(&rc.mimic_sigma)
+                            .map(|(z, sig)| (-z / sig).exp())
+                            .sum::<f64>()
+                            * rc.mimic
+                    } else {
+                        0.0
+                    };
                     let decay = ((dv + rc.clf_alpha * v) / rc.clf_decay_scale).clamp(0.0, 1.0);
                     // Goal conditioning in the heading frame.
                     let q = d.qpos();
@@ -886,13 +981,14 @@ impl VecEnv for RunningTask {
                         rc.contact_position * cpos,
                         rc.contact_velocity * cvel,
                         reg,
+                        mimic,
                         0.0,
                     ];
-                    let total: f64 = terms[..7].iter().sum::<f64>() * dt;
+                    let total: f64 = terms[..8].iter().sum::<f64>() * dt;
                     let failed = q[2] < cfg.min_pelvis_height || !q.iter().all(|x| x.is_finite());
                     let timeout = t.steps as f64 * dt >= cfg.episode_s;
                     let mut terms = terms;
-                    terms[7] = total;
+                    terms[8] = total;
                     t.reward_terms = terms;
                     t.cache = Some((r, ya, dya));
                     (total, failed, timeout && !failed, terms)

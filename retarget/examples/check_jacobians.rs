@@ -32,14 +32,23 @@ fn main() {
     // Blocks by their variable scale: 0.05 dq, 0.5 v, 10 a and u, 50 f, 5 impulse.
     for (trial, block) in [0.05, 0.5, 10.0, 50.0, 5.0].into_iter().enumerate() {
         let dir: Vec<f64> = (0..n)
-            .map(|i| if scale[i] == block { scale[i] * (((i * 7919 + trial * 104729) % 1000) as f64 / 500.0 - 1.0) } else { 0.0 })
+            .map(|i| {
+                if scale[i] == block {
+                    scale[i] * (((i * 7919 + trial * 104729) % 1000) as f64 / 500.0 - 1.0)
+                } else {
+                    0.0
+                }
+            })
             .collect();
         let mut block_err = 0.0f64;
         let eps = 1e-5;
         let xp = p.retract(&x, &dir.iter().map(|d| d * eps).collect::<Vec<_>>());
         let xm = p.retract(&x, &dir.iter().map(|d| -d * eps).collect::<Vec<_>>());
         let (ep, em) = (p.evaluate(&xp, false), p.evaluate(&xm, false));
-        let check = |name: &'static str, vals: fn(&Evaluation) -> &Vec<f64>, jac: &Triplets, worst: &mut Vec<(f64, usize, &'static str)>| {
+        let check = |name: &'static str,
+                     vals: fn(&Evaluation) -> &Vec<f64>,
+                     jac: &Triplets,
+                     worst: &mut Vec<(f64, usize, &'static str)>| {
             let mut jd = vec![0.0; vals(&e).len()];
             jac.mul_add(&dir, &mut jd);
             for i in 0..jd.len() {
@@ -55,11 +64,19 @@ fn main() {
         for w in &worst {
             block_err = block_err.max(w.0);
         }
-        println!("block scale {block}: max abs error {block_err:.2e} over {} rows", worst.len());
+        println!(
+            "block scale {block}: max abs error {block_err:.2e} over {} rows",
+            worst.len()
+        );
         worst.clear();
     }
     worst.sort_by(|a, b| b.0.total_cmp(&a.0));
-    println!("{} rows with absolute error > 1e-6 (of {} eq, {} ineq)", worst.len(), e.eq.len(), e.ineq.len());
+    println!(
+        "{} rows with absolute error > 1e-6 (of {} eq, {} ineq)",
+        worst.len(),
+        e.eq.len(),
+        e.ineq.len()
+    );
     for w in worst.iter().take(30) {
         println!("{:?}", w);
     }

@@ -8,9 +8,9 @@ use crate::reference::periodic_nodes;
 use crate::sqp::{IterationLog, SqpReport};
 use crate::stride::StepCandidate;
 use crate::trajopt::{
-    kinematic_outputs, mirrored_shifted, quat_log, solve_half_stride, yaw_quat, dynamics_model,
-    inverse_dynamics, FootGeometry, Formulation, HalfStrideProblem, HalfStrideTarget,
-    TrajOptConfig, Trajectory, TORQUE_ROW_SCALE, swing_clearance_at, stance_clearance_at,
+    dynamics_model, inverse_dynamics, kinematic_outputs, mirrored_shifted, quat_log,
+    solve_half_stride, stance_clearance_at, swing_clearance_at, yaw_quat, FootGeometry,
+    Formulation, HalfStrideProblem, HalfStrideTarget, TrajOptConfig, Trajectory, TORQUE_ROW_SCALE,
 };
 use chase_env::gait::{fit_gait, Gait, Nodes};
 use chase_env::Robot;
@@ -79,7 +79,12 @@ pub fn target_from_step(
 /// The target without human data (posture formulation): the human step's durations and
 /// stance foot only, the stance foot placed under the hip of the default pose, yaw 0; the
 /// reference the cost tracks is the default pose moving at `speed` (see the problem).
-pub fn posture_target(robot: &Robot, step: &StepCandidate, speed: f64, config: &TrajOptConfig) -> HalfStrideTarget {
+pub fn posture_target(
+    robot: &Robot,
+    step: &StepCandidate,
+    speed: f64,
+    config: &TrajOptConfig,
+) -> HalfStrideTarget {
     let m = &robot.model;
     let n = config.single_support_intervals + config.flight_intervals;
     let mut d = Data::new(m);
@@ -234,7 +239,10 @@ pub fn verify(robot: &Robot, nodes: &Nodes, rep: &OptimizedReport) -> Violations
         if k < n {
             let h = nodes.t[k + 1] - nodes.t[k];
             for i in 0..nv {
-                upd(&mut viol.integration, nodes.v[k + 1][i] - nodes.v[k][i] - h * nodes.a[k][i]);
+                upd(
+                    &mut viol.integration,
+                    nodes.v[k + 1][i] - nodes.v[k][i] - h * nodes.a[k][i],
+                );
             }
             let mut pred = q.clone();
             integrate_pos(&m, &mut pred, &nodes.v[k + 1], h);
@@ -259,18 +267,24 @@ pub fn verify(robot: &Robot, nodes: &Nodes, rep: &OptimizedReport) -> Violations
                     );
                     for (c, l) in geo.corners[rep.stance].iter().enumerate() {
                         let w: Vec<f64> = (0..3)
-                            .map(|i| p[i] + r[3 * i] * l[0] + r[3 * i + 1] * l[1] + r[3 * i + 2] * l[2])
+                            .map(|i| {
+                                p[i] + r[3 * i] * l[0] + r[3 * i + 1] * l[1] + r[3 * i + 2] * l[2]
+                            })
                             .collect();
                         d.jac(&m, [w[0], w[1], w[2]], body, Some(&mut jacp), None);
                         for j in 0..nv {
-                            f[j] -= (0..3).map(|rr| jacp[rr * nv + j] * nodes.forces[k][3 * c + rr]).sum::<f64>();
+                            f[j] -= (0..3)
+                                .map(|rr| jacp[rr * nv + j] * nodes.forces[k][3 * c + rr])
+                                .sum::<f64>();
                         }
                     }
                 }
                 f.iter().for_each(|x| upd(&mut viol.dynamics, *x));
             }
             for j in 0..nj {
-                viol.torque = viol.torque.max(nodes.u[k][j].abs() - robot.effort[j] * rep.config.effort_scale);
+                viol.torque = viol
+                    .torque
+                    .max(nodes.u[k][j].abs() - robot.effort[j] * rep.config.effort_scale);
             }
             if k < ns {
                 for c in 0..4 {
@@ -280,7 +294,16 @@ pub fn verify(robot: &Robot, nodes: &Nodes, rep: &OptimizedReport) -> Violations
                 }
             }
         }
-        let y = kinematic_outputs(robot, &m, &mut d, &geo, q, rep.stance, &rep.stance_pos, rep.stance_yaw);
+        let y = kinematic_outputs(
+            robot,
+            &m,
+            &mut d,
+            &geo,
+            q,
+            rep.stance,
+            &rep.stance_pos,
+            rep.stance_yaw,
+        );
         if k <= ns {
             y[..6].iter().for_each(|v| upd(&mut viol.stance_foot, *v));
         }
@@ -317,16 +340,28 @@ pub fn verify(robot: &Robot, nodes: &Nodes, rep: &OptimizedReport) -> Violations
     d.jac_body(&m, landing, Some(&mut jp), Some(&mut jr));
     if dynamics {
         for i in 0..nv {
-            let mom: f64 = (0..nv).map(|j| mfull[i * nv + j] * (rep.v_plus[j] - nodes.v[n][j])).sum();
-            let jl: f64 = (0..3).map(|r| jp[r * nv + i] * rep.impulse[r] + jr[r * nv + i] * rep.impulse[3 + r]).sum();
+            let mom: f64 = (0..nv)
+                .map(|j| mfull[i * nv + j] * (rep.v_plus[j] - nodes.v[n][j]))
+                .sum();
+            let jl: f64 = (0..3)
+                .map(|r| jp[r * nv + i] * rep.impulse[r] + jr[r * nv + i] * rep.impulse[3 + r])
+                .sum();
             upd(&mut viol.impact, mom - jl);
         }
         let lam = &rep.impulse;
-        viol.friction = viol.friction.max((lam[0] * lam[0] + lam[1] * lam[1]).sqrt() - mu * lam[2]);
+        viol.friction = viol
+            .friction
+            .max((lam[0] * lam[0] + lam[1] * lam[1]).sqrt() - mu * lam[2]);
     }
     for r in 0..3 {
-        upd(&mut viol.impact, (0..nv).map(|j| jp[r * nv + j] * rep.v_plus[j]).sum::<f64>());
-        upd(&mut viol.impact, (0..nv).map(|j| jr[r * nv + j] * rep.v_plus[j]).sum::<f64>());
+        upd(
+            &mut viol.impact,
+            (0..nv).map(|j| jp[r * nv + j] * rep.v_plus[j]).sum::<f64>(),
+        );
+        upd(
+            &mut viol.impact,
+            (0..nv).map(|j| jr[r * nv + j] * rep.v_plus[j]).sum::<f64>(),
+        );
     }
     let length = rep.speed * (rep.t_single + rep.t_flight);
     let target = mirrored_shifted(robot, qn, length);
@@ -384,7 +419,13 @@ pub fn optimize_gait(
         a: traj.a.clone(),
         u: traj.u.clone(),
         forces: (0..n)
-            .map(|k| if k < ns { traj.f[k].clone() } else { vec![0.0; 12] })
+            .map(|k| {
+                if k < ns {
+                    traj.f[k].clone()
+                } else {
+                    vec![0.0; 12]
+                }
+            })
             .collect(),
     };
     let nv = robot.model.nv();

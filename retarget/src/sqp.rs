@@ -295,9 +295,7 @@ fn model_merit(ev: &Evaluation, dx: &[f64], rho: f64) -> f64 {
     let mut g = ev.ineq.clone();
     ev.ineq_jac.mul_add(dx, &mut g);
     0.5 * r.iter().map(|x| x * x).sum::<f64>()
-        + rho
-            * (c.iter().map(|x| x.abs()).sum::<f64>()
-                + g.iter().map(|x| x.max(0.0)).sum::<f64>())
+        + rho * (c.iter().map(|x| x.abs()).sum::<f64>() + g.iter().map(|x| x.max(0.0)).sum::<f64>())
 }
 
 /// Solves the subproblem; returns the tangent step `dx` and clarabel's status.
@@ -457,7 +455,11 @@ pub fn solve<P: Problem>(
 ) -> (P::Point, SqpReport) {
     let start = Instant::now();
     let scale = problem.var_scale();
-    assert_eq!(scale.len(), problem.tangent_dim(), "one scale per tangent variable");
+    assert_eq!(
+        scale.len(),
+        problem.tangent_dim(),
+        "one scale per tangent variable"
+    );
     let mut eval_s = 0.0;
     let mut qp_s = 0.0;
     let timed = |x: &P::Point, jac: bool, acc: &mut f64| {
@@ -476,7 +478,15 @@ pub fn solve<P: Problem>(
     let mut stalls = 0;
     for iter in 0..settings.max_iter {
         let t = Instant::now();
-        let (mut dx, mut status) = subproblem(&ev, &scale, radius, rho, settings.proximal, settings.l2_trust_region, &settings.linear_solver);
+        let (mut dx, mut status) = subproblem(
+            &ev,
+            &scale,
+            radius,
+            rho,
+            settings.proximal,
+            settings.l2_trust_region,
+            &settings.linear_solver,
+        );
         // Steering: when the step does not even halve the linearized violation, the
         // penalty is too small for the constraints' multipliers; raise it and re-solve.
         let v0 = ev.violation_l1();
@@ -489,7 +499,15 @@ pub fn solve<P: Problem>(
                 break;
             }
             rho = (10.0 * rho).min(settings.max_penalty);
-            (dx, status) = subproblem(&ev, &scale, radius, rho, settings.proximal, settings.l2_trust_region, &settings.linear_solver);
+            (dx, status) = subproblem(
+                &ev,
+                &scale,
+                radius,
+                rho,
+                settings.proximal,
+                settings.l2_trust_region,
+                &settings.linear_solver,
+            );
         }
         let qp_time = t.elapsed().as_secs_f64();
         qp_s += qp_time;
@@ -523,7 +541,11 @@ pub fn solve<P: Problem>(
             .fold(0.0f64, |m, (d, s)| m.max((d / s).abs()));
         // The step's length in the trust region's norm.
         let dnorm = if settings.l2_trust_region {
-            dx.iter().zip(&scale).map(|(d, s)| (d / s).powi(2)).sum::<f64>().sqrt()
+            dx.iter()
+                .zip(&scale)
+                .map(|(d, s)| (d / s).powi(2))
+                .sum::<f64>()
+                .sqrt()
         } else {
             dmax
         };
@@ -573,7 +595,15 @@ pub fn solve<P: Problem>(
             for (i, s) in scale.iter().enumerate() {
                 fix.residual_jac.push(i, i, 1.0 / s);
             }
-            let (dc, _) = subproblem(&fix, &scale, radius, rho, settings.proximal, settings.l2_trust_region, &settings.linear_solver);
+            let (dc, _) = subproblem(
+                &fix,
+                &scale,
+                radius,
+                rho,
+                settings.proximal,
+                settings.l2_trust_region,
+                &settings.linear_solver,
+            );
             qp_s += t.elapsed().as_secs_f64();
             if let Some(dc) = dc {
                 let x_c = problem.retract(&x_new, &dc);
@@ -670,7 +700,8 @@ mod tests {
                 value: v,
                 coefs: j.map(|j| vec![(j, 1.0)]).unwrap_or_default(),
             };
-            e.cones.push([row(2.0, None), row(x[0], Some(0)), row(x[1], Some(1))]);
+            e.cones
+                .push([row(2.0, None), row(x[0], Some(0)), row(x[1], Some(1))]);
             e
         }
         fn retract(&self, x: &[f64; 2], dx: &[f64]) -> [f64; 2] {
@@ -689,7 +720,10 @@ mod tests {
         let s = 5f64.sqrt();
         // Linear convergence along the circle (the Gauss-Newton Hessian lacks the
         // constraint's curvature): 1e-4 here, while the constraint holds to 1e-7.
-        assert!((x[0] - 2.0 / s).abs() < 1e-4 && (x[1] - 1.0 / s).abs() < 1e-4, "{x:?}");
+        assert!(
+            (x[0] - 2.0 / s).abs() < 1e-4 && (x[1] - 1.0 / s).abs() < 1e-4,
+            "{x:?}"
+        );
         assert!(rep.violation < 1e-7);
     }
 
@@ -736,6 +770,9 @@ mod tests {
     fn exact_cones_hold_at_the_solution() {
         let (x, rep) = solve(&InCone, [0.0, 0.0], &SqpSettings::default(), |_| {});
         assert!(rep.converged, "{rep:?}");
-        assert!((x[0] - 0.6).abs() < 1e-6 && (x[1] - 0.8).abs() < 1e-6, "{x:?}");
+        assert!(
+            (x[0] - 0.6).abs() < 1e-6 && (x[1] - 0.8).abs() < 1e-6,
+            "{x:?}"
+        );
     }
 }

@@ -285,8 +285,7 @@ pub fn stance_clearance_at(config: &TrajOptConfig, k: usize, n: usize) -> f64 {
 /// The model copy the optimizer and the checker use: contacts and actuators disabled.
 pub fn dynamics_model(robot: &Robot) -> Model {
     let mut m = (*robot.model).clone();
-    m.raw_mut().opt.disableflags |= (ffi::mjDSBL_CONTACT
-        | ffi::mjDSBL_ACTUATION) as i32;
+    m.raw_mut().opt.disableflags |= (ffi::mjDSBL_CONTACT | ffi::mjDSBL_ACTUATION) as i32;
     m
 }
 
@@ -592,7 +591,9 @@ impl<'a> HalfStrideProblem<'a> {
         let mut f = vec![];
         let mut jf = vec![0.0; nv];
         for k in 0..n {
-            let ak: Vec<f64> = (0..nv).map(|i| (v[k + 1][i] - v[k][i]) / self.h(k)).collect();
+            let ak: Vec<f64> = (0..nv)
+                .map(|i| (v[k + 1][i] - v[k][i]) / self.h(k))
+                .collect();
             let id = inverse_dynamics(&self.model, &mut d, &q[k], &v[k], &ak);
             let mut fk = vec![0.0; 12];
             if k < self.ns() {
@@ -779,17 +780,33 @@ impl<'a> HalfStrideProblem<'a> {
             let row0 = e.eq.len();
             e.eq.extend(pos(&x.q[k], &x.v[k + 1], &x.q[k + 1]));
             if jac {
-                self.fd_q(&x.q[k], |q| pos(q, &x.v[k + 1], &x.q[k + 1]), row0, o.dq, &mut e.eq_jac);
-                self.fd_q(&x.q[k + 1], |q| pos(&x.q[k], &x.v[k + 1], q), row0, o1.dq, &mut e.eq_jac);
+                self.fd_q(
+                    &x.q[k],
+                    |q| pos(q, &x.v[k + 1], &x.q[k + 1]),
+                    row0,
+                    o.dq,
+                    &mut e.eq_jac,
+                );
+                self.fd_q(
+                    &x.q[k + 1],
+                    |q| pos(&x.q[k], &x.v[k + 1], q),
+                    row0,
+                    o1.dq,
+                    &mut e.eq_jac,
+                );
                 let eps = self.config.fd_eps;
                 for j in 0..nv {
                     let mut vp = x.v[k + 1].clone();
                     vp[j] += eps;
                     let mut vm = x.v[k + 1].clone();
                     vm[j] -= eps;
-                    let (fp, fm) = (pos(&x.q[k], &vp, &x.q[k + 1]), pos(&x.q[k], &vm, &x.q[k + 1]));
+                    let (fp, fm) = (
+                        pos(&x.q[k], &vp, &x.q[k + 1]),
+                        pos(&x.q[k], &vm, &x.q[k + 1]),
+                    );
                     for i in 0..nv {
-                        e.eq_jac.push(row0 + i, o1.v + j, (fp[i] - fm[i]) / (2.0 * eps));
+                        e.eq_jac
+                            .push(row0 + i, o1.v + j, (fp[i] - fm[i]) / (2.0 * eps));
                     }
                 }
             }
@@ -814,19 +831,26 @@ impl<'a> HalfStrideProblem<'a> {
                 e.eq.extend(res.iter().map(|v| v * s));
                 if jac {
                     let nv2 = nv * nv;
-                    let (mut dq, mut dv, mut da) =
-                        (vec![0.0; nv2], vec![0.0; nv2], vec![0.0; nv2]);
+                    let (mut dq, mut dv, mut da) = (vec![0.0; nv2], vec![0.0; nv2], vec![0.0; nv2]);
                     // inverse_fd works at the Data's current (qpos, qvel, qacc).
                     d.qpos_mut().copy_from_slice(&x.q[k]);
                     d.qvel_mut().copy_from_slice(&x.v[k]);
                     d.qacc_mut().copy_from_slice(&x.a[k]);
-                    d.inverse_fd(m, self.config.fd_eps, false, Some(&mut dq), Some(&mut dv), Some(&mut da));
+                    d.inverse_fd(
+                        m,
+                        self.config.fd_eps,
+                        false,
+                        Some(&mut dq),
+                        Some(&mut dv),
+                        Some(&mut da),
+                    );
                     for i in 0..nv {
                         for j in 0..nv {
                             // Transposed layout: entry (j, i) is d f_i / d x_j.
                             e.eq_jac.push(row0 + i, o.dq + j, s * dq[j * nv + i]);
                             e.eq_jac.push(row0 + i, o.v + j, s * dv[j * nv + i]);
-                            e.eq_jac.push(row0 + i, o.a.expect("a") + j, s * da[j * nv + i]);
+                            e.eq_jac
+                                .push(row0 + i, o.a.expect("a") + j, s * da[j * nv + i]);
                         }
                     }
                     for j in 0..nj {
@@ -842,7 +866,9 @@ impl<'a> HalfStrideProblem<'a> {
                             |q| {
                                 d.qpos_mut().copy_from_slice(q);
                                 d.kinematics_com(m);
-                                contact_generalized_force(r, m, d, &self.geo, tgt.stance, &fk, &mut jc);
+                                contact_generalized_force(
+                                    r, m, d, &self.geo, tgt.stance, &fk, &mut jc,
+                                );
                                 jc.clone()
                             },
                             0,
@@ -862,7 +888,11 @@ impl<'a> HalfStrideProblem<'a> {
                             d.jac(m, p, body, Some(&mut jacp), None);
                             for rr in 0..3 {
                                 for i in 0..nv {
-                                    e.eq_jac.push(row0 + i, of + 3 * c + rr, -s * jacp[rr * nv + i]);
+                                    e.eq_jac.push(
+                                        row0 + i,
+                                        of + 3 * c + rr,
+                                        -s * jacp[rr * nv + i],
+                                    );
                                 }
                             }
                         }
@@ -872,7 +902,17 @@ impl<'a> HalfStrideProblem<'a> {
         }
         // Kinematic outputs.
         let kin = |q: &[f64], d: &mut Data| {
-            kinematic_outputs(r, m, d, &self.geo, q, tgt.stance, &tgt.stance_pos, tgt.stance_yaw).to_vec()
+            kinematic_outputs(
+                r,
+                m,
+                d,
+                &self.geo,
+                q,
+                tgt.stance,
+                &tgt.stance_pos,
+                tgt.stance_yaw,
+            )
+            .to_vec()
         };
         let y = kin(&x.q[k], d);
         let mut ky = Triplets::default();
@@ -925,16 +965,34 @@ impl<'a> HalfStrideProblem<'a> {
             let [lo, hi] = r.joint_range[j];
             let (qa, da) = (r.qpos_adr[j], r.dof_adr[j]);
             let qj = x.q[k][qa];
-            e.nonneg.push(LinearRow { value: qj - lo, coefs: vec![(o.dq + da, 1.0)] });
-            e.nonneg.push(LinearRow { value: hi - qj, coefs: vec![(o.dq + da, -1.0)] });
+            e.nonneg.push(LinearRow {
+                value: qj - lo,
+                coefs: vec![(o.dq + da, 1.0)],
+            });
+            e.nonneg.push(LinearRow {
+                value: hi - qj,
+                coefs: vec![(o.dq + da, -1.0)],
+            });
             let vl = r.velocity_limit[j];
             let vj = x.v[k][da];
-            e.nonneg.push(LinearRow { value: vl - vj, coefs: vec![(o.v + da, -1.0)] });
-            e.nonneg.push(LinearRow { value: vl + vj, coefs: vec![(o.v + da, 1.0)] });
+            e.nonneg.push(LinearRow {
+                value: vl - vj,
+                coefs: vec![(o.v + da, -1.0)],
+            });
+            e.nonneg.push(LinearRow {
+                value: vl + vj,
+                coefs: vec![(o.v + da, 1.0)],
+            });
             if let Some(ou) = o.u {
                 let (uj, lim) = (x.u[k][j], r.effort[j] * self.config.effort_scale);
-                e.nonneg.push(LinearRow { value: lim - uj, coefs: vec![(ou + j, -1.0)] });
-                e.nonneg.push(LinearRow { value: lim + uj, coefs: vec![(ou + j, 1.0)] });
+                e.nonneg.push(LinearRow {
+                    value: lim - uj,
+                    coefs: vec![(ou + j, -1.0)],
+                });
+                e.nonneg.push(LinearRow {
+                    value: lim + uj,
+                    coefs: vec![(ou + j, 1.0)],
+                });
             }
         }
         if let Some(of) = o.f {
@@ -942,9 +1000,18 @@ impl<'a> HalfStrideProblem<'a> {
             for c in 0..4 {
                 let fc = &x.f[k][3 * c..3 * c + 3];
                 e.cones.push([
-                    LinearRow { value: mu * fc[2], coefs: vec![(of + 3 * c + 2, mu)] },
-                    LinearRow { value: fc[0], coefs: vec![(of + 3 * c, 1.0)] },
-                    LinearRow { value: fc[1], coefs: vec![(of + 3 * c + 1, 1.0)] },
+                    LinearRow {
+                        value: mu * fc[2],
+                        coefs: vec![(of + 3 * c + 2, mu)],
+                    },
+                    LinearRow {
+                        value: fc[0],
+                        coefs: vec![(of + 3 * c, 1.0)],
+                    },
+                    LinearRow {
+                        value: fc[1],
+                        coefs: vec![(of + 3 * c + 1, 1.0)],
+                    },
                 ]);
             }
         }
@@ -967,7 +1034,11 @@ impl<'a> HalfStrideProblem<'a> {
             e.residual_jac.push(row, o.dq + i, w / sig);
         }
         for i in 0..nv {
-            let sig = if i < 6 { cs.base_velocity } else { cs.joint_velocity };
+            let sig = if i < 6 {
+                cs.base_velocity
+            } else {
+                cs.joint_velocity
+            };
             let row = e.residual.len();
             e.residual.push(w * (x.v[k][i] - v_d[i]) / sig);
             e.residual_jac.push(row, o.v + i, w / sig);
@@ -1040,7 +1111,13 @@ impl<'a> HalfStrideProblem<'a> {
         e.eq.extend_from_slice(&imp[skip..]);
         if jac {
             let mut fd = Triplets::default();
-            self.fd_q(&x.q[n], |q| impact(q, &x.v_plus, &x.v[n], &x.impulse, d), 0, 0, &mut fd);
+            self.fd_q(
+                &x.q[n],
+                |q| impact(q, &x.v_plus, &x.v[n], &x.impulse, d),
+                0,
+                0,
+                &mut fd,
+            );
             for ((&ri, &ci), &v) in fd.rows.iter().zip(&fd.cols).zip(&fd.vals) {
                 if ri >= skip {
                     e.eq_jac.push(row0 + ri - skip, on.dq + ci, v);
@@ -1084,7 +1161,9 @@ impl<'a> HalfStrideProblem<'a> {
         }
         let row0 = e.eq.len();
         for i in 0..nv {
-            let mv: f64 = (0..nv).map(|j| self.mirror_v[i * nv + j] * x.v_plus[j]).sum();
+            let mv: f64 = (0..nv)
+                .map(|j| self.mirror_v[i * nv + j] * x.v_plus[j])
+                .sum();
             e.eq.push(x.v[0][i] - mv);
             if jac {
                 e.eq_jac.push(row0 + i, o0.v + i, 1.0);
@@ -1097,9 +1176,18 @@ impl<'a> HalfStrideProblem<'a> {
         let mu = self.config.friction;
         let lam = &x.impulse;
         e.cones.push([
-            LinearRow { value: mu * lam[2], coefs: vec![(oim + 2, mu)] },
-            LinearRow { value: lam[0], coefs: vec![(oim, 1.0)] },
-            LinearRow { value: lam[1], coefs: vec![(oim + 1, 1.0)] },
+            LinearRow {
+                value: mu * lam[2],
+                coefs: vec![(oim + 2, mu)],
+            },
+            LinearRow {
+                value: lam[0],
+                coefs: vec![(oim, 1.0)],
+            },
+            LinearRow {
+                value: lam[1],
+                coefs: vec![(oim + 1, 1.0)],
+            },
         ]);
         let cs = &self.config.cost;
         for j in 0..6 {
@@ -1139,8 +1227,12 @@ impl Problem for HalfStrideProblem<'_> {
                 s[f..f + 12].iter_mut().for_each(|x| *x = 50.0);
             }
         }
-        s[self.v_plus..self.v_plus + nv].iter_mut().for_each(|x| *x = 0.5);
-        s[self.impulse..self.impulse + 6].iter_mut().for_each(|x| *x = 5.0);
+        s[self.v_plus..self.v_plus + nv]
+            .iter_mut()
+            .for_each(|x| *x = 0.5);
+        s[self.impulse..self.impulse + 6]
+            .iter_mut()
+            .for_each(|x| *x = 5.0);
         s
     }
 
@@ -1228,14 +1320,22 @@ pub fn solve_half_stride(
             problem.target.clone(),
         );
         kin.posture = problem.posture;
-        let (k, rep_k) = crate::sqp::solve(&kin, kin.initial_guess(None), &kin.config.sqp, &mut progress);
+        let (k, rep_k) = crate::sqp::solve(
+            &kin,
+            kin.initial_guess(None),
+            &kin.config.sqp,
+            &mut progress,
+        );
         let x0 = problem.seed(k.q, k.v, Some(k.v_plus));
         let (x, mut rep) = crate::sqp::solve(problem, x0, &problem.config.sqp, &mut progress);
         rep.iterations += rep_k.iterations;
         rep.seconds += rep_k.seconds;
         rep.eval_seconds += rep_k.eval_seconds;
         rep.qp_seconds += rep_k.qp_seconds;
-        rep.reason = format!("kinematic stage: {} in {} it; dynamic: {}", rep_k.reason, rep_k.iterations, rep.reason);
+        rep.reason = format!(
+            "kinematic stage: {} in {} it; dynamic: {}",
+            rep_k.reason, rep_k.iterations, rep.reason
+        );
         return (x, rep);
     }
     let x0 = problem.initial_guess(warm);

@@ -174,3 +174,62 @@ fn bad_training_configs_are_named() {
         "an unknown reward name must be named: {e}"
     );
 }
+
+#[test]
+fn every_committed_training_config_loads() {
+    let root = chase_env::config::repo_root().join("configs/train");
+    let mut paths = vec![];
+    for dir in [root.clone(), root.join("table1")] {
+        for e in std::fs::read_dir(&dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.extension().and_then(|x| x.to_str()) == Some("toml") {
+                paths.push(p);
+            }
+        }
+    }
+    assert!(paths.len() >= 11, "{paths:?}");
+    for p in &paths {
+        let c = chase_agents::train::TrainConfig::load(p).unwrap();
+        if p.to_string_lossy().contains("mimic") {
+            assert!(c.task.rewards.mimic > 0.0 && c.task.rewards.clf_tracking == 0.0);
+        }
+    }
+}
+
+/// The mimic groups are 1 at zero error and fall with it; the adjusted reference turns
+/// and shifts everything but the stance foot, and leaves it alone at zero command.
+#[test]
+fn mimic_groups_and_the_adjusted_reference() {
+    use chase_env::gait::{FrameRef, Reference};
+    use chase_env::task::{adjust_reference, mimic_errors};
+    let zero = vec![(0.0, 0.0); chase_env::task::NUM_OUTPUTS];
+    assert!(mimic_errors(&zero).iter().all(|z| *z == 0.0));
+    let mut one = zero.clone();
+    one[21] = (0.1, 0.0); // pelvis x
+    let g = mimic_errors(&one);
+    assert!((g[2] - 0.01).abs() < 1e-12 && g.iter().enumerate().all(|(i, z)| i == 2 || *z == 0.0));
+    let frame = |x: f64| FrameRef {
+        pos: [x, 0.1, 0.8],
+        quat: [1.0, 0.0, 0.0, 0.0],
+        lin_vel: [3.0, 0.0, 0.0],
+        ang_vel: [0.0, 0.0, 0.0],
+    };
+    let r0 = Reference {
+        joints: vec![0.0; 21],
+        joint_vel: vec![0.0; 21],
+        frames: (0..5).map(|i| frame(i as f64 * 0.1)).collect(),
+        domain: 0,
+        stance: 0,
+        mirrored: false,
+    };
+    let mut r = r0.clone();
+    adjust_reference(&mut r, 0.0, 0.0, 0.2);
+    assert_eq!(r, r0);
+    adjust_reference(&mut r, 0.5, 0.3, 0.2);
+    // Stance foot (frame 1) untouched, the pelvis shifted by vy tau and turned by wz tau.
+    assert_eq!(r.frames[1], r0.frames[1]);
+    let (s, c) = (0.06f64).sin_cos();
+    assert!((r.frames[0].pos[1] - (s * 0.0 + c * 0.1 + 0.1)).abs() < 1e-12);
+    assert!((r.frames[0].ang_vel[2] - 0.3).abs() < 1e-12);
+    assert!((r.frames[0].quat[3] - (0.03f64).sin()).abs() < 1e-12);
+}

@@ -32,7 +32,10 @@ fn small_config() -> TrajOptConfig {
     }
 }
 
-fn solve_small(work: &std::path::Path, max_iter: usize) -> Option<(Robot, Vec<(SolvedGait, GaitRow)>)> {
+fn solve_small(
+    work: &std::path::Path,
+    max_iter: usize,
+) -> Option<(Robot, Vec<(SolvedGait, GaitRow)>)> {
     let (robot, clip, step) = human_step()?;
     let mut cfg = small_config();
     cfg.sqp.max_iter = max_iter;
@@ -77,7 +80,13 @@ fn a_small_half_stride_solves_and_passes_the_independent_check() {
     assert!(v2.max_equality_scaled() <= 1e-6 && v2.max_inequality() <= 1e-6);
 
     // Periodicity and continuity survive the library file.
-    let lib = assemble(&robot, Formulation::Dynamic, solved.clone(), serde_json::Value::Null).unwrap();
+    let lib = assemble(
+        &robot,
+        Formulation::Dynamic,
+        solved.clone(),
+        serde_json::Value::Null,
+    )
+    .unwrap();
     let path = work.join("lib.json");
     lib.save(&path).unwrap();
     let loaded = GaitLibrary::load(&path, &robot).unwrap();
@@ -87,13 +96,21 @@ fn a_small_half_stride_solves_and_passes_the_independent_check() {
     assert!(v3.periodicity <= 1e-6, "{v3:?}");
     let partners = loaded.frame_partners();
     let step = g.step_duration();
-    for phi in [g.domains[0].duration / g.period(), step / g.period(), 1.0 - 1e-12] {
+    for phi in [
+        g.domains[0].duration / g.period(),
+        step / g.period(),
+        1.0 - 1e-12,
+    ] {
         let (a, b) = (
             g.eval(phi - 1e-9, &robot.mirror, &partners),
             g.eval(phi + 1e-9, &robot.mirror, &partners),
         );
         for (x, y) in a.joints.iter().zip(&b.joints) {
-            assert!((x - y).abs() < 1e-6, "joint jump {} at phase {phi}", (x - y).abs());
+            assert!(
+                (x - y).abs() < 1e-6,
+                "joint jump {} at phase {phi}",
+                (x - y).abs()
+            );
         }
     }
     let _ = std::fs::remove_dir_all(&work);
@@ -107,7 +124,13 @@ fn a_failed_solve_writes_no_library() {
         return;
     };
     assert!(!solved[0].1.converged);
-    let err = assemble(&robot, Formulation::Dynamic, solved, serde_json::Value::Null).unwrap_err();
+    let err = assemble(
+        &robot,
+        Formulation::Dynamic,
+        solved,
+        serde_json::Value::Null,
+    )
+    .unwrap_err();
     assert!(err.contains("no gait converged"), "{err}");
     let _ = std::fs::remove_dir_all(&work);
 }
@@ -150,7 +173,9 @@ fn finite_differences_agree_with_mjd_inverse_fd() {
     let nv = m.nv();
     let mut seed = 12345u64;
     let mut rnd = || {
-        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
     };
     let mut q = robot.default_qpos.clone();
@@ -170,7 +195,14 @@ fn finite_differences_agree_with_mjd_inverse_fd() {
     d.qacc_mut().copy_from_slice(&a);
     let nv2 = nv * nv;
     let (mut dfdq, mut dfdv, mut dfda) = (vec![0.0; nv2], vec![0.0; nv2], vec![0.0; nv2]);
-    d.inverse_fd(&m, 1e-6, false, Some(&mut dfdq), Some(&mut dfdv), Some(&mut dfda));
+    d.inverse_fd(
+        &m,
+        1e-6,
+        false,
+        Some(&mut dfdq),
+        Some(&mut dfdv),
+        Some(&mut dfda),
+    );
     let eps = 1e-6;
     let mut worst = 0.0f64;
     for j in 0..nv {
@@ -200,5 +232,8 @@ fn finite_differences_agree_with_mjd_inverse_fd() {
         }
     }
     println!("largest relative difference: {worst:.2e}");
-    assert!(worst < 1e-4, "finite differences disagree with mjd_inverseFD: {worst:.2e}");
+    assert!(
+        worst < 1e-4,
+        "finite differences disagree with mjd_inverseFD: {worst:.2e}"
+    );
 }
