@@ -525,8 +525,8 @@ fn plot_gaits(
         for (tk, q) in t.iter().zip(&s.gait.nodes.q) {
             d.qpos_mut().copy_from_slice(q);
             d.kinematics_com(&robot.model);
-            for f in 0..2 {
-                feet[f].push((*tk, d.xpos()[3 * robot.foot_bodies[f] + 2]));
+            for (f, series) in feet.iter_mut().enumerate() {
+                series.push((*tk, d.xpos()[3 * robot.foot_bodies[f] + 2]));
             }
         }
         let [fl, fr] = feet;

@@ -21,13 +21,15 @@ fn main() {
     let dir = PathBuf::from("configs/train/table1");
     std::fs::create_dir_all(&dir).unwrap();
     for (reward, reference, method) in columns {
-        let mut c = TrainConfig::default();
-        c.library = PathBuf::from(match reference {
-            // The human step as is: the kinematic-retarget reference type.
-            "kinematic" => "cache/retarget/kinematic-retarget.json",
-            // The method: chase retarget optimize (dynamic optimization of human data).
-            _ => "cache/retarget/dynamic.json",
-        });
+        let mut c = TrainConfig {
+            library: PathBuf::from(match reference {
+                // The human step as is: the kinematic-retarget reference type.
+                "kinematic" => "cache/retarget/kinematic-retarget.json",
+                // The method: chase retarget optimize (dynamic optimization of human data).
+                _ => "cache/retarget/dynamic.json",
+            }),
+            ..TrainConfig::default()
+        };
         let r = &mut c.task.rewards;
         if reward == "mimic" {
             // Ten groups at 1.5 each replace the CLF terms (same total weight, 15).

@@ -213,7 +213,7 @@ impl Ppo {
                     let target = (mu.index_select(1, ap) * asg).detach();
                     let sym = (mirrored - target).pow_tensor_scalar(2).mean(Kind::Float);
                     st.symmetry += sym.double_value(&[]);
-                    loss = loss + sym * c.symmetry_coef;
+                    loss += sym * c.symmetry_coef;
                 }
                 self.optimizer
                     .backward_step(&loss, self.learning_rate, c.max_grad_norm);

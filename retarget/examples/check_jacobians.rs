@@ -1,5 +1,6 @@
 //! Directional finite-difference check of every Jacobian block of the half-stride problem:
 //! `cargo run --release -p chase-retarget --example check_jacobians`.
+#![allow(clippy::needless_range_loop)]
 use chase_env::Robot;
 use chase_retarget::clip::{clip_dir, Clip};
 use chase_retarget::library::target_from_step;

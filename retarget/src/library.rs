@@ -398,6 +398,7 @@ pub struct SolvedGait {
 }
 
 /// Solves the half-stride for `target` and fits its Bezier gait.
+#[allow(clippy::too_many_arguments)]
 pub fn optimize_gait(
     robot: &Robot,
     config: &TrajOptConfig,

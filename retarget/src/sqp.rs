@@ -256,7 +256,7 @@ fn csc(m: usize, n: usize, t: &Triplets, upper_only: bool) -> CscMatrix<f64> {
         .filter(|((r, c), _)| !upper_only || r <= c)
         .map(|((&r, &c), &v)| (c, r, v))
         .collect();
-    e.sort_unstable_by(|a, b| (a.0, a.1).cmp(&(b.0, b.1)));
+    e.sort_unstable_by_key(|a| (a.0, a.1));
     let mut colptr = vec![0usize; n + 1];
     let mut rowval = Vec::with_capacity(e.len());
     let mut nzval: Vec<f64> = Vec::with_capacity(e.len());
@@ -574,7 +574,7 @@ pub fn solve<P: Problem>(
         let mut ev_new = timed(&x_new, false, &mut eval_s);
         let mut phi_new = ev_new.cost() + rho * ev_new.violation_l1();
         let mut ratio = (phi - phi_new) / pred;
-        if !(ratio >= 0.75) {
+        if ratio.is_nan() || ratio < 0.75 {
             // Second-order correction (against the Maratos effect): the least-norm step,
             // with the Jacobians at x, that removes the constraint values at x + dx.
             let t = Instant::now();
@@ -610,7 +610,7 @@ pub fn solve<P: Problem>(
                 let ev_c = timed(&x_c, false, &mut eval_s);
                 let phi_c = ev_c.cost() + rho * ev_c.violation_l1();
                 let ratio_c = (phi - phi_c) / pred;
-                if ratio_c >= settings.accept_ratio && !(ratio_c <= ratio) {
+                if ratio_c >= settings.accept_ratio && (ratio.is_nan() || ratio_c > ratio) {
                     x_new = x_c;
                     ev_new = ev_c;
                     phi_new = phi_c;

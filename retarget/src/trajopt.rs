@@ -334,6 +334,7 @@ fn body_point(d: &Data, body: usize, local: &[f64; 3]) -> [f64; 3] {
 /// Kinematic outputs of one node, shared by the problem and the checker:
 /// `[stance foot position - p_s (3), log(R_s' R_foot) (3), swing corner z (4),
 /// stance corner z (4), y_left - y_right (1)]`.
+#[allow(clippy::too_many_arguments)]
 pub fn kinematic_outputs(
     robot: &Robot,
     model: &Model,
