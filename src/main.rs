@@ -189,8 +189,9 @@ enum RetargetCommand {
         /// SQP iteration limit per gait.
         #[arg(long, default_value_t = 150)]
         max_iter: usize,
-        /// Bezier degree per domain.
-        #[arg(long, default_value_t = 5)]
+        /// Bezier degree per domain (6: degree 5, the authors', misses the 0.02 rad fit
+        /// target on the optimized 2.6-3.0 m/s gaits by up to 0.004 rad).
+        #[arg(long, default_value_t = 6)]
         degree: usize,
         /// Output library (default cache/retarget/<formulation>.json; never committed).
         #[arg(long)]
