@@ -171,7 +171,7 @@ enum RetargetCommand {
         #[arg(long, default_value = "sprint1_subject2.csv")]
         clip: String,
         /// Frame range of the human step, e.g. 4314..4323 (default: the most periodic
-        /// step of the clip within 0.15 m/s of the first speed).
+        /// step of the clip within 0.15 m/s of the fastest speed).
         #[arg(long)]
         frames: Option<String>,
         /// Intervals in single support.

@@ -170,16 +170,16 @@ pub fn run(cmd: RetargetCommand) -> Result<()> {
                     let (a, b) = parse_range(&range)?;
                     step_in_range(&robot, &c, &contacts, a, b)?
                 }
-                None => find_steps(&robot, &c, &contacts, 0.5)
-                    .into_iter()
-                    .filter(|s| (s.speed - speeds[0]).abs() <= 0.15)
-                    .min_by(|a, b| a.score.total_cmp(&b.score))
-                    .with_context(|| {
-                        format!(
-                            "{clip}: no running step within 0.15 m/s of {} m/s",
-                            speeds[0]
-                        )
-                    })?,
+                None => {
+                    let fastest = speeds.iter().cloned().fold(f64::MIN, f64::max);
+                    find_steps(&robot, &c, &contacts, 0.5)
+                        .into_iter()
+                        .filter(|s| (s.speed - fastest).abs() <= 0.15)
+                        .min_by(|a, b| a.score.total_cmp(&b.score))
+                        .with_context(|| {
+                            format!("{clip}: no running step within 0.15 m/s of {fastest} m/s")
+                        })?
+                }
             };
             println!(
                 "human step {}:{}-{} ({:.2} m/s, T_ss {:.3} s, T_fl {:.3} s, stance {})",
@@ -295,25 +295,8 @@ pub fn run(cmd: RetargetCommand) -> Result<()> {
                 let mut diff = vec![0.0; robot.model.nv()];
                 mujoco_sys::differentiate_pos(&robot.model, &mut diff, 1.0, &m, qn);
                 let periodicity = diff.iter().map(|a| a.abs()).fold(0.0, f64::max);
-                let mut jump = 0.0f64;
                 let step = g.step_duration();
-                for phi in [
-                    g.domains[0].duration / g.period(),
-                    step / g.period(),
-                    1.0 - 1e-12,
-                ] {
-                    let (a, b) = (
-                        g.eval(phi - 1e-9, &robot.mirror, &partners),
-                        g.eval(phi + 1e-9, &robot.mirror, &partners),
-                    );
-                    jump = jump.max(
-                        a.joints
-                            .iter()
-                            .zip(&b.joints)
-                            .map(|(x, y)| (x - y).abs())
-                            .fold(0.0, f64::max),
-                    );
-                }
+                let jump = g.boundary_jump(&robot.mirror, &partners);
                 worst = worst.max(periodicity).max(jump);
                 if let Some(rep) = optimized_report(g) {
                     // Optimized gaits: every constraint again, from the stored nodes.

@@ -175,6 +175,25 @@ pub struct Reference {
 }
 
 impl Gait {
+    /// Largest jump of any joint angle across the domain switch, the half-stride boundary
+    /// and the cycle's wrap-around, evaluated 1e-9 of the phase either side (rad).
+    pub fn boundary_jump(&self, mirror: &crate::mirror::Mirror, partners: &[usize]) -> f64 {
+        let mut jump = 0.0f64;
+        for phi in [
+            self.domains[0].duration / self.period(),
+            self.step_duration() / self.period(),
+            1.0 - 1e-12,
+        ] {
+            let (a, b) = (
+                self.eval(phi - 1e-9, mirror, partners),
+                self.eval(phi + 1e-9, mirror, partners),
+            );
+            for (x, y) in a.joints.iter().zip(&b.joints) {
+                jump = jump.max((x - y).abs());
+            }
+        }
+        jump
+    }
     /// Duration of one step (s).
     pub fn step_duration(&self) -> f64 {
         self.domains.iter().map(|d| d.duration).sum()

@@ -172,8 +172,8 @@ pub struct OptimizedReport {
     pub v_plus: Vec<f64>,
     /// Landing impulse wrench.
     pub impulse: Vec<f64>,
-    /// Solver outcome (log dropped to keep files small: iterations and times stay).
-    pub sqp: SqpSummary,
+    /// Solver outcome (its per-iteration log dropped to keep files small).
+    pub sqp: SqpReport,
     /// Independent check at the time of writing.
     pub violations: Violations,
     /// RMS joint difference from the human reference (rad).
@@ -182,42 +182,6 @@ pub struct OptimizedReport {
     pub rms_pelvis_vs_human: f64,
     /// Source step.
     pub source: serde_json::Value,
-}
-
-/// The solver report without its per-iteration log.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct SqpSummary {
-    /// Tolerances met.
-    pub converged: bool,
-    /// Why it stopped.
-    pub reason: String,
-    /// Iterations.
-    pub iterations: usize,
-    /// Final cost.
-    pub cost: f64,
-    /// Final scaled violation (solver's measure).
-    pub violation: f64,
-    /// Wall time (s).
-    pub seconds: f64,
-    /// Time in problem evaluation (s).
-    pub eval_seconds: f64,
-    /// Time in clarabel (s).
-    pub qp_seconds: f64,
-}
-
-impl From<&SqpReport> for SqpSummary {
-    fn from(r: &SqpReport) -> Self {
-        SqpSummary {
-            converged: r.converged,
-            reason: r.reason.clone(),
-            iterations: r.iterations,
-            cost: r.cost,
-            violation: r.violation,
-            seconds: r.seconds,
-            eval_seconds: r.eval_seconds,
-            qp_seconds: r.qp_seconds,
-        }
-    }
 }
 
 /// Re-verifies a gait from its stored nodes and report, by a path independent of the
@@ -448,7 +412,10 @@ pub fn optimize_gait(
         stance_yaw: target.stance_yaw,
         v_plus: traj.v_plus.clone(),
         impulse: traj.impulse.clone(),
-        sqp: SqpSummary::from(&rep),
+        sqp: SqpReport {
+            log: vec![],
+            ..rep.clone()
+        },
         violations: Violations::default(),
         rms_joint_vs_human: (sj / (n + 1) as f64).sqrt(),
         rms_pelvis_vs_human: (sp / (n + 1) as f64).sqrt(),

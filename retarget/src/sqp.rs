@@ -242,7 +242,8 @@ pub struct SqpReport {
     pub eval_seconds: f64,
     /// Seconds spent in clarabel.
     pub qp_seconds: f64,
-    /// Per-iteration log.
+    /// Per-iteration log (empty in stored gait reports).
+    #[serde(default)]
     pub log: Vec<IterationLog>,
 }
 
@@ -671,11 +672,13 @@ pub fn solve<P: Problem>(
 mod tests {
     use super::*;
 
-    /// min (x-2)^2 + (y-1)^2 on the unit circle, with y >= x^2 - 1 (inactive) and the
-    /// exact cone ||(x, y)|| <= 2: the solution is (2, 1) / sqrt(5).
-    struct Circle;
+    /// A program in the plane: min 1/2 |x - target|^2 plus the rows `rows(x)` adds.
+    struct Plane {
+        target: [f64; 2],
+        rows: fn(&[f64; 2], &mut Evaluation),
+    }
 
-    impl Problem for Circle {
+    impl Problem for Plane {
         type Point = [f64; 2];
         fn tangent_dim(&self) -> usize {
             2
@@ -685,23 +688,12 @@ mod tests {
         }
         fn evaluate(&self, x: &[f64; 2], _: bool) -> Evaluation {
             let mut e = Evaluation {
-                residual: vec![x[0] - 2.0, x[1] - 1.0],
-                eq: vec![x[0] * x[0] + x[1] * x[1] - 1.0],
-                ineq: vec![x[0] * x[0] - 1.0 - x[1]],
+                residual: vec![x[0] - self.target[0], x[1] - self.target[1]],
                 ..Evaluation::default()
             };
             e.residual_jac.push(0, 0, 1.0);
             e.residual_jac.push(1, 1, 1.0);
-            e.eq_jac.push(0, 0, 2.0 * x[0]);
-            e.eq_jac.push(0, 1, 2.0 * x[1]);
-            e.ineq_jac.push(0, 0, 2.0 * x[0]);
-            e.ineq_jac.push(0, 1, -1.0);
-            let row = |v: f64, j: Option<usize>| LinearRow {
-                value: v,
-                coefs: j.map(|j| vec![(j, 1.0)]).unwrap_or_default(),
-            };
-            e.cones
-                .push([row(2.0, None), row(x[0], Some(0)), row(x[1], Some(1))]);
+            (self.rows)(x, &mut e);
             e
         }
         fn retract(&self, x: &[f64; 2], dx: &[f64]) -> [f64; 2] {
@@ -709,13 +701,36 @@ mod tests {
         }
     }
 
+    /// The exact cone ||(x, y)|| <= radius.
+    fn disc(x: &[f64; 2], radius: f64) -> [LinearRow; 3] {
+        let row = |v: f64, j: Option<usize>| LinearRow {
+            value: v,
+            coefs: j.map(|j| vec![(j, 1.0)]).unwrap_or_default(),
+        };
+        [row(radius, None), row(x[0], Some(0)), row(x[1], Some(1))]
+    }
+
+    /// min (x-2)^2 + (y-1)^2 on the unit circle, with y >= x^2 - 1 (inactive) and the
+    /// exact cone ||(x, y)|| <= 2 (inactive), from an infeasible start: (2, 1) / sqrt(5).
     #[test]
     fn sqp_finds_the_known_solution_from_an_infeasible_start() {
+        let circle = Plane {
+            target: [2.0, 1.0],
+            rows: |x, e| {
+                e.eq.push(x[0] * x[0] + x[1] * x[1] - 1.0);
+                e.eq_jac.push(0, 0, 2.0 * x[0]);
+                e.eq_jac.push(0, 1, 2.0 * x[1]);
+                e.ineq.push(x[0] * x[0] - 1.0 - x[1]);
+                e.ineq_jac.push(0, 0, 2.0 * x[0]);
+                e.ineq_jac.push(0, 1, -1.0);
+                e.cones.push(disc(x, 2.0));
+            },
+        };
         let settings = SqpSettings {
             tol_cost_stall: 0.0,
             ..SqpSettings::default()
         };
-        let (x, rep) = solve(&Circle, [-1.5, -0.5], &settings, |_| {});
+        let (x, rep) = solve(&circle, [-1.5, -0.5], &settings, |_| {});
         assert!(rep.converged, "{rep:?}");
         let s = 5f64.sqrt();
         // Linear convergence along the circle (the Gauss-Newton Hessian lacks the
@@ -728,47 +743,13 @@ mod tests {
     }
 
     /// An active exact cone: min (x-3)^2 + (y-4)^2 with ||(x, y)|| <= 1 gives (0.6, 0.8).
-    struct InCone;
-
-    impl Problem for InCone {
-        type Point = [f64; 2];
-        fn tangent_dim(&self) -> usize {
-            2
-        }
-        fn var_scale(&self) -> Vec<f64> {
-            vec![1.0, 1.0]
-        }
-        fn evaluate(&self, x: &[f64; 2], _: bool) -> Evaluation {
-            let mut e = Evaluation {
-                residual: vec![x[0] - 3.0, x[1] - 4.0],
-                ..Evaluation::default()
-            };
-            e.residual_jac.push(0, 0, 1.0);
-            e.residual_jac.push(1, 1, 1.0);
-            e.cones.push([
-                LinearRow {
-                    value: 1.0,
-                    coefs: vec![],
-                },
-                LinearRow {
-                    value: x[0],
-                    coefs: vec![(0, 1.0)],
-                },
-                LinearRow {
-                    value: x[1],
-                    coefs: vec![(1, 1.0)],
-                },
-            ]);
-            e
-        }
-        fn retract(&self, x: &[f64; 2], dx: &[f64]) -> [f64; 2] {
-            [x[0] + dx[0], x[1] + dx[1]]
-        }
-    }
-
     #[test]
     fn exact_cones_hold_at_the_solution() {
-        let (x, rep) = solve(&InCone, [0.0, 0.0], &SqpSettings::default(), |_| {});
+        let in_cone = Plane {
+            target: [3.0, 4.0],
+            rows: |x, e| e.cones.push(disc(x, 1.0)),
+        };
+        let (x, rep) = solve(&in_cone, [0.0, 0.0], &SqpSettings::default(), |_| {});
         assert!(rep.converged, "{rep:?}");
         assert!(
             (x[0] - 0.6).abs() < 1e-6 && (x[1] - 0.8).abs() < 1e-6,

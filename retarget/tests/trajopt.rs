@@ -94,25 +94,11 @@ fn a_small_half_stride_solves_and_passes_the_independent_check() {
     let rep = optimized_report(g).unwrap();
     let v3 = verify(&robot, &g.nodes, &rep);
     assert!(v3.periodicity <= 1e-6, "{v3:?}");
-    let partners = loaded.frame_partners();
-    let step = g.step_duration();
-    for phi in [
-        g.domains[0].duration / g.period(),
-        step / g.period(),
-        1.0 - 1e-12,
-    ] {
-        let (a, b) = (
-            g.eval(phi - 1e-9, &robot.mirror, &partners),
-            g.eval(phi + 1e-9, &robot.mirror, &partners),
-        );
-        for (x, y) in a.joints.iter().zip(&b.joints) {
-            assert!(
-                (x - y).abs() < 1e-6,
-                "joint jump {} at phase {phi}",
-                (x - y).abs()
-            );
-        }
-    }
+    let jump = g.boundary_jump(&robot.mirror, &loaded.frame_partners());
+    assert!(
+        jump < 1e-6,
+        "joint jump {jump} at a domain or half-stride boundary"
+    );
     let _ = std::fs::remove_dir_all(&work);
 }
 
