@@ -99,6 +99,11 @@ enum Command {
         #[arg(long, default_value = "runs/play")]
         out: PathBuf,
     },
+    /// Evaluation protocols of an exported policy (DESIGN.md section 6).
+    Eval {
+        #[command(subcommand)]
+        which: EvalCommand,
+    },
     /// Obstacle courses with the autonomy stack (kinematic stand-in robot).
     Course {
         #[command(subcommand)]
@@ -205,6 +210,34 @@ enum RetargetCommand {
     Check {
         /// The library file.
         library: PathBuf,
+    },
+}
+
+#[derive(Subcommand)]
+enum EvalCommand {
+    /// The paper's Table I velocity-tracking protocol in MuJoCo (ramp, lateral and yaw-rate
+    /// steps, randomized torso and damping); e_vx, e_vy, e_yaw-rate and failures per speed.
+    Velocity {
+        /// Exported policy (.pt).
+        policy: PathBuf,
+        /// Gait library for the phase clock (the one the policy trained with).
+        #[arg(long, default_value = "cache/retarget/kinematic-retarget.json")]
+        library: PathBuf,
+        /// Target speeds (m/s).
+        #[arg(long, default_value = "1.4,2.0,2.6,3.2", value_delimiter = ',')]
+        speeds: Vec<f64>,
+        /// Trials (robots) per speed.
+        #[arg(long, default_value_t = 50)]
+        trials: usize,
+        /// Threads.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        /// Seed of the randomization.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output folder.
+        #[arg(long, default_value = "runs/eval-velocity")]
+        out: PathBuf,
     },
 }
 
@@ -370,6 +403,71 @@ fn main() -> Result<()> {
                 meta.obs_dim(),
                 meta.config_hash
             );
+            Ok(())
+        }
+        Command::Eval {
+            which:
+                EvalCommand::Velocity {
+                    policy,
+                    library,
+                    speeds,
+                    trials,
+                    threads,
+                    seed,
+                    out,
+                },
+        } => {
+            anyhow::ensure!(trials > 0, "--trials must be >= 1");
+            let res = chase_agents::eval::velocity_tracking(
+                &policy,
+                &chase_env::config::resolve(&library),
+                &speeds,
+                trials,
+                threads,
+                seed,
+            )?;
+            // The paper's best column (goal + CLF + dynamic library), e_vx in m/s.
+            let paper = [(1.4, 0.139), (2.0, 0.104), (2.6, 0.081), (3.2, 0.076)];
+            println!(
+                "{:>6} {:>16} {:>16} {:>16} {:>9} {:>10}",
+                "speed", "e_vx [m/s]", "e_vy [m/s]", "e_wz [rad/s]", "failures", "vx 4-6 s"
+            );
+            for r in &res {
+                println!(
+                    "{:>6.2} {:>7.3} +- {:<6.3} {:>7.3} +- {:<6.3} {:>7.3} +- {:<6.3} {:>5}/{:<3} {:>10.2}",
+                    r.speed, r.e_vx.mean, r.e_vx.std, r.e_vy.mean, r.e_vy.std, r.e_wz.mean,
+                    r.e_wz.std, r.failures, r.trials, r.vx_4_6s
+                );
+            }
+            std::fs::create_dir_all(&out)?;
+            let record = chase_env::provenance::RunRecord::new(
+                seed,
+                serde_json::json!({"policy": policy, "library": library, "speeds": speeds, "trials": trials}),
+            );
+            chase_env::provenance::write_atomic(
+                &out.join("velocity_tracking.json"),
+                serde_json::to_string_pretty(&serde_json::json!({"run": record, "results": res}))?
+                    .as_bytes(),
+            )?;
+            let ours: Vec<(f64, f64)> = res.iter().map(|r| (r.speed, r.e_vx.mean)).collect();
+            plot::line_chart(
+                &out.join("e_vx.svg"),
+                "forward-velocity tracking error (Table I protocol)",
+                "target speed [m/s]",
+                "e_vx [m/s]",
+                &[
+                    plot::Series {
+                        label: "this policy",
+                        points: ours,
+                    },
+                    plot::Series {
+                        label: "paper, best column",
+                        points: paper.to_vec(),
+                    },
+                ],
+            )
+            .map_err(anyhow::Error::msg)?;
+            println!("wrote {}", out.join("velocity_tracking.json").display());
             Ok(())
         }
         Command::Play {

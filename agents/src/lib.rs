@@ -8,6 +8,7 @@
 
 pub mod adam;
 pub mod bench;
+pub mod eval;
 pub mod export;
 pub mod model;
 pub mod play;

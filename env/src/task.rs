@@ -503,6 +503,8 @@ impl RunningTask {
         t.heading_control = false;
         t.lateral = None;
         t.next_resample = f64::INFINITY;
+        // The command picks the gait (and shapes an adjusted reference).
+        t.cache = None;
     }
 
     /// Drops the outputs cached by `step` (the next `observe` recomputes them); for tests

@@ -1,0 +1,209 @@
+//! The velocity-tracking protocol of the paper's Table I (DESIGN.md section 6), in MuJoCo:
+//! per target speed, `trials` robots (one batched env each) with the torso mass x U(0.9,
+//! 1.1), torso CoM +-5 cm in x, y and +-1 cm in z, and the PD damping x U(0.95, 1.05) (our
+//! stand-in for the joint damping: the G1 model's joints carry none); vx ramps from the
+//! slowest gait to the target over 3 s; vy is -0.75 on 6-8 s and +0.75 on 8-10 s; the yaw
+//! rate -0.75 on 10-12 s and +0.75 on 12-14 s. The error is |moving average (30 samples at
+//! 50 Hz) of the body-frame velocity - command| after the ramp, mean and std over samples
+//! and trials; a robot that falls counts as a failure and its samples stop at the fall.
+use crate::export::Policy;
+use crate::train::TrainError;
+use chase_env::gait::GaitLibrary;
+use chase_env::randomize::{DomainRandomization, PushConfig};
+use chase_env::task::{RunningTask, TaskConfig, ACTOR_OBS, CRITIC_OBS};
+use chase_env::vec_env::VecEnv;
+use chase_env::Robot;
+use serde::Serialize;
+use std::path::Path;
+use std::sync::Arc;
+
+/// Protocol length (s).
+pub const DURATION_S: f64 = 14.0;
+/// Moving-average window (policy steps).
+pub const WINDOW: usize = 30;
+
+/// The command at time `t` for target speed `v`, ramping from `v0`.
+pub fn command_at(t: f64, v0: f64, v: f64) -> [f64; 3] {
+    let vx = v0 + (v - v0) * (t / 3.0).clamp(0.0, 1.0);
+    let vy = if (6.0..8.0).contains(&t) {
+        -0.75
+    } else if (8.0..10.0).contains(&t) {
+        0.75
+    } else {
+        0.0
+    };
+    let wz = if (10.0..12.0).contains(&t) {
+        -0.75
+    } else if (12.0..14.0).contains(&t) {
+        0.75
+    } else {
+        0.0
+    };
+    [vx, vy, wz]
+}
+
+/// Mean and standard deviation.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct MeanStd {
+    /// Mean.
+    pub mean: f64,
+    /// Standard deviation.
+    pub std: f64,
+}
+
+fn mean_std(x: &[f64]) -> MeanStd {
+    if x.is_empty() {
+        return MeanStd {
+            mean: f64::NAN,
+            std: f64::NAN,
+        };
+    }
+    let m = x.iter().sum::<f64>() / x.len() as f64;
+    let v = x.iter().map(|a| (a - m).powi(2)).sum::<f64>() / x.len() as f64;
+    MeanStd {
+        mean: m,
+        std: v.sqrt(),
+    }
+}
+
+/// One target speed's result.
+#[derive(Debug, Clone, Serialize)]
+pub struct SpeedResult {
+    /// Target forward speed (m/s).
+    pub speed: f64,
+    /// Trials run.
+    pub trials: usize,
+    /// Trials that fell.
+    pub failures: usize,
+    /// e_vx (m/s).
+    pub e_vx: MeanStd,
+    /// e_vy (m/s).
+    pub e_vy: MeanStd,
+    /// e_yaw rate (rad/s).
+    pub e_wz: MeanStd,
+    /// Mean achieved forward speed over the last 3 s of the straight part (4-6 s), m/s.
+    pub vx_4_6s: f64,
+}
+
+/// Runs the protocol for each speed of `speeds`.
+pub fn velocity_tracking(
+    policy_path: &Path,
+    library: &Path,
+    speeds: &[f64],
+    trials: usize,
+    threads: usize,
+    seed: u64,
+) -> Result<Vec<SpeedResult>, TrainError> {
+    let other = |e: String| TrainError::Other(e);
+    let robot = Arc::new(Robot::load_default().map_err(|e| other(e.to_string()))?);
+    let policy = Policy::load(policy_path, &robot).map_err(|e| other(e.to_string()))?;
+    let lib = GaitLibrary::load(library, &robot).map_err(|e| other(e.to_string()))?;
+    let v0 = lib.gaits.first().map(|g| g.speed).unwrap_or(1.0);
+    let dr = DomainRandomization {
+        foot_friction: [robot.config.collision.foot_friction; 2],
+        torso_mass_scale: [0.9, 1.1],
+        torso_com_offset_xy: 0.05,
+        torso_com_offset_z: 0.01,
+        joint_frictionloss: [0.0, 0.0],
+        joint_damping: [0.0, 0.0],
+        armature_scale: [1.0, 1.0],
+        kp_scale: [1.0, 1.0],
+        kd_scale: [0.95, 1.05],
+        push: PushConfig {
+            enabled: false,
+            interval: [10.0, 15.0],
+            max_velocity: 0.0,
+        },
+    };
+    let mut out = vec![];
+    for &v in speeds {
+        if !(v > 0.0) {
+            return Err(other(format!("speed {v}: must be > 0")));
+        }
+        let cfg = TaskConfig {
+            vx: [v0, v0 + 1e-6],
+            slowest_reset_share: 1.0,
+            episode_s: DURATION_S + 1.0,
+            ..TaskConfig::default()
+        };
+        let mut env = RunningTask::new(
+            robot.clone(),
+            lib.clone(),
+            cfg,
+            trials,
+            threads,
+            seed ^ v.to_bits(),
+            Some(dr.clone()),
+        );
+        let dt = env.dt();
+        let steps = (DURATION_S / dt).round() as usize;
+        let (mut obs, mut cobs) = (
+            vec![0.0f32; ACTOR_OBS * trials],
+            vec![0.0f32; CRITIC_OBS * trials],
+        );
+        let mut alive = vec![true; trials];
+        let mut hist: Vec<Vec<[f64; 3]>> = vec![vec![]; trials];
+        let (mut ex, mut ey, mut ew, mut vx46) = (vec![], vec![], vec![], vec![]);
+        for k in 0..steps {
+            let t = k as f64 * dt;
+            let cmd = command_at(t, v0, v);
+            for i in 0..trials {
+                env.set_command(i, cmd);
+            }
+            env.observe(&mut obs, &mut cobs);
+            let a = policy.act(&obs);
+            let res = env.step(&a);
+            for i in 0..trials {
+                if !alive[i] {
+                    continue;
+                }
+                if res.dones[i] && !res.timeouts[i] {
+                    alive[i] = false;
+                    continue;
+                }
+                hist[i].push(env.base_velocity(i));
+                let h = &hist[i];
+                let t_after = t + dt;
+                if h.len() >= WINDOW && t_after > 3.0 {
+                    let c = command_at(t_after - dt, v0, v);
+                    let w = &h[h.len() - WINDOW..];
+                    let avg = |j: usize| w.iter().map(|s| s[j]).sum::<f64>() / WINDOW as f64;
+                    ex.push((avg(0) - c[0]).abs());
+                    ey.push((avg(1) - c[1]).abs());
+                    ew.push((avg(2) - c[2]).abs());
+                    if (4.0..6.0).contains(&t_after) {
+                        vx46.push(h[h.len() - 1][0]);
+                    }
+                }
+            }
+        }
+        out.push(SpeedResult {
+            speed: v,
+            trials,
+            failures: alive.iter().filter(|a| !**a).count(),
+            e_vx: mean_std(&ex),
+            e_vy: mean_std(&ey),
+            e_wz: mean_std(&ew),
+            vx_4_6s: mean_std(&vx46).mean,
+        });
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_protocol_schedule() {
+        assert_eq!(command_at(0.0, 1.2, 3.2), [1.2, 0.0, 0.0]);
+        assert_eq!(command_at(1.5, 1.2, 3.2), [2.2, 0.0, 0.0]);
+        assert_eq!(command_at(5.0, 1.2, 3.2), [3.2, 0.0, 0.0]);
+        assert_eq!(command_at(7.0, 1.2, 3.2)[1], -0.75);
+        assert_eq!(command_at(9.0, 1.2, 3.2)[1], 0.75);
+        assert_eq!(command_at(11.0, 1.2, 3.2), [3.2, 0.0, -0.75]);
+        assert_eq!(command_at(13.0, 1.2, 3.2)[2], 0.75);
+        let m = mean_std(&[1.0, 3.0]);
+        assert!((m.mean - 2.0).abs() < 1e-12 && (m.std - 1.0).abs() < 1e-12);
+    }
+}
