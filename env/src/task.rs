@@ -164,6 +164,11 @@ pub struct TaskConfig {
     /// stance foot), in the training loop [false].
     #[serde(default)]
     pub adjust_reference: bool,
+    /// Early termination on falling behind: the episode fails when the integral of
+    /// (commanded - achieved) forward speed in the heading frame exceeds this (m), the
+    /// distance a robot that stands or backs away loses to the command (0 = off) [0].
+    #[serde(default)]
+    pub max_lag_m: f64,
 }
 
 impl Default for TaskConfig {
@@ -184,6 +189,7 @@ impl Default for TaskConfig {
             noise: [0.2, 0.05, 0.01, 0.5],
             rewards: RewardConfig::default(),
             adjust_reference: false,
+            max_lag_m: 0.0,
         }
     }
 }
@@ -191,6 +197,12 @@ impl Default for TaskConfig {
 impl TaskConfig {
     /// Checks ranges and shares; on error returns (key, message).
     pub fn validate(&self) -> Result<(), (String, String)> {
+        if !(self.max_lag_m >= 0.0) {
+            return Err((
+                "task.max_lag_m".into(),
+                format!("must be >= 0, got {}", self.max_lag_m),
+            ));
+        }
         let sum: f64 = self.command_shares.iter().sum();
         if (sum - 1.0).abs() > 1e-6 || self.command_shares.iter().any(|&x| x < 0.0) {
             return Err((
@@ -265,6 +277,8 @@ struct EnvTask {
     prev_action: Vec<f64>,
     action: Vec<f64>,
     prev_v: f64,
+    /// Integral of (commanded - achieved) forward speed (m), floored at -0.5.
+    lag: f64,
     latch_pos: [f64; 3],
     latch_yaw: f64,
     latch_key: (usize, bool),
@@ -987,7 +1001,10 @@ impl VecEnv for RunningTask {
                         0.0,
                     ];
                     let total: f64 = terms[..8].iter().sum::<f64>() * dt;
-                    let failed = q[2] < cfg.min_pelvis_height || !q.iter().all(|x| x.is_finite());
+                    t.lag = (t.lag + (cmd[0] - vbx) * dt).max(-0.5);
+                    let failed = q[2] < cfg.min_pelvis_height
+                        || !q.iter().all(|x| x.is_finite())
+                        || (cfg.max_lag_m > 0.0 && t.lag > cfg.max_lag_m);
                     let timeout = t.steps as f64 * dt >= cfg.episode_s;
                     let mut terms = terms;
                     terms[8] = total;

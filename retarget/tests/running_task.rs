@@ -10,6 +10,16 @@ use chase_retarget::stride::{detect_contacts, find_steps, ContactConfig};
 use std::sync::Arc;
 
 fn task(envs: usize) -> Option<RunningTask> {
+    task_with(
+        envs,
+        TaskConfig {
+            slowest_reset_share: 0.0,
+            ..TaskConfig::default()
+        },
+    )
+}
+
+fn task_with(envs: usize, cfg: TaskConfig) -> Option<RunningTask> {
     let dir = clip_dir(None)?;
     let robot = Robot::load_default().unwrap();
     let clip = Clip::load(&dir.join("sprint1_subject2.csv"), &robot).ok()?;
@@ -26,10 +36,6 @@ fn task(envs: usize) -> Option<RunningTask> {
         gaits,
         serde_json::Value::Null,
     );
-    let cfg = TaskConfig {
-        slowest_reset_share: 0.0,
-        ..TaskConfig::default()
-    };
     Some(RunningTask::new(
         Arc::new(robot),
         lib,
@@ -232,4 +238,42 @@ fn mimic_groups_and_the_adjusted_reference() {
     assert!((r.frames[0].pos[1] - (s * 0.0 + c * 0.1 + 0.1)).abs() < 1e-12);
     assert!((r.frames[0].ang_vel[2] - 0.3).abs() < 1e-12);
     assert!((r.frames[0].quat[3] - (0.03f64).sin()).abs() < 1e-12);
+}
+
+/// A robot that does not run (zero actions hold the default pose) falls behind a fast
+/// command: with `max_lag_m` the episode fails within a fraction of a second, long before
+/// it would fall over.
+#[test]
+fn falling_behind_the_command_ends_the_episode() {
+    let run = |max_lag_m: f64| -> Option<usize> {
+        let cfg = TaskConfig {
+            slowest_reset_share: 0.0,
+            max_lag_m,
+            ..TaskConfig::default()
+        };
+        let mut t = task_with(4, cfg)?;
+        for i in 0..4 {
+            t.set_command(i, [3.5, 0.0, 0.0]);
+        }
+        let (mut o, mut co) = (vec![0.0; 4 * ACTOR_OBS], vec![0.0; 4 * CRITIC_OBS]);
+        let zero = vec![0.0f32; 4 * 21];
+        // The first step at which each environment's episode ended.
+        let mut first = vec![usize::MAX; 4];
+        for k in 0..40 {
+            t.observe(&mut o, &mut co);
+            for (i, d) in t.step(&zero).dones.iter().enumerate() {
+                if *d && first[i] == usize::MAX {
+                    first[i] = k;
+                }
+            }
+        }
+        Some(*first.iter().max().unwrap())
+    };
+    let Some(with) = run(0.1) else {
+        eprintln!("LAFAN-G1 clips not found (set CHASE_LAFAN_DIR): skipped");
+        return;
+    };
+    let without = run(0.0).unwrap();
+    println!("all four episodes ended by step {with} with the lag limit, {without} without");
+    assert!(with + 10 < without, "{with} / {without}");
 }
