@@ -215,6 +215,31 @@ enum RetargetCommand {
 
 #[derive(Subcommand)]
 enum EvalCommand {
+    /// The paper's Fig. 3 reference-tracking protocol: robots with the training domain
+    /// randomization, a few seconds at the training speed; mean time-averaged squared
+    /// output error and failures.
+    Tracking {
+        /// Exported policy (.pt).
+        policy: PathBuf,
+        /// Gait library the policy tracks.
+        #[arg(long, default_value = "cache/retarget/kinematic-retarget.json")]
+        library: PathBuf,
+        /// Forward speed (m/s).
+        #[arg(long, default_value_t = 3.6)]
+        speed: f64,
+        /// Robots.
+        #[arg(long, default_value_t = 200)]
+        envs: usize,
+        /// Seconds.
+        #[arg(long, default_value_t = 7.0)]
+        seconds: f64,
+        /// Threads.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
     /// The paper's Table I velocity-tracking protocol in MuJoCo (ramp, lateral and yaw-rate
     /// steps, randomized torso and damping); e_vx, e_vy, e_yaw-rate and failures per speed.
     Velocity {
@@ -403,6 +428,34 @@ fn main() -> Result<()> {
                 meta.obs_dim(),
                 meta.config_hash
             );
+            Ok(())
+        }
+        Command::Eval {
+            which:
+                EvalCommand::Tracking {
+                    policy,
+                    library,
+                    speed,
+                    envs,
+                    seconds,
+                    threads,
+                    seed,
+                },
+        } => {
+            let r = chase_agents::eval::reference_tracking(
+                &policy,
+                &chase_env::config::resolve(&library),
+                speed,
+                envs,
+                seconds,
+                threads,
+                seed,
+            )?;
+            println!(
+                "{:.2} m/s, {} robots, {:.1} s: squared output error {:.4} +- {:.4}, {} fell",
+                r.speed, r.envs, seconds, r.error.mean, r.error.std, r.failures
+            );
+            println!("{}", serde_json::to_string(&r)?);
             Ok(())
         }
         Command::Eval {

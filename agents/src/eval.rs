@@ -117,7 +117,7 @@ pub fn velocity_tracking(
     };
     let mut out = vec![];
     for &v in speeds {
-        if !(v > 0.0) {
+        if v.is_nan() || v <= 0.0 {
             return Err(other(format!("speed {v}: must be > 0")));
         }
         let cfg = TaskConfig {
@@ -188,6 +188,95 @@ pub fn velocity_tracking(
         });
     }
     Ok(out)
+}
+
+/// The reference-tracking protocol of the paper's Fig. 3: `envs` robots with the training
+/// domain randomization, `seconds` at the forward speed `speed` (reset on its gait), error =
+/// mean over robots of the time average of the squared output tracking error (the 51 CLF
+/// outputs); robots that fall count as failures and their average stops at the fall.
+#[derive(Debug, Clone, Serialize)]
+pub struct TrackingResult {
+    /// Forward speed (m/s).
+    pub speed: f64,
+    /// Robots.
+    pub envs: usize,
+    /// Robots that fell.
+    pub failures: usize,
+    /// Mean over robots of the time-averaged squared output error.
+    pub error: MeanStd,
+}
+
+/// Runs the reference-tracking protocol.
+pub fn reference_tracking(
+    policy_path: &Path,
+    library: &Path,
+    speed: f64,
+    envs: usize,
+    seconds: f64,
+    threads: usize,
+    seed: u64,
+) -> Result<TrackingResult, TrainError> {
+    let other = |e: String| TrainError::Other(e);
+    if speed.is_nan() || speed <= 0.0 || envs == 0 || seconds.is_nan() || seconds <= 0.0 {
+        return Err(other(format!(
+            "speed {speed}, envs {envs}, seconds {seconds}: all must be > 0"
+        )));
+    }
+    let robot = Arc::new(Robot::load_default().map_err(|e| other(e.to_string()))?);
+    let policy = Policy::load(policy_path, &robot).map_err(|e| other(e.to_string()))?;
+    let lib = GaitLibrary::load(library, &robot).map_err(|e| other(e.to_string()))?;
+    let cfg = TaskConfig {
+        vx: [speed, speed + 1e-6],
+        slowest_reset_share: 0.0,
+        episode_s: seconds + 1.0,
+        ..TaskConfig::default()
+    };
+    let mut env = RunningTask::new(
+        robot,
+        lib,
+        cfg,
+        envs,
+        threads,
+        seed,
+        Some(DomainRandomization::default()),
+    );
+    let steps = (seconds / env.dt()).round() as usize;
+    let (mut obs, mut cobs) = (
+        vec![0.0f32; ACTOR_OBS * envs],
+        vec![0.0f32; CRITIC_OBS * envs],
+    );
+    let mut alive = vec![true; envs];
+    let mut sum = vec![0.0; envs];
+    let mut count = vec![0usize; envs];
+    for i in 0..envs {
+        env.set_command(i, [speed, 0.0, 0.0]);
+    }
+    for _ in 0..steps {
+        env.observe(&mut obs, &mut cobs);
+        let a = policy.act(&obs);
+        let res = env.step(&a);
+        for i in 0..envs {
+            if !alive[i] {
+                continue;
+            }
+            if res.dones[i] && !res.timeouts[i] {
+                alive[i] = false;
+                continue;
+            }
+            sum[i] += env.tracking_error(i);
+            count[i] += 1;
+        }
+    }
+    let per: Vec<f64> = (0..envs)
+        .filter(|&i| count[i] > 0)
+        .map(|i| sum[i] / count[i] as f64)
+        .collect();
+    Ok(TrackingResult {
+        speed,
+        envs,
+        failures: alive.iter().filter(|a| !**a).count(),
+        error: mean_std(&per),
+    })
 }
 
 #[cfg(test)]

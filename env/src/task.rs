@@ -197,7 +197,7 @@ impl Default for TaskConfig {
 impl TaskConfig {
     /// Checks ranges and shares; on error returns (key, message).
     pub fn validate(&self) -> Result<(), (String, String)> {
-        if !(self.max_lag_m >= 0.0) {
+        if self.max_lag_m.is_nan() || self.max_lag_m < 0.0 {
             return Err((
                 "task.max_lag_m".into(),
                 format!("must be >= 0, got {}", self.max_lag_m),
@@ -507,6 +507,40 @@ impl RunningTask {
             }
         }
         s.map(|x| x / self.tasks.len().max(1) as f64)
+    }
+
+    /// Squared output tracking error `sum_i (y_i - y_d,i)^2` over the 51 outputs (box-minus
+    /// for orientations) at environment `i`'s current state (from the outputs `step`
+    /// computed when they are cached).
+    pub fn tracking_error(&self, i: usize) -> f64 {
+        let t = &self.tasks[i];
+        let (r, ya, dya) = match &t.cache {
+            Some(c) => c.clone(),
+            None => {
+                let robot = self.sim.robot();
+                let g = self.library.nearest(t.command[0]);
+                let phi =
+                    ((t.steps as f64 * self.dt() + t.phase_offset) / g.period()).rem_euclid(1.0);
+                let mut r = g.eval(phi, &robot.mirror, &self.frame_partners);
+                if self.config.adjust_reference {
+                    let tau = (phi * g.period()).rem_euclid(g.step_duration());
+                    adjust_reference(&mut r, t.command[1], t.command[2], tau);
+                }
+                let nv = robot.model.nv();
+                let mut jac = (vec![0.0; 3 * nv], vec![0.0; 3 * nv]);
+                let (ya, dya) = actual_outputs(
+                    robot,
+                    self.sim.data(i),
+                    &self.frame_ids,
+                    t.latch_pos,
+                    t.latch_yaw,
+                    &mut jac,
+                );
+                (r, ya, dya)
+            }
+        };
+        let (yd, dyd) = desired_outputs(&r);
+        eta(&ya, &dya, &yd, &dyd).iter().map(|(x, _)| x * x).sum()
     }
 
     /// Sets environment `i`'s command (vx, vy, yaw rate) and holds it (no resampling, no

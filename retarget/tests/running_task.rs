@@ -258,13 +258,17 @@ fn falling_behind_the_command_ends_the_episode() {
         let (mut o, mut co) = (vec![0.0; 4 * ACTOR_OBS], vec![0.0; 4 * CRITIC_OBS]);
         let zero = vec![0.0f32; 4 * 21];
         // The first step at which each environment's episode ended.
-        let mut first = vec![usize::MAX; 4];
+        let mut first = [usize::MAX; 4];
         for k in 0..40 {
             t.observe(&mut o, &mut co);
-            for (i, d) in t.step(&zero).dones.iter().enumerate() {
+            let done = t.step(&zero).dones;
+            for (i, d) in done.iter().enumerate() {
                 if *d && first[i] == usize::MAX {
                     first[i] = k;
                 }
+                // The evaluation's error measure.
+                let e = t.tracking_error(i);
+                assert!(e.is_finite() && e >= 0.0, "{e}");
             }
         }
         Some(*first.iter().max().unwrap())
