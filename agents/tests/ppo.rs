@@ -161,7 +161,7 @@ fn the_symmetry_loss_makes_the_policy_mirror_symmetric() {
     tch::no_grad(|| {
         for (name, mut p) in ppo.vs.variables() {
             if name.contains("bias") && name.contains("actor") {
-                let _ = p.fill_(0.3);
+                let _ = p.fill_(1.0);
             }
         }
     });
@@ -189,9 +189,15 @@ fn the_symmetry_loss_makes_the_policy_mirror_symmetric() {
     }
     let after = asym(&ppo);
     println!("max |mu(x) + mu(-x)|: {before:.4} -> {after:.4}");
+    // (The initial weights come from torch's global generator, which the tests of this
+    // binary share in parallel: the bias of 1 makes the start asymmetric whatever the draw,
+    // 4.3-7.8 in repeated runs, and the end is 0.03-0.14.)
     assert!(
-        before > 0.05,
+        before > 1.0,
         "the bias did not break the symmetry: {before}"
     );
-    assert!(after < 0.2 * before, "not symmetric: {before} -> {after}");
+    assert!(
+        after < 0.2 * before && after < 0.3,
+        "not symmetric: {before} -> {after}"
+    );
 }
