@@ -386,6 +386,24 @@ pub fn adjust_reference(r: &mut Reference, vy: f64, wz: f64, tau: f64) {
     }
 }
 
+/// The reference of gait `g` at phase `phi`, adjusted by the command when the config asks
+/// for the "adjust" velocity method.
+fn reference_at(
+    g: &crate::gait::Gait,
+    phi: f64,
+    mirror: &crate::mirror::Mirror,
+    partners: &[usize],
+    config: &TaskConfig,
+    command: [f64; 3],
+) -> Reference {
+    let mut r = g.eval(phi, mirror, partners);
+    if config.adjust_reference {
+        let tau = (phi * g.period()).rem_euclid(g.step_duration());
+        adjust_reference(&mut r, command[1], command[2], tau);
+    }
+    r
+}
+
 /// Desired outputs (y 56, dy 51) from a reference.
 fn desired_outputs(r: &Reference) -> (Vec<f64>, Vec<f64>) {
     let mut y = r.joints.clone();
@@ -513,34 +531,40 @@ impl RunningTask {
     /// for orientations) at environment `i`'s current state (from the outputs `step`
     /// computed when they are cached).
     pub fn tracking_error(&self, i: usize) -> f64 {
-        let t = &self.tasks[i];
-        let (r, ya, dya) = match &t.cache {
+        let (r, ya, dya) = match &self.tasks[i].cache {
             Some(c) => c.clone(),
-            None => {
-                let robot = self.sim.robot();
-                let g = self.library.nearest(t.command[0]);
-                let phi =
-                    ((t.steps as f64 * self.dt() + t.phase_offset) / g.period()).rem_euclid(1.0);
-                let mut r = g.eval(phi, &robot.mirror, &self.frame_partners);
-                if self.config.adjust_reference {
-                    let tau = (phi * g.period()).rem_euclid(g.step_duration());
-                    adjust_reference(&mut r, t.command[1], t.command[2], tau);
-                }
-                let nv = robot.model.nv();
-                let mut jac = (vec![0.0; 3 * nv], vec![0.0; 3 * nv]);
-                let (ya, dya) = actual_outputs(
-                    robot,
-                    self.sim.data(i),
-                    &self.frame_ids,
-                    t.latch_pos,
-                    t.latch_yaw,
-                    &mut jac,
-                );
-                (r, ya, dya)
-            }
+            None => self.fresh_outputs(i),
         };
         let (yd, dyd) = desired_outputs(&r);
         eta(&ya, &dya, &yd, &dyd).iter().map(|(x, _)| x * x).sum()
+    }
+
+    /// The reference (adjusted when the config says so) and the actual outputs of
+    /// environment `i`, computed afresh.
+    fn fresh_outputs(&self, i: usize) -> (Reference, Vec<f64>, Vec<f64>) {
+        let robot = self.sim.robot();
+        let t = &self.tasks[i];
+        let g = self.library.nearest(t.command[0]);
+        let phi = ((t.steps as f64 * self.dt() + t.phase_offset) / g.period()).rem_euclid(1.0);
+        let r = reference_at(
+            g,
+            phi,
+            &robot.mirror,
+            &self.frame_partners,
+            &self.config,
+            t.command,
+        );
+        let nv = robot.model.nv();
+        let mut jac = (vec![0.0; 3 * nv], vec![0.0; 3 * nv]);
+        let (ya, dya) = actual_outputs(
+            robot,
+            self.sim.data(i),
+            &self.frame_ids,
+            t.latch_pos,
+            t.latch_yaw,
+            &mut jac,
+        );
+        (r, ya, dya)
     }
 
     /// Sets environment `i`'s command (vx, vy, yaw rate) and holds it (no resampling, no
@@ -573,28 +597,9 @@ impl RunningTask {
 
     /// The CLF value V of every environment at its current state.
     pub fn clf_values(&self) -> Vec<f64> {
-        let robot = self.sim.robot();
-        let nv = robot.model.nv();
         (0..self.num_envs())
             .map(|i| {
-                let t = &self.tasks[i];
-                let g = self.library.nearest(t.command[0]);
-                let phi =
-                    ((t.steps as f64 * self.dt() + t.phase_offset) / g.period()).rem_euclid(1.0);
-                let mut r = g.eval(phi, &robot.mirror, &self.frame_partners);
-                if self.config.adjust_reference {
-                    let tau = (phi * g.period()).rem_euclid(g.step_duration());
-                    adjust_reference(&mut r, t.command[1], t.command[2], tau);
-                }
-                let mut jac = (vec![0.0; 3 * nv], vec![0.0; 3 * nv]);
-                let (ya, dya) = actual_outputs(
-                    robot,
-                    self.sim.data(i),
-                    &self.frame_ids,
-                    t.latch_pos,
-                    t.latch_yaw,
-                    &mut jac,
-                );
+                let (r, ya, dya) = self.fresh_outputs(i);
                 let (yd, dyd) = desired_outputs(&r);
                 eta(&ya, &dya, &yd, &dyd)
                     .iter()
@@ -749,7 +754,7 @@ impl VecEnv for RunningTask {
     fn observe(&mut self, obs: &mut [f32], critic_obs: &mut [f32]) {
         let robot = self.sim.robot().clone();
         let noise = self.config.noise;
-        let adjust = self.config.adjust_reference;
+        let config = &self.config;
         let lib = &self.library;
         let partners = &self.frame_partners;
         let frames = &self.frame_ids;
@@ -767,11 +772,7 @@ impl VecEnv for RunningTask {
                     let phi = ((t.steps as f64 * dt + t.phase_offset) / g.period()).rem_euclid(1.0);
                     // The outputs `step` computed for this state, else computed here.
                     let (r, ya, dya) = t.cache.clone().unwrap_or_else(|| {
-                        let mut r = g.eval(phi, &robot.mirror, partners);
-                        if adjust {
-                            let tau = (phi * g.period()).rem_euclid(g.step_duration());
-                            adjust_reference(&mut r, t.command[1], t.command[2], tau);
-                        }
+                        let r = reference_at(g, phi, &robot.mirror, partners, config, t.command);
                         let nv = robot.model.nv();
                         let mut jac = (vec![0.0; 3 * nv], vec![0.0; 3 * nv]);
                         let (ya, dya) =
@@ -922,11 +923,7 @@ impl VecEnv for RunningTask {
                     let d = sim.data(i);
                     let g = lib.nearest(t.command[0]);
                     let phi = ((t.steps as f64 * dt + t.phase_offset) / g.period()).rem_euclid(1.0);
-                    let mut r = g.eval(phi, &robot.mirror, partners);
-                    if cfg.adjust_reference {
-                        let tau = (phi * g.period()).rem_euclid(g.step_duration());
-                        adjust_reference(&mut r, t.command[1], t.command[2], tau);
-                    }
+                    let r = reference_at(g, phi, &robot.mirror, partners, &cfg, t.command);
                     let nv = robot.model.nv();
                     let mut jac = (vec![0.0; 3 * nv], vec![0.0; 3 * nv]);
                     let (ya, dya) =
