@@ -476,39 +476,31 @@ pub fn solve<P: Problem>(
     let mut log = vec![];
     let mut converged = false;
     let mut reason = "iteration limit".to_string();
-    let mut stalls = 0;
     for iter in 0..settings.max_iter {
         let t = Instant::now();
-        let (mut dx, mut status) = subproblem(
-            &ev,
-            &scale,
-            radius,
-            rho,
-            settings.proximal,
-            settings.l2_trust_region,
-            &settings.linear_solver,
-        );
-        // Steering: when the step does not even halve the linearized violation, the
-        // penalty is too small for the constraints' multipliers; raise it and re-solve.
-        let v0 = ev.violation_l1();
-        for _ in 0..1 {
-            let Some(d) = dx.as_ref() else { break };
-            if v0 <= settings.tol_feas || rho >= settings.max_penalty {
-                break;
-            }
-            if linearized_violation(&ev, d) <= 0.5 * v0 {
-                break;
-            }
-            rho = (10.0 * rho).min(settings.max_penalty);
-            (dx, status) = subproblem(
-                &ev,
+        let qp = |ev: &Evaluation, rho: f64, radius: f64| {
+            subproblem(
+                ev,
                 &scale,
                 radius,
                 rho,
                 settings.proximal,
                 settings.l2_trust_region,
                 &settings.linear_solver,
-            );
+            )
+        };
+        let (mut dx, mut status) = qp(&ev, rho, radius);
+        // Steering: when the step does not even halve the linearized violation, the
+        // penalty is too small for the constraints' multipliers; raise it and re-solve.
+        let v0 = ev.violation_l1();
+        if let Some(d) = dx.as_ref() {
+            if v0 > settings.tol_feas
+                && rho < settings.max_penalty
+                && linearized_violation(&ev, d) > 0.5 * v0
+            {
+                rho = (10.0 * rho).min(settings.max_penalty);
+                (dx, status) = qp(&ev, rho, radius);
+            }
         }
         let qp_time = t.elapsed().as_secs_f64();
         qp_s += qp_time;
@@ -561,7 +553,6 @@ pub fn solve<P: Problem>(
             // Stalled while infeasible: the penalty is too small for this point.
             if rho < settings.max_penalty {
                 rho *= 10.0;
-                stalls += 1;
                 progress(&entry);
                 log.push(entry);
                 continue;
@@ -596,15 +587,7 @@ pub fn solve<P: Problem>(
             for (i, s) in scale.iter().enumerate() {
                 fix.residual_jac.push(i, i, 1.0 / s);
             }
-            let (dc, _) = subproblem(
-                &fix,
-                &scale,
-                radius,
-                rho,
-                settings.proximal,
-                settings.l2_trust_region,
-                &settings.linear_solver,
-            );
+            let (dc, _) = qp(&fix, rho, radius);
             qp_s += t.elapsed().as_secs_f64();
             if let Some(dc) = dc {
                 let x_c = problem.retract(&x_new, &dc);
@@ -653,7 +636,6 @@ pub fn solve<P: Problem>(
             break;
         }
     }
-    let _ = stalls;
     let report = SqpReport {
         converged,
         reason,
