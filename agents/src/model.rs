@@ -15,6 +15,15 @@ pub struct ActorCriticConfig {
     pub critic_hidden: Vec<i64>,
     /// Initial action standard deviation.
     pub init_std: f64,
+    /// Scale of the actor's output-layer initial weights and biases relative to the
+    /// default (1.0 = PyTorch's `nn.Linear` default, as the authors' rsl_rl has it; a small
+    /// value starts the policy at the default pose).
+    #[serde(default = "one")]
+    pub actor_output_scale: f64,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 impl Default for ActorCriticConfig {
@@ -23,25 +32,41 @@ impl Default for ActorCriticConfig {
             actor_hidden: vec![512, 256, 128],
             critic_hidden: vec![512, 256, 128],
             init_std: 1.0,
+            actor_output_scale: 1.0,
         }
     }
 }
 
-fn mlp(p: nn::Path, input: i64, hidden: &[i64], output: i64) -> nn::Sequential {
+/// PyTorch's `nn.Linear` default initialization, w, b ~ U(-k, k) with k = gain / sqrt(fan_in)
+/// (gain 1 is PyTorch's; tch's own default draws the weights from U(+-sqrt(6 / fan_in)),
+/// 2.45 times wider per layer, which made the initial actor's output and its sensitivity to
+/// every Adam step so large that the KL-adaptive learning rate sat at its 1e-5 floor).
+fn linear(p: nn::Path, input: i64, output: i64, gain: f64) -> nn::Linear {
+    let k = gain / (input as f64).sqrt();
+    let init = nn::Init::Uniform { lo: -k, up: k };
+    nn::linear(
+        p,
+        input,
+        output,
+        nn::LinearConfig {
+            ws_init: init,
+            bs_init: Some(init),
+            bias: true,
+        },
+    )
+}
+
+/// An ELU MLP; `output_gain` scales the last layer's initialization.
+fn mlp(p: nn::Path, input: i64, hidden: &[i64], output: i64, output_gain: f64) -> nn::Sequential {
     let mut seq = nn::seq();
     let mut last = input;
     for (i, &h) in hidden.iter().enumerate() {
         seq = seq
-            .add(nn::linear(
-                &p / format!("l{i}"),
-                last,
-                h,
-                Default::default(),
-            ))
+            .add(linear(&p / format!("l{i}"), last, h, 1.0))
             .add_fn(|x| x.elu());
         last = h;
     }
-    seq.add(nn::linear(&p / "out", last, output, Default::default()))
+    seq.add(linear(&p / "out", last, output, output_gain))
 }
 
 /// The networks (their parameters live in the caller's `VarStore`).
@@ -70,8 +95,14 @@ impl ActorCritic {
         act_dim: i64,
         cfg: &ActorCriticConfig,
     ) -> ActorCritic {
-        let actor = mlp(p / "actor", obs_dim, &cfg.actor_hidden, act_dim);
-        let critic = mlp(p / "critic", critic_obs_dim, &cfg.critic_hidden, 1);
+        let actor = mlp(
+            p / "actor",
+            obs_dim,
+            &cfg.actor_hidden,
+            act_dim,
+            cfg.actor_output_scale,
+        );
+        let critic = mlp(p / "critic", critic_obs_dim, &cfg.critic_hidden, 1, 1.0);
         let log_std = p.var("log_std", &[act_dim], nn::Init::Const(cfg.init_std.ln()));
         ActorCritic {
             actor,
@@ -122,4 +153,49 @@ pub fn gaussian_log_prob(action: &Tensor, mean: &Tensor, log_std: &Tensor) -> Te
     (sq.sum_dim_intlist(-1, false, Kind::Float) * -0.5)
         - log_std.sum(Kind::Float)
         - 0.5 * d * (2.0 * std::f64::consts::PI).ln()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every layer draws from PyTorch's U(+-1 / sqrt(fan_in)) (the last actor layer scaled),
+    /// so a unit-normal observation gives a small initial action.
+    #[test]
+    fn initialization_matches_pytorch_bounds_and_scales_the_actor_output() {
+        let vs = nn::VarStore::new(tch::Device::Cpu);
+        let cfg = ActorCriticConfig {
+            actor_output_scale: 0.01,
+            ..Default::default()
+        };
+        let ac = ActorCritic::new(&vs.root(), 74, 300, 21, &cfg);
+        for (name, t) in vs.variables() {
+            if name.ends_with("log_std") {
+                continue;
+            }
+            let fan_in = if name.contains("actor.l0") {
+                74.0
+            } else if name.contains("critic.l0") {
+                300.0
+            } else if name.contains(".l1") {
+                512.0
+            } else if name.contains(".l2") {
+                256.0
+            } else {
+                128.0
+            };
+            let gain = if name.starts_with("actor.out") {
+                0.01
+            } else {
+                1.0
+            };
+            let bound = gain / f64::sqrt(fan_in);
+            let max = t.abs().max().double_value(&[]);
+            assert!(max <= bound * (1.0 + 1e-6), "{name}: |w| {max} > {bound}");
+            assert!(max > 0.5 * bound, "{name}: |w| {max} far inside {bound}");
+        }
+        let obs = Tensor::randn([64, 74], (Kind::Float, tch::Device::Cpu));
+        let mu = tch::no_grad(|| ac.mean(&obs)).abs().max().double_value(&[]);
+        assert!(mu < 0.05, "initial action {mu}");
+    }
 }

@@ -12,6 +12,7 @@ fn setup() -> (Robot, Ppo, PolicyMetadata) {
         actor_hidden: vec![64, 32],
         critic_hidden: vec![16],
         init_std: 1.0,
+        actor_output_scale: 1.0,
     };
     let ppo = Ppo::new(74, 10, 21, &net, PpoConfig::default());
     let meta = PolicyMetadata::for_robot(&robot, 0.02, vec![(3.0, 0.6)], "{}");

@@ -48,6 +48,7 @@ fn ppo_learns_a_contextual_bandit() {
         actor_hidden: vec![32, 32],
         critic_hidden: vec![32, 32],
         init_std: 1.0,
+        actor_output_scale: 1.0,
     };
     let mut ppo = Ppo::new(
         1,
@@ -101,6 +102,7 @@ fn adam_state_survives_a_save_and_load() {
         actor_hidden: vec![8],
         critic_hidden: vec![8],
         init_std: 1.0,
+        actor_output_scale: 1.0,
     };
     let mut a = Ppo::new(3, 3, 2, &net, PpoConfig::default());
     let x = Tensor::randn([16, 3], (Kind::Float, tch::Device::Cpu));
@@ -134,6 +136,7 @@ fn the_symmetry_loss_makes_the_policy_mirror_symmetric() {
         actor_hidden: vec![16, 16],
         critic_hidden: vec![16],
         init_std: 1.0,
+        actor_output_scale: 1.0,
     };
     let mut ppo = Ppo::new(
         1,
