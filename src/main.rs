@@ -81,6 +81,10 @@ enum Command {
         /// Output file (default RUN/policy.pt).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Also write the compared observations and in-training actor means as JSON (what
+        /// `scripts/check_policy_python` feeds to Python's `torch.jit.load`).
+        #[arg(long)]
+        samples: Option<PathBuf>,
     },
     /// Run an exported policy on the G1 in MuJoCo; plot commanded vs achieved velocity.
     Play {
@@ -418,16 +422,32 @@ fn main() -> Result<()> {
             Ok(())
         }
         Command::Retarget { which } => retarget_cli::run(which),
-        Command::Export { run, out } => {
+        Command::Export { run, out, samples } => {
             let out = out.unwrap_or_else(|| run.join("policy.pt"));
-            let meta = chase_agents::play::export_run(&run, &out)?;
+            let (meta, agreement) = chase_agents::play::export_run(&run, &out)?;
             println!(
-                "wrote {} ({} joints, {} observations, config {})",
+                "wrote {} ({} joints, {} observations, config {}); reloaded, its actions on {} \
+                 running-task observations differ from the training actor mean by at most {:.1e}",
                 out.display(),
                 meta.joint_names.len(),
                 meta.obs_dim(),
-                meta.config_hash
+                meta.config_hash,
+                agreement.rows,
+                agreement.max_abs_diff
             );
+            if agreement.max_abs_diff > 1e-5 {
+                anyhow::bail!(
+                    "{}: exported actions differ from the actor mean by {:.2e} (> 1e-5)",
+                    out.display(),
+                    agreement.max_abs_diff
+                );
+            }
+            if let Some(path) = samples {
+                let tmp = path.with_extension("json.tmp");
+                std::fs::write(&tmp, serde_json::to_string(&agreement)?)?;
+                std::fs::rename(&tmp, &path)?;
+                println!("wrote {}", path.display());
+            }
             Ok(())
         }
         Command::Eval {

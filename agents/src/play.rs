@@ -15,8 +15,27 @@ fn other(e: impl std::fmt::Display) -> TrainError {
     TrainError::Other(e.to_string())
 }
 
-/// Exports the checkpoint of the run in `run_dir` (its `run.json` config and `model.ot`).
-pub fn export_run(run_dir: &Path, out: &Path) -> Result<PolicyMetadata, TrainError> {
+/// What `export_run` checked: the exported file against the in-training actor mean.
+#[derive(Debug, Clone, Serialize)]
+pub struct ExportAgreement {
+    /// Observation rows compared (running-task observations from a short rollout).
+    pub rows: usize,
+    /// Largest |exported(obs) - actor_mean(obs)| over all rows and joints.
+    pub max_abs_diff: f64,
+    /// The observations, row-major (rows x obs_dim).
+    pub observations: Vec<f32>,
+    /// The in-training actor means, row-major (rows x act_dim).
+    pub actor_mean: Vec<f32>,
+}
+
+/// Exports the checkpoint of the run in `run_dir` (its `run.json` config and `model.ot`),
+/// loads the file back through [`Policy::load`] and compares its actions with the
+/// in-training actor mean on `rows` observations of the running task (16 robots stepped by
+/// the actor mean from reference resets, domain randomization off).
+pub fn export_run(
+    run_dir: &Path,
+    out: &Path,
+) -> Result<(PolicyMetadata, ExportAgreement), TrainError> {
     let record: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(run_dir.join("run.json"))
             .map_err(|e| other(format!("{}: {e}", run_dir.join("run.json").display())))?,
@@ -47,7 +66,37 @@ pub fn export_run(run_dir: &Path, out: &Path) -> Result<PolicyMetadata, TrainErr
     );
     meta.config_hash = fnv_hash(&config_json);
     export(&mut ppo.vs, &ppo.model, &meta, out).map_err(other)?;
-    Ok(meta)
+    let policy = Policy::load(out, &robot).map_err(other)?;
+    let (envs, steps) = (16, 8);
+    let mut env = RunningTask::new(Arc::new(robot), lib, cfg.task.clone(), envs, 1, 11, None);
+    env.reset_all();
+    let (mut obs, mut critic) = (
+        vec![0.0f32; envs * ACTOR_OBS],
+        vec![0.0f32; envs * CRITIC_OBS],
+    );
+    let mut agreement = ExportAgreement {
+        rows: 0,
+        max_abs_diff: 0.0,
+        observations: vec![],
+        actor_mean: vec![],
+    };
+    for _ in 0..steps {
+        env.observe(&mut obs, &mut critic);
+        let x = tch::Tensor::from_slice(&obs).view([envs as i64, ACTOR_OBS as i64]);
+        let mean = tch::no_grad(|| ppo.model.mean(&x));
+        let len = mean.numel();
+        let mut want = vec![0.0f32; len];
+        mean.copy_data(&mut want, len);
+        let got = policy.act(&obs);
+        for (a, b) in got.iter().zip(&want) {
+            agreement.max_abs_diff = agreement.max_abs_diff.max((a - b).abs() as f64);
+        }
+        agreement.rows += envs;
+        agreement.observations.extend_from_slice(&obs);
+        agreement.actor_mean.extend_from_slice(&want);
+        env.step(&want);
+    }
+    Ok((meta, agreement))
 }
 
 /// One logged sample of a play run.

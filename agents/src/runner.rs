@@ -75,6 +75,13 @@ impl Runner {
         let n = env.num_envs();
         let (od, cd, ad) = (env.obs_dim(), env.critic_obs_dim(), env.act_dim());
         let t0 = Instant::now();
+        // Inference runs on one libtorch thread during collection: with more, libgomp's
+        // workers spin after every forward call on the cores the environments' rayon
+        // threads are stepping on.
+        let torch_threads = tch::get_num_threads();
+        if std::env::var_os("CHASE_COLLECT_TORCH_THREADS").is_none() {
+            tch::set_num_threads(1);
+        }
         self.storage.clear();
         let (mut reward_sum, mut ended_return, mut ended_len, mut ended) = (0.0, 0.0, 0.0, 0usize);
         let mut actions = vec![0.0f32; n * ad];
@@ -120,6 +127,7 @@ impl Runner {
         self.storage
             .compute_returns(&last_v, ppo.config.gamma, ppo.config.lambda);
         let collect = t0.elapsed().as_secs_f64();
+        tch::set_num_threads(torch_threads);
         let t1 = Instant::now();
         let update = ppo.update(&self.storage);
         let learn = t1.elapsed().as_secs_f64();

@@ -133,6 +133,7 @@ fn a_short_training_run_writes_metrics_and_a_checkpoint() {
             actor_hidden: vec![32],
             critic_hidden: vec![32],
             init_std: 1.0,
+            actor_output_scale: 1.0,
         },
         ..Default::default()
     };
