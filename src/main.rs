@@ -219,6 +219,34 @@ enum RetargetCommand {
 
 #[derive(Subcommand)]
 enum EvalCommand {
+    /// The issue-4 learning target: robots with the training randomization (pushes too),
+    /// one forward speed commanded for a whole episode; mean episode length, and the
+    /// forward speed of the robots still up over the last 5 s.
+    Target {
+        /// Exported policy (.pt).
+        policy: PathBuf,
+        /// Gait library the policy tracks.
+        #[arg(long, default_value = "cache/retarget/dynamic.json")]
+        library: PathBuf,
+        /// Commanded forward speed (m/s).
+        #[arg(long, default_value_t = 3.6)]
+        speed: f64,
+        /// Robots.
+        #[arg(long, default_value_t = 64)]
+        envs: usize,
+        /// Episode length (s).
+        #[arg(long, default_value_t = 20.0)]
+        seconds: f64,
+        /// Threads.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output folder.
+        #[arg(long, default_value = "runs/eval-target")]
+        out: PathBuf,
+    },
     /// The paper's Fig. 3 reference-tracking protocol: robots with the training domain
     /// randomization, a few seconds at the training speed; mean time-averaged squared
     /// output error and failures.
@@ -448,6 +476,50 @@ fn main() -> Result<()> {
                 std::fs::rename(&tmp, &path)?;
                 println!("wrote {}", path.display());
             }
+            Ok(())
+        }
+        Command::Eval {
+            which:
+                EvalCommand::Target {
+                    policy,
+                    library,
+                    speed,
+                    envs,
+                    seconds,
+                    threads,
+                    seed,
+                    out,
+                },
+        } => {
+            let r = chase_agents::eval::running_target(
+                &policy,
+                &chase_env::config::resolve(&library),
+                speed,
+                envs,
+                seconds,
+                threads,
+                seed,
+            )?;
+            println!(
+                "{:.2} m/s, {} robots, {:.0} s, training randomization: mean episode {:.2} s, {} up at the end; \
+                 their forward speed over the last {:.0} s {:.3} +- {:.3} m/s (mean |error| {:.3})",
+                r.speed,
+                r.envs,
+                r.seconds,
+                r.mean_episode_s,
+                r.survivors,
+                r.window_s,
+                r.final_speed.mean,
+                r.final_speed.std,
+                r.final_speed_error
+            );
+            let record = chase_env::provenance::RunRecord::new(
+                seed,
+                serde_json::json!({"policy": policy, "library": library, "speed": speed, "envs": envs, "seconds": seconds}),
+            );
+            chase_agents::eval::write_running_target(&r, &record, &out)
+                .map_err(anyhow::Error::msg)?;
+            println!("wrote {}", out.join("running_target.json").display());
             Ok(())
         }
         Command::Eval {

@@ -279,6 +279,177 @@ pub fn reference_tracking(
     })
 }
 
+/// Result of the learning-target protocol ([`running_target`]).
+#[derive(Debug, Clone, Serialize)]
+pub struct RunningTargetResult {
+    /// Commanded forward speed (m/s).
+    pub speed: f64,
+    /// Robots.
+    pub envs: usize,
+    /// Episode length (s).
+    pub seconds: f64,
+    /// Mean time to a fall (episode length; a robot that never falls counts `seconds`).
+    pub mean_episode_s: f64,
+    /// Robots that ran the whole episode.
+    pub survivors: usize,
+    /// Per survivor, the mean forward speed over the last `window_s` seconds: mean, std.
+    pub final_speed: MeanStd,
+    /// Seconds at the end over which `final_speed` averages.
+    pub window_s: f64,
+    /// Mean over survivors of |final speed - command|.
+    pub final_speed_error: f64,
+    /// (time, mean forward speed of the robots still up, robots up) every policy step.
+    pub trace: Vec<(f64, f64, usize)>,
+}
+
+/// The issue-4 learning-target protocol: `envs` robots reset on the reference at a random
+/// phase with the training randomization (friction, torso mass and CoM, joint friction,
+/// armature, PD gains, pushes), the forward speed `speed` commanded open loop (no lateral
+/// or yaw-rate command), the deterministic policy, `seconds` long. Reports the mean episode
+/// length (time to a fall) and, for the robots that stay up, the forward speed (world
+/// velocity along the pelvis heading) averaged over the last 5 s.
+pub fn running_target(
+    policy_path: &Path,
+    library: &Path,
+    speed: f64,
+    envs: usize,
+    seconds: f64,
+    threads: usize,
+    seed: u64,
+) -> Result<RunningTargetResult, TrainError> {
+    let other = |e: String| TrainError::Other(e);
+    if speed.is_nan() || speed <= 0.0 || envs == 0 || seconds.is_nan() || seconds <= 5.0 {
+        return Err(other(format!(
+            "speed {speed}, envs {envs}, seconds {seconds}: speed and envs must be > 0, seconds > 5"
+        )));
+    }
+    let robot = Arc::new(Robot::load_default().map_err(|e| other(e.to_string()))?);
+    let policy = Policy::load(policy_path, &robot).map_err(|e| other(e.to_string()))?;
+    let lib = GaitLibrary::load(library, &robot).map_err(|e| other(e.to_string()))?;
+    let cfg = TaskConfig {
+        vx: [speed, speed + 1e-6],
+        slowest_reset_share: 0.0,
+        episode_s: seconds + 1.0,
+        ..TaskConfig::default()
+    };
+    let mut env = RunningTask::new(
+        robot,
+        lib,
+        cfg,
+        envs,
+        threads,
+        seed,
+        Some(DomainRandomization::default()),
+    );
+    let dt = env.dt();
+    let steps = (seconds / dt).round() as usize;
+    let window_s = 5.0;
+    let window = (window_s / dt).round() as usize;
+    let (mut obs, mut cobs) = (
+        vec![0.0f32; ACTOR_OBS * envs],
+        vec![0.0f32; CRITIC_OBS * envs],
+    );
+    for i in 0..envs {
+        env.set_command(i, [speed, 0.0, 0.0]);
+    }
+    let mut fell_at = vec![None; envs];
+    let mut final_sum = vec![0.0; envs];
+    let mut trace = Vec::with_capacity(steps);
+    for k in 0..steps {
+        env.observe(&mut obs, &mut cobs);
+        let a = policy.act(&obs);
+        let res = env.step(&a);
+        let (mut sum, mut up) = (0.0, 0usize);
+        for i in 0..envs {
+            if fell_at[i].is_some() {
+                continue;
+            }
+            if res.dones[i] && !res.timeouts[i] {
+                fell_at[i] = Some((k + 1) as f64 * dt);
+                continue;
+            }
+            let d = env.sim().data(i);
+            let (q, v) = (d.qpos(), d.qvel());
+            let yaw = chase_env::gait::yaw_of(&q[3..7]);
+            let forward = v[0] * yaw.cos() + v[1] * yaw.sin();
+            if k + window >= steps {
+                final_sum[i] += forward / window as f64;
+            }
+            sum += forward;
+            up += 1;
+        }
+        trace.push(((k + 1) as f64 * dt, sum / up.max(1) as f64, up));
+    }
+    let survivors: Vec<usize> = (0..envs).filter(|&i| fell_at[i].is_none()).collect();
+    let finals: Vec<f64> = survivors.iter().map(|&i| final_sum[i]).collect();
+    let final_speed_error = if finals.is_empty() {
+        f64::NAN
+    } else {
+        finals.iter().map(|v| (v - speed).abs()).sum::<f64>() / finals.len() as f64
+    };
+    Ok(RunningTargetResult {
+        speed,
+        envs,
+        seconds,
+        mean_episode_s: fell_at.iter().map(|f| f.unwrap_or(seconds)).sum::<f64>() / envs as f64,
+        survivors: survivors.len(),
+        final_speed: mean_std(&finals),
+        window_s,
+        final_speed_error,
+        trace,
+    })
+}
+
+/// Writes `running_target.json` (the result with `run`, the provenance record) and
+/// `running_target.svg` (mean forward speed of the robots still up, and the share still
+/// up, over time) to `out`.
+pub fn write_running_target(
+    r: &RunningTargetResult,
+    run: &chase_env::provenance::RunRecord,
+    out: &Path,
+) -> Result<(), String> {
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let json = serde_json::to_string_pretty(&serde_json::json!({"run": run, "result": r}))
+        .map_err(|e| e.to_string())?;
+    chase_env::provenance::write_atomic(&out.join("running_target.json"), json.as_bytes())
+        .map_err(|e| e.to_string())?;
+    let speed: Vec<(f64, f64)> = r
+        .trace
+        .iter()
+        .filter(|s| s.2 > 0)
+        .map(|s| (s.0, s.1))
+        .collect();
+    let up: Vec<(f64, f64)> = r
+        .trace
+        .iter()
+        .map(|s| (s.0, r.speed * s.2 as f64 / r.envs as f64))
+        .collect();
+    let command: Vec<(f64, f64)> = r.trace.iter().map(|s| (s.0, r.speed)).collect();
+    chase_env::plot::line_chart(
+        &out.join("running_target.svg"),
+        &format!(
+            "{} robots at {:.1} m/s, training randomization: mean episode {:.1} s, {} up at {:.0} s",
+            r.envs, r.speed, r.mean_episode_s, r.survivors, r.seconds
+        ),
+        "time (s)",
+        "forward speed (m/s)",
+        &[
+            chase_env::plot::Series {
+                label: "command",
+                points: command,
+            },
+            chase_env::plot::Series {
+                label: "mean forward speed of the robots up",
+                points: speed,
+            },
+            chase_env::plot::Series {
+                label: "share of robots up (x command)",
+                points: up,
+            },
+        ],
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

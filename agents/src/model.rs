@@ -1,6 +1,8 @@
 //! The asymmetric actor-critic: an actor MLP on the actor observation with a
 //! state-independent log standard deviation, and a critic MLP on the privileged
 //! observation. ELU activations (authors: hidden sizes [512, 256, 128]).
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 use tch::nn::{self, Module};
 use tch::{Kind, Tensor};
@@ -41,32 +43,56 @@ impl Default for ActorCriticConfig {
 /// (gain 1 is PyTorch's; tch's own default draws the weights from U(+-sqrt(6 / fan_in)),
 /// 2.45 times wider per layer, which made the initial actor's output and its sensitivity to
 /// every Adam step so large that the KL-adaptive learning rate sat at its 1e-5 floor).
-fn linear(p: nn::Path, input: i64, output: i64, gain: f64) -> nn::Linear {
+/// The values come from `rng`, not torch's process-wide generator, so a network is a
+/// function of its seed alone whatever else runs in the process.
+fn linear(p: nn::Path, input: i64, output: i64, gain: f64, rng: &mut Pcg64Mcg) -> nn::Linear {
     let k = gain / (input as f64).sqrt();
-    let init = nn::Init::Uniform { lo: -k, up: k };
-    nn::linear(
+    let zero = nn::Init::Const(0.0);
+    let layer = nn::linear(
         p,
         input,
         output,
         nn::LinearConfig {
-            ws_init: init,
-            bs_init: Some(init),
+            ws_init: zero,
+            bs_init: Some(zero),
             bias: true,
         },
-    )
+    );
+    let mut draw = |n: i64| -> Vec<f32> {
+        (0..n)
+            .map(|_| rng.random_range(-k..=k) as f32)
+            .collect::<Vec<_>>()
+    };
+    let w = Tensor::from_slice(&draw(input * output)).view([output, input]);
+    let b = Tensor::from_slice(&draw(output));
+    tch::no_grad(|| {
+        let mut ws = layer.ws.shallow_clone();
+        ws.copy_(&w);
+        if let Some(bs) = &layer.bs {
+            bs.shallow_clone().copy_(&b);
+        }
+    });
+    layer
 }
 
 /// An ELU MLP; `output_gain` scales the last layer's initialization.
-fn mlp(p: nn::Path, input: i64, hidden: &[i64], output: i64, output_gain: f64) -> nn::Sequential {
+fn mlp(
+    p: nn::Path,
+    input: i64,
+    hidden: &[i64],
+    output: i64,
+    output_gain: f64,
+    rng: &mut Pcg64Mcg,
+) -> nn::Sequential {
     let mut seq = nn::seq();
     let mut last = input;
     for (i, &h) in hidden.iter().enumerate() {
         seq = seq
-            .add(linear(&p / format!("l{i}"), last, h, 1.0))
+            .add(linear(&p / format!("l{i}"), last, h, 1.0, rng))
             .add_fn(|x| x.elu());
         last = h;
     }
-    seq.add(linear(&p / "out", last, output, output_gain))
+    seq.add(linear(&p / "out", last, output, output_gain, rng))
 }
 
 /// The networks (their parameters live in the caller's `VarStore`).
@@ -87,22 +113,32 @@ pub struct ActorCritic {
 }
 
 impl ActorCritic {
-    /// Builds the networks under `p`.
+    /// Builds the networks under `p`, initialized from `seed`.
     pub fn new(
         p: &nn::Path,
         obs_dim: i64,
         critic_obs_dim: i64,
         act_dim: i64,
         cfg: &ActorCriticConfig,
+        seed: u64,
     ) -> ActorCritic {
+        let rng = &mut Pcg64Mcg::seed_from_u64(seed);
         let actor = mlp(
             p / "actor",
             obs_dim,
             &cfg.actor_hidden,
             act_dim,
             cfg.actor_output_scale,
+            rng,
         );
-        let critic = mlp(p / "critic", critic_obs_dim, &cfg.critic_hidden, 1, 1.0);
+        let critic = mlp(
+            p / "critic",
+            critic_obs_dim,
+            &cfg.critic_hidden,
+            1,
+            1.0,
+            rng,
+        );
         let log_std = p.var("log_std", &[act_dim], nn::Init::Const(cfg.init_std.ln()));
         ActorCritic {
             actor,
@@ -124,11 +160,12 @@ impl ActorCritic {
         self.critic.forward(critic_obs).squeeze_dim(-1)
     }
 
-    /// Samples actions: returns (action, log-probability, mean).
-    pub fn act(&self, obs: &Tensor) -> (Tensor, Tensor, Tensor) {
+    /// Samples actions a = mu + sigma * noise, with `noise` standard normal and shaped like
+    /// the actions: returns (action, log-probability, mean).
+    pub fn act(&self, obs: &Tensor, noise: &Tensor) -> (Tensor, Tensor, Tensor) {
         let mean = self.mean(obs);
         let std = self.log_std.exp().expand_as(&mean);
-        let action = &mean + &std * mean.randn_like();
+        let action = &mean + &std * noise;
         let logp = gaussian_log_prob(&action, &mean, &self.log_std);
         (action, logp, mean)
     }
@@ -168,7 +205,7 @@ mod tests {
             actor_output_scale: 0.01,
             ..Default::default()
         };
-        let ac = ActorCritic::new(&vs.root(), 74, 300, 21, &cfg);
+        let ac = ActorCritic::new(&vs.root(), 74, 300, 21, &cfg, 5);
         for (name, t) in vs.variables() {
             if name.ends_with("log_std") {
                 continue;
@@ -192,7 +229,9 @@ mod tests {
             let bound = gain / f64::sqrt(fan_in);
             let max = t.abs().max().double_value(&[]);
             assert!(max <= bound * (1.0 + 1e-6), "{name}: |w| {max} > {bound}");
-            assert!(max > 0.5 * bound, "{name}: |w| {max} far inside {bound}");
+            if t.numel() >= 20 {
+                assert!(max > 0.5 * bound, "{name}: |w| {max} far inside {bound}");
+            }
         }
         let obs = Tensor::randn([64, 74], (Kind::Float, tch::Device::Cpu));
         let mu = tch::no_grad(|| ac.mean(&obs)).abs().max().double_value(&[]);

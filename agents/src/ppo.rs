@@ -3,6 +3,7 @@
 use crate::adam::Adam;
 use crate::model::{ActorCritic, ActorCriticConfig};
 use crate::storage::RolloutStorage;
+use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 use tch::nn;
 use tch::{Kind, Tensor};
@@ -39,6 +40,12 @@ pub struct PpoConfig {
     /// left-right mirror (0 = off; needs [`Ppo::set_symmetry`]).
     #[serde(default)]
     pub symmetry_coef: f64,
+    /// Symmetry data augmentation: every minibatch's policy loss also sees each sample
+    /// mirrored, (M_o o, M_a a), with the sample's advantage and old log-probability (the
+    /// mirror of an on-policy sample is on-policy for a symmetric policy). The critic
+    /// trains on the samples as collected. Needs [`Ppo::set_symmetry`].
+    #[serde(default)]
+    pub symmetry_augmentation: bool,
 }
 
 impl Default for PpoConfig {
@@ -56,6 +63,7 @@ impl Default for PpoConfig {
             adaptive_lr: true,
             desired_kl: 0.01,
             symmetry_coef: 0.0,
+            symmetry_augmentation: false,
             max_grad_norm: 1.0,
         }
     }
@@ -97,7 +105,7 @@ pub struct Ppo {
 }
 
 impl Ppo {
-    /// A new learner on the CPU.
+    /// A new learner on the CPU, its networks initialized from seed 0.
     pub fn new(
         obs: i64,
         critic_obs: i64,
@@ -105,8 +113,20 @@ impl Ppo {
         net: &ActorCriticConfig,
         config: PpoConfig,
     ) -> Ppo {
+        Ppo::seeded(obs, critic_obs, act, net, config, 0)
+    }
+
+    /// A new learner on the CPU, its networks initialized from `seed`.
+    pub fn seeded(
+        obs: i64,
+        critic_obs: i64,
+        act: i64,
+        net: &ActorCriticConfig,
+        config: PpoConfig,
+        seed: u64,
+    ) -> Ppo {
         let vs = nn::VarStore::new(tch::Device::Cpu);
-        let model = ActorCritic::new(&vs.root(), obs, critic_obs, act, net);
+        let model = ActorCritic::new(&vs.root(), obs, critic_obs, act, net, seed);
         let optimizer = Adam::new(&vs);
         Ppo {
             symmetry: None,
@@ -137,8 +157,9 @@ impl Ppo {
         ]);
     }
 
-    /// One PPO update on a filled rollout whose returns are computed.
-    pub fn update(&mut self, s: &RolloutStorage) -> UpdateStats {
+    /// One PPO update on a filled rollout whose returns are computed; the minibatch
+    /// permutations come from `rng`.
+    pub fn update(&mut self, s: &RolloutStorage, rng: &mut impl rand::Rng) -> UpdateStats {
         let c = self.config.clone();
         let batch = s.rewards.numel() as i64;
         let flat = |t: &Tensor| {
@@ -158,7 +179,9 @@ impl Ppo {
         let mut st = UpdateStats::default();
         let mut count = 0.0;
         for _ in 0..c.epochs {
-            let perm = Tensor::randperm(batch, (Kind::Int64, tch::Device::Cpu));
+            let mut order: Vec<i64> = (0..batch).collect();
+            order.shuffle(rng);
+            let perm = Tensor::from_slice(&order);
             for m in 0..c.minibatches as i64 {
                 let idx = perm.narrow(0, m * mb, mb.min(batch - m * mb));
                 let (o, co, a) = (
@@ -172,7 +195,24 @@ impl Ppo {
                     old_v.index_select(0, &idx),
                 );
                 let (r, ad) = (ret.index_select(0, &idx), adv.index_select(0, &idx));
-                let (logp, entropy, mu) = self.model.evaluate(&o, &a);
+                let rows = o.size()[0];
+                let (o_pi, a_pi, lp_pi, ad_pi) = match (c.symmetry_augmentation, &self.symmetry) {
+                    (true, Some([op, os, ap, asg])) => (
+                        Tensor::cat(&[&o, &(o.index_select(1, op) * os)], 0),
+                        Tensor::cat(&[&a, &(a.index_select(1, ap) * asg)], 0),
+                        Tensor::cat(&[&lp_old, &lp_old], 0),
+                        Tensor::cat(&[&ad, &ad], 0),
+                    ),
+                    _ => (
+                        o.shallow_clone(),
+                        a.shallow_clone(),
+                        lp_old.shallow_clone(),
+                        ad.shallow_clone(),
+                    ),
+                };
+                let (logp, entropy, mu_all) = self.model.evaluate(&o_pi, &a_pi);
+                // The samples as collected (the first `rows`), for the KL and the mirror loss.
+                let mu = mu_all.narrow(0, 0, rows);
                 let value = self.model.value(&co);
                 // KL between the old and new diagonal Gaussians, for the learning rate.
                 let kl = tch::no_grad(|| {
@@ -194,9 +234,9 @@ impl Ppo {
                         self.learning_rate = (self.learning_rate * 1.5).min(1e-2);
                     }
                 }
-                let ratio = (&logp - &lp_old).exp();
-                let s1 = &ratio * &ad;
-                let s2 = ratio.clamp(1.0 - c.clip, 1.0 + c.clip) * &ad;
+                let ratio = (&logp - &lp_pi).exp();
+                let s1 = &ratio * &ad_pi;
+                let s2 = ratio.clamp(1.0 - c.clip, 1.0 + c.clip) * &ad_pi;
                 let surrogate = -s1.minimum(&s2).mean(Kind::Float);
                 let value_loss = if c.clip_value {
                     let clipped = &v_old + (&value - &v_old).clamp(-c.clip, c.clip);

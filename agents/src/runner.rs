@@ -3,6 +3,8 @@
 use crate::ppo::{Ppo, UpdateStats};
 use crate::storage::RolloutStorage;
 use chase_env::vec_env::VecEnv;
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64Mcg;
 use serde::Serialize;
 use std::time::Instant;
 use tch::{Kind, Tensor};
@@ -35,12 +37,37 @@ pub struct Runner {
     storage: RolloutStorage,
     obs: Vec<f32>,
     critic_obs: Vec<f32>,
-    episode_return: Vec<f64>,
-    episode_length: Vec<u64>,
+    /// Return so far of each environment's current episode.
+    pub episode_return: Vec<f64>,
+    /// Steps so far of each environment's current episode.
+    pub episode_length: Vec<u64>,
     /// Iterations done.
     pub iteration: usize,
     /// Samples collected.
     pub samples: u64,
+    /// Seed of the per-iteration random streams (action noise, minibatch order): iteration
+    /// k draws from `Pcg64Mcg(seed, k)` alone, so a resumed run draws what it would have.
+    pub seed: u64,
+}
+
+/// The random stream of iteration `iteration` under `seed`.
+pub fn iteration_rng(seed: u64, iteration: usize) -> Pcg64Mcg {
+    Pcg64Mcg::seed_from_u64(seed ^ (iteration as u64 + 1).wrapping_mul(0xD1B5_4A32_D192_ED03))
+}
+
+/// `n` standard normal draws (Box-Muller).
+pub fn standard_normals(rng: &mut impl Rng, n: usize) -> Vec<f32> {
+    let mut out = Vec::with_capacity(n + 1);
+    while out.len() < n {
+        let u1: f64 = 1.0 - rng.random::<f64>(); // (0, 1]
+        let u2: f64 = rng.random();
+        let r = (-2.0 * u1.ln()).sqrt();
+        let (s, c) = (2.0 * std::f64::consts::PI * u2).sin_cos();
+        out.push((r * c) as f32);
+        out.push((r * s) as f32);
+    }
+    out.truncate(n);
+    out
 }
 
 fn tensor(data: &[f32], rows: usize, cols: usize) -> Tensor {
@@ -67,6 +94,7 @@ impl Runner {
             episode_length: vec![0; n],
             iteration: 0,
             samples: 0,
+            seed: 0,
         }
     }
 
@@ -85,11 +113,13 @@ impl Runner {
         self.storage.clear();
         let (mut reward_sum, mut ended_return, mut ended_len, mut ended) = (0.0, 0.0, 0.0, 0usize);
         let mut actions = vec![0.0f32; n * ad];
+        let mut rng = iteration_rng(self.seed, self.iteration);
         for _ in 0..self.steps {
             env.observe(&mut self.obs, &mut self.critic_obs);
             let (o, co) = (tensor(&self.obs, n, od), tensor(&self.critic_obs, n, cd));
+            let noise = tensor(&standard_normals(&mut rng, n * ad), n, ad);
             let (a, lp, mu, v) = tch::no_grad(|| {
-                let (a, lp, mu) = ppo.model.act(&o);
+                let (a, lp, mu) = ppo.model.act(&o, &noise);
                 let v = ppo.model.value(&co);
                 (a, lp, mu, v)
             });
@@ -129,7 +159,7 @@ impl Runner {
         let collect = t0.elapsed().as_secs_f64();
         tch::set_num_threads(torch_threads);
         let t1 = Instant::now();
-        let update = ppo.update(&self.storage);
+        let update = ppo.update(&self.storage, &mut rng);
         let learn = t1.elapsed().as_secs_f64();
         let batch = (n * self.steps) as f64;
         self.samples += batch as u64;

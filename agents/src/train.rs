@@ -116,6 +116,21 @@ pub struct CheckpointInfo {
     pub learning_rate: f64,
 }
 
+/// The environments at a checkpoint (`env_state.json`): with it, `--resume` continues the
+/// episodes in progress bit for bit instead of starting fresh ones.
+#[derive(Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnvCheckpoint {
+    /// The iteration the state belongs to (that of `checkpoint.json`).
+    pub iteration: usize,
+    /// The task and simulations.
+    pub task: chase_env::task::TaskSnapshot,
+    /// Return so far of each environment's episode.
+    pub episode_return: Vec<f64>,
+    /// Steps so far of each environment's episode.
+    pub episode_length: Vec<u64>,
+}
+
 /// Reads the config a run was started with (its `run.json`).
 pub fn run_config(run: &Path) -> Result<TrainConfig, TrainError> {
     let p = run.join("run.json");
@@ -128,11 +143,13 @@ pub fn run_config(run: &Path) -> Result<TrainConfig, TrainError> {
 }
 
 /// Trains; writes `metrics.csv`, `learning_curve.svg`, checkpoints and `run.json` to `out`.
-/// With `resume`, continues the run in `out` from its last checkpoint: the networks, the
-/// Adam moments, the learning rate, the iteration and sample counts are restored exactly,
-/// and torch's random stream is re-seeded per iteration (seed + iteration), so the learner
-/// continues as it would have; the environments restart from fresh episodes (their
-/// simulation state is not part of the checkpoint).
+/// With `resume`, continues the run in `out` from its last checkpoint exactly: the networks,
+/// the Adam moments, the learning rate, the iteration and sample counts, and every
+/// environment (simulation state, randomization, RNG, task state, episode statistics, from
+/// `env_state.json`) are restored, and each iteration draws its action noise and minibatch
+/// order from its own stream (seed, iteration), so the run continues bit for bit as it
+/// would have uninterrupted.
+/// A checkpoint without `env_state.json` (older runs) resumes with fresh episodes.
 pub fn train(
     cfg: &TrainConfig,
     out: &Path,
@@ -156,7 +173,6 @@ pub fn train(
         None
     };
     let start = info.as_ref().map_or(0, |i| i.iteration);
-    tch::manual_seed(cfg.seed as i64);
     let robot = Arc::new(Robot::load_default().map_err(|e| other(&e))?);
     let lib_path = chase_env::config::resolve(&cfg.library);
     let library = GaitLibrary::load(&lib_path, &robot).map_err(|e| {
@@ -173,14 +189,15 @@ pub fn train(
         env_seed,
         dr,
     );
-    let mut ppo = Ppo::new(
+    let mut ppo = Ppo::seeded(
         env.obs_dim() as i64,
         env.critic_obs_dim() as i64,
         env.act_dim() as i64,
         &cfg.network,
         cfg.ppo.clone(),
+        cfg.seed,
     );
-    if cfg.ppo.symmetry_coef > 0.0 {
+    if cfg.ppo.symmetry_coef > 0.0 || cfg.ppo.symmetry_augmentation {
         let robot = env.sim().robot().clone();
         let (om, am) = (
             chase_env::symmetry::actor_obs_mirror(&robot.mirror),
@@ -189,6 +206,7 @@ pub fn train(
         ppo.set_symmetry(&om.perm, &om.sign, &am.perm, &am.sign);
     }
     let mut runner = Runner::new(&mut env, cfg.steps_per_env);
+    runner.seed = cfg.seed;
     let mut csv = if let Some(info) = &info {
         ppo.vs
             .load(out.join("model.ot"))
@@ -201,21 +219,52 @@ pub fn train(
         ppo.learning_rate = info.learning_rate;
         runner.iteration = info.iteration;
         runner.samples = info.samples;
+        let env_path = out.join("env_state.json");
+        if env_path.exists() {
+            let saved: EnvCheckpoint = std::fs::read_to_string(&env_path)
+                .map_err(|e| e.to_string())
+                .and_then(|t| serde_json::from_str(&t).map_err(|e| e.to_string()))
+                .map_err(|e| TrainError::Other(format!("{}: {e}", env_path.display())))?;
+            if saved.iteration == info.iteration {
+                env.restore(&saved.task)
+                    .map_err(|e| TrainError::Other(format!("{}: {e}", env_path.display())))?;
+                runner.episode_return = saved.episode_return;
+                runner.episode_length = saved.episode_length;
+            } else {
+                // An interrupted checkpoint write: the environments start fresh episodes.
+                progress(&format!(
+                    "{} holds iteration {}, checkpoint.json {}: the environments start fresh episodes",
+                    env_path.display(),
+                    saved.iteration,
+                    info.iteration
+                ));
+            }
+        } else {
+            progress(&format!(
+                "{} has no env_state.json: the environments start fresh episodes",
+                out.display()
+            ));
+        }
         progress(&format!(
             "resuming {} at iteration {} ({} samples)",
             out.display(),
             info.iteration,
             info.samples
         ));
-        // A run from before the mimic column gets it (0) on its earlier rows.
+        // Rows logged after the checkpoint are dropped (those iterations run again), and a
+        // run from before the mimic column gets it (0) on its earlier rows.
         let path = out.join("metrics.csv");
         let text = std::fs::read_to_string(&path).map_err(|e| other(&e))?;
-        if !text.starts_with(csv_header().trim_end()) {
-            let mut fixed = csv_header().to_string();
-            for line in text.lines().skip(1) {
+        let old_format = !text.starts_with(csv_header().trim_end());
+        let mut fixed = csv_header().to_string();
+        for line in text.lines().skip(1) {
+            let iteration: Option<usize> = line.split(',').next().and_then(|x| x.parse().ok());
+            if iteration.is_some_and(|k| k < info.iteration) {
                 fixed.push_str(line);
-                fixed.push_str(",0\n");
+                fixed.push_str(if old_format { ",0\n" } else { "\n" });
             }
+        }
+        if fixed != text {
             chase_env::provenance::write_atomic(&path, fixed.as_bytes()).map_err(|e| other(&e))?;
         }
         std::fs::OpenOptions::new()
@@ -232,7 +281,6 @@ pub fn train(
     let started = std::time::Instant::now();
     let mut all = vec![];
     for it in start..cfg.iterations {
-        tch::manual_seed(cfg.seed as i64 + it as i64);
         let s = runner.iterate(&mut env, &mut ppo);
         let terms = env.reward_terms();
         let u = s.update;
@@ -288,6 +336,19 @@ pub fn train(
             let named: Vec<(&str, &Tensor)> = state.iter().map(|(n, t)| (n.as_str(), t)).collect();
             Tensor::save_multi(&named, &tmp).map_err(|e| other(&e))?;
             std::fs::rename(&tmp, out.join("adam.ot")).map_err(|e| other(&e))?;
+            let saved = EnvCheckpoint {
+                iteration: it + 1,
+                task: env.snapshot(),
+                episode_return: runner.episode_return.clone(),
+                episode_length: runner.episode_length.clone(),
+            };
+            write_atomic(
+                &out.join("env_state.json"),
+                serde_json::to_string(&saved)
+                    .map_err(|e| other(&e))?
+                    .as_bytes(),
+            )
+            .map_err(|e| other(&e))?;
             let info = CheckpointInfo {
                 iteration: it + 1,
                 samples: s.samples,

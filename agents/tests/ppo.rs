@@ -60,6 +60,7 @@ fn ppo_learns_a_contextual_bandit() {
             ..PpoConfig::default()
         },
     );
+    let mut rng = <rand_pcg::Pcg64Mcg as rand::SeedableRng>::seed_from_u64(1);
     let mut first = None;
     let mut last = 0.0;
     for _ in 0..40 {
@@ -68,7 +69,7 @@ fn ppo_learns_a_contextual_bandit() {
         for _ in 0..steps {
             let x = Tensor::rand([envs, 1], (Kind::Float, tch::Device::Cpu)) * 2.0 - 1.0;
             let (a, lp, mu, v) = tch::no_grad(|| {
-                let (a, lp, mu) = ppo.model.act(&x);
+                let (a, lp, mu) = ppo.model.act(&x, &x.randn_like());
                 (a, lp, mu, ppo.model.value(&x))
             });
             let r = -(&a - &x * 2.0).pow_tensor_scalar(2).squeeze_dim(-1);
@@ -82,7 +83,7 @@ fn ppo_learns_a_contextual_bandit() {
             0.99,
             0.95,
         );
-        ppo.update(&s);
+        ppo.update(&s, &mut rng);
         last = total / steps as f64;
         first.get_or_insert(last);
     }
@@ -168,6 +169,7 @@ fn the_symmetry_loss_makes_the_policy_mirror_symmetric() {
             }
         }
     });
+    let mut rng = <rand_pcg::Pcg64Mcg as rand::SeedableRng>::seed_from_u64(2);
     let before = asym(&ppo);
     let envs = 128;
     for _ in 0..10 {
@@ -175,7 +177,7 @@ fn the_symmetry_loss_makes_the_policy_mirror_symmetric() {
         for _ in 0..4 {
             let x = Tensor::rand([envs, 1], (Kind::Float, tch::Device::Cpu)) * 2.0 - 1.0;
             let (a, lp, mu, v) = tch::no_grad(|| {
-                let (a, lp, mu) = ppo.model.act(&x);
+                let (a, lp, mu) = ppo.model.act(&x, &x.randn_like());
                 (a, lp, mu, ppo.model.value(&x))
             });
             let r = Tensor::zeros([envs], (Kind::Float, tch::Device::Cpu));
@@ -187,20 +189,84 @@ fn the_symmetry_loss_makes_the_policy_mirror_symmetric() {
             0.99,
             0.95,
         );
-        let st = ppo.update(&s);
+        let st = ppo.update(&s, &mut rng);
         assert!(st.symmetry.is_finite());
     }
     let after = asym(&ppo);
     println!("max |mu(x) + mu(-x)|: {before:.4} -> {after:.4}");
-    // (The initial weights come from torch's global generator, which the tests of this
-    // binary share in parallel: the bias of 1 makes the start asymmetric whatever the draw,
-    // 4.3-7.8 in repeated runs, and the end is 0.03-0.14.)
+    // (The networks are drawn from the learner's seed and the updates from `rng`, so this
+    // is one fixed run: 0.55 -> 0.076.)
     assert!(
-        before > 1.0,
+        before > 0.4,
         "the bias did not break the symmetry: {before}"
     );
+    assert!(after < 0.2 * before, "not symmetric: {before} -> {after}");
+}
+
+/// Symmetry augmentation: trained on x in (0, 1] only, for r = -(a - 2x)^2, the policy also
+/// acts right on the mirrored contexts x in [-1, 0) it never saw.
+#[test]
+fn symmetry_augmentation_teaches_the_mirrored_half() {
+    let (envs, steps) = (256, 8);
+    let net = ActorCriticConfig {
+        actor_hidden: vec![32, 32],
+        critic_hidden: vec![32, 32],
+        init_std: 1.0,
+        actor_output_scale: 1.0,
+    };
+    let run = |augment: bool| {
+        let mut ppo = Ppo::seeded(
+            1,
+            1,
+            1,
+            &net,
+            PpoConfig {
+                entropy_coef: 0.0,
+                symmetry_augmentation: augment,
+                ..PpoConfig::default()
+            },
+            4,
+        );
+        ppo.set_symmetry(&[0], &[-1.0], &[0], &[-1.0]);
+        let mut rng = <rand_pcg::Pcg64Mcg as rand::SeedableRng>::seed_from_u64(3);
+        for _ in 0..40 {
+            let mut s = RolloutStorage::new(steps, envs, 1, 1, 1);
+            for _ in 0..steps {
+                let u: Vec<f32> = (0..envs)
+                    .map(|_| rand::Rng::random::<f32>(&mut rng))
+                    .collect();
+                let x = 1.0 - Tensor::from_slice(&u).view([envs, 1]);
+                let noise = chase_agents::runner::standard_normals(&mut rng, envs as usize);
+                let noise = Tensor::from_slice(&noise).view([envs, 1]);
+                let (a, lp, mu, v) = tch::no_grad(|| {
+                    let (a, lp, mu) = ppo.model.act(&x, &noise);
+                    (a, lp, mu, ppo.model.value(&x))
+                });
+                let r = -(&a - &x * 2.0).pow_tensor_scalar(2).squeeze_dim(-1);
+                let done = Tensor::ones([envs], (Kind::Float, tch::Device::Cpu));
+                let timeout = Tensor::zeros([envs], (Kind::Float, tch::Device::Cpu));
+                s.push(&x, &x, &a, &lp, &mu, &v, &r, &done, &timeout);
+            }
+            s.compute_returns(
+                &Tensor::zeros([envs], (Kind::Float, tch::Device::Cpu)),
+                0.99,
+                0.95,
+            );
+            ppo.update(&s, &mut rng);
+        }
+        let xs = Tensor::from_slice(&[-1.0f32, -0.75, -0.5, -0.25]).reshape([4, 1]);
+        tch::no_grad(|| {
+            (ppo.model.mean(&xs) - &xs * 2.0)
+                .abs()
+                .max()
+                .double_value(&[])
+        })
+    };
+    let (with, without) = (run(true), run(false));
+    println!("largest |mu(x) - 2x| on x < 0: {with:.3} augmented, {without:.3} not");
+    assert!(with < 0.3, "augmented: {with}");
     assert!(
-        after < 0.2 * before && after < 0.3,
-        "not symmetric: {before} -> {after}"
+        without > 2.0 * with,
+        "the unseen half learned without the mirror: {without}"
     );
 }

@@ -11,6 +11,7 @@ use mujoco_sys::{Data, Model};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
 /// Per-environment RNG: PCG64 (MCG variant), seeded from (seed, env index).
@@ -51,6 +52,27 @@ pub struct EnvSlot {
     model: Model,
     /// State.
     pub state: EnvState,
+}
+
+/// One environment saved between policy steps: its MuJoCo integration state
+/// (`mjSTATE_INTEGRATION`: time, qpos, qvel, act, warm start, controls, applied forces, ...),
+/// its RNG, its randomization draw and its push timer. With [`BatchedSim::restore`] it
+/// resumes the environment bit for bit: everything `step` and the tasks read before the next
+/// `mj_step` is either in it or recomputed from it (the poses, by `mj_kinematics` +
+/// `mj_comPos`, as `step` leaves them).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnvSnapshot {
+    /// `mj_getState(.., mjSTATE_INTEGRATION)`.
+    pub state: Vec<f64>,
+    /// The environment's random stream.
+    pub rng: EnvRng,
+    /// The randomization in force.
+    pub sample: Option<RandomizationSample>,
+    /// Simulation time of the next push (None: never).
+    pub next_push: Option<f64>,
+    /// Pushes since the last reset.
+    pub pushes: u32,
 }
 
 /// N environments of one robot.
@@ -171,6 +193,65 @@ impl BatchedSim {
             env.data.ctrl_mut()[j] = qpos[a];
         }
         env.data.forward(model);
+    }
+
+    /// Saves every environment (see [`EnvSnapshot`]).
+    pub fn snapshot(&self) -> Vec<EnvSnapshot> {
+        let sig = mujoco_sys::StateSig::INTEGRATION;
+        self.envs
+            .iter()
+            .map(|slot| {
+                let mut state = vec![0.0; Data::state_size(&slot.model, sig)];
+                slot.state.data.get_state(&slot.model, sig, &mut state);
+                EnvSnapshot {
+                    state,
+                    rng: slot.state.rng.clone(),
+                    sample: slot.state.sample.clone(),
+                    next_push: slot
+                        .state
+                        .next_push
+                        .is_finite()
+                        .then_some(slot.state.next_push),
+                    pushes: slot.state.pushes,
+                }
+            })
+            .collect()
+    }
+
+    /// Restores every environment from `snapshots` (one per environment, from
+    /// [`BatchedSim::snapshot`] on a batch of the same robot): the randomization is written
+    /// into each model copy again, the state set, and the poses recomputed.
+    pub fn restore(&mut self, snapshots: &[EnvSnapshot]) -> Result<(), String> {
+        if snapshots.len() != self.envs.len() {
+            return Err(format!(
+                "{} saved environments for a batch of {}",
+                snapshots.len(),
+                self.envs.len()
+            ));
+        }
+        let sig = mujoco_sys::StateSig::INTEGRATION;
+        let robot = self.robot.clone();
+        for (i, (slot, snap)) in self.envs.iter_mut().zip(snapshots).enumerate() {
+            let size = Data::state_size(&slot.model, sig);
+            if snap.state.len() != size {
+                return Err(format!(
+                    "environment {i}: saved state has {} numbers, this model needs {size}",
+                    snap.state.len()
+                ));
+            }
+            slot.model = (*robot.model).clone();
+            if let Some(s) = &snap.sample {
+                s.apply(&robot, &mut slot.model);
+            }
+            let EnvSlot { model, state } = slot;
+            state.data.set_state(model, sig, &snap.state);
+            state.data.kinematics_com(model);
+            state.rng = snap.rng.clone();
+            state.sample = snap.sample.clone();
+            state.next_push = snap.next_push.unwrap_or(f64::INFINITY);
+            state.pushes = snap.pushes;
+        }
+        Ok(())
     }
 
     /// One policy step for every environment: `targets` holds `num_joints` joint targets

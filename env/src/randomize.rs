@@ -51,7 +51,8 @@ pub struct PushConfig {
 }
 
 /// One draw of the randomized parameters for one environment.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct RandomizationSample {
     /// Foot sliding friction.
     pub foot_friction: f64,

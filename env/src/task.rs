@@ -265,7 +265,50 @@ pub fn clf_weights() -> Vec<(f64, f64, f64)> {
     w
 }
 
-#[derive(Debug, Clone, Default)]
+/// Serde for an `f64` that may be infinite or NaN (JSON has no such numbers): finite
+/// values as numbers, the others as the strings "inf", "-inf", "nan".
+mod any_f64 {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    #[derive(Serialize, Deserialize)]
+    #[serde(untagged)]
+    enum Repr {
+        Number(f64),
+        Text(String),
+    }
+
+    pub fn serialize<S: Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if x.is_finite() {
+            Repr::Number(*x)
+        } else if x.is_nan() {
+            Repr::Text("nan".into())
+        } else if *x > 0.0 {
+            Repr::Text("inf".into())
+        } else {
+            Repr::Text("-inf".into())
+        }
+        .serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        match Repr::deserialize(d)? {
+            Repr::Number(x) => Ok(x),
+            Repr::Text(t) => match t.as_str() {
+                "inf" => Ok(f64::INFINITY),
+                "-inf" => Ok(f64::NEG_INFINITY),
+                "nan" => Ok(f64::NAN),
+                other => Err(serde::de::Error::custom(format!(
+                    "expected a number, \"inf\", \"-inf\" or \"nan\", got \"{other}\""
+                ))),
+            },
+        }
+    }
+}
+
+/// The task's per-environment state. Everything but `cache` is saved by
+/// [`RunningTask::snapshot`]; the cache is recomputed from the simulation state.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 struct EnvTask {
     phase_offset: f64,
     steps: u64,
@@ -273,11 +316,14 @@ struct EnvTask {
     heading_control: bool,
     /// (target y, kp, kd) of the lateral-position P(D) group.
     lateral: Option<(f64, f64, f64)>,
+    #[serde(with = "any_f64")]
     next_resample: f64,
     prev_action: Vec<f64>,
     action: Vec<f64>,
+    #[serde(with = "any_f64")]
     prev_v: f64,
     /// Integral of (commanded - achieved) forward speed (m), floored at -0.5.
+    #[serde(with = "any_f64")]
     lag: f64,
     latch_pos: [f64; 3],
     latch_yaw: f64,
@@ -287,7 +333,18 @@ struct EnvTask {
     /// Reference and actual outputs at the current state, computed by `step` for its
     /// rewards and reused by the next `observe` (None after a reset, a latch or a new
     /// command).
+    #[serde(skip)]
     cache: Option<(Reference, Vec<f64>, Vec<f64>)>,
+}
+
+/// A saved [`RunningTask`] between policy steps: the simulations and the per-environment
+/// task state (commands, phase, latched stance frame, previous V, lag, actions, ...).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskSnapshot {
+    /// The simulations.
+    pub sim: Vec<crate::batch::EnvSnapshot>,
+    tasks: Vec<EnvTask>,
 }
 
 fn quat_mul(a: [f64; 4], b: [f64; 4]) -> [f64; 4] {
@@ -507,6 +564,33 @@ impl RunningTask {
     /// The batched simulation.
     pub fn sim(&self) -> &BatchedSim {
         &self.sim
+    }
+
+    /// Saves every environment between policy steps; [`RunningTask::restore`] continues
+    /// from it bit for bit.
+    pub fn snapshot(&self) -> TaskSnapshot {
+        TaskSnapshot {
+            sim: self.sim.snapshot(),
+            tasks: self.tasks.clone(),
+        }
+    }
+
+    /// Restores a [`RunningTask::snapshot`] of a task with the same robot, library and
+    /// number of environments.
+    pub fn restore(&mut self, snapshot: &TaskSnapshot) -> Result<(), String> {
+        if snapshot.tasks.len() != self.tasks.len() {
+            return Err(format!(
+                "{} saved environments for a task with {}",
+                snapshot.tasks.len(),
+                self.tasks.len()
+            ));
+        }
+        self.sim.restore(&snapshot.sim)?;
+        self.tasks = snapshot.tasks.clone();
+        for t in &mut self.tasks {
+            t.cache = None;
+        }
+        Ok(())
     }
 
     /// Policy step (s).

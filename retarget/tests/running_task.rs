@@ -151,6 +151,86 @@ fn a_short_training_run_writes_metrics_and_a_checkpoint() {
     );
 }
 
+/// 4 iterations straight, and 2 + a resume for 2 more, with domain randomization and
+/// pushes on: the resumed iterations log the same numbers to the last digit (the
+/// environments, their randomization and RNGs, the episode statistics, the networks, Adam
+/// and the random streams are all restored).
+#[test]
+fn a_resumed_run_continues_bit_for_bit() {
+    let Some(dir) = clip_dir(None) else {
+        eprintln!("LAFAN-G1 clips not found (set CHASE_LAFAN_DIR): skipped");
+        return;
+    };
+    let robot = Robot::load_default().unwrap();
+    let clip = Clip::load(&dir.join("sprint1_subject2.csv"), &robot).unwrap();
+    let c = detect_contacts(&robot, &clip, ContactConfig::default());
+    let steps = find_steps(&robot, &clip, &c, 2.5);
+    let gaits = vec![kinematic_gait(&robot, &clip, &steps[0], 5)];
+    let lib = GaitLibrary::new(
+        ReferenceType::KinematicRetarget,
+        &robot,
+        gaits,
+        serde_json::Value::Null,
+    );
+    let root = std::env::temp_dir().join(format!("chase-resume-{}", std::process::id()));
+    std::fs::create_dir_all(&root).unwrap();
+    let lib_path = root.join("lib.json");
+    lib.save(&lib_path).unwrap();
+    let mut cfg = chase_agents::train::TrainConfig {
+        library: lib_path,
+        num_envs: 6,
+        steps_per_env: 40,
+        iterations: 4,
+        checkpoint_every: 2,
+        threads: 2,
+        randomize: true,
+        network: chase_agents::ActorCriticConfig {
+            actor_hidden: vec![32],
+            critic_hidden: vec![32],
+            init_std: 1.0,
+            actor_output_scale: 1.0,
+        },
+        ..Default::default()
+    };
+    let straight = chase_agents::train::train(&cfg, &root.join("straight"), false, |_| {}).unwrap();
+    cfg.iterations = 2;
+    let split = root.join("split");
+    chase_agents::train::train(&cfg, &split, false, |_| {}).unwrap();
+    assert!(split.join("env_state.json").is_file());
+    cfg.iterations = 4;
+    let resumed = chase_agents::train::train(&cfg, &split, true, |_| {}).unwrap();
+    assert_eq!(resumed.len(), 2);
+    // 40 steps of 6 robots with the untrained policy: some episodes ended.
+    assert!(straight.iter().any(|s| s.mean_episode_length.is_finite()));
+    let key = |s: &chase_agents::runner::IterationStats| {
+        let u = s.update;
+        format!(
+            "{} {} {:e} {:e} {:e} {:e} {:e} {:e} {:e} {:e}",
+            s.iteration,
+            s.samples,
+            s.mean_reward,
+            s.mean_episode_return,
+            s.mean_episode_length,
+            u.surrogate,
+            u.value,
+            u.entropy,
+            u.kl,
+            u.learning_rate
+        )
+    };
+    for (a, b) in straight[2..].iter().zip(&resumed) {
+        assert_eq!(key(a), key(b));
+    }
+    // metrics.csv holds each iteration once.
+    let csv = std::fs::read_to_string(split.join("metrics.csv")).unwrap();
+    let its: Vec<&str> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap())
+        .collect();
+    assert_eq!(its, ["0", "1", "2", "3"]);
+}
+
 #[test]
 fn bad_training_configs_are_named() {
     let dir = std::env::temp_dir().join(format!("chase-traincfg-{}", std::process::id()));
