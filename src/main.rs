@@ -424,15 +424,34 @@ fn main() -> Result<()> {
             let cfg = chase_agents::train::TrainConfig::load(&chase_env::config::resolve(&config))?;
             let rows = chase_agents::bench::bench_train(&cfg, &[1, 2], iterations)?;
             println!(
-                "{:>7} {:>6} {:>14} {:>12} {:>12}",
-                "threads", "envs", "collect [1/s]", "learn [1/s]", "total [1/s]"
+                "{:>7} {:>6} {:>15} {:>22} {:>14} {:>12} {:>12} {:>16}",
+                "threads",
+                "envs",
+                "physics [1/s]",
+                "collect, old [1/s]",
+                "collect [1/s]",
+                "learn [1/s]",
+                "total [1/s]",
+                "collect/physics"
             );
             for r in &rows {
                 println!(
-                    "{:>7} {:>6} {:>14.0} {:>12.0} {:>12.0}",
-                    r.threads, r.num_envs, r.collect_sps, r.learn_sps, r.total_sps
+                    "{:>7} {:>6} {:>15.0} {:>22.0} {:>14.0} {:>12.0} {:>12.0} {:>16.2}",
+                    r.threads,
+                    r.num_envs,
+                    r.physics_sps,
+                    r.collect_sps_all_threads,
+                    r.collect_sps,
+                    r.learn_sps,
+                    r.total_sps,
+                    r.collect_sps / r.physics_sps
                 );
             }
+            println!(
+                "collection, 1 inference thread / all threads: {:.2}x (1 thread), {:.2}x (2 threads)",
+                rows[0].collect_sps / rows[0].collect_sps_all_threads,
+                rows[1].collect_sps / rows[1].collect_sps_all_threads
+            );
             println!(
                 "2 threads / 1 thread: {:.2}x total",
                 rows[1].total_sps / rows[0].total_sps

@@ -1,8 +1,11 @@
 //! `chase bench train`: end-to-end PPO throughput on the running task, collection and
-//! learning separately, on 1 and 2 threads, with the authors' network sizes.
+//! learning separately, on 1 and 2 threads, with the authors' network sizes, against two
+//! baselines measured in the same run: the batched physics alone, and collection with
+//! inference on every libtorch thread (the previous scheme).
 use crate::runner::Runner;
 use crate::train::{TrainConfig, TrainError};
 use crate::Ppo;
+use chase_env::batch::{BatchConfig, BatchedSim};
 use chase_env::gait::GaitLibrary;
 use chase_env::task::RunningTask;
 use chase_env::vec_env::VecEnv;
@@ -17,6 +20,13 @@ pub struct TrainBenchRow {
     pub threads: usize,
     /// Environments.
     pub num_envs: usize,
+    /// Baseline: policy steps per second of the batched physics alone (`decimation`
+    /// `mj_step`s per policy step, fixed targets, no task, no network), same envs and
+    /// threads.
+    pub physics_sps: f64,
+    /// Baseline: collection samples per second with inference on all `threads` libtorch
+    /// threads (the previous scheme).
+    pub collect_sps_all_threads: f64,
     /// Collection samples per second.
     pub collect_sps: f64,
     /// Learning samples per second.
@@ -38,7 +48,6 @@ pub fn bench_train(
     let mut rows = vec![];
     for &t in threads {
         tch::set_num_threads(t as i32);
-        tch::manual_seed(cfg.seed as i64);
         let dr = cfg.randomize.then(DomainRandomization::default);
         let mut env = RunningTask::new(
             robot.clone(),
@@ -49,26 +58,54 @@ pub fn bench_train(
             cfg.seed,
             dr,
         );
-        let mut ppo = Ppo::new(
+        let mut ppo = Ppo::seeded(
             env.obs_dim() as i64,
             env.critic_obs_dim() as i64,
             env.act_dim() as i64,
             &cfg.network,
             cfg.ppo.clone(),
+            cfg.seed,
         );
         let mut runner = Runner::new(&mut env, cfg.steps_per_env);
+        runner.seed = cfg.seed;
         runner.iterate(&mut env, &mut ppo);
-        let (mut ct, mut lt) = (0.0, 0.0);
+        let (mut ct, mut lt, mut ct_all) = (0.0, 0.0, 0.0);
         let batch = (cfg.num_envs * cfg.steps_per_env) as f64;
         for _ in 0..iterations {
+            runner.inference_threads = 1;
             let s = runner.iterate(&mut env, &mut ppo);
             ct += batch / s.collect_sps;
             lt += batch / s.learn_sps;
+            runner.inference_threads = t;
+            let s = runner.iterate(&mut env, &mut ppo);
+            ct_all += batch / s.collect_sps;
         }
         let n = batch * iterations as f64;
+        // The physics alone, as many policy steps.
+        let mut sim = BatchedSim::new(
+            robot.clone(),
+            BatchConfig {
+                num_envs: cfg.num_envs,
+                decimation: cfg.task.decimation,
+                threads: t,
+                seed: cfg.seed,
+            },
+            cfg.randomize.then(DomainRandomization::default),
+        );
+        let targets: Vec<f64> = (0..cfg.num_envs)
+            .flat_map(|_| robot.default_joint_pos.iter().copied())
+            .collect();
+        let steps = cfg.steps_per_env * iterations;
+        let start = std::time::Instant::now();
+        for _ in 0..steps {
+            sim.step(&targets);
+        }
+        let physics = (steps * cfg.num_envs) as f64 / start.elapsed().as_secs_f64();
         rows.push(TrainBenchRow {
             threads: t,
             num_envs: cfg.num_envs,
+            physics_sps: physics,
+            collect_sps_all_threads: n / ct_all,
             collect_sps: n / ct,
             learn_sps: n / lt,
             total_sps: n / (ct + lt),

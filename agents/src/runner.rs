@@ -45,6 +45,10 @@ pub struct Runner {
     pub iteration: usize,
     /// Samples collected.
     pub samples: u64,
+    /// libtorch threads for inference during collection (1: with more, libgomp's workers
+    /// spin between forward calls on the cores the environments step on; `chase bench
+    /// train` measures both). Learning uses the threads set before `iterate`.
+    pub inference_threads: usize,
     /// Seed of the per-iteration random streams (action noise, minibatch order): iteration
     /// k draws from `Pcg64Mcg(seed, k)` alone, so a resumed run draws what it would have.
     pub seed: u64,
@@ -95,6 +99,7 @@ impl Runner {
             iteration: 0,
             samples: 0,
             seed: 0,
+            inference_threads: 1,
         }
     }
 
@@ -107,9 +112,7 @@ impl Runner {
         // workers spin after every forward call on the cores the environments' rayon
         // threads are stepping on.
         let torch_threads = tch::get_num_threads();
-        if std::env::var_os("CHASE_COLLECT_TORCH_THREADS").is_none() {
-            tch::set_num_threads(1);
-        }
+        tch::set_num_threads(self.inference_threads.max(1) as i32);
         self.storage.clear();
         let (mut reward_sum, mut ended_return, mut ended_len, mut ended) = (0.0, 0.0, 0.0, 0usize);
         let mut actions = vec![0.0f32; n * ad];

@@ -19,6 +19,9 @@ pub struct RunRecord {
     pub chase_version: &'static str,
     /// Loaded MuJoCo library version.
     pub mujoco_version: String,
+    /// The pinned native packages `scripts/setup` installed (MuJoCo, the torch wheel that
+    /// provides libtorch, the CUDA stubs), from `.deps/py/.stamp`; tch is pinned in Cargo.
+    pub native_packages: String,
     /// Seconds since the Unix epoch when the run started.
     pub started_unix: u64,
     /// The run's configuration, as JSON.
@@ -48,6 +51,11 @@ impl RunRecord {
                 .unwrap_or(false),
             chase_version: env!("CARGO_PKG_VERSION"),
             mujoco_version: mujoco_sys::version_string(),
+            native_packages: std::fs::read_to_string(
+                crate::config::repo_root().join(".deps/py/.stamp"),
+            )
+            .map(|s| s.trim().to_string())
+            .unwrap_or_else(|_| "unknown (no .deps/py/.stamp)".into()),
             started_unix: std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
                 .map(|d| d.as_secs())
