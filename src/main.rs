@@ -91,14 +91,18 @@ enum Command {
         /// Exported policy (.pt).
         policy: PathBuf,
         /// Gait library for the phase clock.
-        #[arg(long, default_value = "cache/retarget/kinematic-retarget.json")]
+        #[arg(long, default_value = "cache/retarget/dynamic.json")]
         library: PathBuf,
-        /// Forward speed after a 3 s ramp (m/s).
+        /// Forward speed after the ramp (m/s).
         #[arg(long, default_value_t = 3.0)]
         speed: f64,
         /// Seconds.
         #[arg(long, default_value_t = 10.0)]
         seconds: f64,
+        /// Ramp from 0.3 x speed over this many seconds (0: the speed from the start; for a
+        /// single-speed policy).
+        #[arg(long, default_value_t = 3.0)]
+        ramp: f64,
         /// Output folder.
         #[arg(long, default_value = "runs/play")]
         out: PathBuf,
@@ -254,7 +258,7 @@ enum EvalCommand {
         /// Exported policy (.pt).
         policy: PathBuf,
         /// Gait library the policy tracks.
-        #[arg(long, default_value = "cache/retarget/kinematic-retarget.json")]
+        #[arg(long, default_value = "cache/retarget/dynamic.json")]
         library: PathBuf,
         /// Forward speed (m/s).
         #[arg(long, default_value_t = 3.6)]
@@ -278,7 +282,7 @@ enum EvalCommand {
         /// Exported policy (.pt).
         policy: PathBuf,
         /// Gait library for the phase clock (the one the policy trained with).
-        #[arg(long, default_value = "cache/retarget/kinematic-retarget.json")]
+        #[arg(long, default_value = "cache/retarget/dynamic.json")]
         library: PathBuf,
         /// Target speeds (m/s).
         #[arg(long, default_value = "1.4,2.0,2.6,3.2", value_delimiter = ',')]
@@ -639,6 +643,7 @@ fn main() -> Result<()> {
             library,
             speed,
             seconds,
+            ramp,
             out,
         } => {
             let log = chase_agents::play::play(
@@ -646,6 +651,7 @@ fn main() -> Result<()> {
                 &chase_env::config::resolve(&library),
                 speed,
                 seconds,
+                ramp,
             )?;
             let last = log.last().copied();
             std::fs::create_dir_all(&out)?;

@@ -99,6 +99,17 @@ pub fn velocity_tracking(
     let policy = Policy::load(policy_path, &robot).map_err(|e| other(e.to_string()))?;
     let lib = GaitLibrary::load(library, &robot).map_err(|e| other(e.to_string()))?;
     let v0 = lib.gaits.first().map(|g| g.speed).unwrap_or(1.0);
+    for &v in speeds.iter().chain([&v0]) {
+        policy
+            .metadata
+            .check_gait(
+                &lib,
+                &library.display().to_string(),
+                v,
+                &policy_path.display().to_string(),
+            )
+            .map_err(|e| other(e.to_string()))?;
+    }
     let dr = DomainRandomization {
         foot_friction: [robot.config.collision.foot_friction; 2],
         torso_mass_scale: [0.9, 1.1],
@@ -225,6 +236,15 @@ pub fn reference_tracking(
     let robot = Arc::new(Robot::load_default().map_err(|e| other(e.to_string()))?);
     let policy = Policy::load(policy_path, &robot).map_err(|e| other(e.to_string()))?;
     let lib = GaitLibrary::load(library, &robot).map_err(|e| other(e.to_string()))?;
+    policy
+        .metadata
+        .check_gait(
+            &lib,
+            &library.display().to_string(),
+            speed,
+            &policy_path.display().to_string(),
+        )
+        .map_err(|e| other(e.to_string()))?;
     let cfg = TaskConfig {
         vx: [speed, speed + 1e-6],
         slowest_reset_share: 0.0,
@@ -326,6 +346,15 @@ pub fn running_target(
     let robot = Arc::new(Robot::load_default().map_err(|e| other(e.to_string()))?);
     let policy = Policy::load(policy_path, &robot).map_err(|e| other(e.to_string()))?;
     let lib = GaitLibrary::load(library, &robot).map_err(|e| other(e.to_string()))?;
+    policy
+        .metadata
+        .check_gait(
+            &lib,
+            &library.display().to_string(),
+            speed,
+            &policy_path.display().to_string(),
+        )
+        .map_err(|e| other(e.to_string()))?;
     let cfg = TaskConfig {
         vx: [speed, speed + 1e-6],
         slowest_reset_share: 0.0,

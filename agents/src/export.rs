@@ -54,6 +54,14 @@ pub enum PolicyError {
         /// What failed.
         message: String,
     },
+    /// The gait library would run the policy on a gait it was not trained on.
+    #[error("policy {path} was not trained on this library's gait: {message}")]
+    Library {
+        /// File.
+        path: String,
+        /// What differs.
+        message: String,
+    },
     /// The policy was made for another robot or observation.
     #[error("policy {path} does not match the robot: {message}")]
     Mismatch {
@@ -117,6 +125,46 @@ impl PolicyMetadata {
     /// Actor observation size.
     pub fn obs_dim(&self) -> usize {
         self.observation.iter().map(|o| o.1).sum()
+    }
+
+    /// Checks that the gait `library` picks for forward speed `vx` is one the policy was
+    /// trained on, with the same period: the phase clock, the policy's only view of the
+    /// reference, runs on that period.
+    pub fn check_gait(
+        &self,
+        library: &chase_env::gait::GaitLibrary,
+        library_path: &str,
+        vx: f64,
+        path: &str,
+    ) -> Result<(), PolicyError> {
+        let g = library.nearest(vx);
+        let trained = self
+            .gait_periods
+            .iter()
+            .min_by(|a, b| (a.0 - g.speed).abs().total_cmp(&(b.0 - g.speed).abs()));
+        match trained {
+            Some(&(speed, period))
+                if (speed - g.speed).abs() < 1e-6
+                    && (period - g.period()).abs() <= 1e-9 * (1.0 + period) =>
+            {
+                Ok(())
+            }
+            _ => Err(PolicyError::Library {
+                path: path.to_string(),
+                message: format!(
+                    "{library_path} gives {vx} m/s its {:.2} m/s gait (period {:.4} s), which \
+                     the policy was not trained on (its gaits: {}); pass the library it \
+                     trained with (`--library`)",
+                    g.speed,
+                    g.period(),
+                    self.gait_periods
+                        .iter()
+                        .map(|(v, t)| format!("{v:.2} m/s / {t:.4} s"))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            }),
+        }
     }
 
     /// Checks the metadata against the robot it will drive; names the first difference.

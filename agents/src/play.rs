@@ -112,18 +112,32 @@ pub struct PlaySample {
     pub pelvis_z: f64,
 }
 
-/// Runs `policy_path` on one G1 for `seconds` with forward speed ramped to `speed` over 3 s,
-/// using `library` for the phase clock; stops at the first fall.
+/// Runs `policy_path` on one G1 for `seconds` with the forward speed ramped from 0.3 `speed`
+/// to `speed` over `ramp_s` seconds (0: `speed` from the start, the robot reset on its
+/// gait), using `library` for the phase clock; stops at the first fall.
 pub fn play(
     policy_path: &Path,
     library: &Path,
     speed: f64,
     seconds: f64,
+    ramp_s: f64,
 ) -> Result<Vec<PlaySample>, TrainError> {
     let robot = Arc::new(Robot::load_default().map_err(other)?);
     let policy = Policy::load(policy_path, &robot).map_err(other)?;
     let lib = GaitLibrary::load(library, &robot).map_err(other)?;
+    policy
+        .metadata
+        .check_gait(
+            &lib,
+            &library.display().to_string(),
+            speed,
+            &policy_path.display().to_string(),
+        )
+        .map_err(other)?;
+    // The first command, and the gait the robot starts on.
+    let v_start = if ramp_s > 0.0 { 0.3 * speed } else { speed };
     let cfg = chase_env::task::TaskConfig {
+        vx: [v_start, v_start + 1e-6],
         slowest_reset_share: 0.0,
         episode_s: seconds + 1.0,
         ..Default::default()
@@ -135,7 +149,12 @@ pub fn play(
     let steps = (seconds / dt).round() as usize;
     for k in 0..steps {
         let t = k as f64 * dt;
-        let cmd = [speed * (t / 3.0).clamp(0.3, 1.0), 0.0, 0.0];
+        let ramp = if ramp_s > 0.0 {
+            (t / ramp_s).clamp(0.3, 1.0)
+        } else {
+            1.0
+        };
+        let cmd = [speed * ramp, 0.0, 0.0];
         env.set_command(0, cmd);
         env.observe(&mut obs, &mut cobs);
         let a = policy.act(&obs);

@@ -231,6 +231,41 @@ fn a_resumed_run_continues_bit_for_bit() {
     assert_eq!(its, ["0", "1", "2", "3"]);
 }
 
+/// A policy is refused a library whose gait for the commanded speed it never trained on.
+#[test]
+fn a_policy_is_refused_a_gait_it_was_not_trained_on() {
+    let Some(dir) = clip_dir(None) else {
+        eprintln!("LAFAN-G1 clips not found (set CHASE_LAFAN_DIR): skipped");
+        return;
+    };
+    let robot = Robot::load_default().unwrap();
+    let clip = Clip::load(&dir.join("sprint1_subject2.csv"), &robot).unwrap();
+    let c = detect_contacts(&robot, &clip, ContactConfig::default());
+    let steps = find_steps(&robot, &clip, &c, 2.5);
+    let g = kinematic_gait(&robot, &clip, &steps[0], 5);
+    let (speed, period) = (g.speed, g.period());
+    let lib = GaitLibrary::new(
+        ReferenceType::KinematicRetarget,
+        &robot,
+        vec![g],
+        serde_json::Value::Null,
+    );
+    let mut meta =
+        chase_agents::export::PolicyMetadata::for_robot(&robot, 0.02, vec![(speed, period)], "{}");
+    meta.check_gait(&lib, "lib.json", speed, "p.pt").unwrap();
+    meta.gait_periods = vec![(speed + 0.4, period)];
+    let e = meta
+        .check_gait(&lib, "lib.json", speed, "p.pt")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("lib.json") && e.contains("p.pt") && e.contains("--library"),
+        "{e}"
+    );
+    meta.gait_periods = vec![(speed, period * 1.1)];
+    assert!(meta.check_gait(&lib, "lib.json", speed, "p.pt").is_err());
+}
+
 #[test]
 fn bad_training_configs_are_named() {
     let dir = std::env::temp_dir().join(format!("chase-traincfg-{}", std::process::id()));
