@@ -247,8 +247,41 @@ enum EvalCommand {
         /// Seed.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Robot config (a sim-to-sim variant: `configs/robot/sim2sim/*.toml`).
+        #[arg(long, default_value = "configs/robot/g1.toml")]
+        robot: PathBuf,
         /// Output folder.
         #[arg(long, default_value = "runs/eval-target")]
+        out: PathBuf,
+    },
+    /// Sim-to-sim: the learning-target protocol on the training robot and on each variant
+    /// in a folder (finer timestep, RK4, elliptic cones, CG, capsule feet), one table.
+    Sim2sim {
+        /// Exported policy (.pt).
+        policy: PathBuf,
+        /// Gait library the policy tracks.
+        #[arg(long, default_value = "cache/retarget/dynamic.json")]
+        library: PathBuf,
+        /// Folder of robot-config variants.
+        #[arg(long, default_value = "configs/robot/sim2sim")]
+        variants: PathBuf,
+        /// Commanded forward speed (m/s).
+        #[arg(long, default_value_t = 3.6)]
+        speed: f64,
+        /// Robots per variant.
+        #[arg(long, default_value_t = 16)]
+        envs: usize,
+        /// Episode length (s).
+        #[arg(long, default_value_t = 20.0)]
+        seconds: f64,
+        /// Threads.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output folder.
+        #[arg(long, default_value = "runs/eval-sim2sim")]
         out: PathBuf,
     },
     /// The paper's Fig. 3 reference-tracking protocol: robots with the training domain
@@ -511,12 +544,14 @@ fn main() -> Result<()> {
                     seconds,
                     threads,
                     seed,
+                    robot,
                     out,
                 },
         } => {
             let r = chase_agents::eval::running_target(
                 &policy,
                 &chase_env::config::resolve(&library),
+                &chase_env::config::resolve(&robot),
                 speed,
                 envs,
                 seconds,
@@ -543,6 +578,105 @@ fn main() -> Result<()> {
             chase_agents::eval::write_running_target(&r, &record, &out)
                 .map_err(anyhow::Error::msg)?;
             println!("wrote {}", out.join("running_target.json").display());
+            Ok(())
+        }
+        Command::Eval {
+            which:
+                EvalCommand::Sim2sim {
+                    policy,
+                    library,
+                    variants,
+                    speed,
+                    envs,
+                    seconds,
+                    threads,
+                    seed,
+                    out,
+                },
+        } => {
+            let dir = chase_env::config::resolve(&variants);
+            let mut configs = vec![chase_env::config::resolve(std::path::Path::new(
+                "configs/robot/g1.toml",
+            ))];
+            let mut found: Vec<PathBuf> = std::fs::read_dir(&dir)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().and_then(|x| x.to_str()) == Some("toml"))
+                .collect();
+            found.sort();
+            configs.extend(found);
+            println!(
+                "{:<22} {:>9} {:>13} {:>6} {:>22} {:>10}",
+                "physics", "dt [ms]", "episode [s]", "up", "speed, last 5 s", "|error|"
+            );
+            let mut rows = vec![];
+            let mut series = vec![];
+            for c in &configs {
+                let name = c
+                    .file_stem()
+                    .and_then(|s| s.to_str())
+                    .unwrap_or("?")
+                    .replace("g1", "training (g1.toml)");
+                let dt = chase_env::config::RobotConfig::load(c)?.sim.timestep;
+                let r = chase_agents::eval::running_target(
+                    &policy,
+                    &chase_env::config::resolve(&library),
+                    c,
+                    speed,
+                    envs,
+                    seconds,
+                    threads,
+                    seed,
+                )?;
+                println!(
+                    "{:<22} {:>9.1} {:>13.2} {:>3}/{:<2} {:>13.3} +- {:<5.3} {:>10.3}",
+                    name,
+                    dt * 1e3,
+                    r.mean_episode_s,
+                    r.survivors,
+                    r.envs,
+                    r.final_speed.mean,
+                    r.final_speed.std,
+                    r.final_speed_error
+                );
+                series.push((
+                    name.clone(),
+                    r.trace
+                        .iter()
+                        .filter(|s| s.2 > 0)
+                        .map(|s| (s.0, s.1))
+                        .collect::<Vec<_>>(),
+                ));
+                rows.push(
+                    serde_json::json!({"physics": name, "config": c, "timestep": dt, "result": r}),
+                );
+            }
+            std::fs::create_dir_all(&out)?;
+            let record = chase_env::provenance::RunRecord::new(
+                seed,
+                serde_json::json!({"policy": policy, "library": library, "variants": variants, "speed": speed, "envs": envs, "seconds": seconds}),
+            );
+            write_atomic(
+                &out.join("sim2sim.json"),
+                serde_json::to_string_pretty(&serde_json::json!({"run": record, "rows": rows}))?
+                    .as_bytes(),
+            )?;
+            let plotted: Vec<plot::Series> = series
+                .iter()
+                .map(|(label, points)| plot::Series {
+                    label,
+                    points: points.clone(),
+                })
+                .collect();
+            plot::line_chart(
+                &out.join("sim2sim.svg"),
+                &format!("sim-to-sim at {speed} m/s: mean forward speed of the robots up"),
+                "time (s)",
+                "forward speed (m/s)",
+                &plotted,
+            )
+            .map_err(anyhow::Error::msg)?;
+            println!("wrote {}", out.join("sim2sim.json").display());
             Ok(())
         }
         Command::Eval {

@@ -331,6 +331,7 @@ pub struct RunningTargetResult {
 pub fn running_target(
     policy_path: &Path,
     library: &Path,
+    robot_config: &Path,
     speed: f64,
     envs: usize,
     seconds: f64,
@@ -343,8 +344,19 @@ pub fn running_target(
             "speed {speed}, envs {envs}, seconds {seconds}: speed and envs must be > 0, seconds > 5"
         )));
     }
-    let robot = Arc::new(Robot::load_default().map_err(|e| other(e.to_string()))?);
+    let robot = Arc::new(Robot::from_config_file(robot_config).map_err(|e| other(e.to_string()))?);
     let policy = Policy::load(policy_path, &robot).map_err(|e| other(e.to_string()))?;
+    // The policy keeps its rate whatever the physics timestep.
+    let physics_dt = robot.model.timestep();
+    let ratio = policy.metadata.policy_dt / physics_dt;
+    let decimation = ratio.round() as usize;
+    if decimation == 0 || (ratio - decimation as f64).abs() > 1e-6 {
+        return Err(other(format!(
+            "{}: physics timestep {physics_dt} s does not divide the policy's {} s",
+            robot_config.display(),
+            policy.metadata.policy_dt
+        )));
+    }
     let lib = GaitLibrary::load(library, &robot).map_err(|e| other(e.to_string()))?;
     policy
         .metadata
@@ -359,6 +371,7 @@ pub fn running_target(
         vx: [speed, speed + 1e-6],
         slowest_reset_share: 0.0,
         episode_s: seconds + 1.0,
+        decimation,
         ..TaskConfig::default()
     };
     let mut env = RunningTask::new(

@@ -131,3 +131,37 @@ fn bad_randomization_ranges_are_named() {
         .to_string();
     assert!(err.contains("kp_scale") && err.contains("dr.toml"), "{err}");
 }
+
+/// A snapshot taken mid-run and restored into a fresh batch (other seed, so its own draws
+/// differ) continues exactly as the original does, randomization and pushes included.
+#[test]
+fn a_restored_snapshot_continues_bit_for_bit() {
+    let mut a = sim(2, 42, Some(fast_pushes()));
+    run(&mut a, 30);
+    let snap = a.snapshot();
+    let json = serde_json::to_string(&snap).unwrap();
+    let want = {
+        for k in 30..90 {
+            let t = targets(&a, k);
+            a.step(&t);
+        }
+        (0..a.num_envs())
+            .map(|i| [a.data(i).qpos(), a.data(i).qvel()].concat())
+            .collect::<Vec<_>>()
+    };
+    let mut b = sim(1, 7, Some(fast_pushes()));
+    b.restore(&serde_json::from_str::<Vec<chase_env::batch::EnvSnapshot>>(&json).unwrap())
+        .unwrap();
+    for k in 30..90 {
+        let t = targets(&b, k);
+        b.step(&t);
+    }
+    let got: Vec<Vec<f64>> = (0..b.num_envs())
+        .map(|i| [b.data(i).qpos(), b.data(i).qvel()].concat())
+        .collect();
+    assert_eq!(want, got);
+    assert!(
+        b.restore(&snap[..3]).is_err(),
+        "a wrong count must be refused"
+    );
+}

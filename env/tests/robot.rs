@@ -147,3 +147,22 @@ fn joint_in_no_motor_group_is_named() {
         "{err}"
     );
 }
+
+/// Every sim-to-sim variant builds, and its timestep divides the 50 Hz policy step.
+#[test]
+fn every_sim_to_sim_variant_builds() {
+    let dir = chase_env::config::repo_root().join("configs/robot/sim2sim");
+    let mut n = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        let robot = Robot::from_config_file(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        let ratio = 0.02 / robot.model.timestep();
+        assert!(
+            (ratio - ratio.round()).abs() < 1e-9,
+            "{}: {ratio}",
+            p.display()
+        );
+        n += 1;
+    }
+    assert!(n >= 5);
+}
