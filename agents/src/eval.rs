@@ -328,6 +328,7 @@ pub struct RunningTargetResult {
 /// or yaw-rate command), the deterministic policy, `seconds` long. Reports the mean episode
 /// length (time to a fall) and, for the robots that stay up, the forward speed (world
 /// velocity along the pelvis heading) averaged over the last 5 s.
+#[allow(clippy::too_many_arguments)]
 pub fn running_target(
     policy_path: &Path,
     library: &Path,
