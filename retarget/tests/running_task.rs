@@ -266,6 +266,72 @@ fn a_policy_is_refused_a_gait_it_was_not_trained_on() {
     assert!(meta.check_gait(&lib, "lib.json", speed, "p.pt").is_err());
 }
 
+/// The learning-target protocol runs an exported (untrained) policy end to end: every
+/// robot is accounted for, the trace covers the episode, and a bad robot config is named.
+#[test]
+fn the_learning_target_protocol_runs_an_exported_policy() {
+    let Some(dir) = clip_dir(None) else {
+        eprintln!("LAFAN-G1 clips not found (set CHASE_LAFAN_DIR): skipped");
+        return;
+    };
+    let robot = Robot::load_default().unwrap();
+    let clip = Clip::load(&dir.join("sprint1_subject2.csv"), &robot).unwrap();
+    let c = detect_contacts(&robot, &clip, ContactConfig::default());
+    let steps = find_steps(&robot, &clip, &c, 2.5);
+    let g = kinematic_gait(&robot, &clip, &steps[0], 5);
+    let (speed, period) = (g.speed, g.period());
+    let lib = GaitLibrary::new(
+        ReferenceType::KinematicRetarget,
+        &robot,
+        vec![g],
+        serde_json::Value::Null,
+    );
+    let out = std::env::temp_dir().join(format!("chase-target-{}", std::process::id()));
+    std::fs::create_dir_all(&out).unwrap();
+    let lib_path = out.join("lib.json");
+    lib.save(&lib_path).unwrap();
+    let net = chase_agents::ActorCriticConfig {
+        actor_hidden: vec![16],
+        critic_hidden: vec![16],
+        init_std: 1.0,
+        actor_output_scale: 0.01,
+    };
+    let mut ppo = chase_agents::Ppo::new(
+        chase_env::task::ACTOR_OBS as i64,
+        chase_env::task::CRITIC_OBS as i64,
+        21,
+        &net,
+        Default::default(),
+    );
+    let meta =
+        chase_agents::export::PolicyMetadata::for_robot(&robot, 0.02, vec![(speed, period)], "{}");
+    let policy = out.join("policy.pt");
+    chase_agents::export::export(&mut ppo.vs, &ppo.model, &meta, &policy).unwrap();
+    let robot_cfg = chase_env::config::RobotConfig::default_path();
+    let r = chase_agents::eval::running_target(&policy, &lib_path, &robot_cfg, speed, 3, 6.0, 1, 0)
+        .unwrap();
+    assert_eq!(r.trace.len(), 300);
+    assert!(r.mean_episode_s > 0.0 && r.mean_episode_s <= 6.0);
+    // The robots up never increase, and end at the survivors.
+    assert!(r.trace.windows(2).all(|w| w[1].2 <= w[0].2) && r.trace[0].2 <= 3);
+    assert_eq!(r.trace.last().unwrap().2, r.survivors);
+    // An untrained policy does not run 6 s at the human's speed.
+    assert!(r.mean_episode_s < 6.0, "{r:?}");
+    let e = chase_agents::eval::running_target(
+        &policy,
+        &lib_path,
+        std::path::Path::new("configs/robot/none.toml"),
+        speed,
+        3,
+        6.0,
+        1,
+        0,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("none.toml"), "{e}");
+}
+
 #[test]
 fn bad_training_configs_are_named() {
     let dir = std::env::temp_dir().join(format!("chase-traincfg-{}", std::process::id()));
