@@ -314,13 +314,14 @@ pub fn train(
         let eta = el / done_here * (cfg.iterations - it - 1) as f64;
         let total_sps = done_here * (cfg.num_envs * cfg.steps_per_env) as f64 / el;
         progress(&format!(
-            "it {:>5}/{} | {:>6.0} samples/s (collect {:>6.0}, learn {:>6.0}) | reward/step {:>7.4} | episode {:>5.2} s | ETA {:>6.0} s",
+            "it {:>5}/{} | {:>6.0} samples/s (collect {:>6.0}, learn {:>6.0}) | reward/step {:>7.4} | return {:>8.2} | episode {:>5.2} s | ETA {:>6.0} s",
             it + 1,
             cfg.iterations,
             total_sps,
             s.collect_sps,
             s.learn_sps,
             s.mean_reward,
+            s.mean_episode_return,
             s.mean_episode_length * dt,
             eta
         ));
