@@ -217,6 +217,66 @@ pub struct TrackingResult {
     pub error: MeanStd,
 }
 
+/// The task the fixed-speed protocols run: the robot of `robot_config` (its timestep sets
+/// the decimation, so the policy keeps its rate), the policy checked against it and against
+/// the library's gait for `speed`, `envs` robots with the training randomization reset on
+/// that gait, each holding the command (speed, 0, 0) for an episode longer than `seconds`.
+#[allow(clippy::too_many_arguments)]
+fn fixed_speed_task(
+    policy_path: &Path,
+    library: &Path,
+    robot_config: &Path,
+    speed: f64,
+    envs: usize,
+    seconds: f64,
+    threads: usize,
+    seed: u64,
+) -> Result<(Policy, RunningTask), TrainError> {
+    let other = |e: String| TrainError::Other(e);
+    let robot = Arc::new(Robot::from_config_file(robot_config).map_err(|e| other(e.to_string()))?);
+    let policy = Policy::load(policy_path, &robot).map_err(|e| other(e.to_string()))?;
+    let physics_dt = robot.model.timestep();
+    let ratio = policy.metadata.policy_dt / physics_dt;
+    let decimation = ratio.round() as usize;
+    if decimation == 0 || (ratio - decimation as f64).abs() > 1e-6 {
+        return Err(other(format!(
+            "{}: physics timestep {physics_dt} s does not divide the policy's {} s",
+            robot_config.display(),
+            policy.metadata.policy_dt
+        )));
+    }
+    let lib = GaitLibrary::load(library, &robot).map_err(|e| other(e.to_string()))?;
+    policy
+        .metadata
+        .check_gait(
+            &lib,
+            &library.display().to_string(),
+            speed,
+            &policy_path.display().to_string(),
+        )
+        .map_err(|e| other(e.to_string()))?;
+    let cfg = TaskConfig {
+        vx: [speed, speed + 1e-6],
+        slowest_reset_share: 0.0,
+        episode_s: seconds + 1.0,
+        decimation,
+        ..TaskConfig::default()
+    };
+    let mut env = RunningTask::new(
+        robot,
+        lib,
+        cfg,
+        envs,
+        threads,
+        seed,
+        Some(DomainRandomization::default()),
+    );
+    for i in 0..envs {
+        env.set_command(i, [speed, 0.0, 0.0]);
+    }
+    Ok((policy, env))
+}
+
 /// Runs the reference-tracking protocol.
 pub fn reference_tracking(
     policy_path: &Path,
@@ -233,33 +293,16 @@ pub fn reference_tracking(
             "speed {speed}, envs {envs}, seconds {seconds}: all must be > 0"
         )));
     }
-    let robot = Arc::new(Robot::load_default().map_err(|e| other(e.to_string()))?);
-    let policy = Policy::load(policy_path, &robot).map_err(|e| other(e.to_string()))?;
-    let lib = GaitLibrary::load(library, &robot).map_err(|e| other(e.to_string()))?;
-    policy
-        .metadata
-        .check_gait(
-            &lib,
-            &library.display().to_string(),
-            speed,
-            &policy_path.display().to_string(),
-        )
-        .map_err(|e| other(e.to_string()))?;
-    let cfg = TaskConfig {
-        vx: [speed, speed + 1e-6],
-        slowest_reset_share: 0.0,
-        episode_s: seconds + 1.0,
-        ..TaskConfig::default()
-    };
-    let mut env = RunningTask::new(
-        robot,
-        lib,
-        cfg,
+    let (policy, mut env) = fixed_speed_task(
+        policy_path,
+        library,
+        &chase_env::config::RobotConfig::default_path(),
+        speed,
         envs,
+        seconds,
         threads,
         seed,
-        Some(DomainRandomization::default()),
-    );
+    )?;
     let steps = (seconds / env.dt()).round() as usize;
     let (mut obs, mut cobs) = (
         vec![0.0f32; ACTOR_OBS * envs],
@@ -268,9 +311,6 @@ pub fn reference_tracking(
     let mut alive = vec![true; envs];
     let mut sum = vec![0.0; envs];
     let mut count = vec![0usize; envs];
-    for i in 0..envs {
-        env.set_command(i, [speed, 0.0, 0.0]);
-    }
     for _ in 0..steps {
         env.observe(&mut obs, &mut cobs);
         let a = policy.act(&obs);
@@ -345,45 +385,16 @@ pub fn running_target(
             "speed {speed}, envs {envs}, seconds {seconds}: speed and envs must be > 0, seconds > 5"
         )));
     }
-    let robot = Arc::new(Robot::from_config_file(robot_config).map_err(|e| other(e.to_string()))?);
-    let policy = Policy::load(policy_path, &robot).map_err(|e| other(e.to_string()))?;
-    // The policy keeps its rate whatever the physics timestep.
-    let physics_dt = robot.model.timestep();
-    let ratio = policy.metadata.policy_dt / physics_dt;
-    let decimation = ratio.round() as usize;
-    if decimation == 0 || (ratio - decimation as f64).abs() > 1e-6 {
-        return Err(other(format!(
-            "{}: physics timestep {physics_dt} s does not divide the policy's {} s",
-            robot_config.display(),
-            policy.metadata.policy_dt
-        )));
-    }
-    let lib = GaitLibrary::load(library, &robot).map_err(|e| other(e.to_string()))?;
-    policy
-        .metadata
-        .check_gait(
-            &lib,
-            &library.display().to_string(),
-            speed,
-            &policy_path.display().to_string(),
-        )
-        .map_err(|e| other(e.to_string()))?;
-    let cfg = TaskConfig {
-        vx: [speed, speed + 1e-6],
-        slowest_reset_share: 0.0,
-        episode_s: seconds + 1.0,
-        decimation,
-        ..TaskConfig::default()
-    };
-    let mut env = RunningTask::new(
-        robot,
-        lib,
-        cfg,
+    let (policy, mut env) = fixed_speed_task(
+        policy_path,
+        library,
+        robot_config,
+        speed,
         envs,
+        seconds,
         threads,
         seed,
-        Some(DomainRandomization::default()),
-    );
+    )?;
     let dt = env.dt();
     let steps = (seconds / dt).round() as usize;
     let window_s = 5.0;
@@ -392,9 +403,6 @@ pub fn running_target(
         vec![0.0f32; ACTOR_OBS * envs],
         vec![0.0f32; CRITIC_OBS * envs],
     );
-    for i in 0..envs {
-        env.set_command(i, [speed, 0.0, 0.0]);
-    }
     let mut fell_at = vec![None; envs];
     let mut final_sum = vec![0.0; envs];
     let mut trace = Vec::with_capacity(steps);

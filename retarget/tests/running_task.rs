@@ -9,6 +9,27 @@ use chase_retarget::reference::kinematic_gait;
 use chase_retarget::stride::{detect_contacts, find_steps, ContactConfig};
 use std::sync::Arc;
 
+/// The robot and a one-gait kinematic-retarget library from the human stride, or None
+/// (with a note) when the LAFAN-G1 clips are not found.
+fn one_gait_library() -> Option<(Robot, GaitLibrary)> {
+    let Some(dir) = clip_dir(None) else {
+        eprintln!("LAFAN-G1 clips not found (set CHASE_LAFAN_DIR): skipped");
+        return None;
+    };
+    let robot = Robot::load_default().unwrap();
+    let clip = Clip::load(&dir.join("sprint1_subject2.csv"), &robot).unwrap();
+    let c = detect_contacts(&robot, &clip, ContactConfig::default());
+    let steps = find_steps(&robot, &clip, &c, 2.5);
+    let gaits = vec![kinematic_gait(&robot, &clip, &steps[0], 5)];
+    let lib = GaitLibrary::new(
+        ReferenceType::KinematicRetarget,
+        &robot,
+        gaits,
+        serde_json::Value::Null,
+    );
+    Some((robot, lib))
+}
+
 fn task(envs: usize) -> Option<RunningTask> {
     task_with(
         envs,
@@ -105,21 +126,9 @@ fn reset_observe_step_without_nan() {
 
 #[test]
 fn a_short_training_run_writes_metrics_and_a_checkpoint() {
-    let Some(dir) = clip_dir(None) else {
-        eprintln!("LAFAN-G1 clips not found (set CHASE_LAFAN_DIR): skipped");
+    let Some((_, lib)) = one_gait_library() else {
         return;
     };
-    let robot = Robot::load_default().unwrap();
-    let clip = Clip::load(&dir.join("sprint1_subject2.csv"), &robot).unwrap();
-    let c = detect_contacts(&robot, &clip, ContactConfig::default());
-    let steps = find_steps(&robot, &clip, &c, 2.5);
-    let gaits = vec![kinematic_gait(&robot, &clip, &steps[0], 5)];
-    let lib = GaitLibrary::new(
-        ReferenceType::KinematicRetarget,
-        &robot,
-        gaits,
-        serde_json::Value::Null,
-    );
     let out = std::env::temp_dir().join(format!("chase-train-{}", std::process::id()));
     let lib_path = out.join("lib.json");
     lib.save(&lib_path).unwrap();
@@ -157,21 +166,9 @@ fn a_short_training_run_writes_metrics_and_a_checkpoint() {
 /// and the random streams are all restored).
 #[test]
 fn a_resumed_run_continues_bit_for_bit() {
-    let Some(dir) = clip_dir(None) else {
-        eprintln!("LAFAN-G1 clips not found (set CHASE_LAFAN_DIR): skipped");
+    let Some((_, lib)) = one_gait_library() else {
         return;
     };
-    let robot = Robot::load_default().unwrap();
-    let clip = Clip::load(&dir.join("sprint1_subject2.csv"), &robot).unwrap();
-    let c = detect_contacts(&robot, &clip, ContactConfig::default());
-    let steps = find_steps(&robot, &clip, &c, 2.5);
-    let gaits = vec![kinematic_gait(&robot, &clip, &steps[0], 5)];
-    let lib = GaitLibrary::new(
-        ReferenceType::KinematicRetarget,
-        &robot,
-        gaits,
-        serde_json::Value::Null,
-    );
     let root = std::env::temp_dir().join(format!("chase-resume-{}", std::process::id()));
     std::fs::create_dir_all(&root).unwrap();
     let lib_path = root.join("lib.json");
@@ -234,22 +231,10 @@ fn a_resumed_run_continues_bit_for_bit() {
 /// A policy is refused a library whose gait for the commanded speed it never trained on.
 #[test]
 fn a_policy_is_refused_a_gait_it_was_not_trained_on() {
-    let Some(dir) = clip_dir(None) else {
-        eprintln!("LAFAN-G1 clips not found (set CHASE_LAFAN_DIR): skipped");
+    let Some((robot, lib)) = one_gait_library() else {
         return;
     };
-    let robot = Robot::load_default().unwrap();
-    let clip = Clip::load(&dir.join("sprint1_subject2.csv"), &robot).unwrap();
-    let c = detect_contacts(&robot, &clip, ContactConfig::default());
-    let steps = find_steps(&robot, &clip, &c, 2.5);
-    let g = kinematic_gait(&robot, &clip, &steps[0], 5);
-    let (speed, period) = (g.speed, g.period());
-    let lib = GaitLibrary::new(
-        ReferenceType::KinematicRetarget,
-        &robot,
-        vec![g],
-        serde_json::Value::Null,
-    );
+    let (speed, period) = (lib.gaits[0].speed, lib.gaits[0].period());
     let mut meta =
         chase_agents::export::PolicyMetadata::for_robot(&robot, 0.02, vec![(speed, period)], "{}");
     meta.check_gait(&lib, "lib.json", speed, "p.pt").unwrap();
@@ -270,22 +255,10 @@ fn a_policy_is_refused_a_gait_it_was_not_trained_on() {
 /// robot is accounted for, the trace covers the episode, and a bad robot config is named.
 #[test]
 fn the_learning_target_protocol_runs_an_exported_policy() {
-    let Some(dir) = clip_dir(None) else {
-        eprintln!("LAFAN-G1 clips not found (set CHASE_LAFAN_DIR): skipped");
+    let Some((robot, lib)) = one_gait_library() else {
         return;
     };
-    let robot = Robot::load_default().unwrap();
-    let clip = Clip::load(&dir.join("sprint1_subject2.csv"), &robot).unwrap();
-    let c = detect_contacts(&robot, &clip, ContactConfig::default());
-    let steps = find_steps(&robot, &clip, &c, 2.5);
-    let g = kinematic_gait(&robot, &clip, &steps[0], 5);
-    let (speed, period) = (g.speed, g.period());
-    let lib = GaitLibrary::new(
-        ReferenceType::KinematicRetarget,
-        &robot,
-        vec![g],
-        serde_json::Value::Null,
-    );
+    let (speed, period) = (lib.gaits[0].speed, lib.gaits[0].period());
     let out = std::env::temp_dir().join(format!("chase-target-{}", std::process::id()));
     std::fs::create_dir_all(&out).unwrap();
     let lib_path = out.join("lib.json");
