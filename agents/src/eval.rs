@@ -96,20 +96,9 @@ pub fn velocity_tracking(
 ) -> Result<Vec<SpeedResult>, TrainError> {
     let other = |e: String| TrainError::Other(e);
     let robot = Arc::new(Robot::load_default().map_err(|e| other(e.to_string()))?);
-    let policy = Policy::load(policy_path, &robot).map_err(|e| other(e.to_string()))?;
-    let lib = GaitLibrary::load(library, &robot).map_err(|e| other(e.to_string()))?;
+    let (policy, lib) = policy_and_library(policy_path, library, &robot, speeds)?;
     let v0 = lib.gaits.first().map(|g| g.speed).unwrap_or(1.0);
-    for &v in speeds.iter().chain([&v0]) {
-        policy
-            .metadata
-            .check_gait(
-                &lib,
-                &library.display().to_string(),
-                v,
-                &policy_path.display().to_string(),
-            )
-            .map_err(|e| other(e.to_string()))?;
-    }
+    check_speeds(&policy, policy_path, &lib, library, &[v0])?;
     let dr = DomainRandomization {
         foot_friction: [robot.config.collision.foot_friction; 2],
         torso_mass_scale: [0.9, 1.1],
@@ -217,6 +206,43 @@ pub struct TrackingResult {
     pub error: MeanStd,
 }
 
+/// Loads the policy at `policy_path` for `robot` and the gait library at `library`, and
+/// checks that every speed in `speeds` picks a gait the policy trained on.
+pub(crate) fn policy_and_library(
+    policy_path: &Path,
+    library: &Path,
+    robot: &Robot,
+    speeds: &[f64],
+) -> Result<(Policy, GaitLibrary), TrainError> {
+    let other = |e: String| TrainError::Other(e);
+    let policy = Policy::load(policy_path, robot).map_err(|e| other(e.to_string()))?;
+    let lib = GaitLibrary::load(library, robot).map_err(|e| other(e.to_string()))?;
+    check_speeds(&policy, policy_path, &lib, library, speeds)?;
+    Ok((policy, lib))
+}
+
+/// Checks that every speed in `speeds` picks a gait of `lib` that `policy` trained on.
+fn check_speeds(
+    policy: &Policy,
+    policy_path: &Path,
+    lib: &GaitLibrary,
+    library: &Path,
+    speeds: &[f64],
+) -> Result<(), TrainError> {
+    for &v in speeds {
+        policy
+            .metadata
+            .check_gait(
+                lib,
+                &library.display().to_string(),
+                v,
+                &policy_path.display().to_string(),
+            )
+            .map_err(|e| TrainError::Other(e.to_string()))?;
+    }
+    Ok(())
+}
+
 /// The task the fixed-speed protocols run: the robot of `robot_config` (its timestep sets
 /// the decimation, so the policy keeps its rate), the policy checked against it and against
 /// the library's gait for `speed`, `envs` robots with the training randomization reset on
@@ -234,7 +260,7 @@ fn fixed_speed_task(
 ) -> Result<(Policy, RunningTask), TrainError> {
     let other = |e: String| TrainError::Other(e);
     let robot = Arc::new(Robot::from_config_file(robot_config).map_err(|e| other(e.to_string()))?);
-    let policy = Policy::load(policy_path, &robot).map_err(|e| other(e.to_string()))?;
+    let (policy, lib) = policy_and_library(policy_path, library, &robot, &[speed])?;
     let physics_dt = robot.model.timestep();
     let ratio = policy.metadata.policy_dt / physics_dt;
     let decimation = ratio.round() as usize;
@@ -245,16 +271,6 @@ fn fixed_speed_task(
             policy.metadata.policy_dt
         )));
     }
-    let lib = GaitLibrary::load(library, &robot).map_err(|e| other(e.to_string()))?;
-    policy
-        .metadata
-        .check_gait(
-            &lib,
-            &library.display().to_string(),
-            speed,
-            &policy_path.display().to_string(),
-        )
-        .map_err(|e| other(e.to_string()))?;
     let cfg = TaskConfig {
         vx: [speed, speed + 1e-6],
         slowest_reset_share: 0.0,
@@ -419,10 +435,7 @@ pub fn running_target(
                 fell_at[i] = Some((k + 1) as f64 * dt);
                 continue;
             }
-            let d = env.sim().data(i);
-            let (q, v) = (d.qpos(), d.qvel());
-            let yaw = chase_env::gait::yaw_of(&q[3..7]);
-            let forward = v[0] * yaw.cos() + v[1] * yaw.sin();
+            let forward = env.base_velocity(i)[0];
             if k + window >= steps {
                 final_sum[i] += forward / window as f64;
             }

@@ -123,17 +123,7 @@ pub fn play(
     ramp_s: f64,
 ) -> Result<Vec<PlaySample>, TrainError> {
     let robot = Arc::new(Robot::load_default().map_err(other)?);
-    let policy = Policy::load(policy_path, &robot).map_err(other)?;
-    let lib = GaitLibrary::load(library, &robot).map_err(other)?;
-    policy
-        .metadata
-        .check_gait(
-            &lib,
-            &library.display().to_string(),
-            speed,
-            &policy_path.display().to_string(),
-        )
-        .map_err(other)?;
+    let (policy, lib) = crate::eval::policy_and_library(policy_path, library, &robot, &[speed])?;
     // The first command, and the gait the robot starts on.
     let v_start = if ramp_s > 0.0 { 0.3 * speed } else { speed };
     let cfg = chase_env::task::TaskConfig {

@@ -404,7 +404,7 @@ impl GaitLibrary {
 }
 
 /// Heading (yaw) of a w-first quaternion.
-pub fn yaw_of(q: &[f64]) -> f64 {
+pub(crate) fn yaw_of(q: &[f64]) -> f64 {
     let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
     (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
 }

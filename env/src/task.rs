@@ -337,6 +337,14 @@ struct EnvTask {
     cache: Option<(Reference, Vec<f64>, Vec<f64>)>,
 }
 
+impl EnvTask {
+    /// Gait phase in [0, 1) over the full two-step cycle of `g` after `steps` policy steps
+    /// of `dt`.
+    fn phase(&self, g: &crate::gait::Gait, dt: f64) -> f64 {
+        ((self.steps as f64 * dt + self.phase_offset) / g.period()).rem_euclid(1.0)
+    }
+}
+
 /// A saved [`RunningTask`] between policy steps: the simulations and the per-environment
 /// task state (commands, phase, latched stance frame, previous V, lag, actions, ...).
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -629,7 +637,7 @@ impl RunningTask {
         let robot = self.sim.robot();
         let t = &self.tasks[i];
         let g = self.library.nearest(t.command[0]);
-        let phi = ((t.steps as f64 * self.dt() + t.phase_offset) / g.period()).rem_euclid(1.0);
+        let phi = t.phase(g, self.dt());
         let r = reference_at(
             g,
             phi,
@@ -836,12 +844,10 @@ impl VecEnv for RunningTask {
     }
 
     fn observe(&mut self, obs: &mut [f32], critic_obs: &mut [f32]) {
+        let this = &*self;
         let robot = self.sim.robot().clone();
         let noise = self.config.noise;
-        let config = &self.config;
         let lib = &self.library;
-        let partners = &self.frame_partners;
-        let frames = &self.frame_ids;
         let dt = self.sim.policy_dt();
         let sim = &self.sim;
         let pool = sim.pool();
@@ -853,16 +859,9 @@ impl VecEnv for RunningTask {
                 .for_each(|(i, ((o, co), t))| {
                     let d = sim.data(i);
                     let g = lib.nearest(t.command[0]);
-                    let phi = ((t.steps as f64 * dt + t.phase_offset) / g.period()).rem_euclid(1.0);
+                    let phi = t.phase(g, dt);
                     // The outputs `step` computed for this state, else computed here.
-                    let (r, ya, dya) = t.cache.clone().unwrap_or_else(|| {
-                        let r = reference_at(g, phi, &robot.mirror, partners, config, t.command);
-                        let nv = robot.model.nv();
-                        let mut jac = (vec![0.0; 3 * nv], vec![0.0; 3 * nv]);
-                        let (ya, dya) =
-                            actual_outputs(&robot, d, frames, t.latch_pos, t.latch_yaw, &mut jac);
-                        (r, ya, dya)
-                    });
+                    let (r, ya, dya) = t.cache.clone().unwrap_or_else(|| this.fresh_outputs(i));
                     let q = d.qpos();
                     let v = d.qvel();
                     let quat = [q[3], q[4], q[5], q[6]];
@@ -1006,7 +1005,7 @@ impl VecEnv for RunningTask {
                     t.steps += 1;
                     let d = sim.data(i);
                     let g = lib.nearest(t.command[0]);
-                    let phi = ((t.steps as f64 * dt + t.phase_offset) / g.period()).rem_euclid(1.0);
+                    let phi = t.phase(g, dt);
                     let r = reference_at(g, phi, &robot.mirror, partners, &cfg, t.command);
                     let nv = robot.model.nv();
                     let mut jac = (vec![0.0; 3 * nv], vec![0.0; 3 * nv]);
