@@ -595,28 +595,28 @@ fn main() -> Result<()> {
                 },
         } => {
             let dir = chase_env::config::resolve(&variants);
-            let mut configs = vec![chase_env::config::resolve(std::path::Path::new(
-                "configs/robot/g1.toml",
-            ))];
             let mut found: Vec<PathBuf> = std::fs::read_dir(&dir)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?
                 .filter_map(|e| e.ok().map(|e| e.path()))
                 .filter(|p| p.extension().and_then(|x| x.to_str()) == Some("toml"))
                 .collect();
             found.sort();
-            configs.extend(found);
+            let configs: Vec<(String, PathBuf)> = std::iter::once((
+                "training (g1.toml)".to_string(),
+                chase_env::config::RobotConfig::default_path(),
+            ))
+            .chain(found.into_iter().map(|p| {
+                let name = p.file_stem().and_then(|s| s.to_str()).unwrap_or("?");
+                (name.to_string(), p)
+            }))
+            .collect();
             println!(
                 "{:<22} {:>9} {:>13} {:>6} {:>22} {:>10}",
                 "physics", "dt [ms]", "episode [s]", "up", "speed, last 5 s", "|error|"
             );
             let mut rows = vec![];
             let mut series = vec![];
-            for c in &configs {
-                let name = c
-                    .file_stem()
-                    .and_then(|s| s.to_str())
-                    .unwrap_or("?")
-                    .replace("g1", "training (g1.toml)");
+            for (name, c) in &configs {
                 let dt = chase_env::config::RobotConfig::load(c)?.sim.timestep;
                 let r = chase_agents::eval::running_target(
                     &policy,

@@ -76,9 +76,12 @@ pub fn bench_train(
             let s = runner.iterate(&mut env, &mut ppo);
             ct += batch / s.collect_sps;
             lt += batch / s.learn_sps;
-            runner.inference_threads = t;
-            let s = runner.iterate(&mut env, &mut ppo);
-            ct_all += batch / s.collect_sps;
+            // On one thread the two schemes are the same: no second measurement.
+            if t > 1 {
+                runner.inference_threads = t;
+                let s = runner.iterate(&mut env, &mut ppo);
+                ct_all += batch / s.collect_sps;
+            }
         }
         let n = batch * iterations as f64;
         // The physics alone, as many policy steps.
@@ -105,7 +108,7 @@ pub fn bench_train(
             threads: t,
             num_envs: cfg.num_envs,
             physics_sps: physics,
-            collect_sps_all_threads: n / ct_all,
+            collect_sps_all_threads: if t > 1 { n / ct_all } else { n / ct },
             collect_sps: n / ct,
             learn_sps: n / lt,
             total_sps: n / (ct + lt),
