@@ -527,9 +527,7 @@ fn main() -> Result<()> {
                 );
             }
             if let Some(path) = samples {
-                let tmp = path.with_extension("json.tmp");
-                std::fs::write(&tmp, serde_json::to_string(&agreement)?)?;
-                std::fs::rename(&tmp, &path)?;
+                write_atomic(&path, serde_json::to_string(&agreement)?.as_bytes())?;
                 println!("wrote {}", path.display());
             }
             Ok(())
