@@ -431,7 +431,7 @@ fn plot_gaits(
     work: &std::path::Path,
 ) -> Result<()> {
     use chase_env::plot::{line_chart, Series};
-    let err = |e: String| anyhow::anyhow!(e);
+    let err = |e: chase_env::plot::PlotError| anyhow::anyhow!(e);
     for (s, row) in solved {
         let dir = work.join(format!("gait-{:.2}", row.speed));
         std::fs::create_dir_all(&dir)?;

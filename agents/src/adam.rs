@@ -105,16 +105,16 @@ impl Adam {
     }
 
     /// Restores `state()` output; returns an error naming a missing tensor.
-    pub fn load_state(&mut self, named: &[(String, Tensor)]) -> Result<(), String> {
+    pub fn load_state(&mut self, named: &[(String, Tensor)]) -> Result<(), MissingState> {
         let get = |k: &str| {
             named
                 .iter()
                 .find(|(n, _)| n == k)
                 .map(|(_, t)| t.shallow_clone())
-                .ok_or_else(|| format!("optimizer state has no {k:?}"))
+                .ok_or_else(|| MissingState(k.to_string()))
         };
         self.t = get("t")?.int64_value(&[0]);
-        tch::no_grad(|| -> Result<(), String> {
+        tch::no_grad(|| -> Result<(), MissingState> {
             for (i, n) in self.names.iter().enumerate() {
                 self.m[i].copy_(&get(&format!("m.{n}"))?);
                 self.v[i].copy_(&get(&format!("v.{n}"))?);
@@ -123,3 +123,8 @@ impl Adam {
         })
     }
 }
+
+/// A checkpoint's optimizer state lacks a tensor.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("optimizer state has no {0:?}")]
+pub struct MissingState(pub String);

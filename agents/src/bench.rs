@@ -41,10 +41,8 @@ pub fn bench_train(
     threads: &[usize],
     iterations: usize,
 ) -> Result<Vec<TrainBenchRow>, TrainError> {
-    let other = |e: &dyn std::fmt::Display| TrainError::Other(e.to_string());
-    let robot = Arc::new(Robot::load_default().map_err(|e| other(&e))?);
-    let lib = GaitLibrary::load(&chase_env::config::resolve(&cfg.library), &robot)
-        .map_err(|e| other(&e))?;
+    let robot = Arc::new(Robot::load_default()?);
+    let lib = GaitLibrary::load(&chase_env::config::resolve(&cfg.library), &robot)?;
     let mut rows = vec![];
     for &t in threads {
         tch::set_num_threads(t as i32);

@@ -471,12 +471,12 @@ pub fn write_running_target(
     r: &RunningTargetResult,
     run: &chase_env::provenance::RunRecord,
     out: &Path,
-) -> Result<(), String> {
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+) -> Result<(), TrainError> {
+    std::fs::create_dir_all(out).map_err(TrainError::io(out))?;
+    let path = out.join("running_target.json");
     let json = serde_json::to_string_pretty(&serde_json::json!({"run": run, "result": r}))
-        .map_err(|e| e.to_string())?;
-    chase_env::provenance::write_atomic(&out.join("running_target.json"), json.as_bytes())
-        .map_err(|e| e.to_string())?;
+        .map_err(TrainError::format(&path))?;
+    chase_env::provenance::write_atomic(&path, json.as_bytes()).map_err(TrainError::io(&path))?;
     let speed: Vec<(f64, f64)> = r
         .trace
         .iter()
@@ -511,7 +511,8 @@ pub fn write_running_target(
                 points: up,
             },
         ],
-    )
+    )?;
+    Ok(())
 }
 
 #[cfg(test)]

@@ -8,8 +8,10 @@
 
 pub mod adam;
 pub mod bench;
+pub mod error;
 pub mod eval;
 pub mod export;
+pub mod metrics;
 pub mod model;
 pub mod play;
 pub mod ppo;
@@ -17,6 +19,7 @@ pub mod runner;
 pub mod storage;
 pub mod train;
 
+pub use error::TrainError;
 pub use model::{ActorCritic, ActorCriticConfig};
 pub use ppo::{Ppo, PpoConfig, UpdateStats};
 pub use runner::{IterationStats, Runner};

@@ -11,10 +11,6 @@ use serde::Serialize;
 use std::path::Path;
 use std::sync::Arc;
 
-fn other(e: impl std::fmt::Display) -> TrainError {
-    TrainError::Other(e.to_string())
-}
-
 /// What `export_run` checked: the exported file against the in-training actor mean.
 #[derive(Debug, Clone, Serialize)]
 pub struct ExportAgreement {
@@ -36,16 +32,14 @@ pub fn export_run(
     run_dir: &Path,
     out: &Path,
 ) -> Result<(PolicyMetadata, ExportAgreement), TrainError> {
-    let record: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(run_dir.join("run.json"))
-            .map_err(|e| other(format!("{}: {e}", run_dir.join("run.json").display())))?,
-    )
-    .map_err(other)?;
+    let run_json = run_dir.join("run.json");
+    let text = std::fs::read_to_string(&run_json).map_err(TrainError::io(&run_json))?;
+    let record: serde_json::Value =
+        serde_json::from_str(&text).map_err(TrainError::format(&run_json))?;
     let cfg: TrainConfig = serde_json::from_value(record["config"].clone())
-        .map_err(|e| other(format!("run.json config: {e}")))?;
-    let robot = Robot::load_default().map_err(other)?;
-    let lib =
-        GaitLibrary::load(&chase_env::config::resolve(&cfg.library), &robot).map_err(other)?;
+        .map_err(|e| TrainError::format(&run_json)(format!("config: {e}")))?;
+    let robot = Robot::load_default()?;
+    let lib = GaitLibrary::load(&chase_env::config::resolve(&cfg.library), &robot)?;
     let mut ppo = Ppo::new(
         ACTOR_OBS as i64,
         CRITIC_OBS as i64,
@@ -53,11 +47,11 @@ pub fn export_run(
         &cfg.network,
         cfg.ppo.clone(),
     );
-    ppo.vs
-        .load(run_dir.join("model.ot"))
-        .map_err(|e| other(format!("{}: {e}", run_dir.join("model.ot").display())))?;
+    let model = run_dir.join("model.ot");
+    ppo.vs.load(&model).map_err(TrainError::torch(&model))?;
     let periods = lib.gaits.iter().map(|g| (g.speed, g.period())).collect();
-    let config_json = serde_json::to_string(&record["config"]).map_err(other)?;
+    let config_json =
+        serde_json::to_string(&record["config"]).map_err(TrainError::format(&run_json))?;
     let mut meta = PolicyMetadata::for_robot(
         &robot,
         robot.model.timestep() * cfg.task.decimation as f64,
@@ -65,8 +59,8 @@ pub fn export_run(
         &config_json,
     );
     meta.config_hash = fnv_hash(&config_json);
-    export(&mut ppo.vs, &ppo.model, &meta, out).map_err(other)?;
-    let policy = Policy::load(out, &robot).map_err(other)?;
+    export(&mut ppo.vs, &ppo.model, &meta, out)?;
+    let policy = Policy::load(out, &robot)?;
     let (envs, steps) = (16, 8);
     let mut env = RunningTask::new(Arc::new(robot), lib, cfg.task.clone(), envs, 1, 11, None);
     env.reset_all();
@@ -122,7 +116,7 @@ pub fn play(
     seconds: f64,
     ramp_s: f64,
 ) -> Result<Vec<PlaySample>, TrainError> {
-    let robot = Arc::new(Robot::load_default().map_err(other)?);
+    let robot = Arc::new(Robot::load_default()?);
     let (policy, lib) = crate::eval::policy_and_library(policy_path, library, &robot, &[speed])?;
     // The first command, and the gait the robot starts on.
     let v_start = if ramp_s > 0.0 { 0.3 * speed } else { speed };

@@ -1,13 +1,14 @@
 //! `chase train`: PPO on the running task, with progress, metrics and checkpoints.
+pub use crate::error::TrainError;
+use crate::metrics::{MetricsCsv, MetricsTable};
 use crate::runner::{IterationStats, Runner};
 use crate::{ActorCriticConfig, Ppo, PpoConfig};
 use chase_env::gait::GaitLibrary;
 use chase_env::provenance::{write_atomic, RunRecord};
-use chase_env::task::{RunningTask, TaskConfig};
+use chase_env::task::{reward_term_names, RunningTask, TaskConfig};
 use chase_env::vec_env::VecEnv;
 use chase_env::{DomainRandomization, Robot};
 use serde::{Deserialize, Serialize};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use tch::Tensor;
@@ -58,22 +59,6 @@ impl Default for TrainConfig {
     }
 }
 
-/// Errors of a training run.
-#[derive(Debug, thiserror::Error)]
-pub enum TrainError {
-    /// Bad config file.
-    #[error("config {path}: {message}")]
-    Config {
-        /// File.
-        path: String,
-        /// What is wrong (toml names line and key).
-        message: String,
-    },
-    /// Something else, with context.
-    #[error("{0}")]
-    Other(String),
-}
-
 impl TrainConfig {
     /// Reads a config file.
     pub fn load(path: &Path) -> Result<TrainConfig, TrainError> {
@@ -99,10 +84,6 @@ impl TrainConfig {
         }
         Ok(c)
     }
-}
-
-fn csv_header() -> &'static str {
-    "iteration,samples,mean_reward,episode_return,episode_length_s,collect_sps,learn_sps,surrogate,value_loss,entropy,kl,learning_rate,clf_tracking,clf_decay,goal_velocity,goal_yaw_rate,contact_position,contact_velocity,regularization,mimic\n"
 }
 
 /// Where a run stands, written beside each checkpoint.
@@ -134,12 +115,10 @@ pub struct EnvCheckpoint {
 /// Reads the config a run was started with (its `run.json`).
 pub fn run_config(run: &Path) -> Result<TrainConfig, TrainError> {
     let p = run.join("run.json");
-    let text = std::fs::read_to_string(&p)
-        .map_err(|e| TrainError::Other(format!("{}: {e}", p.display())))?;
-    let v: serde_json::Value = serde_json::from_str(&text)
-        .map_err(|e| TrainError::Other(format!("{}: {e}", p.display())))?;
+    let text = std::fs::read_to_string(&p).map_err(TrainError::io(&p))?;
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(TrainError::format(&p))?;
     serde_json::from_value(v["config"].clone())
-        .map_err(|e| TrainError::Other(format!("{}: config: {e}", p.display())))
+        .map_err(|e| TrainError::format(&p)(format!("config: {e}")))
 }
 
 /// Trains; writes `metrics.csv`, `learning_curve.svg`, checkpoints and `run.json` to `out`.
@@ -156,28 +135,24 @@ pub fn train(
     resume: bool,
     progress: impl Fn(&str),
 ) -> Result<Vec<IterationStats>, TrainError> {
-    let other = |e: &dyn std::fmt::Display| TrainError::Other(e.to_string());
-    std::fs::create_dir_all(out).map_err(|e| other(&e))?;
+    std::fs::create_dir_all(out).map_err(TrainError::io(out))?;
     let info: Option<CheckpointInfo> = if resume {
         let p = out.join("checkpoint.json");
         let text = std::fs::read_to_string(&p)
-            .map_err(|e| TrainError::Other(format!("--resume: {}: {e}", p.display())))?;
-        Some(
-            serde_json::from_str(&text)
-                .map_err(|e| TrainError::Other(format!("{}: {e}", p.display())))?,
-        )
+            .map_err(|e| TrainError::Refused(format!("--resume: {}: {e}", p.display())))?;
+        Some(serde_json::from_str(&text).map_err(TrainError::format(&p))?)
     } else {
-        RunRecord::new(cfg.seed, serde_json::to_value(cfg).map_err(|e| other(&e))?)
+        let config =
+            serde_json::to_value(cfg).map_err(TrainError::format(&out.join("run.json")))?;
+        RunRecord::new(cfg.seed, config)
             .write(out)
-            .map_err(|e| other(&e))?;
+            .map_err(TrainError::io(&out.join("run.json")))?;
         None
     };
     let start = info.as_ref().map_or(0, |i| i.iteration);
-    let robot = Arc::new(Robot::load_default().map_err(|e| other(&e))?);
+    let robot = Arc::new(Robot::load_default()?);
     let lib_path = chase_env::config::resolve(&cfg.library);
-    let library = GaitLibrary::load(&lib_path, &robot).map_err(|e| {
-        TrainError::Other(format!("{e} (build one with `chase retarget kinematic`)"))
-    })?;
+    let library = GaitLibrary::load(&lib_path, &robot)?;
     let dr = cfg.randomize.then(DomainRandomization::default);
     let env_seed = cfg.seed ^ (start as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
     let mut env = RunningTask::new(
@@ -207,27 +182,30 @@ pub fn train(
     }
     let mut runner = Runner::new(&mut env, cfg.steps_per_env);
     runner.seed = cfg.seed;
+    let reward_columns = reward_term_names();
+    let metrics_path = out.join("metrics.csv");
     let mut csv = if let Some(info) = &info {
-        ppo.vs
-            .load(out.join("model.ot"))
-            .map_err(|e| TrainError::Other(format!("{}: {e}", out.join("model.ot").display())))?;
-        let state = Tensor::load_multi(out.join("adam.ot"))
-            .map_err(|e| TrainError::Other(format!("{}: {e}", out.join("adam.ot").display())))?;
+        let model = out.join("model.ot");
+        ppo.vs.load(&model).map_err(TrainError::torch(&model))?;
+        let adam = out.join("adam.ot");
+        let state = Tensor::load_multi(&adam).map_err(TrainError::torch(&adam))?;
         ppo.optimizer
             .load_state(&state)
-            .map_err(TrainError::Other)?;
+            .map_err(TrainError::format(&adam))?;
         ppo.learning_rate = info.learning_rate;
         runner.iteration = info.iteration;
         runner.samples = info.samples;
         let env_path = out.join("env_state.json");
         if env_path.exists() {
-            let saved: EnvCheckpoint = std::fs::read_to_string(&env_path)
-                .map_err(|e| e.to_string())
-                .and_then(|t| serde_json::from_str(&t).map_err(|e| e.to_string()))
-                .map_err(|e| TrainError::Other(format!("{}: {e}", env_path.display())))?;
+            let text = std::fs::read_to_string(&env_path).map_err(TrainError::io(&env_path))?;
+            let saved: EnvCheckpoint =
+                serde_json::from_str(&text).map_err(TrainError::format(&env_path))?;
             if saved.iteration == info.iteration {
                 env.restore(&saved.task)
-                    .map_err(|e| TrainError::Other(format!("{}: {e}", env_path.display())))?;
+                    .map_err(|source| TrainError::Task {
+                        path: env_path.clone(),
+                        source,
+                    })?;
                 runner.episode_return = saved.episode_return;
                 runner.episode_length = saved.episode_length;
             } else {
@@ -251,64 +229,16 @@ pub fn train(
             info.iteration,
             info.samples
         ));
-        // Rows logged after the checkpoint are dropped (those iterations run again), and a
-        // run from before the mimic column gets it (0) on its earlier rows.
-        let path = out.join("metrics.csv");
-        let text = std::fs::read_to_string(&path).map_err(|e| other(&e))?;
-        let old_format = !text.starts_with(csv_header().trim_end());
-        let mut fixed = csv_header().to_string();
-        for line in text.lines().skip(1) {
-            let iteration: Option<usize> = line.split(',').next().and_then(|x| x.parse().ok());
-            if iteration.is_some_and(|k| k < info.iteration) {
-                fixed.push_str(line);
-                fixed.push_str(if old_format { ",0\n" } else { "\n" });
-            }
-        }
-        if fixed != text {
-            chase_env::provenance::write_atomic(&path, fixed.as_bytes()).map_err(|e| other(&e))?;
-        }
-        std::fs::OpenOptions::new()
-            .append(true)
-            .open(&path)
-            .map_err(|e| other(&e))?
+        MetricsCsv::resume(&metrics_path, &reward_columns, info.iteration)?
     } else {
-        let mut f = std::fs::File::create(out.join("metrics.csv")).map_err(|e| other(&e))?;
-        f.write_all(csv_header().as_bytes())
-            .map_err(|e| other(&e))?;
-        f
+        MetricsCsv::create(&metrics_path, &reward_columns)?
     };
     let dt = env.dt();
     let started = std::time::Instant::now();
     let mut all = vec![];
     for it in start..cfg.iterations {
         let s = runner.iterate(&mut env, &mut ppo);
-        let terms = env.reward_terms();
-        let u = s.update;
-        writeln!(
-            csv,
-            "{},{},{:.6},{:.6},{:.4},{:.1},{:.1},{:.6},{:.6},{:.5},{:.6},{:.3e},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
-            s.iteration,
-            s.samples,
-            s.mean_reward,
-            s.mean_episode_return,
-            s.mean_episode_length * dt,
-            s.collect_sps,
-            s.learn_sps,
-            u.surrogate,
-            u.value,
-            u.entropy,
-            u.kl,
-            u.learning_rate,
-            terms[0],
-            terms[1],
-            terms[2],
-            terms[3],
-            terms[4],
-            terms[5],
-            terms[6],
-            terms[7]
-        )
-        .map_err(|e| other(&e))?;
+        csv.append(&s, dt, &env.reward_terms())?;
         let el = started.elapsed().as_secs_f64();
         let done_here = (it + 1 - start) as f64;
         let eta = el / done_here * (cfg.iterations - it - 1) as f64;
@@ -330,75 +260,80 @@ pub fn train(
             // Each file is written to a temporary name and renamed, the info last, so an
             // interruption leaves the previous checkpoint usable.
             let tmp = out.join("model.ot.tmp");
-            ppo.vs.save(&tmp).map_err(|e| other(&e))?;
-            std::fs::rename(&tmp, out.join("model.ot")).map_err(|e| other(&e))?;
+            ppo.vs.save(&tmp).map_err(TrainError::torch(&tmp))?;
+            std::fs::rename(&tmp, out.join("model.ot")).map_err(TrainError::io(&tmp))?;
             let tmp = out.join("adam.ot.tmp");
             let state = ppo.optimizer.state();
             let named: Vec<(&str, &Tensor)> = state.iter().map(|(n, t)| (n.as_str(), t)).collect();
-            Tensor::save_multi(&named, &tmp).map_err(|e| other(&e))?;
-            std::fs::rename(&tmp, out.join("adam.ot")).map_err(|e| other(&e))?;
+            Tensor::save_multi(&named, &tmp).map_err(TrainError::torch(&tmp))?;
+            std::fs::rename(&tmp, out.join("adam.ot")).map_err(TrainError::io(&tmp))?;
             let saved = EnvCheckpoint {
                 iteration: it + 1,
                 task: env.snapshot(),
                 episode_return: runner.episode_return.clone(),
                 episode_length: runner.episode_length.clone(),
             };
-            write_atomic(
-                &out.join("env_state.json"),
-                serde_json::to_string(&saved)
-                    .map_err(|e| other(&e))?
-                    .as_bytes(),
-            )
-            .map_err(|e| other(&e))?;
+            let env_path = out.join("env_state.json");
+            let text = serde_json::to_string(&saved).map_err(TrainError::format(&env_path))?;
+            write_atomic(&env_path, text.as_bytes()).map_err(TrainError::io(&env_path))?;
             let info = CheckpointInfo {
                 iteration: it + 1,
                 samples: s.samples,
                 learning_rate: ppo.learning_rate,
             };
-            write_atomic(
-                &out.join("checkpoint.json"),
-                serde_json::to_string_pretty(&info)
-                    .map_err(|e| other(&e))?
-                    .as_bytes(),
-            )
-            .map_err(|e| other(&e))?;
+            let info_path = out.join("checkpoint.json");
+            let text =
+                serde_json::to_string_pretty(&info).map_err(TrainError::format(&info_path))?;
+            write_atomic(&info_path, text.as_bytes()).map_err(TrainError::io(&info_path))?;
         }
     }
-    learning_curve(out).map_err(|e| other(&e))?;
+    learning_curve(out)?;
     Ok(all)
 }
 
-/// Draws `learning_curve.svg` from the whole `metrics.csv` of a run (resumed runs included).
-pub fn learning_curve(run: &Path) -> Result<(), String> {
-    let text = std::fs::read_to_string(run.join("metrics.csv"))
-        .map_err(|e| format!("{}: {e}", run.join("metrics.csv").display()))?;
-    let (mut reward, mut length) = (vec![], vec![]);
-    for line in text.lines().skip(1) {
-        let f: Vec<f64> = line
-            .split(',')
-            .map(|x| x.parse().unwrap_or(f64::NAN))
-            .collect();
-        if f.len() > 4 {
-            reward.push((f[1], f[2]));
-            if f[4].is_finite() {
-                length.push((f[1], f[4] / 20.0));
-            }
-        }
-    }
-    chase_env::plot::line_chart(
+/// Draws `learning_curve.svg` (reward per step and episode length) and `reward_terms.svg`
+/// (one line per reward term of the task's table, as logged) from the whole `metrics.csv`
+/// of a run (resumed runs included).
+pub fn learning_curve(run: &Path) -> Result<(), TrainError> {
+    use chase_env::plot::{line_chart, Series};
+    let table = MetricsTable::read(&run.join("metrics.csv"))?;
+    let length = table
+        .series("samples", "episode_length_s")
+        .into_iter()
+        .map(|(x, y)| (x, y / 20.0))
+        .collect();
+    line_chart(
         &run.join("learning_curve.svg"),
         "running task: learning curve",
         "samples",
         "reward per step / episode length [s] / 20",
         &[
-            chase_env::plot::Series {
+            Series {
                 label: "mean reward per step",
-                points: reward,
+                points: table.series("samples", "mean_reward"),
             },
-            chase_env::plot::Series {
+            Series {
                 label: "episode length [s] / 20",
                 points: length,
             },
         ],
-    )
+    )?;
+    let terms: Vec<Series> = reward_term_names()
+        .into_iter()
+        .map(|name| Series {
+            label: name,
+            points: table.series("samples", name),
+        })
+        .filter(|s| s.points.iter().any(|p| p.1 != 0.0))
+        .collect();
+    if !terms.is_empty() {
+        line_chart(
+            &run.join("reward_terms.svg"),
+            "running task: weighted reward terms (last step of each iteration)",
+            "samples",
+            "w_k f_k (per second)",
+            &terms,
+        )?;
+    }
+    Ok(())
 }

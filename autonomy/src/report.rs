@@ -2,16 +2,20 @@
 //! nominal vs sent velocity commands.
 use crate::course::{Course, Obstacle};
 use crate::runner::RunResult;
+use chase_env::plot::PlotError;
 use plotters::prelude::*;
 use std::path::Path;
 
-fn err(path: &Path, e: impl std::fmt::Display) -> String {
-    format!("{}: {e}", path.display())
+fn err(path: &Path, e: impl std::fmt::Display) -> PlotError {
+    PlotError {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    }
 }
 
 /// Writes the top view of a recorded run to `path` (SVG).
 #[allow(clippy::unnecessary_filter_map)]
-pub fn top_view(path: &Path, course: &Course, run: &RunResult) -> Result<(), String> {
+pub fn top_view(path: &Path, course: &Course, run: &RunResult) -> Result<(), PlotError> {
     let xs: Vec<f64> = run.trace.iter().map(|s| s.pose.x).collect();
     let x_max = xs.iter().copied().fold(course.length, f64::max) + 1.0;
     let root = SVGBackend::new(path, (1400, 420)).into_drawing_area();
@@ -124,7 +128,7 @@ pub fn top_view(path: &Path, course: &Course, run: &RunResult) -> Result<(), Str
 }
 
 /// Writes the nominal and sent commands over time to `path` (SVG).
-pub fn commands(path: &Path, run: &RunResult) -> Result<(), String> {
+pub fn commands(path: &Path, run: &RunResult) -> Result<(), PlotError> {
     use chase_env::plot::{line_chart, Series};
     let s = |f: &dyn Fn(&crate::runner::TraceSample) -> f64| {
         run.trace.iter().map(|t| (t.t, f(t))).collect::<Vec<_>>()

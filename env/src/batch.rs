@@ -17,6 +17,29 @@ use std::sync::Arc;
 /// Per-environment RNG: PCG64 (MCG variant), seeded from (seed, env index).
 pub type EnvRng = Pcg64Mcg;
 
+/// A snapshot that does not fit the batch it is restored into.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum BatchError {
+    /// Another number of environments.
+    #[error("{saved} saved environments for a batch of {batch}")]
+    EnvCount {
+        /// Saved.
+        saved: usize,
+        /// In the batch.
+        batch: usize,
+    },
+    /// A state vector of another model.
+    #[error("environment {env}: saved state has {saved} numbers, this model needs {needed}")]
+    StateSize {
+        /// Environment index.
+        env: usize,
+        /// Saved.
+        saved: usize,
+        /// Needed.
+        needed: usize,
+    },
+}
+
 /// Size and timing of a batch.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BatchConfig {
@@ -221,23 +244,23 @@ impl BatchedSim {
     /// Restores every environment from `snapshots` (one per environment, from
     /// [`BatchedSim::snapshot`] on a batch of the same robot): the randomization is written
     /// into each model copy again, the state set, and the poses recomputed.
-    pub fn restore(&mut self, snapshots: &[EnvSnapshot]) -> Result<(), String> {
+    pub fn restore(&mut self, snapshots: &[EnvSnapshot]) -> Result<(), BatchError> {
         if snapshots.len() != self.envs.len() {
-            return Err(format!(
-                "{} saved environments for a batch of {}",
-                snapshots.len(),
-                self.envs.len()
-            ));
+            return Err(BatchError::EnvCount {
+                saved: snapshots.len(),
+                batch: self.envs.len(),
+            });
         }
         let sig = mujoco_sys::StateSig::INTEGRATION;
         let robot = self.robot.clone();
         for (i, (slot, snap)) in self.envs.iter_mut().zip(snapshots).enumerate() {
             let size = Data::state_size(&slot.model, sig);
             if snap.state.len() != size {
-                return Err(format!(
-                    "environment {i}: saved state has {} numbers, this model needs {size}",
-                    snap.state.len()
-                ));
+                return Err(BatchError::StateSize {
+                    env: i,
+                    saved: snap.state.len(),
+                    needed: size,
+                });
             }
             slot.model = (*robot.model).clone();
             if let Some(s) = &snap.sample {

@@ -12,6 +12,7 @@
 use crate::bezier::Bezier;
 use crate::mirror::mirror_name;
 use crate::robot::Robot;
+use crate::spatial::{yaw_of, YawFrame};
 use mujoco_sys::{Data, ObjType};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -403,12 +404,6 @@ impl GaitLibrary {
     }
 }
 
-/// Heading (yaw) of a w-first quaternion.
-pub(crate) fn yaw_of(q: &[f64]) -> f64 {
-    let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
-    (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
-}
-
 /// Fits a gait to one step's nodes: `t` from 0, `q` and `v` per node, `split` the node index
 /// where flight begins (shared by both domains), `stance` the stance foot.
 #[allow(clippy::too_many_arguments)]
@@ -437,9 +432,8 @@ pub fn fit_gait(
         d.xpos()[3 * foot + 2],
     ];
     let yaw = yaw_of(&d.xquat()[4 * foot..4 * foot + 4]);
-    let (s, c) = yaw.sin_cos();
-    let rot = |v: [f64; 3]| [c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2]];
-    let (hs, hc) = (-yaw / 2.0).sin_cos();
+    let yf = YawFrame::new(yaw);
+    let rot = |v: [f64; 3]| yf.to_local(v);
     // Per node: [frame][pos 3, quat 4, lin 3, ang 3].
     let mut per_node: Vec<Vec<[f64; 13]>> = vec![];
     let mut jacp = vec![0.0; 3 * nv];
@@ -454,14 +448,8 @@ pub fn fit_gait(
                 d.xpos()[3 * b + 1] - p0[1],
                 d.xpos()[3 * b + 2] - p0[2],
             ]);
-            let x = &d.xquat()[4 * b..4 * b + 4];
             // Left-multiply by the inverse stance yaw.
-            let qr = [
-                hc * x[0] - hs * x[3],
-                hc * x[1] - hs * x[2],
-                hc * x[2] + hs * x[1],
-                hc * x[3] + hs * x[0],
-            ];
+            let qr = yf.quat_to_local(&d.xquat()[4 * b..4 * b + 4]);
             d.jac_body(m, b, Some(&mut jacp), Some(&mut jacr));
             let mul = |j: &[f64]| {
                 let mut o = [0.0; 3];

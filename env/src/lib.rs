@@ -16,7 +16,7 @@ pub mod mirror;
 pub mod randomize;
 pub mod robot;
 
-pub use batch::{BatchConfig, BatchedSim, EnvState};
+pub use batch::{BatchConfig, BatchError, BatchedSim, EnvState};
 pub use config::{ConfigError, RobotConfig, SimOptions};
 pub use mirror::Mirror;
 pub use randomize::{DomainRandomization, RandomizationSample};
@@ -27,6 +27,7 @@ pub mod bezier;
 pub mod gait;
 pub mod plot;
 pub mod provenance;
+pub mod spatial;
 pub mod standing;
 pub mod symmetry;
 pub mod task;

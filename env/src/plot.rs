@@ -10,6 +10,16 @@ pub struct Series<'a> {
     pub points: Vec<(f64, f64)>,
 }
 
+/// A chart that could not be drawn or written.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("plot {path}: {message}")]
+pub struct PlotError {
+    /// The chart's file.
+    pub path: String,
+    /// What failed.
+    pub message: String,
+}
+
 /// Writes an SVG line chart with a legend to `path`.
 pub fn line_chart(
     path: &Path,
@@ -17,7 +27,11 @@ pub fn line_chart(
     x_label: &str,
     y_label: &str,
     series: &[Series<'_>],
-) -> Result<(), String> {
+) -> Result<(), PlotError> {
+    let err = |e: &dyn std::fmt::Display| PlotError {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    };
     let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
     for s in series {
         for &(x, y) in &s.points {
@@ -30,7 +44,7 @@ pub fn line_chart(
         }
     }
     if x0 > x1 {
-        return Err(format!("{}: no finite points to plot", path.display()));
+        return Err(err(&"no finite points to plot"));
     }
     if x1 - x0 < 1e-12 {
         x1 = x0 + 1.0;
@@ -38,10 +52,9 @@ pub fn line_chart(
     let pad = ((y1 - y0) * 0.05).max(1e-6);
     let (y0, y1) = (y0 - pad, y1 + pad);
     if let Some(parent) = path.parent() {
-        std::fs::create_dir_all(parent).map_err(|e| e.to_string())?;
+        std::fs::create_dir_all(parent).map_err(|e| err(&e))?;
     }
     let root = SVGBackend::new(path, (900, 520)).into_drawing_area();
-    let err = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
     root.fill(&WHITE).map_err(|e| err(&e))?;
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 22))

@@ -9,7 +9,7 @@
 //! sign); the gait phase moves by half a cycle (the mirrored state is the other foot's
 //! step), so `(sin 2 pi phi, cos 2 pi phi) -> (-sin, -cos)`.
 use crate::mirror::Mirror;
-use crate::task::ACTOR_OBS;
+use crate::task::observations::{MirrorRule, ObsTerm, ACTOR_TERMS};
 
 /// A signed permutation.
 #[derive(Debug, Clone, PartialEq)]
@@ -38,33 +38,46 @@ pub fn action_mirror(mirror: &Mirror) -> SignedPermutation {
     }
 }
 
-/// The mirror of the 74-dimensional actor observation.
-pub fn actor_obs_mirror(mirror: &Mirror) -> SignedPermutation {
-    let nj = mirror.joint_partner.len();
+/// The mirror of a table of observation terms, from each term's [`MirrorRule`] at its
+/// offset; `None` if a term has no rule ([`MirrorRule::Undefined`]).
+pub fn observation_mirror(terms: &[ObsTerm], mirror: &Mirror) -> Option<SignedPermutation> {
     let mut perm = vec![];
     let mut sign = vec![];
-    let mut push = |p: usize, s: f32| {
-        perm.push(p);
-        sign.push(s);
-    };
-    for (i, s) in [-1.0, 1.0, -1.0].into_iter().enumerate() {
-        push(i, s);
-    }
-    for (i, s) in [1.0, -1.0, 1.0].into_iter().enumerate() {
-        push(3 + i, s);
-    }
-    for (i, s) in [1.0, -1.0, -1.0].into_iter().enumerate() {
-        push(6 + i, s);
-    }
-    for block in 0..3 {
-        let base = 9 + block * nj;
-        for j in 0..nj {
-            push(base + mirror.joint_partner[j], mirror.joint_sign[j] as f32);
+    let mut offset = 0;
+    for t in terms {
+        match t.mirror {
+            MirrorRule::Signs(signs) => {
+                assert_eq!(signs.len(), t.size, "term {}: one sign per value", t.name);
+                perm.extend(offset..offset + t.size);
+                sign.extend_from_slice(signs);
+            }
+            MirrorRule::Joints => {
+                assert_eq!(
+                    t.size,
+                    mirror.joint_partner.len(),
+                    "term {}: one value per joint",
+                    t.name
+                );
+                perm.extend(mirror.joint_partner.iter().map(|&p| offset + p));
+                sign.extend(mirror.joint_sign.iter().map(|&s| s as f32));
+            }
+            MirrorRule::Negate => {
+                perm.extend(offset..offset + t.size);
+                sign.extend(std::iter::repeat_n(-1.0, t.size));
+            }
+            MirrorRule::Swap => {
+                assert_eq!(t.size, 2, "term {}: a swap has two values", t.name);
+                perm.extend([offset + 1, offset]);
+                sign.extend([1.0, 1.0]);
+            }
+            MirrorRule::Undefined => return None,
         }
+        offset += t.size;
     }
-    let phase = 9 + 3 * nj;
-    push(phase, -1.0);
-    push(phase + 1, -1.0);
-    assert_eq!(perm.len(), ACTOR_OBS, "actor observation layout changed");
-    SignedPermutation { perm, sign }
+    Some(SignedPermutation { perm, sign })
+}
+
+/// The mirror of the actor observation ([`ACTOR_TERMS`]).
+pub fn actor_obs_mirror(mirror: &Mirror) -> SignedPermutation {
+    observation_mirror(ACTOR_TERMS, mirror).expect("every actor term has a mirror rule")
 }

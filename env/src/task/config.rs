@@ -1,0 +1,195 @@
+//! The running task's settings: the task (episode, commands, resets, noise, the
+//! "adjust" velocity method, early termination) and the reward weights and scales, as
+//! read from the `[task]` and `[task.rewards]` tables of a training config.
+use serde::{Deserialize, Serialize};
+
+/// Reward weights and scales.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RewardConfig {
+    /// exp(-V / clf_sigma).
+    pub clf_tracking: f64,
+    /// Scale of V in the tracking term.
+    pub clf_sigma: f64,
+    /// clip((dV + alpha V) / clf_decay_scale, 0, 1), per policy step.
+    pub clf_decay: f64,
+    /// alpha of the decay condition (per policy step).
+    pub clf_alpha: f64,
+    /// Normalization of the decay violation.
+    pub clf_decay_scale: f64,
+    /// exp(-|v_xy - v_cmd|^2 / goal_sigma).
+    pub goal_velocity: f64,
+    /// exp(-(w - w_cmd)^2 / goal_sigma).
+    pub goal_yaw_rate: f64,
+    /// Goal scale.
+    pub goal_sigma: f64,
+    /// exp(-|p_foot - p_touchdown| / contact_pos_sigma) on the stance foot.
+    pub contact_position: f64,
+    /// Scale (m).
+    pub contact_pos_sigma: f64,
+    /// exp(-|v_foot| / contact_vel_sigma) on the stance foot.
+    pub contact_velocity: f64,
+    /// Scale (m/s).
+    pub contact_vel_sigma: f64,
+    /// sum tau^2.
+    pub torque_l2: f64,
+    /// sum (a - a_prev)^2.
+    pub action_rate: f64,
+    /// sum max(0, |tau_PD| - effort).
+    pub torque_limit: f64,
+    /// sum of violations of the soft joint limits (rad).
+    pub joint_limit: f64,
+    /// Contacts of non-foot geoms with the floor.
+    pub undesired_contact: f64,
+    /// Weight of each of the 10 mimic groups exp(-||z - z_d||^2 / sigma_z) (the paper's
+    /// mimic ablation: 1.5 each with the CLF terms at 0) [0 = off].
+    #[serde(default)]
+    pub mimic: f64,
+    /// sigma_z of the mimic groups, in order: joint positions, joint velocities, pelvis
+    /// position, pelvis orientation, pelvis linear velocity, pelvis angular velocity, body
+    /// positions, body orientations, body linear velocities, body angular velocities (feet
+    /// and elbows), all in the yaw-aligned stance-foot frame.
+    #[serde(default = "default_mimic_sigma")]
+    pub mimic_sigma: [f64; 10],
+}
+
+fn default_mimic_sigma() -> [f64; 10] {
+    [0.5, 50.0, 0.05, 0.2, 1.0, 2.0, 0.1, 0.5, 2.0, 8.0]
+}
+
+impl Default for RewardConfig {
+    fn default() -> Self {
+        RewardConfig {
+            // Authors' [BASE] constants: sigma = lambda_max(P) eta_max^2 with
+            // lambda_max = 4.4641, eta_max = 12; decay scale
+            // M = 0.02 eta_dot_max |P| + alpha lambda_max eta_max^2 with eta_dot_max = 24.
+            clf_tracking: 10.0,
+            clf_sigma: 4.4641 * 144.0,
+            clf_decay: -5.0,
+            clf_alpha: 0.02,
+            clf_decay_scale: 0.02 * 24.0 * 4.4641 + 0.02 * 4.4641 * 144.0,
+            goal_velocity: 1.0,
+            goal_yaw_rate: 1.0,
+            goal_sigma: 0.75,
+            contact_position: 4.0,
+            contact_pos_sigma: 0.05,
+            contact_velocity: 2.0,
+            contact_vel_sigma: 0.3,
+            torque_l2: -1e-5,
+            action_rate: -1e-3,
+            torque_limit: -1.0,
+            joint_limit: -1.0,
+            undesired_contact: -0.1,
+            mimic: 0.0,
+            mimic_sigma: default_mimic_sigma(),
+        }
+    }
+}
+
+/// The task's settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskConfig {
+    /// Physics steps per 50 Hz policy step.
+    pub decimation: usize,
+    /// Episode length (s).
+    pub episode_s: f64,
+    /// Pelvis height below which the episode fails (m).
+    pub min_pelvis_height: f64,
+    /// Forward speed command range (m/s).
+    pub vx: [f64; 2],
+    /// Lateral command range (m/s).
+    pub vy: [f64; 2],
+    /// Yaw-rate command range (rad/s).
+    pub wz: [f64; 2],
+    /// Commands are resampled after this many seconds (uniform).
+    pub resample_s: [f64; 2],
+    /// Shares of the command groups: open loop, heading P control (yaw rate from the
+    /// heading error to 0), heading P plus lateral-position P(D) control (lateral velocity
+    /// from the offset to a target line); they must sum to 1.
+    pub command_shares: [f64; 3],
+    /// Lateral P gain range (1/s).
+    pub lateral_kp: [f64; 2],
+    /// Lateral D gain range.
+    pub lateral_kd: [f64; 2],
+    /// Range of the lateral target line around the start (m).
+    pub lateral_target: [f64; 2],
+    /// Share of resets that start on the slowest gait.
+    pub slowest_reset_share: f64,
+    /// Observation noise amplitudes: angular velocity, gravity, joint position, joint velocity.
+    pub noise: [f64; 4],
+    /// Rewards.
+    pub rewards: RewardConfig,
+    /// The "adjust" velocity method: the reference itself is shifted by the commanded
+    /// lateral velocity and turned by the commanded yaw rate over each step (about the
+    /// stance foot), in the training loop [false].
+    #[serde(default)]
+    pub adjust_reference: bool,
+    /// Early termination on falling behind: the episode fails when the integral of
+    /// (commanded - achieved) forward speed in the heading frame exceeds this (m), the
+    /// distance a robot that stands or backs away loses to the command (0 = off) [0].
+    #[serde(default)]
+    pub max_lag_m: f64,
+}
+
+impl Default for TaskConfig {
+    fn default() -> Self {
+        TaskConfig {
+            decimation: 4,
+            episode_s: 20.0,
+            min_pelvis_height: 0.25,
+            vx: [1.1, 3.7],
+            vy: [-0.75, 0.75],
+            wz: [-0.75, 0.75],
+            resample_s: [7.0, 10.0],
+            command_shares: [0.2, 0.25, 0.55],
+            lateral_kp: [1.2, 1.8],
+            lateral_kd: [0.2, 0.4],
+            lateral_target: [-0.5, 0.5],
+            slowest_reset_share: 0.4,
+            noise: [0.2, 0.05, 0.01, 0.5],
+            rewards: RewardConfig::default(),
+            adjust_reference: false,
+            max_lag_m: 0.0,
+        }
+    }
+}
+
+impl TaskConfig {
+    /// Checks ranges and shares; on error returns (key, message).
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        if self.max_lag_m.is_nan() || self.max_lag_m < 0.0 {
+            return Err((
+                "task.max_lag_m".into(),
+                format!("must be >= 0, got {}", self.max_lag_m),
+            ));
+        }
+        let sum: f64 = self.command_shares.iter().sum();
+        if (sum - 1.0).abs() > 1e-6 || self.command_shares.iter().any(|&x| x < 0.0) {
+            return Err((
+                "task.command_shares".into(),
+                format!("must be >= 0 and sum to 1, got {sum}"),
+            ));
+        }
+        for (k, r) in [
+            ("task.vx", self.vx),
+            ("task.vy", self.vy),
+            ("task.wz", self.wz),
+            ("task.resample_s", self.resample_s),
+            ("task.lateral_kp", self.lateral_kp),
+            ("task.lateral_kd", self.lateral_kd),
+            ("task.lateral_target", self.lateral_target),
+        ] {
+            if r[0].is_nan() || r[1].is_nan() || r[0] >= r[1] {
+                return Err((k.into(), format!("need lo < hi, got [{}, {}]", r[0], r[1])));
+            }
+        }
+        if self.decimation == 0 || self.episode_s <= 0.0 {
+            return Err((
+                "task.decimation".into(),
+                "decimation >= 1 and episode_s > 0".into(),
+            ));
+        }
+        Ok(())
+    }
+}

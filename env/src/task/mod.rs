@@ -1,0 +1,420 @@
+//! The running task (paper section IV, DESIGN.md section 4) as a `VecEnv` over the batched
+//! G1: a thin composition of its concerns, one file each.
+//!
+//! - [`config`]: the settings and reward weights (`[task]`, `[task.rewards]`);
+//! - [`outputs`]: the 51 CLF outputs in the latched stance-foot frame, `eta`, `V`;
+//! - [`observations`]: the declared actor and critic observation terms;
+//! - [`rewards`]: the declared reward terms;
+//! - [`commands`]: command draws, resampling, heading and lateral P control;
+//! - [`terminations`]: failures and the time limit;
+//! - [`state`]: the per-environment state and the snapshot of an exact resume.
+//!
+//! A policy step: actions become PD targets, the simulations step, then per environment
+//! the reference at the new phase, the outputs, `V`, the reward terms and the
+//! terminations are computed in parallel; finished episodes reset on the reference (a
+//! random node of the gait's two-step cycle), the others resample their command when due
+//! and latch the stance frame when the reference enters a new single support.
+use crate::batch::{BatchConfig, BatchError, BatchedSim};
+use crate::gait::GaitLibrary;
+use crate::randomize::DomainRandomization;
+use crate::robot::Robot;
+use crate::spatial::{heading_velocity, yaw_of};
+use crate::vec_env::{StepOutput, VecEnv};
+use mujoco_sys::ObjType;
+use rayon::prelude::*;
+use std::sync::Arc;
+
+pub mod commands;
+pub mod config;
+pub mod observations;
+pub mod outputs;
+mod resets;
+pub mod rewards;
+pub mod state;
+pub mod terminations;
+
+pub use config::{RewardConfig, TaskConfig};
+pub use observations::{ACTOR_OBS, ACTOR_TERMS, CRITIC_OBS, CRITIC_TERMS};
+pub use outputs::{adjust_reference, clf_p, clf_weights, mimic_errors, NUM_JOINTS, NUM_OUTPUTS};
+pub use rewards::{reward_term_names, REWARD_TERMS};
+pub use state::TaskSnapshot;
+
+use outputs::{actual_outputs, desired_outputs, eta, reference_at, Clf};
+use state::{EnvTask, Outputs};
+
+/// Errors of the running task.
+#[derive(Debug, thiserror::Error)]
+pub enum TaskError {
+    /// A snapshot that does not fit this task.
+    #[error("task snapshot: {0}")]
+    Snapshot(String),
+    /// The simulations refused their snapshot.
+    #[error(transparent)]
+    Batch(#[from] BatchError),
+}
+
+/// The running task over a batch of G1 environments.
+pub struct RunningTask {
+    /// Settings.
+    pub config: TaskConfig,
+    sim: BatchedSim,
+    library: GaitLibrary,
+    frame_ids: Vec<usize>,
+    frame_partners: Vec<usize>,
+    clf: Clf,
+    tasks: Vec<EnvTask>,
+    non_foot_geoms: Vec<bool>,
+}
+
+impl RunningTask {
+    /// The task on `num_envs` environments with `library` as the reference.
+    pub fn new(
+        robot: Arc<Robot>,
+        library: GaitLibrary,
+        config: TaskConfig,
+        num_envs: usize,
+        threads: usize,
+        seed: u64,
+        dr: Option<DomainRandomization>,
+    ) -> RunningTask {
+        assert_eq!(
+            robot.num_joints(),
+            NUM_JOINTS,
+            "the running task is written for the {NUM_JOINTS}-joint G1"
+        );
+        let sim = BatchedSim::new(
+            robot.clone(),
+            BatchConfig {
+                num_envs,
+                decimation: config.decimation,
+                threads,
+                seed,
+            },
+            dr,
+        );
+        let frame_ids = crate::gait::OUTPUT_FRAMES
+            .iter()
+            .map(|f| {
+                robot
+                    .model
+                    .require_id(ObjType::Body, f)
+                    .expect("output frame")
+            })
+            .collect();
+        let feet: Vec<usize> = robot.foot_geoms.iter().flatten().copied().collect();
+        let non_foot_geoms = (0..robot.model.ngeom())
+            .map(|g| robot.model.geom_conaffinity()[g] != 0 && !feet.contains(&g))
+            .collect();
+        let frame_partners = library.frame_partners();
+        let mut t = RunningTask {
+            clf: Clf::default(),
+            tasks: vec![EnvTask::default(); num_envs],
+            config,
+            sim,
+            library,
+            frame_ids,
+            frame_partners,
+            non_foot_geoms,
+        };
+        t.reset_all();
+        t
+    }
+
+    /// The batched simulation.
+    pub fn sim(&self) -> &BatchedSim {
+        &self.sim
+    }
+
+    /// Saves every environment between policy steps; [`RunningTask::restore`] continues
+    /// from it bit for bit.
+    pub fn snapshot(&self) -> TaskSnapshot {
+        TaskSnapshot {
+            sim: self.sim.snapshot(),
+            tasks: self.tasks.clone(),
+        }
+    }
+
+    /// Restores a [`RunningTask::snapshot`] of a task with the same robot, library and
+    /// number of environments.
+    pub fn restore(&mut self, snapshot: &TaskSnapshot) -> Result<(), TaskError> {
+        if snapshot.tasks.len() != self.tasks.len() {
+            return Err(TaskError::Snapshot(format!(
+                "{} saved environments for a task with {}",
+                snapshot.tasks.len(),
+                self.tasks.len()
+            )));
+        }
+        self.sim.restore(&snapshot.sim)?;
+        self.tasks = snapshot.tasks.clone();
+        for t in &mut self.tasks {
+            t.cache = None;
+            t.reward_terms.resize(REWARD_TERMS.len(), 0.0);
+        }
+        Ok(())
+    }
+
+    /// Policy step (s).
+    pub fn dt(&self) -> f64 {
+        self.sim.policy_dt()
+    }
+
+    /// Mean of each weighted reward term ([`REWARD_TERMS`] order) over the environments at
+    /// the last step.
+    pub fn reward_terms(&self) -> Vec<f64> {
+        let mut s = vec![0.0; REWARD_TERMS.len()];
+        for t in &self.tasks {
+            for (a, b) in s.iter_mut().zip(&t.reward_terms) {
+                *a += b;
+            }
+        }
+        let n = self.tasks.len().max(1) as f64;
+        s.into_iter().map(|x| x / n).collect()
+    }
+
+    /// Squared output tracking error `sum_i (y_i - y_d,i)^2` over the 51 outputs (box-minus
+    /// for orientations) at environment `i`'s current state (from the outputs `step`
+    /// computed when they are cached).
+    pub fn tracking_error(&self, i: usize) -> f64 {
+        let (r, ya, dya) = match &self.tasks[i].cache {
+            Some(c) => c.clone(),
+            None => self.fresh_outputs(i),
+        };
+        let (yd, dyd) = desired_outputs(&r);
+        eta(&ya, &dya, &yd, &dyd).iter().map(|(x, _)| x * x).sum()
+    }
+
+    /// The reference (adjusted when the config says so) and the actual outputs of
+    /// environment `i`, computed afresh.
+    fn fresh_outputs(&self, i: usize) -> Outputs {
+        let robot = self.sim.robot();
+        let t = &self.tasks[i];
+        let g = self.library.nearest(t.command[0]);
+        let phi = t.phase(g, self.dt());
+        let r = reference_at(
+            g,
+            phi,
+            &robot.mirror,
+            &self.frame_partners,
+            &self.config,
+            t.command,
+        );
+        let nv = robot.model.nv();
+        let mut jac = (vec![0.0; 3 * nv], vec![0.0; 3 * nv]);
+        let (ya, dya) = actual_outputs(
+            robot,
+            self.sim.data(i),
+            &self.frame_ids,
+            &t.stance_frame(),
+            &mut jac,
+        );
+        (r, ya, dya)
+    }
+
+    /// Sets environment `i`'s command (vx, vy, yaw rate) and holds it (no resampling, no
+    /// heading control) until the episode ends.
+    pub fn set_command(&mut self, i: usize, command: [f64; 3]) {
+        let t = &mut self.tasks[i];
+        t.command = command;
+        t.heading_control = false;
+        t.lateral = None;
+        t.next_resample = f64::INFINITY;
+        // The command picks the gait (and shapes an adjusted reference).
+        t.cache = None;
+    }
+
+    /// Drops the outputs cached by `step` (the next `observe` recomputes them); for tests
+    /// that check the cache against a fresh computation.
+    pub fn clear_output_cache(&mut self) {
+        self.tasks.iter_mut().for_each(|t| t.cache = None);
+    }
+
+    /// Planar velocity of environment `i`'s base in its heading frame and its yaw rate.
+    pub fn base_velocity(&self, i: usize) -> [f64; 3] {
+        let d = self.sim.data(i);
+        let v = d.qvel();
+        let [vx, vy] = heading_velocity(yaw_of(&d.qpos()[3..7]), v);
+        [vx, vy, v[5]]
+    }
+
+    /// The CLF value V of every environment at its current state.
+    pub fn clf_values(&self) -> Vec<f64> {
+        (0..self.num_envs())
+            .map(|i| {
+                let (r, ya, dya) = self.fresh_outputs(i);
+                let (yd, dyd) = desired_outputs(&r);
+                self.clf.value(&eta(&ya, &dya, &yd, &dyd))
+            })
+            .collect()
+    }
+
+    /// The rewards and terminations of environment `t` after a physics step: returns
+    /// (reward, failed, timed out) and leaves the outputs in the cache.
+    fn evaluate_env(&self, i: usize, t: &mut EnvTask) -> (f64, bool, bool) {
+        let (robot, cfg, dt) = (self.sim.robot(), &self.config, self.dt());
+        t.steps += 1;
+        let d = self.sim.data(i);
+        let g = self.library.nearest(t.command[0]);
+        let phi = t.phase(g, dt);
+        let r = reference_at(g, phi, &robot.mirror, &self.frame_partners, cfg, t.command);
+        let nv = robot.model.nv();
+        let mut jac = (vec![0.0; 3 * nv], vec![0.0; 3 * nv]);
+        let (ya, dya) = actual_outputs(robot, d, &self.frame_ids, &t.stance_frame(), &mut jac);
+        let (yd, dyd) = desired_outputs(&r);
+        let e = eta(&ya, &dya, &yd, &dyd);
+        let v = self.clf.value(&e);
+        let dv = if t.steps > 1 { v - t.prev_v } else { 0.0 };
+        t.prev_v = v;
+        let q = d.qpos();
+        let yaw = yaw_of(&q[3..7]);
+        let hv = heading_velocity(yaw, d.qvel());
+        let inputs = rewards::RewardInputs {
+            robot,
+            data: d,
+            config: &cfg.rewards,
+            reference: &r,
+            eta: &e,
+            v,
+            dv,
+            heading_velocity: hv,
+            command: t.command,
+            yaw_rate_command: commands::yaw_rate_command(cfg, t.heading_control, yaw, t.command[2]),
+            action: &t.action,
+            prev_action: &t.prev_action,
+            foot_touchdown: t.foot_touchdown,
+            non_foot_geoms: &self.non_foot_geoms,
+        };
+        let mut terms = std::mem::take(&mut t.reward_terms);
+        let total = rewards::evaluate(&inputs, &mut terms) * dt;
+        t.reward_terms = terms;
+        t.lag = terminations::update_lag(t.lag, t.command[0], hv[0], dt);
+        let failed = terminations::failure(&terminations::TerminationInputs {
+            config: cfg,
+            qpos: q,
+            lag: t.lag,
+        })
+        .is_some();
+        let timeout = terminations::timed_out(cfg, t.steps, dt);
+        t.cache = Some((r, ya, dya));
+        (total, failed, timeout && !failed)
+    }
+
+    /// Between steps of a running episode: the command resample when due, the lateral P(D)
+    /// control, and the stance latch.
+    fn advance_commands(&mut self, i: usize) {
+        let t_now = self.tasks[i].steps as f64 * self.dt();
+        if t_now >= self.tasks[i].next_resample {
+            let mut rng = self.sim_rng(i);
+            let cmd = commands::draw_velocity(&self.config, &mut rng);
+            let next = t_now + commands::resample_delay(&self.config, &mut rng);
+            let t = &mut self.tasks[i];
+            t.command = cmd;
+            t.next_resample = next;
+            // Another command may pick another gait: the cached reference is stale.
+            t.cache = None;
+        }
+        if let Some(lateral) = self.tasks[i].lateral {
+            let d = self.sim.data(i);
+            let vy = commands::lateral_velocity(&self.config, lateral, d.qpos()[1], d.qvel()[1]);
+            self.tasks[i].command[1] = vy;
+        }
+        self.latch(i, false);
+    }
+}
+
+impl VecEnv for RunningTask {
+    fn num_envs(&self) -> usize {
+        self.sim.num_envs()
+    }
+    fn obs_dim(&self) -> usize {
+        ACTOR_OBS
+    }
+    fn critic_obs_dim(&self) -> usize {
+        CRITIC_OBS
+    }
+    fn act_dim(&self) -> usize {
+        self.sim.robot().num_joints()
+    }
+
+    fn reset_all(&mut self) {
+        for i in 0..self.num_envs() {
+            self.reset_env(i);
+        }
+    }
+
+    fn observe(&mut self, obs: &mut [f32], critic_obs: &mut [f32]) {
+        let this = &*self;
+        let robot = this.sim.robot();
+        let dt = this.dt();
+        this.sim.pool().install(|| {
+            obs.par_chunks_mut(ACTOR_OBS)
+                .zip(critic_obs.par_chunks_mut(CRITIC_OBS))
+                .zip(this.tasks.par_iter())
+                .enumerate()
+                .for_each(|(i, ((o, co), t))| {
+                    let d = this.sim.data(i);
+                    let phi = t.phase(this.library.nearest(t.command[0]), dt);
+                    // The outputs `step` computed for this state, else computed here.
+                    let outputs = t.cache.clone().unwrap_or_else(|| this.fresh_outputs(i));
+                    let inputs = observations::inputs(robot, d, t, phi, &outputs);
+                    let mut rng = rand_pcg::Pcg64Mcg::new((i as u128) << 64 | t.steps as u128);
+                    observations::write_observation(
+                        ACTOR_TERMS,
+                        &inputs,
+                        &this.config,
+                        &mut rng,
+                        o,
+                    );
+                    observations::write_observation(
+                        CRITIC_TERMS,
+                        &inputs,
+                        &this.config,
+                        &mut rng,
+                        co,
+                    );
+                });
+        });
+    }
+
+    fn step(&mut self, actions: &[f32]) -> StepOutput {
+        let robot = self.sim.robot().clone();
+        let nj = robot.num_joints();
+        let n = self.num_envs();
+        let mut targets = vec![0.0; n * nj];
+        for i in 0..n {
+            let a: Vec<f64> = actions[i * nj..(i + 1) * nj]
+                .iter()
+                .map(|&x| x as f64)
+                .collect();
+            robot.action_to_targets(&a, &mut targets[i * nj..(i + 1) * nj]);
+            let t = &mut self.tasks[i];
+            t.prev_action = std::mem::replace(&mut t.action, a);
+        }
+        self.sim.step(&targets);
+        let mut tasks = std::mem::take(&mut self.tasks);
+        let this = &*self;
+        let results: Vec<(f64, bool, bool)> = this.sim.pool().install(|| {
+            tasks
+                .par_iter_mut()
+                .enumerate()
+                .map(|(i, t)| this.evaluate_env(i, t))
+                .collect()
+        });
+        self.tasks = tasks;
+        let mut out = StepOutput {
+            rewards: vec![0.0; n],
+            dones: vec![false; n],
+            timeouts: vec![false; n],
+        };
+        for (i, (r, failed, timeout)) in results.into_iter().enumerate() {
+            out.rewards[i] = r as f32;
+            out.dones[i] = failed || timeout;
+            out.timeouts[i] = timeout;
+            if out.dones[i] {
+                self.reset_env(i);
+            } else {
+                self.advance_commands(i);
+            }
+        }
+        out
+    }
+}

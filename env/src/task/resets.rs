@@ -1,0 +1,112 @@
+//! Resets on the reference and the stance-frame latch of the running task.
+//!
+//! An episode starts on a random node of its gait's two-step cycle (mirrored for the
+//! second step), 3 cm above the node's height, with the phase clock set to the node's
+//! time; the stance-foot frame of the outputs is latched at the reset and again whenever
+//! the reference enters a new single support.
+use super::state::EnvTask;
+use super::{commands, RunningTask, REWARD_TERMS};
+use crate::spatial::yaw_of;
+use rand::Rng;
+
+impl RunningTask {
+    /// Starts a new episode in environment `i`: a command, a gait (the slowest with
+    /// probability `slowest_reset_share`, else the command's), and a random node of the
+    /// gait's two-step cycle as the state, 3 cm above its height.
+    pub(super) fn reset_env(&mut self, i: usize) {
+        let robot = self.sim.robot().clone();
+        let n_gaits = self.library.gaits.len();
+        let rng = &mut self.sim_rng(i);
+        let draw = commands::draw(&self.config, rng);
+        let slowest = rng.random_bool(self.config.slowest_reset_share);
+        let resample = commands::resample_delay(&self.config, rng);
+        let gi = if slowest {
+            0
+        } else {
+            self.gait_index(draw.command[0])
+        };
+        let g = &self.library.gaits[gi.min(n_gaits - 1)];
+        let nodes = g.nodes.q.len() - 1;
+        let k = rng.random_range(0..2 * nodes);
+        let (mirrored, node) = (k >= nodes, k % nodes);
+        let mut q = g.nodes.q[node].clone();
+        let mut v = g.nodes.v[node].clone();
+        if mirrored {
+            let (q0, v0) = (q.clone(), v.clone());
+            robot.mirror.qpos(&q0, &mut q);
+            robot.mirror.qvel(&v0, &mut v);
+        }
+        q[0] = 0.0;
+        q[1] = 0.0;
+        q[2] += 0.03;
+        let t0 = g.nodes.t[node] + if mirrored { g.step_duration() } else { 0.0 };
+        self.sim.reset(i, &q, &v);
+        self.tasks[i] = EnvTask {
+            phase_offset: t0,
+            command: draw.command,
+            heading_control: draw.heading_control,
+            lateral: draw.lateral,
+            next_resample: resample,
+            prev_action: vec![0.0; robot.num_joints()],
+            action: vec![0.0; robot.num_joints()],
+            latch_key: (usize::MAX, false),
+            reward_terms: vec![0.0; REWARD_TERMS.len()],
+            ..EnvTask::default()
+        };
+        self.latch(i, true);
+    }
+
+    /// A per-episode stream derived from the environment's own RNG state.
+    pub(super) fn sim_rng(&mut self, i: usize) -> rand_pcg::Pcg64Mcg {
+        let seed: u64 = self.sim.env(i).rng.clone().random();
+        use rand::SeedableRng;
+        rand_pcg::Pcg64Mcg::seed_from_u64(
+            seed ^ self.tasks[i].steps ^ (i as u64) << 32 ^ self.sim.data(i).time().to_bits(),
+        )
+    }
+
+    pub(super) fn gait_index(&self, vx: f64) -> usize {
+        let g = self.library.nearest(vx);
+        self.library
+            .gaits
+            .iter()
+            .position(|x| std::ptr::eq(x, g))
+            .unwrap_or(0)
+    }
+
+    /// Latches the stance-foot frame when the reference enters a new single support.
+    /// Returns whether the frame was (re)latched.
+    pub(super) fn latch(&mut self, i: usize, force: bool) -> bool {
+        let (domain, stance, mirrored) = match &self.tasks[i].cache {
+            Some((r, _, _)) => (r.domain, r.stance, r.mirrored),
+            None => {
+                let t = &self.tasks[i];
+                let g = &self.library.gaits[self.gait_index(t.command[0])];
+                let r = g.eval(
+                    t.phase(g, self.dt()),
+                    &self.sim.robot().mirror,
+                    &self.frame_partners,
+                );
+                (r.domain, r.stance, r.mirrored)
+            }
+        };
+        let key = (stance, mirrored);
+        let t = &mut self.tasks[i];
+        if force || (domain == 0 && key != t.latch_key) {
+            let d = self.sim.data(i);
+            let foot = self.sim.robot().foot_bodies[stance];
+            let p = [
+                d.xpos()[3 * foot],
+                d.xpos()[3 * foot + 1],
+                d.xpos()[3 * foot + 2],
+            ];
+            t.latch_pos = p;
+            t.latch_yaw = yaw_of(&d.xquat()[4 * foot..4 * foot + 4]);
+            t.foot_touchdown = p;
+            t.latch_key = key;
+            t.cache = None;
+            return true;
+        }
+        false
+    }
+}

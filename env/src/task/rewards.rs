@@ -1,0 +1,239 @@
+//! The reward terms of the running task, declared once (paper section IV-B, DESIGN.md
+//! section 4).
+//!
+//! [`REWARD_TERMS`] is the table the step reward is summed from,
+//! `r = dt sum_k w_k f_k(s)` (a term whose weight is 0 is not evaluated), and from which
+//! the per-term logging, the metrics CSV columns and the reward-term plot of a training
+//! run take their names. A term added here shows up in all of them.
+//!
+//! - CLF tracking `exp(-V / sigma)` and CLF decay `clip((dV + alpha V) / M, 0, 1)`;
+//! - goal conditioning: `exp(-|v_xy - v_cmd|^2 / sigma_g)` in the heading frame and
+//!   `exp(-(w_z - w_cmd)^2 / sigma_g)`;
+//! - contact: the stance foot held where it touched down, `exp(-|p - p_td| / sigma_p)`
+//!   and `exp(-|v_foot| / sigma_v)` (single support only);
+//! - regularization: `sum tau^2`, `sum (a - a_prev)^2`, PD torques over the effort
+//!   limits, soft joint limits at 90 % of the range, non-foot contacts with the floor;
+//! - the mimic ablation: `sum_g exp(-||z_g - z_g,d||^2 / sigma_g)` over 10 groups.
+use crate::gait::Reference;
+use crate::robot::Robot;
+use crate::task::config::RewardConfig;
+use crate::task::outputs::mimic_errors;
+use mujoco_sys::Data;
+
+/// What the terms read: one environment after a policy step.
+pub struct RewardInputs<'a> {
+    /// The robot.
+    pub robot: &'a Robot,
+    /// The environment's simulation after the step.
+    pub data: &'a Data,
+    /// Reward weights and scales.
+    pub config: &'a RewardConfig,
+    /// The reference at the new state.
+    pub reference: &'a Reference,
+    /// Per-output errors `(e, de)`.
+    pub eta: &'a [(f64, f64)],
+    /// CLF value `V`.
+    pub v: f64,
+    /// `V - V_prev` over the step (0 on the first step).
+    pub dv: f64,
+    /// Base planar velocity in the heading frame.
+    pub heading_velocity: [f64; 2],
+    /// Command (vx, vy, yaw rate).
+    pub command: [f64; 3],
+    /// The yaw rate the goal term tracks (the command, or the heading P control's).
+    pub yaw_rate_command: f64,
+    /// The action of this step.
+    pub action: &'a [f64],
+    /// The action of the step before.
+    pub prev_action: &'a [f64],
+    /// Stance-foot position at touchdown.
+    pub foot_touchdown: [f64; 3],
+    /// Per geom: a non-foot geom that collides.
+    pub non_foot_geoms: &'a [bool],
+}
+
+/// One reward term: `weight(config) * value(inputs)`.
+#[derive(Debug, Clone, Copy)]
+pub struct RewardTerm {
+    /// Name (the metrics column and plot label).
+    pub name: &'static str,
+    /// The weight from the config.
+    pub weight: fn(&RewardConfig) -> f64,
+    /// The unweighted value.
+    pub value: fn(&RewardInputs) -> f64,
+}
+
+fn clf_tracking(i: &RewardInputs) -> f64 {
+    (-i.v / i.config.clf_sigma).exp()
+}
+fn clf_decay(i: &RewardInputs) -> f64 {
+    let c = i.config;
+    ((i.dv + c.clf_alpha * i.v) / c.clf_decay_scale).clamp(0.0, 1.0)
+}
+fn goal_velocity(i: &RewardInputs) -> f64 {
+    let [vx, vy] = i.heading_velocity;
+    (-((vx - i.command[0]).powi(2) + (vy - i.command[1]).powi(2)) / i.config.goal_sigma).exp()
+}
+fn goal_yaw_rate(i: &RewardInputs) -> f64 {
+    (-(i.data.qvel()[5] - i.yaw_rate_command).powi(2) / i.config.goal_sigma).exp()
+}
+fn contact_position(i: &RewardInputs) -> f64 {
+    if i.reference.domain != 0 {
+        return 0.0;
+    }
+    let foot = i.robot.foot_bodies[i.reference.stance];
+    let fp = &i.data.xpos()[3 * foot..3 * foot + 3];
+    let t = i.foot_touchdown;
+    let dist = ((fp[0] - t[0]).powi(2) + (fp[1] - t[1]).powi(2) + (fp[2] - t[2]).powi(2)).sqrt();
+    (-dist / i.config.contact_pos_sigma).exp()
+}
+fn contact_velocity(i: &RewardInputs) -> f64 {
+    if i.reference.domain != 0 {
+        return 0.0;
+    }
+    let foot = i.robot.foot_bodies[i.reference.stance];
+    let nv = i.robot.model.nv();
+    let mut jacp = vec![0.0; 3 * nv];
+    i.data.jac_body(&i.robot.model, foot, Some(&mut jacp), None);
+    let vel = i.data.qvel();
+    let fv: f64 = (0..3)
+        .map(|row| {
+            (0..nv)
+                .map(|k| jacp[row * nv + k] * vel[k])
+                .sum::<f64>()
+                .powi(2)
+        })
+        .sum::<f64>()
+        .sqrt();
+    (-fv / i.config.contact_vel_sigma).exp()
+}
+fn torque_l2(i: &RewardInputs) -> f64 {
+    i.data.actuator_force().iter().map(|x| x * x).sum::<f64>()
+}
+fn action_rate(i: &RewardInputs) -> f64 {
+    i.action
+        .iter()
+        .zip(i.prev_action)
+        .map(|(a, b)| (a - b).powi(2))
+        .sum::<f64>()
+}
+/// `sum_j max(0, |kp (q_target - q) - kd dq| - effort_j)`: the PD law's torque over the
+/// limit the actuator clips it to.
+fn torque_limit(i: &RewardInputs) -> f64 {
+    let (r, q, vel) = (i.robot, i.data.qpos(), i.data.qvel());
+    let mut over = 0.0;
+    for j in 0..r.num_joints() {
+        let qj = q[r.qpos_adr[j]];
+        let target = r.default_joint_pos[j] + r.action_scale[j] * i.action[j];
+        let tpd = r.kp[j] * (target - qj) - r.kd[j] * vel[r.dof_adr[j]];
+        over += (tpd.abs() - r.effort[j]).max(0.0);
+    }
+    over
+}
+/// `sum_j max(0, |q_j - mid_j| - 0.45 (hi_j - lo_j))`: soft limits at 90 % of the range.
+fn joint_limit(i: &RewardInputs) -> f64 {
+    let (r, q) = (i.robot, i.data.qpos());
+    let mut limit = 0.0;
+    for j in 0..r.num_joints() {
+        let qj = q[r.qpos_adr[j]];
+        let [lo, hi] = r.joint_range[j];
+        let (mid, half) = ((lo + hi) / 2.0, 0.45 * (hi - lo));
+        limit += ((qj - mid).abs() - half).max(0.0);
+    }
+    limit
+}
+fn undesired_contact(i: &RewardInputs) -> f64 {
+    let nf = i.non_foot_geoms;
+    i.data
+        .contacts()
+        .iter()
+        .filter(|ct| nf[ct.geom[0] as usize] || nf[ct.geom[1] as usize])
+        .count() as f64
+}
+fn mimic(i: &RewardInputs) -> f64 {
+    mimic_errors(i.eta)
+        .iter()
+        .zip(&i.config.mimic_sigma)
+        .map(|(z, sig)| (-z / sig).exp())
+        .sum::<f64>()
+}
+
+/// The reward terms, in logging order.
+pub const REWARD_TERMS: &[RewardTerm] = &[
+    RewardTerm {
+        name: "clf_tracking",
+        weight: |c| c.clf_tracking,
+        value: clf_tracking,
+    },
+    RewardTerm {
+        name: "clf_decay",
+        weight: |c| c.clf_decay,
+        value: clf_decay,
+    },
+    RewardTerm {
+        name: "goal_velocity",
+        weight: |c| c.goal_velocity,
+        value: goal_velocity,
+    },
+    RewardTerm {
+        name: "goal_yaw_rate",
+        weight: |c| c.goal_yaw_rate,
+        value: goal_yaw_rate,
+    },
+    RewardTerm {
+        name: "contact_position",
+        weight: |c| c.contact_position,
+        value: contact_position,
+    },
+    RewardTerm {
+        name: "contact_velocity",
+        weight: |c| c.contact_velocity,
+        value: contact_velocity,
+    },
+    RewardTerm {
+        name: "torque_l2",
+        weight: |c| c.torque_l2,
+        value: torque_l2,
+    },
+    RewardTerm {
+        name: "action_rate",
+        weight: |c| c.action_rate,
+        value: action_rate,
+    },
+    RewardTerm {
+        name: "torque_limit",
+        weight: |c| c.torque_limit,
+        value: torque_limit,
+    },
+    RewardTerm {
+        name: "joint_limit",
+        weight: |c| c.joint_limit,
+        value: joint_limit,
+    },
+    RewardTerm {
+        name: "undesired_contact",
+        weight: |c| c.undesired_contact,
+        value: undesired_contact,
+    },
+    RewardTerm {
+        name: "mimic",
+        weight: |c| c.mimic,
+        value: mimic,
+    },
+];
+
+/// The names of the reward terms, in table order.
+pub fn reward_term_names() -> Vec<&'static str> {
+    REWARD_TERMS.iter().map(|t| t.name).collect()
+}
+
+/// Evaluates every term into `terms` (`w_k f_k`, in table order; 0 where `w_k = 0`) and
+/// returns their sum (the reward rate, before the `dt` of the step).
+pub fn evaluate(inputs: &RewardInputs, terms: &mut Vec<f64>) -> f64 {
+    terms.clear();
+    for t in REWARD_TERMS {
+        let w = (t.weight)(inputs.config);
+        terms.push(if w == 0.0 { 0.0 } else { w * (t.value)(inputs) });
+    }
+    terms.iter().sum()
+}

@@ -1,0 +1,126 @@
+//! The task's per-environment state between policy steps (commands, the phase clock, the
+//! latched stance frame, the CLF value of the last step, the lag integral, actions), and
+//! the snapshot that saves it with the simulations for an exact resume.
+use crate::gait::{Gait, Reference};
+use crate::task::outputs::StanceFrame;
+use serde::{Deserialize, Serialize};
+
+/// Serde for an `f64` that may be infinite or NaN (JSON has no such numbers): finite
+/// values as numbers, the others as the strings "inf", "-inf", "nan".
+mod any_f64 {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    #[derive(Serialize, Deserialize)]
+    #[serde(untagged)]
+    enum Repr {
+        Number(f64),
+        Text(String),
+    }
+
+    pub fn serialize<S: Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if x.is_finite() {
+            Repr::Number(*x)
+        } else if x.is_nan() {
+            Repr::Text("nan".into())
+        } else if *x > 0.0 {
+            Repr::Text("inf".into())
+        } else {
+            Repr::Text("-inf".into())
+        }
+        .serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        match Repr::deserialize(d)? {
+            Repr::Number(x) => Ok(x),
+            Repr::Text(t) => match t.as_str() {
+                "inf" => Ok(f64::INFINITY),
+                "-inf" => Ok(f64::NEG_INFINITY),
+                "nan" => Ok(f64::NAN),
+                other => Err(serde::de::Error::custom(format!(
+                    "expected a number, \"inf\", \"-inf\" or \"nan\", got \"{other}\""
+                ))),
+            },
+        }
+    }
+}
+
+/// The outputs of one environment at its current state: the reference (adjusted when the
+/// config says so) and the actual outputs `(y, dy)` in the latched stance frame.
+pub(crate) type Outputs = (Reference, Vec<f64>, Vec<f64>);
+
+/// The task's per-environment state. Everything but `cache` is saved by
+/// [`super::RunningTask::snapshot`]; the cache is recomputed from the simulation state.
+/// The field names are the `env_state.json` format of committed checkpoints.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct EnvTask {
+    /// Time into the gait cycle at the episode's start (s).
+    pub phase_offset: f64,
+    /// Policy steps since the reset.
+    pub steps: u64,
+    /// The command (vx, vy, yaw rate) in the heading frame.
+    pub command: [f64; 3],
+    /// Heading P control of the yaw rate is on.
+    pub heading_control: bool,
+    /// (target y, kp, kd) of the lateral-position P(D) group.
+    pub lateral: Option<(f64, f64, f64)>,
+    /// Episode time of the next command resampling (s).
+    #[serde(with = "any_f64")]
+    pub next_resample: f64,
+    /// Action before the last.
+    pub prev_action: Vec<f64>,
+    /// The last action.
+    pub action: Vec<f64>,
+    /// V at the last step.
+    #[serde(with = "any_f64")]
+    pub prev_v: f64,
+    /// Integral of (commanded - achieved) forward speed (m), floored at -0.5.
+    #[serde(with = "any_f64")]
+    pub lag: f64,
+    /// Latched stance-foot position (world).
+    pub latch_pos: [f64; 3],
+    /// Latched stance-foot heading.
+    pub latch_yaw: f64,
+    /// (stance foot, mirrored) of the latched single support.
+    pub latch_key: (usize, bool),
+    /// Stance-foot position at touchdown (the contact rewards' anchor).
+    pub foot_touchdown: [f64; 3],
+    /// The weighted reward terms of the last step, in [`super::rewards::REWARD_TERMS`]
+    /// order (logging only; older snapshots hold another layout, which the next step
+    /// overwrites).
+    #[serde(default)]
+    pub reward_terms: Vec<f64>,
+    /// Reference and actual outputs at the current state, computed by `step` for its
+    /// rewards and reused by the next `observe` (None after a reset, a latch or a new
+    /// command).
+    #[serde(skip)]
+    pub cache: Option<Outputs>,
+}
+
+impl EnvTask {
+    /// Gait phase in [0, 1) over the full two-step cycle of `g` after `steps` policy steps
+    /// of `dt`.
+    pub fn phase(&self, g: &Gait, dt: f64) -> f64 {
+        ((self.steps as f64 * dt + self.phase_offset) / g.period()).rem_euclid(1.0)
+    }
+
+    /// The latched stance frame.
+    pub fn stance_frame(&self) -> StanceFrame {
+        StanceFrame {
+            pos: self.latch_pos,
+            yaw: self.latch_yaw,
+        }
+    }
+}
+
+/// A saved [`super::RunningTask`] between policy steps: the simulations and the
+/// per-environment task state (commands, phase, latched stance frame, previous V, lag,
+/// actions, ...).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskSnapshot {
+    /// The simulations.
+    pub sim: Vec<crate::batch::EnvSnapshot>,
+    pub(crate) tasks: Vec<EnvTask>,
+}
