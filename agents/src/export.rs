@@ -82,20 +82,10 @@ pub fn fnv_hash(text: &str) -> String {
     format!("{h:016x}")
 }
 
-/// The observation layout of the running task's actor (74 numbers).
+/// The observation layout of the running task's actor, from its declared terms
+/// ([`chase_env::task::ACTOR_TERMS`]).
 pub fn running_observation_layout() -> Vec<(String, usize, f64)> {
-    [
-        ("base_angular_velocity", 3, 1.0),
-        ("projected_gravity", 3, 1.0),
-        ("command_vx_vy_yaw_rate", 3, 2.0),
-        ("joint_position_minus_default", 21, 1.0),
-        ("joint_velocity", 21, 0.05),
-        ("previous_action", 21, 1.0),
-        ("gait_phase_sin_cos", 2, 1.0),
-    ]
-    .iter()
-    .map(|&(n, s, k)| (n.to_string(), s, k))
-    .collect()
+    chase_env::task::observations::observation_layout(chase_env::task::ACTOR_TERMS)
 }
 
 impl PolicyMetadata {
@@ -114,7 +104,7 @@ impl PolicyMetadata {
             kp: robot.kp.clone(),
             kd: robot.kd.clone(),
             observation: running_observation_layout(),
-            command_scale: [2.0, 2.0, 2.0],
+            command_scale: [chase_env::task::observations::COMMAND_SCALE; 3],
             gait_periods,
             physics_dt: robot.model.timestep(),
             policy_dt,
