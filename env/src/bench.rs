@@ -4,9 +4,11 @@
 //! Protocol (same for every row): episodes of `episode_s` from the default pose with the
 //! servos holding it (the running gains let the G1 sag and topple within about 2 s, so an
 //! episode covers standing, falling and lying contacts), reset at each episode end.
+//! [`sim_bench`] runs the whole table ([`SIM_BENCH_ROWS`]) with interleaved repetitions.
 use crate::batch::{BatchConfig, BatchedSim};
+use crate::config::{FootCollision, RobotConfig};
 use crate::randomize::DomainRandomization;
-use crate::robot::Robot;
+use crate::robot::{Robot, RobotError};
 use mujoco_sys::Data;
 use serde::Serialize;
 use std::sync::Arc;
@@ -161,4 +163,121 @@ pub fn batched(
         wall,
         contacts as f64 / (total * cfg.num_envs) as f64,
     )
+}
+
+/// The rows of [`sim_bench`], in order: the chosen model (raw `mj_step`; the environment on
+/// 1 and 2 threads; with domain randomization; with joint friction too) and mjlab's capsule
+/// feet (raw; the environment on 1 and 2 threads).
+pub const SIM_BENCH_ROWS: [&str; 8] = [
+    "chosen: raw mj_step",
+    "chosen: env",
+    "chosen: env",
+    "chosen: env + DR",
+    "chosen: env + DR + joint friction",
+    "mjlab capsule feet: raw mj_step",
+    "mjlab capsule feet: env",
+    "mjlab capsule feet: env",
+];
+
+/// Throughput ratios between rows of [`sim_bench`] (physics steps per second).
+#[derive(Debug, Clone, Serialize)]
+pub struct SimBenchRatios {
+    /// Chosen model: the environment on 1 thread over raw `mj_step`.
+    pub chosen_env1_over_raw: f64,
+    /// Chosen model: the environment on 2 threads over 1 thread.
+    pub chosen_env2_over_env1: f64,
+    /// Chosen model, 2 threads: with domain randomization over without.
+    #[serde(rename = "chosen_envDR_over_env2")]
+    pub chosen_env_dr_over_env2: f64,
+    /// Chosen model, 2 threads: with joint friction too over domain randomization alone.
+    #[serde(rename = "chosen_envDRfriction_over_envDR")]
+    pub chosen_env_dr_friction_over_env_dr: f64,
+    /// Capsule feet: the environment on 1 thread over raw `mj_step`.
+    pub capsules_env1_over_raw: f64,
+    /// Capsule feet: the environment on 2 threads over 1 thread.
+    pub capsules_env2_over_env1: f64,
+    /// Raw `mj_step`: the chosen model over capsule feet.
+    pub chosen_raw_over_capsules_raw: f64,
+}
+
+/// Result of [`sim_bench`].
+#[derive(Debug, Clone, Serialize)]
+pub struct SimBenchReport {
+    /// Per row of [`SIM_BENCH_ROWS`], the repetition with the median physics throughput.
+    pub rows: Vec<SimBenchRow>,
+    /// Ratios between the rows.
+    pub ratios: SimBenchRatios,
+}
+
+fn named(mut row: SimBenchRow, name: &str) -> SimBenchRow {
+    row.name = name.to_string();
+    row
+}
+
+/// The `chase bench sim` table: the rows of [`SIM_BENCH_ROWS`] for the robot of `config`
+/// (its timestep as given) and for the same robot with mjlab's capsule feet, `reps`
+/// interleaved repetitions (this VM's speed drifts by +-20 % over seconds, so back-to-back
+/// rows would compare different machine states), the median repetition per row.
+/// `progress(done, seconds_left)` is called after each repetition with an estimate of the
+/// time left.
+///
+/// # Panics
+/// If `reps` is 0.
+pub fn sim_bench(
+    config: &RobotConfig,
+    bench: &SimBenchConfig,
+    reps: usize,
+    mut progress: impl FnMut(usize, f64),
+) -> Result<SimBenchReport, RobotError> {
+    assert!(reps >= 1, "sim_bench: reps must be >= 1");
+    let bc = bench;
+    let mut capsules = config.clone();
+    capsules.collision.feet = FootCollision::Capsules;
+    let chosen = Arc::new(Robot::build(config.clone())?);
+    let capsules = Arc::new(Robot::build(capsules)?);
+    let friction = DomainRandomization {
+        joint_frictionloss: [0.0, 0.3],
+        ..Default::default()
+    };
+    let n = SIM_BENCH_ROWS;
+    type Job<'a> = Box<dyn Fn() -> SimBenchRow + 'a>;
+    let jobs: Vec<Job> = vec![
+        Box::new(|| named(raw_mj_step(&chosen, bc), n[0])),
+        Box::new(|| batched(&chosen, bc, 1, None, n[1])),
+        Box::new(|| batched(&chosen, bc, 2, None, n[2])),
+        Box::new(|| batched(&chosen, bc, 2, Some(DomainRandomization::default()), n[3])),
+        Box::new(|| batched(&chosen, bc, 2, Some(friction.clone()), n[4])),
+        Box::new(|| named(raw_mj_step(&capsules, bc), n[5])),
+        Box::new(|| batched(&capsules, bc, 1, None, n[6])),
+        Box::new(|| batched(&capsules, bc, 2, None, n[7])),
+    ];
+    let mut runs: Vec<Vec<SimBenchRow>> = vec![Vec::new(); jobs.len()];
+    for rep in 0..reps {
+        let t0 = Instant::now();
+        for (i, job) in jobs.iter().enumerate() {
+            runs[i].push(job());
+        }
+        progress(
+            rep + 1,
+            t0.elapsed().as_secs_f64() * (reps - rep - 1) as f64,
+        );
+    }
+    let rows: Vec<SimBenchRow> = runs
+        .into_iter()
+        .map(|mut r| {
+            r.sort_by(|a, b| a.physics_steps_per_s.total_cmp(&b.physics_steps_per_s));
+            r.swap_remove(r.len() / 2)
+        })
+        .collect();
+    let ratio = |a: usize, b: usize| rows[a].physics_steps_per_s / rows[b].physics_steps_per_s;
+    let ratios = SimBenchRatios {
+        chosen_env1_over_raw: ratio(1, 0),
+        chosen_env2_over_env1: ratio(2, 1),
+        chosen_env_dr_over_env2: ratio(3, 2),
+        chosen_env_dr_friction_over_env_dr: ratio(4, 3),
+        capsules_env1_over_raw: ratio(6, 5),
+        capsules_env2_over_env1: ratio(7, 6),
+        chosen_raw_over_capsules_raw: ratio(0, 5),
+    };
+    Ok(SimBenchReport { rows, ratios })
 }
