@@ -190,6 +190,43 @@ pub fn velocity_tracking(
     Ok(out)
 }
 
+/// The paper's Table I, best column (goal-conditioned policy + CLF reward + dynamic
+/// library): (target speed in m/s, e_vx in m/s).
+pub const PAPER_TABLE_I_E_VX: [(f64, f64); 4] =
+    [(1.4, 0.139), (2.0, 0.104), (2.6, 0.081), (3.2, 0.076)];
+
+/// Writes `velocity_tracking.json` (the results with `run`, the provenance record) and
+/// `e_vx.svg` (e_vx per target speed against [`PAPER_TABLE_I_E_VX`]) to `out`.
+pub fn write_velocity_tracking(
+    results: &[SpeedResult],
+    run: &chase_env::provenance::RunRecord,
+    out: &Path,
+) -> Result<(), String> {
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let json = serde_json::to_string_pretty(&serde_json::json!({"run": run, "results": results}))
+        .map_err(|e| e.to_string())?;
+    let path = out.join("velocity_tracking.json");
+    chase_env::provenance::write_atomic(&path, json.as_bytes())
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    let ours: Vec<(f64, f64)> = results.iter().map(|r| (r.speed, r.e_vx.mean)).collect();
+    chase_env::plot::line_chart(
+        &out.join("e_vx.svg"),
+        "forward-velocity tracking error (Table I protocol)",
+        "target speed [m/s]",
+        "e_vx [m/s]",
+        &[
+            chase_env::plot::Series {
+                label: "this policy",
+                points: ours,
+            },
+            chase_env::plot::Series {
+                label: "paper, best column",
+                points: PAPER_TABLE_I_E_VX.to_vec(),
+            },
+        ],
+    )
+}
+
 /// The reference-tracking protocol of the paper's Fig. 3: `envs` robots with the training
 /// domain randomization, `seconds` at the forward speed `speed` (reset on its gait), error =
 /// mean over robots of the time average of the squared output tracking error (the 51 CLF

@@ -10,10 +10,12 @@ pub mod adam;
 pub mod bench;
 pub mod eval;
 pub mod export;
+pub mod export_check;
 pub mod model;
 pub mod play;
 pub mod ppo;
 pub mod runner;
+pub mod sim2sim;
 pub mod storage;
 pub mod train;
 
