@@ -3,10 +3,10 @@
 //! warm-started from its faster neighbour. Finished gaits are kept in a work folder, so an
 //! interrupted run resumes without redoing them; the library file is written once, at the
 //! end, atomically.
-use crate::clip::Clip;
+use crate::clip::{Clip, ClipError};
 use crate::reference::periodic_nodes;
 use crate::sqp::{IterationLog, SqpReport};
-use crate::stride::StepCandidate;
+use crate::stride::{detect_contacts, find_steps, ContactConfig, Contacts, StepCandidate};
 use crate::trajopt::{
     dynamics_model, inverse_dynamics, kinematic_outputs, mirrored_shifted, quat_log,
     solve_half_stride, stance_clearance_at, swing_clearance_at, yaw_quat, FootGeometry,
@@ -662,4 +662,61 @@ pub fn assemble(
         gaits,
         provenance,
     ))
+}
+
+/// Slowest human step the library searches consider (m/s).
+pub const SEARCH_MIN_SPEED: f64 = 0.5;
+
+/// The clips the kinematic-retarget library draws its steps from.
+pub const KINEMATIC_CLIPS: [&str; 2] = ["sprint1_subject2.csv", "run1_subject2.csv"];
+
+/// How far from the fastest speed of an optimized library its default human step may be
+/// (m/s).
+pub const HUMAN_STEP_WINDOW: f64 = 0.15;
+
+/// Loads each clip of `names` from `dir` and finds its running steps (at least
+/// [`SEARCH_MIN_SPEED`], default contact detection), best score first.
+pub fn step_pool(
+    robot: &Robot,
+    dir: &Path,
+    names: &[&str],
+) -> Result<Vec<(Clip, Vec<StepCandidate>)>, ClipError> {
+    let mut pool = vec![];
+    for name in names {
+        let c = Clip::load(&dir.join(name), robot)?;
+        let contacts = detect_contacts(robot, &c, ContactConfig::default());
+        let steps = find_steps(robot, &c, &contacts, SEARCH_MIN_SPEED);
+        pool.push((c, steps));
+    }
+    Ok(pool)
+}
+
+/// The most periodic step of `pool` (lowest score; the first of equals, in pool order)
+/// whose speed is within `tolerance` of `speed`, with its clip.
+pub fn pooled_step_near(
+    pool: &[(Clip, Vec<StepCandidate>)],
+    speed: f64,
+    tolerance: f64,
+) -> Option<(&Clip, &StepCandidate)> {
+    pool.iter()
+        .flat_map(|(c, steps)| steps.iter().map(move |s| (c, s)))
+        .filter(|(_, s)| (s.speed - speed).abs() <= tolerance)
+        .min_by(|a, b| a.1.score.total_cmp(&b.1.score))
+}
+
+/// The default human step of an optimized library: the most periodic running step of
+/// `clip` (at least [`SEARCH_MIN_SPEED`]) within [`HUMAN_STEP_WINDOW`] of the fastest of
+/// `speeds`; an error naming that speed when there is none.
+pub fn human_step_for(
+    robot: &Robot,
+    clip: &Clip,
+    contacts: &Contacts,
+    speeds: &[f64],
+) -> Result<StepCandidate, String> {
+    let fastest = speeds.iter().cloned().fold(f64::MIN, f64::max);
+    find_steps(robot, clip, contacts, SEARCH_MIN_SPEED)
+        .into_iter()
+        .filter(|s| (s.speed - fastest).abs() <= HUMAN_STEP_WINDOW)
+        .min_by(|a, b| a.score.total_cmp(&b.score))
+        .ok_or_else(|| format!("no running step within {HUMAN_STEP_WINDOW} m/s of {fastest} m/s"))
 }
