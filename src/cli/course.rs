@@ -1,5 +1,5 @@
-//! Dispatch of `chase course ...` (the work lives in chase-autonomy).
-use crate::CourseCommand;
+//! `chase course ...`: obstacle courses with the autonomy stack (the work lives in
+//! chase-autonomy).
 use anyhow::{Context, Result};
 use chase_autonomy::bench::{course_bench, follow_path, sor_error, zigzag_path};
 use chase_autonomy::course::{Course, CourseKind};
@@ -7,12 +7,98 @@ use chase_autonomy::report;
 use chase_autonomy::runner::{run_course, StackConfig};
 use chase_env::config::resolve;
 use chase_env::provenance::{write_atomic, RunRecord};
-use std::path::Path;
+use clap::{Subcommand, ValueEnum};
+use std::path::{Path, PathBuf};
 
-fn kind(name: &str) -> Result<CourseKind> {
-    serde_json::from_value(serde_json::Value::String(name.to_string())).map_err(|_| {
-        anyhow::anyhow!("unknown course kind {name:?}: use posts, slalom, gap, wall or mixed")
-    })
+/// Obstacle courses with the autonomy stack (kinematic stand-in robot).
+#[derive(clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    which: Command,
+}
+
+/// Kind of generated course (the spellings of [`CourseKind`]'s serde names).
+#[derive(Clone, Copy, ValueEnum)]
+enum Kind {
+    /// Scattered posts.
+    Posts,
+    /// Posts across the path, alternating sides.
+    Slalom,
+    /// A wall across the path with a gap.
+    Gap,
+    /// A wall blocking the path from one side.
+    Wall,
+    /// One of each, in a random order.
+    Mixed,
+}
+
+impl From<Kind> for CourseKind {
+    fn from(k: Kind) -> CourseKind {
+        match k {
+            Kind::Posts => CourseKind::Posts,
+            Kind::Slalom => CourseKind::Slalom,
+            Kind::Gap => CourseKind::Gap,
+            Kind::Wall => CourseKind::Wall,
+            Kind::Mixed => CourseKind::Mixed,
+        }
+    }
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run one course; write a JSON summary and SVG plots.
+    Run {
+        /// A course file (TOML); else one is generated from --kind and --seed.
+        #[arg(long)]
+        course: Option<PathBuf>,
+        /// Kind of generated course.
+        #[arg(long, value_enum, default_value = "mixed")]
+        kind: Kind,
+        /// Seed of the generated course and of the sensor noise.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Nominal forward speed (m/s).
+        #[arg(long, default_value_t = 2.0)]
+        speed: f64,
+        /// Send the layered command unfiltered (no lidar, map, Poisson, MPC).
+        #[arg(long)]
+        no_safety: bool,
+        /// Stack config.
+        #[arg(long, default_value = "configs/autonomy/stack.toml")]
+        config: PathBuf,
+        /// Output folder.
+        #[arg(long, default_value = "runs/course")]
+        out: PathBuf,
+    },
+    /// Many seeded courses at several speeds, with and without the safety layer, on one core.
+    Bench {
+        /// Seeds per speed.
+        #[arg(long, default_value_t = 50)]
+        seeds: u64,
+        /// Nominal speeds (m/s), comma separated.
+        #[arg(long, default_value = "2.0,3.0", value_delimiter = ',')]
+        speeds: Vec<f64>,
+        /// Kind of generated course.
+        #[arg(long, value_enum, default_value = "mixed")]
+        kind: Kind,
+        /// Stack config.
+        #[arg(long, default_value = "configs/autonomy/stack.toml")]
+        config: PathBuf,
+        /// Output folder.
+        #[arg(long, default_value = "runs/course-bench")]
+        out: PathBuf,
+    },
+    /// Write a generated course to a TOML file.
+    Write {
+        /// Kind of course.
+        #[arg(long, value_enum, default_value = "mixed")]
+        kind: Kind,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Destination file.
+        file: PathBuf,
+    },
 }
 
 fn load_stack(path: &Path) -> Result<StackConfig> {
@@ -27,14 +113,11 @@ fn one_core<R: Send>(f: impl FnOnce() -> R + Send) -> R {
         .install(f)
 }
 
-pub fn run(cmd: CourseCommand) -> Result<()> {
-    match cmd {
-        CourseCommand::Write {
-            kind: k,
-            seed,
-            file,
-        } => {
-            let c = Course::generate(kind(&k)?, seed);
+/// Runs one course, the course benchmark, or writes a course.
+pub fn run(args: Args) -> Result<()> {
+    match args.which {
+        Command::Write { kind, seed, file } => {
+            let c = Course::generate(kind.into(), seed);
             write_atomic(&file, c.to_toml().as_bytes())?;
             println!(
                 "wrote {} ({} obstacles, {} m)",
@@ -44,9 +127,9 @@ pub fn run(cmd: CourseCommand) -> Result<()> {
             );
             Ok(())
         }
-        CourseCommand::Run {
+        Command::Run {
             course,
-            kind: k,
+            kind,
             seed,
             speed,
             no_safety,
@@ -60,7 +143,7 @@ pub fn run(cmd: CourseCommand) -> Result<()> {
             let stack = load_stack(&config)?;
             let c = match course {
                 Some(p) => Course::load(&p)?,
-                None => Course::generate(kind(&k)?, seed),
+                None => Course::generate(kind.into(), seed),
             };
             let r = one_core(|| run_course(&c, &stack, speed, !no_safety, seed, true))?;
             let s = &r.stage_seconds;
@@ -102,15 +185,15 @@ pub fn run(cmd: CourseCommand) -> Result<()> {
             );
             Ok(())
         }
-        CourseCommand::Bench {
+        Command::Bench {
             seeds,
             speeds,
-            kind: k,
+            kind,
             config,
             out,
         } => {
             let stack = load_stack(&config)?;
-            let kind = kind(&k)?;
+            let kind = CourseKind::from(kind);
             let started = std::time::Instant::now();
             let total = seeds as usize * speeds.len();
             let done = std::sync::atomic::AtomicUsize::new(0);
@@ -175,6 +258,20 @@ pub fn run(cmd: CourseCommand) -> Result<()> {
             RunRecord::new(0, serde_json::to_value(&stack)?).write(&out)?;
             println!("wrote {}/course_bench.json", out.display());
             Ok(())
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kind_flags_are_the_course_kinds_serde_names() {
+        for k in Kind::value_variants() {
+            let flag = k.to_possible_value().unwrap();
+            let serde = serde_json::to_value(CourseKind::from(*k)).unwrap();
+            assert_eq!(serde.as_str(), Some(flag.get_name()));
         }
     }
 }

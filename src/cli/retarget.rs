@@ -1,20 +1,161 @@
-//! Dispatch of `chase retarget ...` (the work lives in chase-retarget).
-use crate::RetargetCommand;
+//! `chase retarget ...`: dynamic retargeting of LAFAN-G1 clips (the work lives in
+//! chase-retarget).
 use anyhow::{bail, Context, Result};
 use chase_env::gait::{GaitLibrary, ReferenceType};
-use chase_env::provenance::write_atomic;
-use chase_env::provenance::RunRecord;
+use chase_env::provenance::{write_atomic, RunRecord};
 use chase_env::Robot;
+use chase_retarget::check::check_library;
 use chase_retarget::clip::{clip_dir, Clip};
 use chase_retarget::library::{
-    assemble, continuation, optimized_report, verify, GaitRow, SolvedGait,
+    assemble, continuation, human_step_for, pooled_step_near, step_pool, GaitRow, KINEMATIC_CLIPS,
 };
+use chase_retarget::plots::plot_gaits;
 use chase_retarget::reference::kinematic_gait;
 use chase_retarget::stride::{
     detect_contacts, find_steps, step_in_range, ContactConfig, StepCandidate,
 };
 use chase_retarget::trajopt::{Formulation, TrajOptConfig};
+use clap::{Subcommand, ValueEnum};
 use std::path::PathBuf;
+
+/// Dynamic retargeting of LAFAN-G1 clips.
+#[derive(clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    which: Command,
+}
+
+/// Which trajectory-optimization problem `retarget optimize` poses.
+#[derive(Clone, Copy, ValueEnum)]
+enum FormulationArg {
+    /// Dynamics rows, human tracking cost (the method).
+    Dynamic,
+    /// No dynamics rows, human tracking cost.
+    Kinematic,
+    /// Dynamics rows, posture cost only (no human data).
+    Posture,
+}
+
+impl FormulationArg {
+    /// The flag's spelling (also the default file names).
+    fn name(self) -> String {
+        self.to_possible_value()
+            .map(|v| v.get_name().to_string())
+            .unwrap_or_default()
+    }
+}
+
+impl From<FormulationArg> for Formulation {
+    fn from(f: FormulationArg) -> Formulation {
+        match f {
+            FormulationArg::Dynamic => Formulation::Dynamic,
+            FormulationArg::Kinematic => Formulation::Kinematic,
+            FormulationArg::Posture => Formulation::Posture,
+        }
+    }
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Contact timing and the most periodic running steps of a clip (saved to the cache).
+    Strides {
+        /// Folder of the LAFAN-G1 clips (else CHASE_LAFAN_DIR, else ../shared/data/lafan1_g1).
+        #[arg(long)]
+        clips: Option<PathBuf>,
+        /// Clip file name in that folder.
+        #[arg(long, default_value = "sprint1_subject2.csv")]
+        clip: String,
+        /// Slowest step considered (m/s).
+        #[arg(long, default_value_t = 2.5)]
+        min_speed: f64,
+        /// Candidates printed.
+        #[arg(long, default_value_t = 10)]
+        top: usize,
+        /// Evaluate the step starting in this frame range instead, e.g. 4836..4860.
+        #[arg(long)]
+        frames: Option<String>,
+        /// Contact height threshold above the ground (m).
+        #[arg(long, default_value_t = 0.03)]
+        threshold: f64,
+        /// Cache folder for derived data (never committed).
+        #[arg(long, default_value = "cache/retarget")]
+        cache: PathBuf,
+    },
+    /// The kinematic-retarget reference library: for each speed, the most periodic human
+    /// step near it, made periodic by construction and fitted to Bezier outputs.
+    Kinematic {
+        /// Folder of the LAFAN-G1 clips (else CHASE_LAFAN_DIR, else ../shared/data/lafan1_g1).
+        #[arg(long)]
+        clips: Option<PathBuf>,
+        /// Target speeds (m/s), comma separated.
+        #[arg(long, default_value = "2.6,2.8,3.0,3.2,3.4,3.6", value_delimiter = ',')]
+        speeds: Vec<f64>,
+        /// Accept steps within this much of a target speed (m/s).
+        #[arg(long, default_value_t = 0.1)]
+        tolerance: f64,
+        /// Bezier degree per domain.
+        #[arg(long, default_value_t = 5)]
+        degree: usize,
+        /// Output library (local cache: derived from LAFAN1, never committed).
+        #[arg(long, default_value = "cache/retarget/kinematic-retarget.json")]
+        out: PathBuf,
+    },
+    /// Dynamically feasible gait library by hybrid trajectory optimization (SQP with
+    /// clarabel), continued from the first speed to the last, resumable.
+    Optimize {
+        /// Folder of the LAFAN-G1 clips (else CHASE_LAFAN_DIR, else ../shared/data/lafan1_g1).
+        #[arg(long)]
+        clips: Option<PathBuf>,
+        /// Problem to pose.
+        #[arg(long, value_enum, default_value = "dynamic")]
+        formulation: FormulationArg,
+        /// Speeds in continuation order (m/s), comma separated.
+        #[arg(
+            long,
+            default_value = "3.6,3.4,3.2,3.0,2.8,2.6,2.4,2.2,2.0,1.8,1.6,1.4,1.2",
+            value_delimiter = ','
+        )]
+        speeds: Vec<f64>,
+        /// Clip of the human step.
+        #[arg(long, default_value = "sprint1_subject2.csv")]
+        clip: String,
+        /// Frame range of the human step, e.g. 4314..4323 (default: the most periodic
+        /// step of the clip within 0.15 m/s of the fastest speed).
+        #[arg(long)]
+        frames: Option<String>,
+        /// Intervals in single support.
+        #[arg(long, default_value_t = 10)]
+        single_support: usize,
+        /// Intervals in flight.
+        #[arg(long, default_value_t = 5)]
+        flight: usize,
+        /// Box (infinity-norm) trust region instead of the 2-norm one.
+        #[arg(long)]
+        box_trust_region: bool,
+        /// Multiplier on the G1's torque limits (an ablation knob; 1 = the robot's).
+        #[arg(long, default_value_t = 1.0)]
+        effort_scale: f64,
+        /// SQP iteration limit per gait.
+        #[arg(long, default_value_t = 150)]
+        max_iter: usize,
+        /// Bezier degree per domain (6: degree 5, the authors', misses the 0.02 rad fit
+        /// target on the optimized 2.6-3.0 m/s gaits by up to 0.004 rad).
+        #[arg(long, default_value_t = 6)]
+        degree: usize,
+        /// Output library (default cache/retarget/<formulation>.json; never committed).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Work folder of finished gaits, reports and plots (default
+        /// cache/retarget/<formulation>/); a rerun resumes from it.
+        #[arg(long)]
+        work: Option<PathBuf>,
+    },
+    /// Re-verify a gait library: format, joint order, periodicity of the nodes, continuity.
+    Check {
+        /// The library file.
+        library: PathBuf,
+    },
+}
 
 fn print_steps(steps: &[&StepCandidate]) {
     println!(
@@ -58,9 +199,10 @@ fn clip_folder(clips: Option<&std::path::Path>) -> Result<std::path::PathBuf> {
     })
 }
 
-pub fn run(cmd: RetargetCommand) -> Result<()> {
-    match cmd {
-        RetargetCommand::Kinematic {
+/// Runs one retargeting verb.
+pub fn run(args: Args) -> Result<()> {
+    match args.which {
+        Command::Kinematic {
             clips,
             speeds,
             tolerance,
@@ -69,13 +211,7 @@ pub fn run(cmd: RetargetCommand) -> Result<()> {
         } => {
             let dir = clip_folder(clips.as_deref())?;
             let robot = Robot::load_default()?;
-            let mut pool = vec![];
-            for name in ["sprint1_subject2.csv", "run1_subject2.csv"] {
-                let c = Clip::load(&dir.join(name), &robot)?;
-                let contacts = detect_contacts(&robot, &c, ContactConfig::default());
-                let steps = find_steps(&robot, &c, &contacts, 0.5);
-                pool.push((c, steps));
-            }
+            let pool = step_pool(&robot, &dir, &KINEMATIC_CLIPS)?;
             let mut gaits = vec![];
             println!(
                 "{:>6} {:>22} {:>6} {:>6} {:>6} {:>8} {:>9} {:>9}",
@@ -83,12 +219,7 @@ pub fn run(cmd: RetargetCommand) -> Result<()> {
             );
             for &v in &speeds {
                 anyhow::ensure!(v > 0.0, "speed {v}: must be > 0");
-                let best = pool
-                    .iter()
-                    .flat_map(|(c, steps)| steps.iter().map(move |s| (c, s)))
-                    .filter(|(_, s)| (s.speed - v).abs() <= tolerance)
-                    .min_by(|a, b| a.1.score.total_cmp(&b.1.score));
-                let Some((clip, step)) = best else {
+                let Some((clip, step)) = pooled_step_near(&pool, v, tolerance) else {
                     println!("{v:>6.2} no human step within {tolerance} m/s: skipped");
                     continue;
                 };
@@ -132,7 +263,7 @@ pub fn run(cmd: RetargetCommand) -> Result<()> {
             );
             Ok(())
         }
-        RetargetCommand::Optimize {
+        Command::Optimize {
             clips,
             formulation,
             speeds,
@@ -147,12 +278,7 @@ pub fn run(cmd: RetargetCommand) -> Result<()> {
             out,
             work,
         } => {
-            let form = match formulation.as_str() {
-                "dynamic" => Formulation::Dynamic,
-                "kinematic" => Formulation::Kinematic,
-                "posture" => Formulation::Posture,
-                other => bail!("--formulation {other:?}: expected dynamic, kinematic or posture"),
-            };
+            let form = Formulation::from(formulation);
             anyhow::ensure!(!speeds.is_empty(), "--speeds: give at least one speed");
             for &v in &speeds {
                 anyhow::ensure!(v > 0.0 && v.is_finite(), "--speeds: {v} must be > 0");
@@ -170,16 +296,8 @@ pub fn run(cmd: RetargetCommand) -> Result<()> {
                     let (a, b) = parse_range(&range)?;
                     step_in_range(&robot, &c, &contacts, a, b)?
                 }
-                None => {
-                    let fastest = speeds.iter().cloned().fold(f64::MIN, f64::max);
-                    find_steps(&robot, &c, &contacts, 0.5)
-                        .into_iter()
-                        .filter(|s| (s.speed - fastest).abs() <= 0.15)
-                        .min_by(|a, b| a.score.total_cmp(&b.score))
-                        .with_context(|| {
-                            format!("{clip}: no running step within 0.15 m/s of {fastest} m/s")
-                        })?
-                }
+                None => human_step_for(&robot, &c, &contacts, &speeds)
+                    .map_err(|e| anyhow::anyhow!("{clip}: {e}"))?,
             };
             println!(
                 "human step {}:{}-{} ({:.2} m/s, T_ss {:.3} s, T_fl {:.3} s, stance {})",
@@ -202,10 +320,9 @@ pub fn run(cmd: RetargetCommand) -> Result<()> {
                 },
                 ..TrajOptConfig::default()
             };
-            let work =
-                work.unwrap_or_else(|| PathBuf::from(format!("cache/retarget/{formulation}")));
-            let out =
-                out.unwrap_or_else(|| PathBuf::from(format!("cache/retarget/{formulation}.json")));
+            let name = formulation.name();
+            let work = work.unwrap_or_else(|| PathBuf::from(format!("cache/retarget/{name}")));
+            let out = out.unwrap_or_else(|| PathBuf::from(format!("cache/retarget/{name}.json")));
             let solved = continuation(
                 &robot,
                 &c,
@@ -238,7 +355,7 @@ pub fn run(cmd: RetargetCommand) -> Result<()> {
                 &work.join("summary.json"),
                 serde_json::to_string_pretty(&rows)?.as_bytes(),
             )?;
-            plot_gaits(&robot, &solved, &work)?;
+            plot_gaits(&robot, &solved, &work).map_err(anyhow::Error::msg)?;
             let failed: Vec<String> = rows
                 .iter()
                 .filter(|r| !r.converged)
@@ -270,10 +387,9 @@ pub fn run(cmd: RetargetCommand) -> Result<()> {
             );
             Ok(())
         }
-        RetargetCommand::Check { library } => {
+        Command::Check { library } => {
             let robot = Robot::load_default()?;
             let lib = GaitLibrary::load(&library, &robot)?;
-            let partners = lib.frame_partners();
             println!(
                 "{}: format {}, {:?}, {} gaits",
                 library.display(),
@@ -281,51 +397,23 @@ pub fn run(cmd: RetargetCommand) -> Result<()> {
                 lib.reference_type,
                 lib.gaits.len()
             );
-            let mut worst = 0.0f64;
-            for g in &lib.gaits {
-                let (q0, qn) = (
-                    &g.nodes.q[0],
-                    g.nodes.q.last().context("gait without nodes")?,
-                );
-                let mut m = q0.clone();
-                robot.mirror.qpos(q0, &mut m);
-                m[0] += g.step_length;
-                // On the manifold (a quaternion is compared as a rotation, not by its
-                // coordinates).
-                let mut diff = vec![0.0; robot.model.nv()];
-                mujoco_sys::differentiate_pos(&robot.model, &mut diff, 1.0, &m, qn);
-                let periodicity = diff.iter().map(|a| a.abs()).fold(0.0, f64::max);
-                let step = g.step_duration();
-                let jump = g.boundary_jump(&robot.mirror, &partners);
-                worst = worst.max(periodicity).max(jump);
-                if let Some(rep) = optimized_report(g) {
+            check_library(&robot, &lib, &library, |g| {
+                if let Some(v) = &g.constraints {
                     // Optimized gaits: every constraint again, from the stored nodes.
-                    let v = verify(&robot, &g.nodes, &rep);
                     println!(
                         "  {:.2} m/s: independent check (mj_inverse on the nodes): equality {:.1e} scaled (dynamics {:.1e} N m, stance {:.1e}, impact {:.1e}, periodicity {:.1e}, integration {:.1e}), inequality {:.1e}",
                         g.speed, v.max_equality_scaled(), v.dynamics, v.stance_foot, v.impact, v.periodicity, v.integration, v.max_inequality()
                     );
-                    anyhow::ensure!(
-                        v.max_equality_scaled() <= 1e-6 && v.max_inequality() <= 1e-6,
-                        "{}: the {:.2} m/s gait violates its constraints: {v:?}",
-                        library.display(),
-                        g.speed
-                    );
                 }
                 println!(
                     "  {:.2} m/s: step {:.3} m in {:.3} s, periodicity error {:.1e}, largest joint jump at a boundary {:.1e} rad, fit {:.4} m / {:.4} rad",
-                    g.speed, g.step_length, step, periodicity, jump, g.fit_error.0, g.fit_error.1
+                    g.speed, g.step_length, g.step_duration, g.periodicity, g.boundary_jump, g.fit_error.0, g.fit_error.1
                 );
-            }
-            anyhow::ensure!(
-                worst < 1e-6,
-                "{}: periodicity or continuity violated by {worst:.2e}",
-                library.display()
-            );
+            })?;
             println!("ok");
             Ok(())
         }
-        RetargetCommand::Strides {
+        Command::Strides {
             clips,
             clip,
             min_speed,
@@ -352,15 +440,7 @@ pub fn run(cmd: RetargetCommand) -> Result<()> {
             );
             let steps = match frames {
                 Some(range) => {
-                    let (a, b) = range
-                        .split_once("..")
-                        .and_then(|(a, b)| {
-                            Some((
-                                a.parse::<usize>().ok()?,
-                                b.trim_start_matches('=').parse::<usize>().ok()?,
-                            ))
-                        })
-                        .with_context(|| format!("--frames {range:?}: expected FIRST..LAST"))?;
+                    let (a, b) = parse_range(&range)?;
                     vec![step_in_range(&robot, &c, &contacts, a, b)?]
                 }
                 None => find_steps(&robot, &c, &contacts, min_speed),
@@ -424,218 +504,15 @@ fn print_row(r: &GaitRow) {
     );
 }
 
-/// Per-gait SVG plots and the library-wide plot.
-fn plot_gaits(
-    robot: &Robot,
-    solved: &[(SolvedGait, GaitRow)],
-    work: &std::path::Path,
-) -> Result<()> {
-    use chase_env::plot::{line_chart, Series};
-    let err = |e: String| anyhow::anyhow!(e);
-    for (s, row) in solved {
-        let dir = work.join(format!("gait-{:.2}", row.speed));
-        std::fs::create_dir_all(&dir)?;
-        let t = &s.gait.nodes.t;
-        let names = [
-            "left_knee_joint",
-            "left_hip_pitch_joint",
-            "right_knee_joint",
-            "right_hip_pitch_joint",
-        ];
-        let mut series = vec![];
-        let labels: Vec<(String, String)> = names
-            .iter()
-            .map(|n| (format!("{n} optimized"), format!("{n} human")))
-            .collect();
-        for (n, (lo, lh)) in names.iter().zip(&labels) {
-            let Some(j) = robot.joint_names.iter().position(|x| x == n) else {
-                continue;
-            };
-            let qa = robot.qpos_adr[j];
-            series.push(Series {
-                label: lo,
-                points: t
-                    .iter()
-                    .zip(&s.gait.nodes.q)
-                    .map(|(t, q)| (*t, q[qa]))
-                    .collect(),
-            });
-            series.push(Series {
-                label: lh,
-                points: t
-                    .iter()
-                    .zip(&s.target.ref_q)
-                    .map(|(t, q)| (*t, q[qa]))
-                    .collect(),
-            });
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn formulation_flags_are_the_formulations_serde_names() {
+        for f in FormulationArg::value_variants() {
+            let serde = serde_json::to_value(Formulation::from(*f)).unwrap();
+            assert_eq!(serde.as_str(), Some(f.name().as_str()));
         }
-        line_chart(
-            &dir.join("joints.svg"),
-            "joint angles: optimized vs human",
-            "t [s]",
-            "rad",
-            &series,
-        )
-        .map_err(err)?;
-        let pel = vec![
-            Series {
-                label: "optimized",
-                points: t
-                    .iter()
-                    .zip(&s.gait.nodes.q)
-                    .map(|(t, q)| (*t, q[2]))
-                    .collect(),
-            },
-            Series {
-                label: "human",
-                points: t
-                    .iter()
-                    .zip(&s.target.ref_q)
-                    .map(|(t, q)| (*t, q[2]))
-                    .collect(),
-            },
-        ];
-        line_chart(
-            &dir.join("pelvis_height.svg"),
-            "pelvis height",
-            "t [s]",
-            "m",
-            &pel,
-        )
-        .map_err(err)?;
-        let mut d = mujoco_sys::Data::new(&robot.model);
-        let mut feet = [vec![], vec![]];
-        for (tk, q) in t.iter().zip(&s.gait.nodes.q) {
-            d.qpos_mut().copy_from_slice(q);
-            d.kinematics_com(&robot.model);
-            for (f, series) in feet.iter_mut().enumerate() {
-                series.push((*tk, d.xpos()[3 * robot.foot_bodies[f] + 2]));
-            }
-        }
-        let [fl, fr] = feet;
-        line_chart(
-            &dir.join("foot_heights.svg"),
-            "foot heights (ankle-roll link origins)",
-            "t [s]",
-            "m",
-            &[
-                Series {
-                    label: "left",
-                    points: fl,
-                },
-                Series {
-                    label: "right",
-                    points: fr,
-                },
-            ],
-        )
-        .map_err(err)?;
-        let mu = chase_retarget::library::optimized_report(&s.gait)
-            .map(|r| r.config.friction)
-            .unwrap_or(0.7);
-        let (mut fz, mut ft, mut cone) = (vec![], vec![], vec![]);
-        for (tk, f) in t.iter().zip(&s.gait.nodes.forces) {
-            let z: f64 = (0..4).map(|c| f[3 * c + 2]).sum();
-            let tan: f64 = (0..4)
-                .map(|c| (f[3 * c].powi(2) + f[3 * c + 1].powi(2)).sqrt())
-                .sum();
-            fz.push((*tk, z));
-            ft.push((*tk, tan));
-            cone.push((*tk, mu * z));
-        }
-        line_chart(
-            &dir.join("ground_forces.svg"),
-            "stance-foot ground reaction vs friction cone",
-            "t [s]",
-            "N",
-            &[
-                Series {
-                    label: "normal",
-                    points: fz,
-                },
-                Series {
-                    label: "tangential (sum of corners)",
-                    points: ft,
-                },
-                Series {
-                    label: "cone limit mu * normal",
-                    points: cone,
-                },
-            ],
-        )
-        .map_err(err)?;
-        let mut tq = vec![];
-        let tl: Vec<String> = names.iter().map(|n| n.replace("_joint", "")).collect();
-        let lim_label: Vec<String> = names
-            .iter()
-            .map(|n| format!("{} limit", n.replace("_joint", "")))
-            .collect();
-        for (i, n) in names.iter().enumerate() {
-            let Some(j) = robot.joint_names.iter().position(|x| x == n) else {
-                continue;
-            };
-            tq.push(Series {
-                label: &tl[i],
-                points: t
-                    .iter()
-                    .zip(&s.gait.nodes.u)
-                    .map(|(t, u)| (*t, u[j]))
-                    .collect(),
-            });
-            tq.push(Series {
-                label: &lim_label[i],
-                points: vec![
-                    (t[0], robot.effort[j]),
-                    (*t.last().unwrap_or(&0.0), robot.effort[j]),
-                ],
-            });
-        }
-        line_chart(
-            &dir.join("torques.svg"),
-            "joint torques vs limits",
-            "t [s]",
-            "N m",
-            &tq,
-        )
-        .map_err(err)?;
-        write_atomic(
-            &dir.join("summary.json"),
-            serde_json::to_string_pretty(row)?.as_bytes(),
-        )?;
     }
-    let pts = |f: &dyn Fn(&GaitRow) -> f64| {
-        solved
-            .iter()
-            .map(|(_, r)| (r.speed, f(r)))
-            .collect::<Vec<_>>()
-    };
-    line_chart(
-        &work.join("library_step.svg"),
-        "step length and stride time vs speed",
-        "speed [m/s]",
-        "m, s",
-        &[
-            Series {
-                label: "step length [m]",
-                points: pts(&|r| r.step_length),
-            },
-            Series {
-                label: "stride time [s]",
-                points: pts(&|r| 2.0 * r.step_time),
-            },
-        ],
-    )
-    .map_err(err)?;
-    line_chart(
-        &work.join("library_torque.svg"),
-        "peak joint torque vs speed",
-        "speed [m/s]",
-        "N m",
-        &[Series {
-            label: "peak |torque|",
-            points: pts(&|r| r.peak_torque),
-        }],
-    )
-    .map_err(err)?;
-    Ok(())
 }

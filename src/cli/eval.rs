@@ -1,0 +1,286 @@
+//! `chase eval ...`: the evaluation protocols of an exported policy (DESIGN.md section 6).
+use anyhow::Result;
+use chase_agents::{eval, sim2sim};
+use chase_env::config::resolve;
+use chase_env::provenance::RunRecord;
+use clap::Subcommand;
+use std::path::PathBuf;
+
+/// Evaluation protocols of an exported policy (DESIGN.md section 6).
+#[derive(clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    which: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// The issue-4 learning target: robots with the training randomization (pushes too),
+    /// one forward speed commanded for a whole episode; mean episode length, and the
+    /// forward speed of the robots still up over the last 5 s.
+    Target {
+        /// Exported policy (.pt).
+        policy: PathBuf,
+        /// Gait library the policy tracks.
+        #[arg(long, default_value = "cache/retarget/dynamic.json")]
+        library: PathBuf,
+        /// Commanded forward speed (m/s).
+        #[arg(long, default_value_t = 3.6)]
+        speed: f64,
+        /// Robots.
+        #[arg(long, default_value_t = 64)]
+        envs: usize,
+        /// Episode length (s).
+        #[arg(long, default_value_t = 20.0)]
+        seconds: f64,
+        /// Threads.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Robot config (a sim-to-sim variant: `configs/robot/sim2sim/*.toml`).
+        #[arg(long, default_value = "configs/robot/g1.toml")]
+        robot: PathBuf,
+        /// Output folder.
+        #[arg(long, default_value = "runs/eval-target")]
+        out: PathBuf,
+    },
+    /// Sim-to-sim: the learning-target protocol on the training robot and on each variant
+    /// in a folder (finer timestep, RK4, elliptic cones, CG, capsule feet), one table.
+    Sim2sim {
+        /// Exported policy (.pt).
+        policy: PathBuf,
+        /// Gait library the policy tracks.
+        #[arg(long, default_value = "cache/retarget/dynamic.json")]
+        library: PathBuf,
+        /// Folder of robot-config variants.
+        #[arg(long, default_value = "configs/robot/sim2sim")]
+        variants: PathBuf,
+        /// Commanded forward speed (m/s).
+        #[arg(long, default_value_t = 3.6)]
+        speed: f64,
+        /// Robots per variant.
+        #[arg(long, default_value_t = 16)]
+        envs: usize,
+        /// Episode length (s).
+        #[arg(long, default_value_t = 20.0)]
+        seconds: f64,
+        /// Threads.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output folder.
+        #[arg(long, default_value = "runs/eval-sim2sim")]
+        out: PathBuf,
+    },
+    /// The paper's Fig. 3 reference-tracking protocol: robots with the training domain
+    /// randomization, a few seconds at the training speed; mean time-averaged squared
+    /// output error and failures.
+    Tracking {
+        /// Exported policy (.pt).
+        policy: PathBuf,
+        /// Gait library the policy tracks.
+        #[arg(long, default_value = "cache/retarget/dynamic.json")]
+        library: PathBuf,
+        /// Forward speed (m/s).
+        #[arg(long, default_value_t = 3.6)]
+        speed: f64,
+        /// Robots.
+        #[arg(long, default_value_t = 200)]
+        envs: usize,
+        /// Seconds.
+        #[arg(long, default_value_t = 7.0)]
+        seconds: f64,
+        /// Threads.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+    /// The paper's Table I velocity-tracking protocol in MuJoCo (ramp, lateral and yaw-rate
+    /// steps, randomized torso and damping); e_vx, e_vy, e_yaw-rate and failures per speed.
+    Velocity {
+        /// Exported policy (.pt).
+        policy: PathBuf,
+        /// Gait library for the phase clock (the one the policy trained with).
+        #[arg(long, default_value = "cache/retarget/dynamic.json")]
+        library: PathBuf,
+        /// Target speeds (m/s).
+        #[arg(long, default_value = "1.4,2.0,2.6,3.2", value_delimiter = ',')]
+        speeds: Vec<f64>,
+        /// Trials (robots) per speed.
+        #[arg(long, default_value_t = 50)]
+        trials: usize,
+        /// Threads.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        /// Seed of the randomization.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output folder.
+        #[arg(long, default_value = "runs/eval-velocity")]
+        out: PathBuf,
+    },
+}
+
+/// Runs one protocol, prints its table and writes its report.
+pub fn run(args: Args) -> Result<()> {
+    match args.which {
+        Command::Target {
+            policy,
+            library,
+            speed,
+            envs,
+            seconds,
+            threads,
+            seed,
+            robot,
+            out,
+        } => {
+            let r = eval::running_target(
+                &policy,
+                &resolve(&library),
+                &resolve(&robot),
+                speed,
+                envs,
+                seconds,
+                threads,
+                seed,
+            )?;
+            println!(
+                "{:.2} m/s, {} robots, {:.0} s, training randomization: mean episode {:.2} s, {} up at the end; \
+                 their forward speed over the last {:.0} s {:.3} +- {:.3} m/s (mean |error| {:.3})",
+                r.speed,
+                r.envs,
+                r.seconds,
+                r.mean_episode_s,
+                r.survivors,
+                r.window_s,
+                r.final_speed.mean,
+                r.final_speed.std,
+                r.final_speed_error
+            );
+            let record = RunRecord::new(
+                seed,
+                serde_json::json!({"policy": policy, "library": library, "speed": speed, "envs": envs, "seconds": seconds}),
+            );
+            eval::write_running_target(&r, &record, &out).map_err(anyhow::Error::msg)?;
+            println!("wrote {}", out.join("running_target.json").display());
+            Ok(())
+        }
+        Command::Sim2sim {
+            policy,
+            library,
+            variants,
+            speed,
+            envs,
+            seconds,
+            threads,
+            seed,
+            out,
+        } => {
+            let configs = sim2sim::variants(&resolve(&variants))?;
+            println!(
+                "{:<22} {:>9} {:>13} {:>6} {:>22} {:>10}",
+                "physics", "dt [ms]", "episode [s]", "up", "speed, last 5 s", "|error|"
+            );
+            let rows = sim2sim::sim2sim(
+                &policy,
+                &resolve(&library),
+                &configs,
+                speed,
+                envs,
+                seconds,
+                threads,
+                seed,
+                |row| {
+                    let r = &row.result;
+                    println!(
+                        "{:<22} {:>9.1} {:>13.2} {:>3}/{:<2} {:>13.3} +- {:<5.3} {:>10.3}",
+                        row.physics,
+                        row.timestep * 1e3,
+                        r.mean_episode_s,
+                        r.survivors,
+                        r.envs,
+                        r.final_speed.mean,
+                        r.final_speed.std,
+                        r.final_speed_error
+                    );
+                },
+            )?;
+            let record = RunRecord::new(
+                seed,
+                serde_json::json!({"policy": policy, "library": library, "variants": variants, "speed": speed, "envs": envs, "seconds": seconds}),
+            );
+            sim2sim::write_sim2sim(&rows, &record, speed, &out).map_err(anyhow::Error::msg)?;
+            println!("wrote {}", out.join("sim2sim.json").display());
+            Ok(())
+        }
+        Command::Tracking {
+            policy,
+            library,
+            speed,
+            envs,
+            seconds,
+            threads,
+            seed,
+        } => {
+            let r = eval::reference_tracking(
+                &policy,
+                &resolve(&library),
+                speed,
+                envs,
+                seconds,
+                threads,
+                seed,
+            )?;
+            println!(
+                "{:.2} m/s, {} robots, {:.1} s: squared output error {:.4} +- {:.4}, {} fell",
+                r.speed, r.envs, seconds, r.error.mean, r.error.std, r.failures
+            );
+            println!("{}", serde_json::to_string(&r)?);
+            Ok(())
+        }
+        Command::Velocity {
+            policy,
+            library,
+            speeds,
+            trials,
+            threads,
+            seed,
+            out,
+        } => {
+            anyhow::ensure!(trials > 0, "--trials must be >= 1");
+            let res = eval::velocity_tracking(
+                &policy,
+                &resolve(&library),
+                &speeds,
+                trials,
+                threads,
+                seed,
+            )?;
+            println!(
+                "{:>6} {:>16} {:>16} {:>16} {:>9} {:>10}",
+                "speed", "e_vx [m/s]", "e_vy [m/s]", "e_wz [rad/s]", "failures", "vx 4-6 s"
+            );
+            for r in &res {
+                println!(
+                    "{:>6.2} {:>7.3} +- {:<6.3} {:>7.3} +- {:<6.3} {:>7.3} +- {:<6.3} {:>5}/{:<3} {:>10.2}",
+                    r.speed, r.e_vx.mean, r.e_vx.std, r.e_vy.mean, r.e_vy.std, r.e_wz.mean,
+                    r.e_wz.std, r.failures, r.trials, r.vx_4_6s
+                );
+            }
+            let record = RunRecord::new(
+                seed,
+                serde_json::json!({"policy": policy, "library": library, "speeds": speeds, "trials": trials}),
+            );
+            eval::write_velocity_tracking(&res, &record, &out).map_err(anyhow::Error::msg)?;
+            println!("wrote {}", out.join("velocity_tracking.json").display());
+            Ok(())
+        }
+    }
+}

@@ -1,0 +1,42 @@
+//! `chase export`: a training run's checkpoint as self-describing TorchScript.
+use anyhow::Result;
+use chase_agents::export_check::check_agreement;
+use chase_agents::play::export_run;
+use chase_env::provenance::write_atomic;
+use std::path::PathBuf;
+
+/// Export a training run's checkpoint as self-describing TorchScript.
+#[derive(clap::Args)]
+pub struct Args {
+    /// The run folder (holds run.json and model.ot).
+    run: PathBuf,
+    /// Output file (default RUN/policy.pt).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Also write the compared observations and in-training actor means as JSON (what
+    /// `scripts/check_policy_python` feeds to Python's `torch.jit.load`).
+    #[arg(long)]
+    samples: Option<PathBuf>,
+}
+
+/// Exports, reports the reloaded file's agreement with the actor, refuses a mismatch.
+pub fn run(args: Args) -> Result<()> {
+    let out = args.out.unwrap_or_else(|| args.run.join("policy.pt"));
+    let (meta, agreement) = export_run(&args.run, &out)?;
+    println!(
+        "wrote {} ({} joints, {} observations, config {}); reloaded, its actions on {} \
+         running-task observations differ from the training actor mean by at most {:.1e}",
+        out.display(),
+        meta.joint_names.len(),
+        meta.obs_dim(),
+        meta.config_hash,
+        agreement.rows,
+        agreement.max_abs_diff
+    );
+    check_agreement(&agreement, &out)?;
+    if let Some(path) = args.samples {
+        write_atomic(&path, serde_json::to_string(&agreement)?.as_bytes())?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}

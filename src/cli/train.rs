@@ -1,0 +1,50 @@
+//! `chase train`: PPO on the running task.
+use anyhow::Result;
+use chase_agents::train::{run_config, train, TrainConfig};
+use std::path::PathBuf;
+
+/// Train the running policy with PPO (config: configs/train/*.toml).
+#[derive(clap::Args)]
+pub struct Args {
+    /// Training config.
+    #[arg(default_value = "configs/train/running_kinematic.toml")]
+    config: PathBuf,
+    /// Override the number of iterations.
+    #[arg(long)]
+    iterations: Option<usize>,
+    /// Output folder (default runs/train-<unix time>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Continue the run in this folder from its last checkpoint (its own config).
+    #[arg(long, conflicts_with = "out")]
+    resume: Option<PathBuf>,
+}
+
+/// Trains (or resumes) a run and prints where it went.
+pub fn run(args: Args) -> Result<()> {
+    let (mut cfg, out, resuming) = match args.resume {
+        Some(run) => (run_config(&run)?, run, true),
+        None => {
+            let cfg = TrainConfig::load(&chase_env::config::resolve(&args.config))?;
+            let out = args.out.unwrap_or_else(|| {
+                let t = std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map(|d| d.as_secs())
+                    .unwrap_or(0);
+                PathBuf::from(format!("runs/train-{t}"))
+            });
+            (cfg, out, false)
+        }
+    };
+    if let Some(n) = args.iterations {
+        cfg.iterations = n;
+    }
+    let stats = train(&cfg, &out, resuming, |line| eprintln!("{line}"))?;
+    let last = stats.last().map(|s| s.mean_reward).unwrap_or(f64::NAN);
+    println!(
+        "trained {} iterations, last reward/step {last:.4}; wrote {}/metrics.csv, learning_curve.svg, model.ot, run.json",
+        stats.len(),
+        out.display()
+    );
+    Ok(())
+}
