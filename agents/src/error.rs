@@ -42,6 +42,9 @@ pub enum TrainError {
     /// The robot model.
     #[error(transparent)]
     Robot(#[from] chase_env::RobotError),
+    /// A robot config file.
+    #[error(transparent)]
+    RobotConfig(#[from] chase_env::ConfigError),
     /// A gait library.
     #[error("{source} (build one with `chase retarget optimize` or `chase retarget kinematic`)")]
     Library {
@@ -69,9 +72,6 @@ pub enum TrainError {
     /// A request the protocol refuses (with why).
     #[error("{0}")]
     Refused(String),
-    /// Transitional: an untyped message (being replaced by the variants above).
-    #[error("{0}")]
-    Other(String),
 }
 
 impl TrainError {

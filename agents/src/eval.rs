@@ -94,8 +94,7 @@ pub fn velocity_tracking(
     threads: usize,
     seed: u64,
 ) -> Result<Vec<SpeedResult>, TrainError> {
-    let other = |e: String| TrainError::Other(e);
-    let robot = Arc::new(Robot::load_default().map_err(|e| other(e.to_string()))?);
+    let robot = Arc::new(Robot::load_default()?);
     let (policy, lib) = policy_and_library(policy_path, library, &robot, speeds)?;
     let v0 = lib.gaits.first().map(|g| g.speed).unwrap_or(1.0);
     check_speeds(&policy, policy_path, &lib, library, &[v0])?;
@@ -118,7 +117,7 @@ pub fn velocity_tracking(
     let mut out = vec![];
     for &v in speeds {
         if v.is_nan() || v <= 0.0 {
-            return Err(other(format!("speed {v}: must be > 0")));
+            return Err(TrainError::Refused(format!("speed {v}: must be > 0")));
         }
         let cfg = TaskConfig {
             vx: [v0, v0 + 1e-6],
@@ -190,6 +189,43 @@ pub fn velocity_tracking(
     Ok(out)
 }
 
+/// The paper's Table I, best column (goal-conditioned policy + CLF reward + dynamic
+/// library): (target speed in m/s, e_vx in m/s).
+pub const PAPER_TABLE_I_E_VX: [(f64, f64); 4] =
+    [(1.4, 0.139), (2.0, 0.104), (2.6, 0.081), (3.2, 0.076)];
+
+/// Writes `velocity_tracking.json` (the results with `run`, the provenance record) and
+/// `e_vx.svg` (e_vx per target speed against [`PAPER_TABLE_I_E_VX`]) to `out`.
+pub fn write_velocity_tracking(
+    results: &[SpeedResult],
+    run: &chase_env::provenance::RunRecord,
+    out: &Path,
+) -> Result<(), TrainError> {
+    std::fs::create_dir_all(out).map_err(TrainError::io(out))?;
+    let path = out.join("velocity_tracking.json");
+    let json = serde_json::to_string_pretty(&serde_json::json!({"run": run, "results": results}))
+        .map_err(TrainError::format(&path))?;
+    chase_env::provenance::write_atomic(&path, json.as_bytes()).map_err(TrainError::io(&path))?;
+    let ours: Vec<(f64, f64)> = results.iter().map(|r| (r.speed, r.e_vx.mean)).collect();
+    chase_env::plot::line_chart(
+        &out.join("e_vx.svg"),
+        "forward-velocity tracking error (Table I protocol)",
+        "target speed [m/s]",
+        "e_vx [m/s]",
+        &[
+            chase_env::plot::Series {
+                label: "this policy",
+                points: ours,
+            },
+            chase_env::plot::Series {
+                label: "paper, best column",
+                points: PAPER_TABLE_I_E_VX.to_vec(),
+            },
+        ],
+    )?;
+    Ok(())
+}
+
 /// The reference-tracking protocol of the paper's Fig. 3: `envs` robots with the training
 /// domain randomization, `seconds` at the forward speed `speed` (reset on its gait), error =
 /// mean over robots of the time average of the squared output tracking error (the 51 CLF
@@ -214,9 +250,8 @@ pub(crate) fn policy_and_library(
     robot: &Robot,
     speeds: &[f64],
 ) -> Result<(Policy, GaitLibrary), TrainError> {
-    let other = |e: String| TrainError::Other(e);
-    let policy = Policy::load(policy_path, robot).map_err(|e| other(e.to_string()))?;
-    let lib = GaitLibrary::load(library, robot).map_err(|e| other(e.to_string()))?;
+    let policy = Policy::load(policy_path, robot)?;
+    let lib = GaitLibrary::load(library, robot)?;
     check_speeds(&policy, policy_path, &lib, library, speeds)?;
     Ok((policy, lib))
 }
@@ -230,15 +265,12 @@ fn check_speeds(
     speeds: &[f64],
 ) -> Result<(), TrainError> {
     for &v in speeds {
-        policy
-            .metadata
-            .check_gait(
-                lib,
-                &library.display().to_string(),
-                v,
-                &policy_path.display().to_string(),
-            )
-            .map_err(|e| TrainError::Other(e.to_string()))?;
+        policy.metadata.check_gait(
+            lib,
+            &library.display().to_string(),
+            v,
+            &policy_path.display().to_string(),
+        )?;
     }
     Ok(())
 }
@@ -258,14 +290,13 @@ fn fixed_speed_task(
     threads: usize,
     seed: u64,
 ) -> Result<(Policy, RunningTask), TrainError> {
-    let other = |e: String| TrainError::Other(e);
-    let robot = Arc::new(Robot::from_config_file(robot_config).map_err(|e| other(e.to_string()))?);
+    let robot = Arc::new(Robot::from_config_file(robot_config)?);
     let (policy, lib) = policy_and_library(policy_path, library, &robot, &[speed])?;
     let physics_dt = robot.model.timestep();
     let ratio = policy.metadata.policy_dt / physics_dt;
     let decimation = ratio.round() as usize;
     if decimation == 0 || (ratio - decimation as f64).abs() > 1e-6 {
-        return Err(other(format!(
+        return Err(TrainError::Refused(format!(
             "{}: physics timestep {physics_dt} s does not divide the policy's {} s",
             robot_config.display(),
             policy.metadata.policy_dt
@@ -303,9 +334,8 @@ pub fn reference_tracking(
     threads: usize,
     seed: u64,
 ) -> Result<TrackingResult, TrainError> {
-    let other = |e: String| TrainError::Other(e);
     if speed.is_nan() || speed <= 0.0 || envs == 0 || seconds.is_nan() || seconds <= 0.0 {
-        return Err(other(format!(
+        return Err(TrainError::Refused(format!(
             "speed {speed}, envs {envs}, seconds {seconds}: all must be > 0"
         )));
     }
@@ -395,9 +425,8 @@ pub fn running_target(
     threads: usize,
     seed: u64,
 ) -> Result<RunningTargetResult, TrainError> {
-    let other = |e: String| TrainError::Other(e);
     if speed.is_nan() || speed <= 0.0 || envs == 0 || seconds.is_nan() || seconds <= 5.0 {
-        return Err(other(format!(
+        return Err(TrainError::Refused(format!(
             "speed {speed}, envs {envs}, seconds {seconds}: speed and envs must be > 0, seconds > 5"
         )));
     }

@@ -62,6 +62,14 @@ pub enum PolicyError {
         /// What differs.
         message: String,
     },
+    /// The exported file does not reproduce the training actor.
+    #[error("{path}: exported actions differ from the actor mean by {max_abs_diff:.2e} (> {MAX_ACTION_DIFF:e})")]
+    Disagrees {
+        /// File.
+        path: String,
+        /// Largest action difference.
+        max_abs_diff: f64,
+    },
     /// The policy was made for another robot or observation.
     #[error("policy {path} does not match the robot: {message}")]
     Mismatch {
@@ -70,6 +78,25 @@ pub enum PolicyError {
         /// Which field differs.
         message: String,
     },
+}
+
+/// Largest accepted |exported(obs) - actor_mean(obs)| over the compared observations and
+/// joints: float32 round-off of the same network, far below any behavioural difference.
+pub const MAX_ACTION_DIFF: f64 = 1e-5;
+
+/// Refuses the export written to `exported` when its actions differ from the in-training
+/// actor mean by more than [`MAX_ACTION_DIFF`] (an error naming the file and the difference).
+pub fn check_agreement(
+    agreement: &crate::play::ExportAgreement,
+    exported: &Path,
+) -> Result<(), PolicyError> {
+    if agreement.max_abs_diff > MAX_ACTION_DIFF {
+        return Err(PolicyError::Disagrees {
+            path: exported.display().to_string(),
+            max_abs_diff: agreement.max_abs_diff,
+        });
+    }
+    Ok(())
 }
 
 /// A stable 64-bit FNV-1a hash, hex.
@@ -302,5 +329,34 @@ impl Policy {
         let mut out = vec![0.0f32; n];
         y.to_kind(Kind::Float).copy_data(&mut out, n);
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::play::ExportAgreement;
+
+    fn agreement(max_abs_diff: f64) -> ExportAgreement {
+        ExportAgreement {
+            rows: 1,
+            max_abs_diff,
+            observations: vec![],
+            actor_mean: vec![],
+        }
+    }
+
+    #[test]
+    fn a_difference_above_the_tolerance_is_refused() {
+        let p = Path::new("run/policy.pt");
+        assert!(check_agreement(&agreement(0.0), p).is_ok());
+        assert!(check_agreement(&agreement(MAX_ACTION_DIFF), p).is_ok());
+        let e = check_agreement(&agreement(3e-5), p)
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            "run/policy.pt: exported actions differ from the actor mean by 3.00e-5 (> 1e-5)"
+        );
     }
 }

@@ -16,6 +16,7 @@ pub mod model;
 pub mod play;
 pub mod ppo;
 pub mod runner;
+pub mod sim2sim;
 pub mod storage;
 pub mod train;
 

@@ -116,7 +116,8 @@ fn a_failed_solve_writes_no_library() {
         solved,
         serde_json::Value::Null,
     )
-    .unwrap_err();
+    .unwrap_err()
+    .to_string();
     assert!(err.contains("no gait converged"), "{err}");
     let _ = std::fs::remove_dir_all(&work);
 }
@@ -141,7 +142,8 @@ fn speeds_must_be_positive() {
             |_, _| {},
             |_| {},
         )
-        .unwrap_err();
+        .unwrap_err()
+        .to_string();
         assert!(err.contains("must be > 0"), "{err}");
     }
     assert!(!work.join("gait-0.00.json").exists());
