@@ -17,6 +17,33 @@ pub fn quat_mul(a: [f64; 4], b: [f64; 4]) -> [f64; 4] {
     ]
 }
 
+/// Conjugate (the inverse of a unit quaternion).
+#[inline]
+pub fn quat_conj(q: [f64; 4]) -> [f64; 4] {
+    [q[0], -q[1], -q[2], -q[3]]
+}
+
+/// The rotation vector of a unit quaternion, `Log(q)` (the box-minus against the
+/// identity, short way round; first order `2 (x, y, z)` below `|v| < 1e-12`).
+#[inline]
+pub fn quat_log(q: &[f64; 4]) -> [f64; 3] {
+    let s = if q[0] < 0.0 { -1.0 } else { 1.0 };
+    let (w, v) = (s * q[0], [s * q[1], s * q[2], s * q[3]]);
+    let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    if n < 1e-12 {
+        return [2.0 * v[0], 2.0 * v[1], 2.0 * v[2]];
+    }
+    let k = 2.0 * n.atan2(w) / n;
+    [k * v[0], k * v[1], k * v[2]]
+}
+
+/// The pure heading rotation `q_z(yaw) = (cos yaw/2, 0, 0, sin yaw/2)`.
+#[inline]
+pub fn yaw_quat(yaw: f64) -> [f64; 4] {
+    let (s, c) = (0.5 * yaw).sin_cos();
+    [c, 0.0, 0.0, s]
+}
+
 /// Box-minus of unit quaternions, `act [-] des = Log(des^-1 act)`: the rotation vector
 /// (axis times angle, angle in [0, pi]) that takes `des` to `act` in `des`'s frame. The
 /// double cover is resolved by taking the short way (`w >= 0`); near the identity the

@@ -62,8 +62,7 @@ pub fn target_from_step(
     d.qpos_mut().copy_from_slice(&ref_q[0]);
     d.kinematics_com(m);
     let b = robot.foot_bodies[step.stance];
-    let x = &d.xquat()[4 * b..4 * b + 4];
-    let yaw = (2.0 * (x[0] * x[3] + x[1] * x[2])).atan2(1.0 - 2.0 * (x[2] * x[2] + x[3] * x[3]));
+    let yaw = chase_env::spatial::yaw_of(&d.xquat()[4 * b..4 * b + 4]);
     let geo = FootGeometry::of(robot);
     HalfStrideTarget {
         speed,

@@ -129,27 +129,22 @@ pub enum StrideError {
 
 /// Rotates a configuration and velocity about z by `-heading` (into the heading frame).
 pub fn to_heading_frame(q: &[f64], v: &[f64], heading: f64) -> (Vec<f64>, Vec<f64>) {
-    let (s, c) = (-heading).sin_cos();
+    let f = chase_env::spatial::YawFrame::new(heading);
     let mut q2 = q.to_vec();
-    q2[0] = c * q[0] - s * q[1];
-    q2[1] = s * q[0] + c * q[1];
-    // Left-multiply the quaternion by the yaw rotation (w, 0, 0, sin(a/2)).
-    let (hs, hc) = (-heading / 2.0).sin_cos();
-    let (w, x, y, z) = (q[3], q[4], q[5], q[6]);
-    q2[3] = hc * w - hs * z;
-    q2[4] = hc * x - hs * y;
-    q2[5] = hc * y + hs * x;
-    q2[6] = hc * z + hs * w;
+    let p = f.to_local([q[0], q[1], 0.0]);
+    q2[..2].copy_from_slice(&p[..2]);
+    // Left-multiply the quaternion by the inverse heading.
+    q2[3..7].copy_from_slice(&f.quat_to_local(&q[3..7]));
     let mut v2 = v.to_vec();
-    v2[0] = c * v[0] - s * v[1];
-    v2[1] = s * v[0] + c * v[1];
+    let u = f.to_local([v[0], v[1], 0.0]);
+    v2[..2].copy_from_slice(&u[..2]);
     (q2, v2)
 }
 
 /// Roll and pitch of a w-first quaternion.
 fn roll_pitch(q: &[f64]) -> (f64, f64) {
     let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
-    let roll = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
+    let roll = chase_env::spatial::roll_of(q);
     let pitch = (2.0 * (w * y - z * x)).clamp(-1.0, 1.0).asin();
     (roll, pitch)
 }

@@ -34,6 +34,7 @@
 //! variant drops the inverse-dynamics and impact-momentum rows.
 use crate::sqp::{Evaluation, LinearRow, Problem, SqpReport, SqpSettings, Triplets};
 use chase_env::gait::ReferenceType;
+use chase_env::spatial::{quat_conj, quat_mul};
 use chase_env::Robot;
 use mujoco_sys::{differentiate_pos, ffi, integrate_pos, Data, Model};
 use rayon::prelude::*;
@@ -289,35 +290,12 @@ pub fn dynamics_model(robot: &Robot) -> Model {
     m
 }
 
-fn quat_conj(q: &[f64]) -> [f64; 4] {
-    [q[0], -q[1], -q[2], -q[3]]
-}
+pub use chase_env::spatial::{quat_log, yaw_quat};
 
-fn quat_mul(a: &[f64], b: &[f64]) -> [f64; 4] {
-    [
-        a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
-        a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
-        a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
-        a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
-    ]
-}
-
-/// Rotation vector of a unit quaternion (the box-minus against identity).
-pub fn quat_log(q: &[f64; 4]) -> [f64; 3] {
-    let s = if q[0] < 0.0 { -1.0 } else { 1.0 };
-    let (w, v) = (s * q[0], [s * q[1], s * q[2], s * q[3]]);
-    let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-    if n < 1e-12 {
-        return [2.0 * v[0], 2.0 * v[1], 2.0 * v[2]];
-    }
-    let k = 2.0 * n.atan2(w) / n;
-    [k * v[0], k * v[1], k * v[2]]
-}
-
-/// Yaw quaternion (w-first).
-pub fn yaw_quat(yaw: f64) -> [f64; 4] {
-    let (s, c) = (0.5 * yaw).sin_cos();
-    [c, 0.0, 0.0, s]
+/// Body `b`'s world orientation (w-first) after kinematics.
+fn xquat(d: &Data, b: usize) -> [f64; 4] {
+    let x = &d.xquat()[4 * b..4 * b + 4];
+    [x[0], x[1], x[2], x[3]]
 }
 
 /// World position of a point given in a body's frame (after kinematics).
@@ -353,7 +331,7 @@ pub fn kinematic_outputs(
         out[i] = d.xpos()[3 * sb + i] - stance_pos[i];
     }
     let qs = yaw_quat(stance_yaw);
-    let err = quat_mul(&quat_conj(&qs), &d.xquat()[4 * sb..4 * sb + 4]);
+    let err = quat_mul(quat_conj(qs), xquat(d, sb));
     out[3..6].copy_from_slice(&quat_log(&err));
     let swing = 1 - stance;
     for (c, local) in geo.corners[swing].iter().enumerate() {
