@@ -1,26 +1,23 @@
-//! `chase-agents`: PPO in tch (libtorch, CPU) for chase.
+//! `chase-agents`: PPO in tch (libtorch, CPU or CUDA) for chase, as a learner and its
+//! applications.
 //!
-//! Split like rsl_rl: [`model`] (the asymmetric actor-critic), [`storage`] (rollouts and
-//! GAE with timeout bootstrapping), [`ppo`] (the algorithm). To come (the RL issue): the
-//! training runner with checkpoints and exact resume, TorchScript export with metadata,
-//! and a `Policy` that loads an exported file and checks it against the robot.
+//! - [`learner`]: the actor-critic, rollout storage and GAE, PPO, Adam and the runner,
+//!   generic over any `VecEnv`;
+//! - [`apps`]: training on the running task, export, play, the evaluation protocols and
+//!   the training benchmark;
+//! - [`error`]: the crate's one error type, [`TrainError`].
+//!
+//! The modules are also re-exported at the crate root (`chase_agents::ppo`,
+//! `chase_agents::train`, ...).
 #![warn(missing_docs)]
 
-pub mod adam;
-pub mod bench;
+pub mod apps;
 pub mod error;
-pub mod eval;
-pub mod export;
-pub mod metrics;
-pub mod model;
-pub mod play;
-pub mod ppo;
-pub mod runner;
-pub mod sim2sim;
-pub mod storage;
-pub mod train;
+pub mod learner;
 
+pub use apps::{bench, eval, export, metrics, play, sim2sim, train};
 pub use error::TrainError;
+pub use learner::{adam, model, ppo, runner, storage};
 pub use model::{ActorCritic, ActorCriticConfig};
 pub use ppo::{Ppo, PpoConfig, UpdateStats};
 pub use runner::{IterationStats, Runner};
