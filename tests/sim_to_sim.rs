@@ -3,7 +3,7 @@
 //! PD-tracked squat with arm swing.
 //!
 //! Tolerance: the RMS joint-angle difference must stay below 0.01 rad, the amplitude of
-//! the joint-position noise the policy is trained with (DESIGN.md section 4), so the
+//! the joint-position noise the policy is trained with, so the
 //! discretization error is smaller than what the policy already treats as noise.
 use chase_env::agreement::{compare, track_squat, Agreement};
 use chase_env::config::{FootCollision, Integrator, RobotConfig};

@@ -1,4 +1,4 @@
-//! `chase-autonomy`: the autonomy layer of chase (paper section V-C, DESIGN.md section 7).
+//! `chase-autonomy`: the autonomy layer of chase (paper section V-C).
 //!
 //! The stack, from sensing to command:
 //! - [`lidar`]: `mj_multiRay` in a Mid-360-like pattern (or a 2-D ring), noisy,

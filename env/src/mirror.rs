@@ -1,4 +1,4 @@
-//! Left-right reflection of the G1 (DESIGN.md section 2), derived from joint and body names.
+//! Left-right reflection of the G1, derived from joint and body names.
 //!
 //! The sagittal reflection S = diag(1, -1, 1) maps a configuration q to Mirror(q):
 //! left and right joints swap; roll and yaw joints change sign (their axes are x and z,

@@ -1,4 +1,4 @@
-//! Domain randomization (DESIGN.md section 4): per-environment model parameters drawn at
+//! Domain randomization: per-environment model parameters drawn at
 //! reset, and velocity pushes during the episode.
 //!
 //! Parameters are always written from the nominal model, so repeated draws never compound.

@@ -2,7 +2,7 @@
 //! with signs (`out[i] = sign[i] * x[perm[i]]`), for symmetry losses and augmentation.
 //!
 //! The mirror is the reflection across the robot's sagittal plane (`y -> -y`), the one
-//! [`Mirror`] applies to configurations. On the actor observation (DESIGN.md section 4):
+//! [`Mirror`] applies to configurations. On the actor observation:
 //! base angular velocity (a pseudovector) `(wx, wy, wz) -> (-wx, wy, -wz)`; projected
 //! gravity `(gx, gy, gz) -> (gx, -gy, gz)`; command `(vx, vy, wz) -> (vx, -vy, -wz)`;
 //! joint positions, velocities and the previous action by the joint mirror (partner joint,

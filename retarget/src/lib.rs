@@ -1,4 +1,4 @@
-//! `chase-retarget`: dynamic retargeting for chase (paper section III, DESIGN.md section 3).
+//! `chase-retarget`: dynamic retargeting for chase (paper section III).
 //!
 //! Built so far:
 //! - [`clip`]: LAFAN-G1 CSV loading (errors name the file and line), the map to our 21

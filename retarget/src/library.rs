@@ -1,4 +1,4 @@
-//! The gait library by continuation (DESIGN.md section 3.5): the human step becomes the
+//! The gait library by continuation: the human step becomes the
 //! reference of each half-stride problem, 3.6 m/s is solved first and each slower gait is
 //! warm-started from its faster neighbour. Finished gaits are kept in a work folder, so an
 //! interrupted run resumes without redoing them; the library file is written once, at the

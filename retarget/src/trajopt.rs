@@ -1,5 +1,5 @@
-//! Hybrid multiple-shooting optimization of one running half-stride (paper section III,
-//! DESIGN.md section 3.3), solved by the elastic SQP of [`crate::sqp`] with clarabel.
+//! Hybrid multiple-shooting optimization of one running half-stride (paper section
+//! III-B), solved by the elastic SQP of [`crate::sqp`] with clarabel.
 //!
 //! Nodes `k = 0..=N` on a fixed grid: single support on `0..Ns` (step `h_s = T_ss / Ns`),
 //! flight on `Ns..N` (`h_f = T_fl / (N - Ns)`), the other foot's impact at `N`.

@@ -1,4 +1,4 @@
-//! `chase eval ...`: the evaluation protocols of an exported policy (DESIGN.md section 6).
+//! `chase eval ...`: the evaluation protocols of an exported policy.
 use anyhow::Result;
 use chase_agents::{eval, sim2sim};
 use chase_env::config::resolve;
@@ -6,7 +6,7 @@ use chase_env::provenance::RunRecord;
 use clap::Subcommand;
 use std::path::PathBuf;
 
-/// Evaluation protocols of an exported policy (DESIGN.md section 6).
+/// Evaluation protocols of an exported policy.
 #[derive(clap::Args)]
 pub struct Args {
     #[command(subcommand)]

@@ -1,4 +1,4 @@
-//! The velocity-tracking protocol of the paper's Table I (DESIGN.md section 6), in MuJoCo:
+//! The velocity-tracking protocol of the paper's Table I, in MuJoCo:
 //! per target speed, `trials` robots (one batched env each) with the torso mass x U(0.9,
 //! 1.1), torso CoM +-5 cm in x, y and +-1 cm in z, and the PD damping x U(0.95, 1.05) (our
 //! stand-in for the joint damping: the G1 model's joints carry none); vx ramps from the

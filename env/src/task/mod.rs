@@ -1,4 +1,4 @@
-//! The running task (paper section IV, DESIGN.md section 4) as a `VecEnv` over the batched
+//! The running task (paper section IV) as a `VecEnv` over the batched
 //! G1: a thin composition of its concerns, one file each.
 //!
 //! - [`config`]: the settings and reward weights (`[task]`, `[task.rewards]`);

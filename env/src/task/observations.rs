@@ -6,7 +6,7 @@
 //! metadata's layout is written from ([`observation_layout`]). No other code spells out an
 //! offset: a term added here shows up in all three.
 //!
-//! The actor sees proprioception, the command and the gait clock (DESIGN.md section 4);
+//! The actor sees proprioception, the command and the gait clock;
 //! the critic also sees the base's linear velocity and orientation, the stance foot, and
 //! the desired and actual CLF outputs.
 use crate::gait::Reference;

@@ -1,5 +1,5 @@
-//! The reward terms of the running task, declared once (paper section IV-B, DESIGN.md
-//! section 4).
+//! The reward terms of the running task, declared once (paper section IV-B and
+//! its Table II).
 //!
 //! [`REWARD_TERMS`] is the table the step reward is summed from,
 //! `r = dt sum_k w_k f_k(s)` (a term whose weight is 0 is not evaluated), and from which
