@@ -29,5 +29,6 @@ pub mod plot;
 pub mod provenance;
 pub mod standing;
 pub mod symmetry;
+pub mod synthetic_gait;
 pub mod task;
 pub mod vec_env;
