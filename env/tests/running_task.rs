@@ -1,0 +1,167 @@
+//! The running task on a synthetic library (`chase_env::synthetic_gait`: no LAFAN data):
+//! reset, observe and step stay finite, the step's output cache equals a fresh
+//! computation, the mimic groups and the adjusted reference, and the lag termination.
+use chase_env::synthetic_gait::synthetic_library;
+use chase_env::task::{RunningTask, TaskConfig, ACTOR_OBS, CRITIC_OBS};
+use chase_env::vec_env::VecEnv;
+use chase_env::{DomainRandomization, Robot};
+use std::sync::Arc;
+
+/// Speeds of the three synthetic gaits (m/s).
+const SPEEDS: [f64; 3] = [2.5, 3.0, 3.5];
+
+fn task(envs: usize) -> RunningTask {
+    task_with(
+        envs,
+        TaskConfig {
+            slowest_reset_share: 0.0,
+            ..TaskConfig::default()
+        },
+    )
+}
+
+fn task_with(envs: usize, cfg: TaskConfig) -> RunningTask {
+    let robot = Robot::load_default().unwrap();
+    let lib = synthetic_library(&robot, &SPEEDS);
+    lib.check(&robot, "synthetic").unwrap();
+    RunningTask::new(
+        Arc::new(robot),
+        lib,
+        cfg,
+        envs,
+        2,
+        3,
+        Some(DomainRandomization::default()),
+    )
+}
+
+#[test]
+fn reset_observe_step_without_nan() {
+    let mut t = task(8);
+    assert_eq!(
+        (t.obs_dim(), t.critic_obs_dim(), t.act_dim()),
+        (ACTOR_OBS, CRITIC_OBS, 21)
+    );
+    let n = t.num_envs();
+    let (mut o, mut co) = (vec![0.0; n * ACTOR_OBS], vec![0.0; n * CRITIC_OBS]);
+    t.observe(&mut o, &mut co);
+    assert!(o.iter().chain(&co).all(|x| x.is_finite()));
+    // Right after a reset on the reference the outputs sit on it: V is small. (Resets add
+    // 3 cm of height, and a reset inside flight latches the last stance foot, which has
+    // lifted.)
+    let v = t.clf_values();
+    println!("V after reset: {v:?}");
+    assert!(v.iter().all(|&x| x.is_finite()));
+    let median = {
+        let mut s = v.clone();
+        s.sort_by(f64::total_cmp);
+        s[s.len() / 2]
+    };
+    assert!(
+        median < 2.0,
+        "median V after a reset on the reference: {median}"
+    );
+    let out = t.step(&vec![0.0; n * 21]);
+    println!(
+        "reward terms after one zero-action step: {:?}",
+        t.reward_terms()
+    );
+    assert!(out.rewards.iter().all(|r| r.is_finite()));
+    let mut dones = 0;
+    for _ in 0..150 {
+        let out = t.step(&vec![0.0; n * 21]);
+        dones += out.dones.iter().filter(|&&d| d).count();
+        t.observe(&mut o, &mut co);
+        assert!(o.iter().chain(&co).all(|x| x.is_finite()));
+        assert!(out.rewards.iter().all(|r| r.is_finite()));
+    }
+    // Zero actions hold the default pose: a running robot falls and is reset.
+    assert!(dones > 0, "no episode ended in 3 s of zero actions");
+    // The outputs `step` caches for `observe` equal a fresh computation.
+    t.step(&vec![0.1; n * 21]);
+    t.observe(&mut o, &mut co);
+    let (o1, co1) = (o.clone(), co.clone());
+    t.clear_output_cache();
+    t.observe(&mut o, &mut co);
+    assert_eq!(co1, co, "cached and recomputed critic observations differ");
+    // The actor noise is drawn per (env, step): identical too.
+    assert_eq!(o1, o);
+}
+
+/// The mimic groups are 1 at zero error and fall with it; the adjusted reference turns
+/// and shifts everything but the stance foot, and leaves it alone at zero command.
+#[test]
+fn mimic_groups_and_the_adjusted_reference() {
+    use chase_env::gait::{FrameRef, Reference};
+    use chase_env::task::{adjust_reference, mimic_errors};
+    let zero = vec![(0.0, 0.0); chase_env::task::NUM_OUTPUTS];
+    assert!(mimic_errors(&zero).iter().all(|z| *z == 0.0));
+    let mut one = zero.clone();
+    one[21] = (0.1, 0.0); // pelvis x
+    let g = mimic_errors(&one);
+    assert!((g[2] - 0.01).abs() < 1e-12 && g.iter().enumerate().all(|(i, z)| i == 2 || *z == 0.0));
+    let frame = |x: f64| FrameRef {
+        pos: [x, 0.1, 0.8],
+        quat: [1.0, 0.0, 0.0, 0.0],
+        lin_vel: [3.0, 0.0, 0.0],
+        ang_vel: [0.0, 0.0, 0.0],
+    };
+    let r0 = Reference {
+        joints: vec![0.0; 21],
+        joint_vel: vec![0.0; 21],
+        frames: (0..5).map(|i| frame(i as f64 * 0.1)).collect(),
+        domain: 0,
+        stance: 0,
+        mirrored: false,
+    };
+    let mut r = r0.clone();
+    adjust_reference(&mut r, 0.0, 0.0, 0.2);
+    assert_eq!(r, r0);
+    adjust_reference(&mut r, 0.5, 0.3, 0.2);
+    // Stance foot (frame 1) untouched, the pelvis shifted by vy tau and turned by wz tau.
+    assert_eq!(r.frames[1], r0.frames[1]);
+    let (s, c) = (0.06f64).sin_cos();
+    assert!((r.frames[0].pos[1] - (s * 0.0 + c * 0.1 + 0.1)).abs() < 1e-12);
+    assert!((r.frames[0].ang_vel[2] - 0.3).abs() < 1e-12);
+    assert!((r.frames[0].quat[3] - (0.03f64).sin()).abs() < 1e-12);
+}
+
+/// A robot that does not run (zero actions hold the default pose) falls behind a fast
+/// command: with `max_lag_m` the episode fails within a fraction of a second, long before
+/// it would fall over.
+#[test]
+fn falling_behind_the_command_ends_the_episode() {
+    let run = |max_lag_m: f64| -> usize {
+        let cfg = TaskConfig {
+            slowest_reset_share: 0.0,
+            max_lag_m,
+            ..TaskConfig::default()
+        };
+        let mut t = task_with(4, cfg);
+        for i in 0..4 {
+            t.set_command(i, [3.5, 0.0, 0.0]);
+        }
+        let (mut o, mut co) = (vec![0.0; 4 * ACTOR_OBS], vec![0.0; 4 * CRITIC_OBS]);
+        let zero = vec![0.0f32; 4 * 21];
+        // The first step at which each environment's episode ended.
+        let mut first = [usize::MAX; 4];
+        for k in 0..40 {
+            t.observe(&mut o, &mut co);
+            let done = t.step(&zero).dones;
+            for (i, d) in done.iter().enumerate() {
+                if *d && first[i] == usize::MAX {
+                    first[i] = k;
+                }
+                // The evaluation's error measure.
+                let e = t.tracking_error(i);
+                assert!(e.is_finite() && e >= 0.0, "{e}");
+            }
+        }
+        *first.iter().max().unwrap()
+    };
+    let with = run(0.1);
+    let without = run(0.0);
+    println!("all four episodes ended by step {with} with the lag limit, {without} without");
+    assert!(with < 40, "an episode outlived 40 steps behind the command");
+    assert!(with + 10 < without, "{with} / {without}");
+}
