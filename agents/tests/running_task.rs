@@ -1,0 +1,197 @@
+//! The running task under PPO, on a synthetic one-gait library (`chase_env::synthetic_gait`:
+//! no LAFAN data): a short training run writes its metrics and checkpoint, a resumed run
+//! continues bit for bit, a policy is refused a gait it was not trained on, and the
+//! learning-target protocol runs an exported policy.
+use chase_env::gait::GaitLibrary;
+use chase_env::synthetic_gait::synthetic_library;
+use chase_env::Robot;
+
+/// The robot and a one-gait synthetic library at 3 m/s.
+fn one_gait_library() -> (Robot, GaitLibrary) {
+    let robot = Robot::load_default().unwrap();
+    let lib = synthetic_library(&robot, &[3.0]);
+    lib.check(&robot, "synthetic").unwrap();
+    (robot, lib)
+}
+
+/// An empty folder of this process for test `name`.
+fn fresh_dir(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("chase-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+#[test]
+fn a_short_training_run_writes_metrics_and_a_checkpoint() {
+    let (_, lib) = one_gait_library();
+    let out = fresh_dir("train");
+    let lib_path = out.join("lib.json");
+    lib.save(&lib_path).unwrap();
+    let cfg = chase_agents::train::TrainConfig {
+        library: lib_path,
+        num_envs: 8,
+        steps_per_env: 8,
+        iterations: 2,
+        checkpoint_every: 1,
+        network: chase_agents::ActorCriticConfig {
+            actor_hidden: vec![32],
+            critic_hidden: vec![32],
+            init_std: 1.0,
+            actor_output_scale: 1.0,
+        },
+        ..Default::default()
+    };
+    let stats = chase_agents::train::train(&cfg, &out, false, |_| {}).unwrap();
+    assert_eq!(stats.len(), 2);
+    assert!(stats
+        .iter()
+        .all(|s| s.mean_reward.is_finite() && s.update.value.is_finite()));
+    let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 3);
+    assert!(
+        out.join("model.ot").is_file()
+            && out.join("run.json").is_file()
+            && out.join("learning_curve.svg").is_file()
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// 4 iterations straight, and 2 + a resume for 2 more, with domain randomization and
+/// pushes on: the resumed iterations log the same numbers to the last digit (the
+/// environments, their randomization and RNGs, the episode statistics, the networks, Adam
+/// and the random streams are all restored).
+#[test]
+fn a_resumed_run_continues_bit_for_bit() {
+    let (_, lib) = one_gait_library();
+    let root = fresh_dir("resume");
+    let lib_path = root.join("lib.json");
+    lib.save(&lib_path).unwrap();
+    let mut cfg = chase_agents::train::TrainConfig {
+        library: lib_path,
+        num_envs: 6,
+        steps_per_env: 40,
+        iterations: 4,
+        checkpoint_every: 2,
+        threads: 2,
+        randomize: true,
+        network: chase_agents::ActorCriticConfig {
+            actor_hidden: vec![32],
+            critic_hidden: vec![32],
+            init_std: 1.0,
+            actor_output_scale: 1.0,
+        },
+        ..Default::default()
+    };
+    let straight = chase_agents::train::train(&cfg, &root.join("straight"), false, |_| {}).unwrap();
+    cfg.iterations = 2;
+    let split = root.join("split");
+    chase_agents::train::train(&cfg, &split, false, |_| {}).unwrap();
+    assert!(split.join("env_state.json").is_file());
+    cfg.iterations = 4;
+    let resumed = chase_agents::train::train(&cfg, &split, true, |_| {}).unwrap();
+    assert_eq!(resumed.len(), 2);
+    // 40 steps of 6 robots with the untrained policy: some episodes ended.
+    assert!(straight.iter().any(|s| s.mean_episode_length.is_finite()));
+    let key = |s: &chase_agents::runner::IterationStats| {
+        let u = s.update;
+        format!(
+            "{} {} {:e} {:e} {:e} {:e} {:e} {:e} {:e} {:e}",
+            s.iteration,
+            s.samples,
+            s.mean_reward,
+            s.mean_episode_return,
+            s.mean_episode_length,
+            u.surrogate,
+            u.value,
+            u.entropy,
+            u.kl,
+            u.learning_rate
+        )
+    };
+    for (a, b) in straight[2..].iter().zip(&resumed) {
+        assert_eq!(key(a), key(b));
+    }
+    // metrics.csv holds each iteration once.
+    let csv = std::fs::read_to_string(split.join("metrics.csv")).unwrap();
+    let its: Vec<&str> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap())
+        .collect();
+    assert_eq!(its, ["0", "1", "2", "3"]);
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// A policy is refused a library whose gait for the commanded speed it never trained on.
+#[test]
+fn a_policy_is_refused_a_gait_it_was_not_trained_on() {
+    let (robot, lib) = one_gait_library();
+    let (speed, period) = (lib.gaits[0].speed, lib.gaits[0].period());
+    let mut meta =
+        chase_agents::export::PolicyMetadata::for_robot(&robot, 0.02, vec![(speed, period)], "{}");
+    meta.check_gait(&lib, "lib.json", speed, "p.pt").unwrap();
+    meta.gait_periods = vec![(speed + 0.4, period)];
+    let e = meta
+        .check_gait(&lib, "lib.json", speed, "p.pt")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("lib.json") && e.contains("p.pt") && e.contains("--library"),
+        "{e}"
+    );
+    meta.gait_periods = vec![(speed, period * 1.1)];
+    assert!(meta.check_gait(&lib, "lib.json", speed, "p.pt").is_err());
+}
+
+/// The learning-target protocol runs an exported (untrained) policy end to end: every
+/// robot is accounted for, the trace covers the episode, and a bad robot config is named.
+#[test]
+fn the_learning_target_protocol_runs_an_exported_policy() {
+    let (robot, lib) = one_gait_library();
+    let (speed, period) = (lib.gaits[0].speed, lib.gaits[0].period());
+    let out = fresh_dir("target");
+    let lib_path = out.join("lib.json");
+    lib.save(&lib_path).unwrap();
+    let net = chase_agents::ActorCriticConfig {
+        actor_hidden: vec![16],
+        critic_hidden: vec![16],
+        init_std: 1.0,
+        actor_output_scale: 0.01,
+    };
+    let mut ppo = chase_agents::Ppo::new(
+        chase_env::task::ACTOR_OBS as i64,
+        chase_env::task::CRITIC_OBS as i64,
+        21,
+        &net,
+        Default::default(),
+    );
+    let meta =
+        chase_agents::export::PolicyMetadata::for_robot(&robot, 0.02, vec![(speed, period)], "{}");
+    let policy = out.join("policy.pt");
+    chase_agents::export::export(&mut ppo.vs, &ppo.model, &meta, &policy).unwrap();
+    let robot_cfg = chase_env::config::RobotConfig::default_path();
+    let r = chase_agents::eval::running_target(&policy, &lib_path, &robot_cfg, speed, 3, 6.0, 1, 0)
+        .unwrap();
+    assert_eq!(r.trace.len(), 300);
+    assert!(r.mean_episode_s > 0.0 && r.mean_episode_s <= 6.0);
+    // The robots up never increase, and end at the survivors.
+    assert!(r.trace.windows(2).all(|w| w[1].2 <= w[0].2) && r.trace[0].2 <= 3);
+    assert_eq!(r.trace.last().unwrap().2, r.survivors);
+    // An untrained policy does not run 6 s at the human's speed.
+    assert!(r.mean_episode_s < 6.0, "{r:?}");
+    let e = chase_agents::eval::running_target(
+        &policy,
+        &lib_path,
+        std::path::Path::new("configs/robot/none.toml"),
+        speed,
+        3,
+        6.0,
+        1,
+        0,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("none.toml"), "{e}");
+    let _ = std::fs::remove_dir_all(&out);
+}
