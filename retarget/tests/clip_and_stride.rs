@@ -1,6 +1,8 @@
 //! Clip loading and stride extraction, on written files and on the real LAFAN-G1 clips.
+mod common;
+
 use chase_env::Robot;
-use chase_retarget::clip::{clip_dir, Clip, ClipError};
+use chase_retarget::clip::{Clip, ClipError};
 use chase_retarget::stride::{detect_contacts, find_steps, step_in_range, ContactConfig};
 use std::path::PathBuf;
 
@@ -53,19 +55,16 @@ fn bad_rows_are_named_by_file_and_line() {
     assert!(matches!(e, ClipError::Io { .. }) && e.to_string().contains("/no/such/clip.csv"));
 }
 
-fn real_clip(name: &str) -> Option<(Robot, Clip)> {
-    let dir = clip_dir(None)?;
+fn real_clip(name: &str) -> (Robot, Clip) {
     let robot = Robot::load_default().unwrap();
-    let clip = Clip::load(&dir.join(name), &robot).ok()?;
-    Some((robot, clip))
+    let clip = common::lafan_clip(&robot, name);
+    (robot, clip)
 }
 
 #[test]
+#[ignore = "needs the LAFAN-G1 clips"]
 fn the_sprint_clip_has_periodic_running_steps() {
-    let Some((robot, clip)) = real_clip("sprint1_subject2.csv") else {
-        eprintln!("LAFAN-G1 clips not found (set CHASE_LAFAN_DIR): skipped");
-        return;
-    };
+    let (robot, clip) = real_clip("sprint1_subject2.csv");
     let c = detect_contacts(&robot, &clip, ContactConfig::default());
     // The retarget's feet float about a centimetre above the floor.
     assert!(c.ground.abs() < 0.03, "ground {}", c.ground);
@@ -81,11 +80,9 @@ fn the_sprint_clip_has_periodic_running_steps() {
 }
 
 #[test]
+#[ignore = "needs the LAFAN-G1 clips"]
 fn a_walking_range_has_no_flight_phase() {
-    let Some((robot, clip)) = real_clip("walk1_subject1.csv") else {
-        eprintln!("LAFAN-G1 clips not found (set CHASE_LAFAN_DIR): skipped");
-        return;
-    };
+    let (robot, clip) = real_clip("walk1_subject1.csv");
     let c = detect_contacts(&robot, &clip, ContactConfig::default());
     let e = step_in_range(&robot, &clip, &c, 1000, 1100)
         .unwrap_err()

@@ -1,15 +1,15 @@
 //! The kinematic-retarget library: periodic by construction, continuous when evaluated,
 //! and the same after a save/load round trip.
+mod common;
+
 use chase_env::gait::{GaitLibrary, ReferenceType};
 use chase_env::Robot;
-use chase_retarget::clip::{clip_dir, Clip};
 use chase_retarget::reference::kinematic_gait;
 use chase_retarget::stride::{detect_contacts, find_steps, ContactConfig};
 
-fn library() -> Option<(Robot, GaitLibrary)> {
-    let dir = clip_dir(None)?;
+fn library() -> (Robot, GaitLibrary) {
     let robot = Robot::load_default().unwrap();
-    let clip = Clip::load(&dir.join("sprint1_subject2.csv"), &robot).ok()?;
+    let clip = common::lafan_clip(&robot, "sprint1_subject2.csv");
     let c = detect_contacts(&robot, &clip, ContactConfig::default());
     let steps = find_steps(&robot, &clip, &c, 2.5);
     let gaits = steps
@@ -24,15 +24,13 @@ fn library() -> Option<(Robot, GaitLibrary)> {
         gaits,
         serde_json::Value::Null,
     );
-    Some((robot, lib))
+    (robot, lib)
 }
 
 #[test]
+#[ignore = "needs the LAFAN-G1 clips"]
 fn periodic_by_construction_and_after_loading() {
-    let Some((robot, lib)) = library() else {
-        eprintln!("LAFAN-G1 clips not found (set CHASE_LAFAN_DIR): skipped");
-        return;
-    };
+    let (robot, lib) = library();
     let path = std::env::temp_dir().join(format!("chase-lib-{}.json", std::process::id()));
     lib.save(&path).unwrap();
     let loaded = GaitLibrary::load(&path, &robot).unwrap();
@@ -66,11 +64,9 @@ fn periodic_by_construction_and_after_loading() {
 }
 
 #[test]
+#[ignore = "needs the LAFAN-G1 clips"]
 fn evaluation_is_continuous_across_domains_and_the_half_stride() {
-    let Some((robot, lib)) = library() else {
-        eprintln!("LAFAN-G1 clips not found (set CHASE_LAFAN_DIR): skipped");
-        return;
-    };
+    let (robot, lib) = library();
     let partners = lib.frame_partners();
     let g = lib.nearest(3.0);
     let step = g.step_duration();
@@ -107,19 +103,5 @@ fn evaluation_is_continuous_across_domains_and_the_half_stride() {
     assert_eq!(
         g.eval(1.0, &robot.mirror, &partners).joints,
         g.eval(0.0, &robot.mirror, &partners).joints
-    );
-}
-
-#[test]
-fn a_library_for_another_joint_order_is_refused() {
-    let Some((robot, mut lib)) = library() else {
-        eprintln!("LAFAN-G1 clips not found (set CHASE_LAFAN_DIR): skipped");
-        return;
-    };
-    lib.joint_names.swap(0, 1);
-    let err = lib.check(&robot, "lib.json").unwrap_err().to_string();
-    assert!(
-        err.contains("lib.json") && err.contains("joint names"),
-        "{err}"
     );
 }

@@ -1,9 +1,11 @@
 //! The hybrid half-stride optimization: a small problem solves and passes the independent
 //! check, derivatives agree with mjd_inverseFD, periodicity survives the library file,
 //! the library evaluates continuously, and bad input or a failed solve writes nothing.
+mod common;
+
 use chase_env::gait::GaitLibrary;
 use chase_env::Robot;
-use chase_retarget::clip::{clip_dir, Clip};
+use chase_retarget::clip::Clip;
 use chase_retarget::library::{
     assemble, continuation, optimized_report, target_from_step, verify, GaitRow, SolvedGait,
 };
@@ -11,16 +13,16 @@ use chase_retarget::stride::{detect_contacts, find_steps, ContactConfig, StepCan
 use chase_retarget::trajopt::{dynamics_model, Formulation, TrajOptConfig};
 use mujoco_sys::{integrate_pos, Data};
 
-fn human_step() -> Option<(Robot, Clip, StepCandidate)> {
-    let dir = clip_dir(None)?;
+fn human_step() -> (Robot, Clip, StepCandidate) {
     let robot = Robot::load_default().unwrap();
-    let clip = Clip::load(&dir.join("sprint1_subject2.csv"), &robot).ok()?;
+    let clip = common::lafan_clip(&robot, "sprint1_subject2.csv");
     let c = detect_contacts(&robot, &clip, ContactConfig::default());
     let step = find_steps(&robot, &clip, &c, 0.5)
         .into_iter()
         .filter(|s| (s.speed - 3.6).abs() <= 0.15)
-        .min_by(|a, b| a.score.total_cmp(&b.score))?;
-    Some((robot, clip, step))
+        .min_by(|a, b| a.score.total_cmp(&b.score))
+        .expect("a human step within 0.15 m/s of 3.6 m/s in sprint1_subject2");
+    (robot, clip, step)
 }
 
 /// Four single-support and two flight intervals.
@@ -32,11 +34,8 @@ fn small_config() -> TrajOptConfig {
     }
 }
 
-fn solve_small(
-    work: &std::path::Path,
-    max_iter: usize,
-) -> Option<(Robot, Vec<(SolvedGait, GaitRow)>)> {
-    let (robot, clip, step) = human_step()?;
+fn solve_small(work: &std::path::Path, max_iter: usize) -> (Robot, Vec<(SolvedGait, GaitRow)>) {
+    let (robot, clip, step) = human_step();
     let mut cfg = small_config();
     cfg.sqp.max_iter = max_iter;
     let solved = continuation(
@@ -52,16 +51,14 @@ fn solve_small(
         |_| {},
     )
     .unwrap();
-    Some((robot, solved))
+    (robot, solved)
 }
 
 #[test]
+#[ignore = "needs the LAFAN-G1 clips"]
 fn a_small_half_stride_solves_and_passes_the_independent_check() {
     let work = std::env::temp_dir().join(format!("chase-trajopt-{}", std::process::id()));
-    let Some((robot, solved)) = solve_small(&work, 300) else {
-        eprintln!("LAFAN-G1 clips not found (set CHASE_LAFAN_DIR): skipped");
-        return;
-    };
+    let (robot, solved) = solve_small(&work, 300);
     let (s, row) = &solved[0];
     let v = &row.violations;
     println!("{row:?}");
@@ -103,12 +100,10 @@ fn a_small_half_stride_solves_and_passes_the_independent_check() {
 }
 
 #[test]
+#[ignore = "needs the LAFAN-G1 clips"]
 fn a_failed_solve_writes_no_library() {
     let work = std::env::temp_dir().join(format!("chase-trajopt-fail-{}", std::process::id()));
-    let Some((robot, solved)) = solve_small(&work, 2) else {
-        eprintln!("LAFAN-G1 clips not found (set CHASE_LAFAN_DIR): skipped");
-        return;
-    };
+    let (robot, solved) = solve_small(&work, 2);
     assert!(!solved[0].1.converged);
     let err = assemble(
         &robot,
@@ -122,11 +117,9 @@ fn a_failed_solve_writes_no_library() {
 }
 
 #[test]
+#[ignore = "needs the LAFAN-G1 clips"]
 fn speeds_must_be_positive() {
-    let Some((robot, clip, step)) = human_step() else {
-        eprintln!("LAFAN-G1 clips not found (set CHASE_LAFAN_DIR): skipped");
-        return;
-    };
+    let (robot, clip, step) = human_step();
     let work = std::env::temp_dir().join(format!("chase-trajopt-speed-{}", std::process::id()));
     for bad in [0.0, -1.0, f64::NAN] {
         let err = continuation(
