@@ -1,4 +1,5 @@
-//! Clip loading and stride extraction, on written files and on the real LAFAN-G1 clips.
+//! Clip loading and stride extraction, on written files, on the synthetic run (no LAFAN
+//! data) and on the real LAFAN-G1 clips.
 mod common;
 
 use chase_env::Robot;
@@ -88,4 +89,39 @@ fn a_walking_range_has_no_flight_phase() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("no single support + flight"), "{e}");
+}
+
+/// The stride search on the synthetic run, whose steps are known: every step found
+/// alternates the stance foot, runs at the gait's speed over its step length and lasts
+/// one step, with single support at least as long as the foot is down; and the run is
+/// periodic under the mirror, so the best score is 0.
+#[test]
+fn the_stride_search_recovers_the_synthetic_steps() {
+    use chase_env::synthetic_gait::SyntheticGaitConfig;
+    let robot = Robot::load_default().unwrap();
+    let cfg = SyntheticGaitConfig::at_speed(3.0);
+    let step_s = cfg.t_single + cfg.t_flight;
+    let clip = common::synthetic_clip(&robot, 3.0);
+    let c = detect_contacts(&robot, &clip, common::synthetic_contacts());
+    assert!(c.ground.abs() < 1e-3, "ground {}", c.ground);
+    let mut steps = find_steps(&robot, &clip, &c, 0.5);
+    // 3 s of 0.32 s steps, the first and last cut off by the clip's ends.
+    assert!(steps.len() >= 7, "{} steps", steps.len());
+    let frame = 1.0 / clip.fps;
+    for s in &steps {
+        assert!((s.speed - 3.0).abs() < 1e-6, "{s:?}");
+        assert!((s.length - 3.0 * step_s).abs() < 1e-6, "{s:?}");
+        assert!((s.t_single + s.t_flight - step_s).abs() < 1e-9, "{s:?}");
+        assert!(
+            s.t_single >= cfg.t_single - frame && s.t_flight > 0.0,
+            "{s:?}"
+        );
+        assert!(s.heading.abs() < 1e-9, "{s:?}");
+    }
+    assert!(steps[0].score < 1e-6, "{:?}", steps[0]);
+    steps.sort_by_key(|s| s.start);
+    for w in steps.windows(2) {
+        assert_eq!(w[0].end, w[1].start, "consecutive steps");
+        assert_ne!(w[0].stance, w[1].stance, "alternating feet");
+    }
 }

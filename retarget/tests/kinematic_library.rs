@@ -1,5 +1,6 @@
 //! The kinematic-retarget library: periodic by construction, continuous when evaluated,
-//! and the same after a save/load round trip.
+//! and the same after a save/load round trip; from the human stride (LAFAN-G1) and from a
+//! step of the synthetic run (no LAFAN data).
 mod common;
 
 use chase_env::gait::{GaitLibrary, ReferenceType};
@@ -7,6 +8,7 @@ use chase_env::Robot;
 use chase_retarget::reference::kinematic_gait;
 use chase_retarget::stride::{detect_contacts, find_steps, ContactConfig};
 
+/// A two-gait kinematic-retarget library from the best human strides above 2.5 m/s.
 fn library() -> (Robot, GaitLibrary) {
     let robot = Robot::load_default().unwrap();
     let clip = common::lafan_clip(&robot, "sprint1_subject2.csv");
@@ -27,15 +29,55 @@ fn library() -> (Robot, GaitLibrary) {
     (robot, lib)
 }
 
+/// A kinematic-retarget library of the synthetic run's best step at 3 m/s (Bezier degree
+/// 7, as `chase_env::synthetic_gait` uses: its knee spline turns more sharply than a
+/// human knee).
+fn synthetic_library() -> (Robot, GaitLibrary) {
+    let robot = Robot::load_default().unwrap();
+    let (clip, step) = common::synthetic_step(&robot, 3.0);
+    let gaits = vec![kinematic_gait(&robot, &clip, &step, 7)];
+    let lib = GaitLibrary::new(
+        ReferenceType::KinematicRetarget,
+        &robot,
+        gaits,
+        serde_json::Value::Null,
+    );
+    (robot, lib)
+}
+
 #[test]
 #[ignore = "needs the LAFAN-G1 clips"]
 fn periodic_by_construction_and_after_loading() {
     let (robot, lib) = library();
-    let path = std::env::temp_dir().join(format!("chase-lib-{}.json", std::process::id()));
+    periodic_and_round_trip(&robot, &lib, "human");
+}
+
+#[test]
+fn periodic_by_construction_and_after_loading_synthetic() {
+    let (robot, lib) = synthetic_library();
+    periodic_and_round_trip(&robot, &lib, "synthetic");
+}
+
+#[test]
+#[ignore = "needs the LAFAN-G1 clips"]
+fn evaluation_is_continuous_across_domains_and_the_half_stride() {
+    let (robot, lib) = library();
+    continuous(&robot, &lib);
+}
+
+#[test]
+fn evaluation_is_continuous_across_domains_and_the_half_stride_synthetic() {
+    let (robot, lib) = synthetic_library();
+    continuous(&robot, &lib);
+}
+
+fn periodic_and_round_trip(robot: &Robot, lib: &GaitLibrary, name: &str) {
+    let path = std::env::temp_dir().join(format!("chase-lib-{name}-{}.json", std::process::id()));
     lib.save(&path).unwrap();
-    let loaded = GaitLibrary::load(&path, &robot).unwrap();
+    let loaded = GaitLibrary::load(&path, robot).unwrap();
+    let _ = std::fs::remove_file(&path);
     assert!(
-        loaded == lib,
+        loaded == *lib,
         "the library changed in the save/load round trip"
     );
     for g in &loaded.gaits {
@@ -63,10 +105,7 @@ fn periodic_by_construction_and_after_loading() {
     }
 }
 
-#[test]
-#[ignore = "needs the LAFAN-G1 clips"]
-fn evaluation_is_continuous_across_domains_and_the_half_stride() {
-    let (robot, lib) = library();
+fn continuous(robot: &Robot, lib: &GaitLibrary) {
     let partners = lib.frame_partners();
     let g = lib.nearest(3.0);
     let step = g.step_duration();

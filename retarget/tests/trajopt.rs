@@ -1,6 +1,7 @@
 //! The hybrid half-stride optimization: a small problem solves and passes the independent
 //! check, derivatives agree with mjd_inverseFD, periodicity survives the library file,
-//! the library evaluates continuously, and bad input or a failed solve writes nothing.
+//! the library evaluates continuously (on the human stride: LAFAN-G1), and bad input or a
+//! failed solve writes no library (on the synthetic run's step: no LAFAN data).
 mod common;
 
 use chase_env::gait::GaitLibrary;
@@ -99,12 +100,32 @@ fn a_small_half_stride_solves_and_passes_the_independent_check() {
     let _ = std::fs::remove_dir_all(&work);
 }
 
+/// Two SQP iterations do not converge: the gait is reported, and no library is assembled.
+/// (On the synthetic run's step: no LAFAN data needed.)
 #[test]
-#[ignore = "needs the LAFAN-G1 clips"]
 fn a_failed_solve_writes_no_library() {
     let work = std::env::temp_dir().join(format!("chase-trajopt-fail-{}", std::process::id()));
-    let (robot, solved) = solve_small(&work, 2);
+    let _ = std::fs::remove_dir_all(&work);
+    let robot = Robot::load_default().unwrap();
+    let (clip, step) = common::synthetic_step(&robot, 3.0);
+    let mut cfg = small_config();
+    cfg.sqp.max_iter = 2;
+    let solved = continuation(
+        &robot,
+        &clip,
+        &step,
+        &[3.0],
+        &cfg,
+        Formulation::Dynamic,
+        5,
+        &work,
+        |_, _| {},
+        |_| {},
+    )
+    .unwrap();
     assert!(!solved[0].1.converged);
+    // The unconverged gait is kept in the work folder, to be solved again.
+    assert!(work.join("gait-3.00.json").is_file());
     let err = assemble(
         &robot,
         Formulation::Dynamic,
@@ -116,10 +137,11 @@ fn a_failed_solve_writes_no_library() {
     let _ = std::fs::remove_dir_all(&work);
 }
 
+/// (On the synthetic run's step: no LAFAN data needed.)
 #[test]
-#[ignore = "needs the LAFAN-G1 clips"]
 fn speeds_must_be_positive() {
-    let (robot, clip, step) = human_step();
+    let robot = Robot::load_default().unwrap();
+    let (clip, step) = common::synthetic_step(&robot, 3.0);
     let work = std::env::temp_dir().join(format!("chase-trajopt-speed-{}", std::process::id()));
     for bad in [0.0, -1.0, f64::NAN] {
         let err = continuation(

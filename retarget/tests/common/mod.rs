@@ -20,3 +20,48 @@ pub fn lafan_clip(robot: &Robot, name: &str) -> Clip {
         panic!("this test needs the LAFAN-G1 clip {name} (CHASE_LAFAN_DIR or ../shared/data/lafan1_g1): {e}")
     })
 }
+
+/// Frames per second of [`synthetic_clip`]: a whole number of frames per synthetic step
+/// (0.32 s), so the clip is exactly periodic in frames.
+#[allow(dead_code)]
+pub const SYNTHETIC_FPS: f64 = 50.0;
+
+/// A clip that needs no LAFAN data: 3 s of the synthetic run at `speed`
+/// (`chase_env::synthetic_gait`), sampled at [`SYNTHETIC_FPS`] from 0.05 s on (so the clip
+/// starts inside a step).
+#[allow(dead_code)]
+pub fn synthetic_clip(robot: &Robot, speed: f64) -> Clip {
+    use chase_env::synthetic_gait::{SyntheticGaitConfig, SyntheticRun};
+    let run = SyntheticRun::new(robot, SyntheticGaitConfig::at_speed(speed));
+    let frames = (3.0 * SYNTHETIC_FPS) as usize;
+    Clip {
+        path: format!("synthetic-{speed}").into(),
+        fps: SYNTHETIC_FPS,
+        qpos: (0..frames)
+            .map(|k| run.qpos(0.05 + k as f64 / SYNTHETIC_FPS))
+            .collect(),
+    }
+}
+
+/// Contact detection for [`synthetic_clip`]: its stance foot is exactly on the floor, so a
+/// 1 cm threshold (the human clips need 3 cm).
+#[allow(dead_code)]
+pub fn synthetic_contacts() -> chase_retarget::stride::ContactConfig {
+    chase_retarget::stride::ContactConfig {
+        threshold: 0.01,
+        ..Default::default()
+    }
+}
+
+/// The best-scoring step of [`synthetic_clip`] at `speed`, with the clip.
+#[allow(dead_code)]
+pub fn synthetic_step(robot: &Robot, speed: f64) -> (Clip, chase_retarget::stride::StepCandidate) {
+    use chase_retarget::stride::{detect_contacts, find_steps};
+    let clip = synthetic_clip(robot, speed);
+    let c = detect_contacts(robot, &clip, synthetic_contacts());
+    let step = find_steps(robot, &clip, &c, 0.5)
+        .into_iter()
+        .next()
+        .expect("the stride search finds steps in the synthetic run");
+    (clip, step)
+}
