@@ -30,5 +30,6 @@ pub mod provenance;
 pub mod spatial;
 pub mod standing;
 pub mod symmetry;
+pub mod synthetic_gait;
 pub mod task;
 pub mod vec_env;
