@@ -27,6 +27,12 @@ fn samples() -> Vec<[f64; 4]> {
     out
 }
 
+/// |a - b| modulo a full turn.
+fn angle_gap(a: f64, b: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    ((a - b + PI).rem_euclid(TAU) - PI).abs()
+}
+
 fn close(a: &[f64], b: &[f64], tol: f64) -> bool {
     a.iter().zip(b).all(|(x, y)| (x - y).abs() <= tol)
 }
@@ -67,8 +73,8 @@ fn box_minus_is_the_log_of_the_relative_rotation() {
 fn yaw_roll_and_the_heading_frame_match_euler_angles() {
     for q in samples() {
         let (roll, _pitch, yaw) = na(q).euler_angles();
-        assert!((yaw_of(&q) - yaw).abs() < 1e-9 || (yaw_of(&q) - yaw).abs() > 6.28);
-        assert!((roll_of(&q) - roll).abs() < 1e-9 || (roll_of(&q) - roll).abs() > 6.28);
+        assert!(angle_gap(yaw_of(&q), yaw) < 1e-9, "{q:?}");
+        assert!(angle_gap(roll_of(&q), roll) < 1e-9, "{q:?}");
         let f = YawFrame::new(yaw);
         let heading = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw);
         let v = [1.5, -0.4, 0.2];
