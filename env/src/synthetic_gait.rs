@@ -213,7 +213,7 @@ fn root(lo: f64, hi: f64, mut g: impl FnMut(f64) -> f64) -> f64 {
 }
 
 /// Cubic Hermite interpolation of position and velocity over a duration `h`, at
-/// `u` in [0, 1].
+/// `u` in (default 0, 1).
 fn hermite(p0: f64, v0: f64, p1: f64, v1: f64, h: f64, u: f64) -> f64 {
     let (u2, u3) = (u * u, u * u * u);
     (2.0 * u3 - 3.0 * u2 + 1.0) * p0

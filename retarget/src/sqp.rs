@@ -145,34 +145,34 @@ pub trait Problem: Sync {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SqpSettings {
-    /// Maximum SQP iterations [100].
+    /// Maximum SQP iterations (default 100).
     pub max_iter: usize,
-    /// Constraint tolerance on the infinity norm of c and g^+ [1e-7].
+    /// Constraint tolerance on the infinity norm of c and g^+ (default 1e-7).
     pub tol_feas: f64,
-    /// Stop when the model predicts a merit reduction below `tol_opt (1 + phi)` [1e-12].
+    /// Stop when the model predicts a merit reduction below `tol_opt (1 + phi)` (default 1e-12).
     pub tol_opt: f64,
-    /// ... or when the largest scaled step component is below this [1e-7].
+    /// ... or when the largest scaled step component is below this (default 1e-7).
     pub tol_step: f64,
     /// ... or, once feasible, when the cost fell by less than this fraction over the last
     /// `stall_window` iterations (Gauss-Newton converges only linearly in the directions
-    /// along the constraints, where it lacks their curvature) [1e-2].
+    /// along the constraints, where it lacks their curvature) (default 1e-2).
     pub tol_cost_stall: f64,
-    /// Iterations of that window [10].
+    /// Iterations of that window (default 10).
     pub stall_window: usize,
-    /// Initial trust radius in scaled units [1.0].
+    /// Initial trust radius in scaled units (default 1.0).
     pub trust_radius: f64,
-    /// Largest trust radius [1000].
+    /// Largest trust radius (default 1000).
     pub max_trust_radius: f64,
-    /// Initial L1 penalty rho [100].
+    /// Initial L1 penalty rho (default 100).
     pub penalty: f64,
-    /// Largest penalty [1e5].
+    /// Largest penalty (default 1e5).
     pub max_penalty: f64,
-    /// Proximal weight mu on the scaled step (keeps the Gauss-Newton Hessian definite) [1e-8].
+    /// Proximal weight mu on the scaled step (keeps the Gauss-Newton Hessian definite) (default 1e-8).
     pub proximal: f64,
-    /// Accept a step when actual / predicted merit reduction exceeds this [0.1].
+    /// Accept a step when actual / predicted merit reduction exceeds this (default 0.1).
     pub accept_ratio: f64,
     /// Trust region in the 2-norm of the scaled step (one second-order cone) instead of
-    /// the infinity norm (a box) [true].
+    /// the infinity norm (a box) (default true).
     pub l2_trust_region: bool,
     /// clarabel's sparse LDL factorization ["qdldl"; "faer" needs clarabel's faer-sparse
     /// feature and measured 2.3x slower on the half-stride problem].

@@ -74,23 +74,23 @@ impl Formulation {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CostScales {
-    /// Joint angle tracking (rad) [0.1].
+    /// Joint angle tracking (rad) (default 0.1).
     pub joint: f64,
-    /// Base position tracking (m) [0.05].
+    /// Base position tracking (m) (default 0.05).
     pub base_position: f64,
-    /// Base orientation tracking (rad) [0.1].
+    /// Base orientation tracking (rad) (default 0.1).
     pub base_orientation: f64,
-    /// Joint rate tracking (rad/s) [3.0].
+    /// Joint rate tracking (rad/s) (default 3.0).
     pub joint_velocity: f64,
-    /// Base velocity tracking (m/s, rad/s) [0.5].
+    /// Base velocity tracking (m/s, rad/s) (default 0.5).
     pub base_velocity: f64,
-    /// Torque regularization (N m) [60].
+    /// Torque regularization (N m) (default 60).
     pub torque: f64,
-    /// Acceleration regularization (rad/s^2, m/s^2) [300].
+    /// Acceleration regularization (rad/s^2, m/s^2) (default 300).
     pub acceleration: f64,
-    /// Contact force regularization (N) [1500].
+    /// Contact force regularization (N) (default 1500).
     pub force: f64,
-    /// Impulse regularization (N s) [100].
+    /// Impulse regularization (N s) (default 100).
     pub impulse: f64,
 }
 
@@ -114,26 +114,26 @@ impl Default for CostScales {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrajOptConfig {
-    /// Intervals in single support [10].
+    /// Intervals in single support (default 10).
     pub single_support_intervals: usize,
-    /// Intervals in flight [5].
+    /// Intervals in flight (default 5).
     pub flight_intervals: usize,
-    /// Friction coefficient of the cones [0.7].
+    /// Friction coefficient of the cones (default 0.7).
     pub friction: f64,
-    /// Swing-foot sole clearance away from the domain ends (m) [0.02].
+    /// Swing-foot sole clearance away from the domain ends (m) (default 0.02).
     pub swing_clearance: f64,
     /// Sole clearance of both feet at the flight nodes strictly between lift-off and
-    /// touchdown (m), so that flight is real flight [0.01].
+    /// touchdown (m), so that flight is real flight (default 0.01).
     #[serde(default = "default_flight_clearance")]
     pub flight_clearance: f64,
-    /// Least lateral distance between the feet (m) [0.1].
+    /// Least lateral distance between the feet (m) (default 0.1).
     pub min_foot_separation: f64,
-    /// Finite-difference step (tangent units) [1e-6].
+    /// Finite-difference step (tangent units) (default 1e-6).
     pub fd_eps: f64,
-    /// Multiplier on the robot's torque limits (1 = the G1's) [1.0].
+    /// Multiplier on the robot's torque limits (1 = the G1's) (default 1.0).
     pub effort_scale: f64,
     /// Acceleration regularization scale of the kinematic homotopy stage that seeds the
-    /// dynamic problem (smaller = smoother seed) [30].
+    /// dynamic problem (smaller = smoother seed) (default 30).
     pub homotopy_acceleration: f64,
     /// Cost normalization.
     pub cost: CostScales,

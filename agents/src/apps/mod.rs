@@ -2,7 +2,7 @@
 //! checkpoints and exact resume; [`metrics`] is its CSV), [`export`] (self-describing
 //! TorchScript and the `Policy` that loads it), [`play`] (`chase export` / `chase play`),
 //! [`eval`] (the Table I, Fig. 3 and learning-target protocols), [`sim2sim`] (the
-//! learning-target protocol across physics setups) and [`bench`] (`chase bench train`).
+//! learning-target protocol across physics setups) and [`bench`](mod@bench) (`chase bench train`).
 pub mod bench;
 pub mod eval;
 pub mod export;

@@ -155,7 +155,7 @@ impl ActorCritic {
         self.actor.forward(obs)
     }
 
-    /// State values for a batch of privileged observations, shape [batch].
+    /// State values for a batch of privileged observations, shape `[batch]`.
     pub fn value(&self, critic_obs: &Tensor) -> Tensor {
         self.critic.forward(critic_obs).squeeze_dim(-1)
     }

@@ -4,27 +4,27 @@ use tch::{Kind, Tensor};
 /// One iteration's rollout: `steps` x `envs` transitions.
 #[derive(Debug)]
 pub struct RolloutStorage {
-    /// Actor observations [T, N, obs].
+    /// Actor observations (default T, N, obs).
     pub obs: Tensor,
-    /// Privileged observations [T, N, critic_obs].
+    /// Privileged observations (default T, N, critic_obs).
     pub critic_obs: Tensor,
-    /// Actions [T, N, act].
+    /// Actions (default T, N, act).
     pub actions: Tensor,
-    /// Log-probabilities of the actions [T, N].
+    /// Log-probabilities of the actions (default T, N).
     pub log_probs: Tensor,
     /// Action means [T, N, act] (for the KL estimate).
     pub means: Tensor,
-    /// Rewards [T, N].
+    /// Rewards (default T, N).
     pub rewards: Tensor,
-    /// Episode ended after this step (failure or timeout) [T, N].
+    /// Episode ended after this step (failure or timeout) (default T, N).
     pub dones: Tensor,
     /// Episode ended by the time limit [T, N] (bootstrapped, not a failure).
     pub timeouts: Tensor,
-    /// Values of the critic [T, N].
+    /// Values of the critic (default T, N).
     pub values: Tensor,
-    /// Returns after `compute_returns` [T, N].
+    /// Returns after `compute_returns` (default T, N).
     pub returns: Tensor,
-    /// Advantages after `compute_returns` [T, N].
+    /// Advantages after `compute_returns` (default T, N).
     pub advantages: Tensor,
     step: i64,
 }
@@ -98,9 +98,11 @@ impl RolloutStorage {
     }
 
     /// GAE(lambda) with timeout bootstrapping:
-    ///   r'_t = r_t + gamma V(s_t) [timeout_t]          (the episode would have gone on)
-    ///   delta_t = r'_t + gamma (1 - done_t) V(s_{t+1}) - V(s_t)
-    ///   A_t = delta_t + gamma lambda (1 - done_t) A_{t+1},   R_t = A_t + V(s_t).
+    /// ```text
+    /// r'_t    = r_t + gamma V(s_t) [timeout_t]          (the episode would have gone on)
+    /// delta_t = r'_t + gamma (1 - done_t) V(s_{t+1}) - V(s_t)
+    /// A_t     = delta_t + gamma lambda (1 - done_t) A_{t+1},   R_t = A_t + V(s_t)
+    /// ```
     /// `last_values` is V of the state after the last step. (As in rsl_rl, the value of the
     /// state where a timeout happened stands in for the value of the truncated next state.)
     pub fn compute_returns(&mut self, last_values: &Tensor, gamma: f64, lambda: f64) {

@@ -42,7 +42,7 @@ pub struct RewardConfig {
     /// Contacts of non-foot geoms with the floor.
     pub undesired_contact: f64,
     /// Weight of each of the 10 mimic groups exp(-||z - z_d||^2 / sigma_z) (the paper's
-    /// mimic ablation: 1.5 each with the CLF terms at 0) [0 = off].
+    /// mimic ablation: 1.5 each with the CLF terms at 0) (default 0 = off).
     #[serde(default)]
     pub mimic: f64,
     /// sigma_z of the mimic groups, in order: joint positions, joint velocities, pelvis
@@ -122,12 +122,12 @@ pub struct TaskConfig {
     pub rewards: RewardConfig,
     /// The "adjust" velocity method: the reference itself is shifted by the commanded
     /// lateral velocity and turned by the commanded yaw rate over each step (about the
-    /// stance foot), in the training loop [false].
+    /// stance foot), in the training loop (default false).
     #[serde(default)]
     pub adjust_reference: bool,
     /// Early termination on falling behind: the episode fails when the integral of
     /// (commanded - achieved) forward speed in the heading frame exceeds this (m), the
-    /// distance a robot that stands or backs away loses to the command (0 = off) [0].
+    /// distance a robot that stands or backs away loses to the command (0 = off; default 0).
     #[serde(default)]
     pub max_lag_m: f64,
 }
