@@ -171,7 +171,7 @@ pub struct OccupancyMap {
     pub config: MapConfig,
     /// Where the grid is.
     pub frame: GridFrame,
-    /// Confidence per cell in (default 0, 1).
+    /// Confidence per cell, in [0, 1].
     pub confidence: Vec<f32>,
     /// Occupancy per cell.
     pub occupied: Vec<bool>,

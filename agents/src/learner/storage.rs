@@ -4,27 +4,27 @@ use tch::{Kind, Tensor};
 /// One iteration's rollout: `steps` x `envs` transitions.
 #[derive(Debug)]
 pub struct RolloutStorage {
-    /// Actor observations , shape `[T, N, obs]`.
+    /// Actor observations, shape `[T, N, obs]`.
     pub obs: Tensor,
-    /// Privileged observations , shape `[T, N, critic_obs]`.
+    /// Privileged observations, shape `[T, N, critic_obs]`.
     pub critic_obs: Tensor,
-    /// Actions , shape `[T, N, act]`.
+    /// Actions, shape `[T, N, act]`.
     pub actions: Tensor,
-    /// Log-probabilities of the actions , shape `[T, N]`.
+    /// Log-probabilities of the actions, shape `[T, N]`.
     pub log_probs: Tensor,
     /// Action means [T, N, act] (for the KL estimate).
     pub means: Tensor,
-    /// Rewards , shape `[T, N]`.
+    /// Rewards, shape `[T, N]`.
     pub rewards: Tensor,
-    /// Episode ended after this step (failure or timeout) , shape `[T, N]`.
+    /// Episode ended after this step (failure or timeout), shape `[T, N]`.
     pub dones: Tensor,
     /// Episode ended by the time limit [T, N] (bootstrapped, not a failure).
     pub timeouts: Tensor,
-    /// Values of the critic , shape `[T, N]`.
+    /// Values of the critic, shape `[T, N]`.
     pub values: Tensor,
-    /// Returns after `compute_returns` , shape `[T, N]`.
+    /// Returns after `compute_returns`, shape `[T, N]`.
     pub returns: Tensor,
-    /// Advantages after `compute_returns` , shape `[T, N]`.
+    /// Advantages after `compute_returns`, shape `[T, N]`.
     pub advantages: Tensor,
     step: i64,
 }
