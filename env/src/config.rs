@@ -146,6 +146,21 @@ pub enum FootCollision {
     Capsules,
 }
 
+/// Which robot geoms collide with each other (the floor and obstacles always collide with
+/// every robot collision geom).
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum SelfCollision {
+    /// None: robot geoms touch only the world (the model before self-collision).
+    #[default]
+    None,
+    /// Each leg's geoms (hip, thigh, shin, knee brace, foot) against the other leg's.
+    Legs,
+    /// mjlab's `FULL_COLLISION`: every robot collision geom against every other (MuJoCo
+    /// drops parent-child pairs), condim 1 off the feet.
+    All,
+}
+
 /// Contact geometry of the robot.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -162,6 +177,11 @@ pub struct CollisionConfig {
     pub foot_friction: f64,
     /// Keep the non-foot collision geoms as frictionless floor contacts.
     pub fall_contacts: bool,
+    /// Robot-robot contacts (default none). With corner-sphere feet, mjlab's seven foot
+    /// capsules are kept as self-collision-only geoms, so a foot has its volume against the
+    /// other leg.
+    #[serde(default)]
+    pub self_collision: SelfCollision,
 }
 
 /// Numerical integrator (`mjtIntegrator`).

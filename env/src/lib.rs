@@ -17,13 +17,14 @@ pub mod randomize;
 pub mod robot;
 
 pub use batch::{BatchConfig, BatchError, BatchedSim, EnvState};
-pub use config::{ConfigError, RobotConfig, SimOptions};
+pub use config::{ConfigError, RobotConfig, SelfCollision, SimOptions};
 pub use mirror::Mirror;
 pub use randomize::{DomainRandomization, RandomizationSample};
 pub use robot::{Robot, RobotError};
 pub mod agreement;
 pub mod bench;
 pub mod bezier;
+pub mod clearance;
 pub mod gait;
 pub mod plot;
 pub mod provenance;

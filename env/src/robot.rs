@@ -1,6 +1,8 @@
 //! The G1 as chase simulates it: scene assembly from the upstream MJCF, joint tables, PD
 //! gains, default pose and the LAFAN-G1 column map.
-use crate::config::{ConfigError, FootCollision, Integrator, RobotConfig, SimOptions, Solver};
+use crate::config::{
+    ConfigError, FootCollision, Integrator, RobotConfig, SelfCollision, SimOptions, Solver,
+};
 use crate::mirror::Mirror;
 use mujoco_sys::{ffi, GeomContact, GeomDef, GeomKind, Model, ObjType, Spec};
 use std::path::Path;
@@ -23,6 +25,23 @@ pub enum RobotError {
 /// Contact bit of the floor and obstacles (`contype`); robot geoms carry it in
 /// `conaffinity`, so they touch the world but never each other.
 pub const WORLD_CONTACT_BIT: i32 = 1;
+/// Contact bit of robot-robot contacts: with [`SelfCollision::Legs`] the left leg's geoms
+/// carry it in `contype` and the right leg's in `conaffinity` (left touches right, neither
+/// touches itself); with [`SelfCollision::All`] every robot geom carries it in both.
+pub const SELF_CONTACT_BIT: i32 = 2;
+
+/// The leg (0 left, 1 right) a collision geom of mjlab's G1 belongs to, by name.
+pub fn leg_of_geom(name: &str) -> Option<usize> {
+    const PARTS: [&str; 5] = ["hip", "thigh", "shin", "linkage_brace", "foot"];
+    for (side, prefix) in ["left_", "right_"].into_iter().enumerate() {
+        if let Some(rest) = name.strip_prefix(prefix) {
+            if PARTS.iter().any(|p| rest.starts_with(p)) {
+                return Some(side);
+            }
+        }
+    }
+    None
+}
 
 /// The assembled robot with everything later stages look up by index.
 #[derive(Debug)]
@@ -125,11 +144,39 @@ impl Robot {
         }
         let corner_spheres = c.feet == FootCollision::CornerSpheres;
         let fall = c.fall_contacts;
+        let selfc = c.self_collision;
+        // With corner spheres the foot capsules leave the floor contact; they stay as the
+        // feet's volume against the other leg when self-collision is on.
+        let keep_foot_volume = corner_spheres && selfc != SelfCollision::None;
         spec.delete_geoms_where(|g| {
             let foot = is_foot_capsule(&g.name);
             let collides = g.contype != 0 || g.conaffinity != 0;
-            (foot && corner_spheres) || (!foot && collides && !fall)
+            (foot && corner_spheres && !keep_foot_volume) || (!foot && collides && !fall)
         })?;
+        // The self-collision bits of a geom (contype, conaffinity).
+        let self_bits = |name: &str| -> (i32, i32) {
+            match (selfc, leg_of_geom(name)) {
+                (SelfCollision::None, _) => (0, 0),
+                (SelfCollision::Legs, Some(0)) => (SELF_CONTACT_BIT, 0),
+                (SelfCollision::Legs, Some(_)) => (0, SELF_CONTACT_BIT),
+                (SelfCollision::Legs, None) => (0, 0),
+                (SelfCollision::All, _) => (SELF_CONTACT_BIT, SELF_CONTACT_BIT),
+            }
+        };
+        let contact = |name: &str, world: bool, foot: bool| {
+            let (t, a) = self_bits(name);
+            GeomContact {
+                contype: t,
+                conaffinity: a | if world { WORLD_CONTACT_BIT } else { 0 },
+                condim: if foot { 3 } else { 1 },
+                priority: if foot { 1 } else { 0 },
+                friction: if foot {
+                    [c.foot_friction, 0.005, 0.0001]
+                } else {
+                    [1.0, 0.005, 0.0001]
+                },
+            }
+        };
         let foot_contact = GeomContact {
             contype: 0,
             conaffinity: WORLD_CONTACT_BIT,
@@ -137,23 +184,13 @@ impl Robot {
             priority: 1,
             friction: [c.foot_friction, 0.005, 0.0001],
         };
-        let fall_contact = GeomContact {
-            contype: 0,
-            conaffinity: WORLD_CONTACT_BIT,
-            condim: 1,
-            priority: 0,
-            friction: [1.0, 0.005, 0.0001],
-        };
         for g in spec.geoms() {
             if g.contype == 0 && g.conaffinity == 0 {
                 continue;
             }
-            let contact = if is_foot_capsule(&g.name) {
-                foot_contact
-            } else {
-                fall_contact
-            };
-            spec.set_geom_contact(&g.name, contact)?;
+            let foot = is_foot_capsule(&g.name);
+            let world = !(foot && corner_spheres);
+            spec.set_geom_contact(&g.name, contact(&g.name, world, foot))?;
         }
         if corner_spheres {
             for side in ["left", "right"] {
@@ -166,7 +203,12 @@ impl Robot {
                             size: [c.corner_radius, 0.0, 0.0],
                             pos: [xy[0], xy[1], c.corner_z],
                             quat: [1.0, 0.0, 0.0, 0.0],
-                            contact: foot_contact,
+                            contact: GeomContact {
+                                contype: self_bits(&format!("{side}_foot_corner{i}")).0,
+                                conaffinity: foot_contact.conaffinity
+                                    | self_bits(&format!("{side}_foot_corner{i}")).1,
+                                ..foot_contact
+                            },
                             group: 3,
                             rgba: [0.9, 0.3, 0.1, 1.0],
                             mass: 0.0,
@@ -329,7 +371,8 @@ impl Robot {
         let foot_geoms = foot_bodies.map(|b| {
             (0..model.ngeom())
                 .filter(|&g| {
-                    model.geom_bodyid()[g] as usize == b && model.geom_conaffinity()[g] != 0
+                    model.geom_bodyid()[g] as usize == b
+                        && model.geom_conaffinity()[g] & WORLD_CONTACT_BIT != 0
                 })
                 .collect::<Vec<_>>()
         });

@@ -406,6 +406,59 @@ pub struct RunningTargetResult {
     pub final_speed_error: f64,
     /// (time, mean forward speed of the robots still up, robots up) every policy step.
     pub trace: Vec<(f64, f64, usize)>,
+    /// Leg clearance of the robots while up.
+    pub leg_clearance: ClearanceStats,
+}
+
+/// Leg clearance over a protocol's robot-steps while up ([`chase_env::clearance`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ClearanceStats {
+    /// Smallest clearance seen (m; negative: one leg inside the other).
+    pub min_m: f64,
+    /// Share of robot-steps with clearance below -5 mm.
+    pub share_below_5mm: f64,
+    /// Robot-steps measured.
+    pub samples: u64,
+}
+
+/// Accumulates [`ClearanceStats`] step by step.
+pub struct ClearanceMeter {
+    pairs: chase_env::clearance::LegClearance,
+    min: f64,
+    below: u64,
+    samples: u64,
+}
+
+impl ClearanceMeter {
+    /// A meter for the leg geoms of `env`'s robot.
+    pub fn new(env: &RunningTask) -> ClearanceMeter {
+        ClearanceMeter {
+            pairs: chase_env::clearance::LegClearance::new(env.sim().robot()),
+            min: chase_env::clearance::CLEARANCE_CAP_M,
+            below: 0,
+            samples: 0,
+        }
+    }
+
+    /// Measures every environment of `env` and records those for which `up(i)`.
+    pub fn record(&mut self, env: &mut RunningTask, up: impl Fn(usize) -> bool) {
+        for (i, c) in env.leg_clearances(&self.pairs).into_iter().enumerate() {
+            if up(i) {
+                self.min = self.min.min(c);
+                self.below += (c < -0.005) as u64;
+                self.samples += 1;
+            }
+        }
+    }
+
+    /// The statistics so far.
+    pub fn stats(&self) -> ClearanceStats {
+        ClearanceStats {
+            min_m: self.min,
+            share_below_5mm: self.below as f64 / self.samples.max(1) as f64,
+            samples: self.samples,
+        }
+    }
 }
 
 /// The issue-4 learning-target protocol: `envs` robots reset on the reference at a random
@@ -451,10 +504,12 @@ pub fn running_target(
     let mut fell_at = vec![None; envs];
     let mut final_sum = vec![0.0; envs];
     let mut trace = Vec::with_capacity(steps);
+    let mut clearance = ClearanceMeter::new(&env);
     for k in 0..steps {
         env.observe(&mut obs, &mut cobs);
         let a = policy.act(&obs);
         let res = env.step(&a);
+        clearance.record(&mut env, |i| fell_at[i].is_none() && !res.dones[i]);
         let (mut sum, mut up) = (0.0, 0usize);
         for i in 0..envs {
             if fell_at[i].is_some() {
@@ -490,6 +545,7 @@ pub fn running_target(
         window_s,
         final_speed_error,
         trace,
+        leg_clearance: clearance.stats(),
     })
 }
 
