@@ -57,6 +57,45 @@ pub fn parse_toml<T: for<'de> Deserialize<'de>>(
     })
 }
 
+/// A TOML file as a table with its `base` chain merged in (at most 8 deep).
+fn load_overlay(path: &Path, depth: usize) -> Result<toml::Table, ConfigError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut table: toml::Table = parse_toml(&text, path)?;
+    let Some(base) = table.remove("base") else {
+        return Ok(table);
+    };
+    let invalid = |message: String| ConfigError::Invalid {
+        path: path.to_path_buf(),
+        key: "base".into(),
+        message,
+    };
+    let base = base
+        .as_str()
+        .ok_or_else(|| invalid("must be a path string".into()))?;
+    if depth >= 8 {
+        return Err(invalid("more than 8 nested bases (a cycle?)".into()));
+    }
+    let base_path = path.parent().unwrap_or(Path::new(".")).join(base);
+    let mut merged = load_overlay(&base_path, depth + 1)?;
+    merge_tables(&mut merged, table);
+    Ok(merged)
+}
+
+/// Merges `over` into `base`: tables key by key, any other value replaced.
+fn merge_tables(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge_tables(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
 /// Root of the repository (where `configs/` and `.deps/` live).
 pub fn repo_root() -> PathBuf {
     if let Some(dir) = std::env::var_os("CHASE_ROOT") {
@@ -246,9 +285,18 @@ impl RobotConfig {
         repo_root().join("configs/robot/g1.toml")
     }
 
-    /// Reads and validates a robot config.
+    /// Reads and validates a robot config. A file with a top-level `base = "other.toml"`
+    /// (relative to the file) is an overlay: its tables are merged key by key over the
+    /// base's (a value in the overlay replaces the base's), so a variant states only what it
+    /// changes.
     pub fn load(path: &Path) -> Result<RobotConfig, ConfigError> {
-        let cfg: RobotConfig = load_toml(path)?;
+        let table = load_overlay(path, 0)?;
+        let cfg = RobotConfig::deserialize(toml::Value::Table(table)).map_err(|e| {
+            ConfigError::Parse {
+                path: path.to_path_buf(),
+                message: e.to_string().trim_end().to_string(),
+            }
+        })?;
         cfg.validate(path)?;
         Ok(cfg)
     }

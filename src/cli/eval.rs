@@ -153,7 +153,8 @@ pub fn run(args: Args) -> Result<()> {
             )?;
             println!(
                 "{:.2} m/s, {} robots, {:.0} s, training randomization: mean episode {:.2} s, {} up at the end; \
-                 their forward speed over the last {:.0} s {:.3} +- {:.3} m/s (mean |error| {:.3})",
+                 their forward speed over the last {:.0} s {:.3} +- {:.3} m/s (mean |error| {:.3}); \
+                 leg clearance min {:.1} mm, {:.1} % of robot-steps below -5 mm",
                 r.speed,
                 r.envs,
                 r.seconds,
@@ -162,7 +163,9 @@ pub fn run(args: Args) -> Result<()> {
                 r.window_s,
                 r.final_speed.mean,
                 r.final_speed.std,
-                r.final_speed_error
+                r.final_speed_error,
+                r.leg_clearance.min_m * 1e3,
+                r.leg_clearance.share_below_5mm * 100.0
             );
             let record = RunRecord::new(
                 seed,
@@ -185,8 +188,14 @@ pub fn run(args: Args) -> Result<()> {
         } => {
             let configs = sim2sim::variants(&resolve(&variants))?;
             println!(
-                "{:<22} {:>9} {:>13} {:>6} {:>22} {:>10}",
-                "physics", "dt [ms]", "episode [s]", "up", "speed, last 5 s", "|error|"
+                "{:<22} {:>9} {:>13} {:>6} {:>22} {:>10} {:>11}",
+                "physics",
+                "dt [ms]",
+                "episode [s]",
+                "up",
+                "speed, last 5 s",
+                "|error|",
+                "clear [mm]"
             );
             let rows = sim2sim::sim2sim(
                 &policy,
@@ -200,7 +209,7 @@ pub fn run(args: Args) -> Result<()> {
                 |row| {
                     let r = &row.result;
                     println!(
-                        "{:<22} {:>9.1} {:>13.2} {:>3}/{:<2} {:>13.3} +- {:<5.3} {:>10.3}",
+                        "{:<22} {:>9.1} {:>13.2} {:>3}/{:<2} {:>13.3} +- {:<5.3} {:>10.3} {:>11.1}",
                         row.physics,
                         row.timestep * 1e3,
                         r.mean_episode_s,
@@ -208,7 +217,8 @@ pub fn run(args: Args) -> Result<()> {
                         r.envs,
                         r.final_speed.mean,
                         r.final_speed.std,
-                        r.final_speed_error
+                        r.final_speed_error,
+                        r.leg_clearance.min_m * 1e3
                     );
                 },
             )?;
@@ -264,14 +274,20 @@ pub fn run(args: Args) -> Result<()> {
                 seed,
             )?;
             println!(
-                "{:>6} {:>16} {:>16} {:>16} {:>9} {:>10}",
-                "speed", "e_vx [m/s]", "e_vy [m/s]", "e_wz [rad/s]", "failures", "vx 4-6 s"
+                "{:>6} {:>16} {:>16} {:>16} {:>9} {:>10} {:>14}",
+                "speed",
+                "e_vx [m/s]",
+                "e_vy [m/s]",
+                "e_wz [rad/s]",
+                "failures",
+                "vx 4-6 s",
+                "clearance [mm]"
             );
             for r in &res {
                 println!(
-                    "{:>6.2} {:>7.3} +- {:<6.3} {:>7.3} +- {:<6.3} {:>7.3} +- {:<6.3} {:>5}/{:<3} {:>10.2}",
+                    "{:>6.2} {:>7.3} +- {:<6.3} {:>7.3} +- {:<6.3} {:>7.3} +- {:<6.3} {:>5}/{:<3} {:>10.2} {:>14.1}",
                     r.speed, r.e_vx.mean, r.e_vx.std, r.e_vy.mean, r.e_vy.std, r.e_wz.mean,
-                    r.e_wz.std, r.failures, r.trials, r.vx_4_6s
+                    r.e_wz.std, r.failures, r.trials, r.vx_4_6s, r.leg_clearance.min_m * 1e3
                 );
             }
             let record = RunRecord::new(

@@ -51,7 +51,8 @@ pub struct MeanStd {
     pub std: f64,
 }
 
-fn mean_std(x: &[f64]) -> MeanStd {
+/// Mean and (population) standard deviation of `x` (NaN for an empty slice).
+pub fn mean_std(x: &[f64]) -> MeanStd {
     if x.is_empty() {
         return MeanStd {
             mean: f64::NAN,
@@ -83,6 +84,8 @@ pub struct SpeedResult {
     pub e_wz: MeanStd,
     /// Mean achieved forward speed over the last 3 s of the straight part (4-6 s), m/s.
     pub vx_4_6s: f64,
+    /// Leg clearance of the trials while up.
+    pub leg_clearance: ClearanceStats,
 }
 
 /// Runs the protocol for each speed of `speeds`.
@@ -98,22 +101,7 @@ pub fn velocity_tracking(
     let (policy, lib) = policy_and_library(policy_path, library, &robot, speeds)?;
     let v0 = lib.gaits.first().map(|g| g.speed).unwrap_or(1.0);
     check_speeds(&policy, policy_path, &lib, library, &[v0])?;
-    let dr = DomainRandomization {
-        foot_friction: [robot.config.collision.foot_friction; 2],
-        torso_mass_scale: [0.9, 1.1],
-        torso_com_offset_xy: 0.05,
-        torso_com_offset_z: 0.01,
-        joint_frictionloss: [0.0, 0.0],
-        joint_damping: [0.0, 0.0],
-        armature_scale: [1.0, 1.0],
-        kp_scale: [1.0, 1.0],
-        kd_scale: [0.95, 1.05],
-        push: PushConfig {
-            enabled: false,
-            interval: [10.0, 15.0],
-            max_velocity: 0.0,
-        },
-    };
+    let dr = table1_randomization(&robot);
     let mut out = vec![];
     for &v in speeds {
         if v.is_nan() || v <= 0.0 {
@@ -141,6 +129,7 @@ pub fn velocity_tracking(
             vec![0.0f32; CRITIC_OBS * trials],
         );
         let mut alive = vec![true; trials];
+        let mut clearance = ClearanceMeter::new(&env);
         let mut hist: Vec<Vec<[f64; 3]>> = vec![vec![]; trials];
         let (mut ex, mut ey, mut ew, mut vx46) = (vec![], vec![], vec![], vec![]);
         for k in 0..steps {
@@ -152,6 +141,7 @@ pub fn velocity_tracking(
             env.observe(&mut obs, &mut cobs);
             let a = policy.act(&obs);
             let res = env.step(&a);
+            clearance.record(&mut env, |i| alive[i] && !res.dones[i]);
             for i in 0..trials {
                 if !alive[i] {
                     continue;
@@ -184,6 +174,7 @@ pub fn velocity_tracking(
             e_vy: mean_std(&ey),
             e_wz: mean_std(&ew),
             vx_4_6s: mean_std(&vx46).mean,
+            leg_clearance: clearance.stats(),
         });
     }
     Ok(out)
@@ -240,6 +231,8 @@ pub struct TrackingResult {
     pub failures: usize,
     /// Mean over robots of the time-averaged squared output error.
     pub error: MeanStd,
+    /// Leg clearance of the robots while up.
+    pub leg_clearance: ClearanceStats,
 }
 
 /// Loads the policy at `policy_path` for `robot` and the gait library at `library`, and
@@ -357,10 +350,12 @@ pub fn reference_tracking(
     let mut alive = vec![true; envs];
     let mut sum = vec![0.0; envs];
     let mut count = vec![0usize; envs];
+    let mut clearance = ClearanceMeter::new(&env);
     for _ in 0..steps {
         env.observe(&mut obs, &mut cobs);
         let a = policy.act(&obs);
         let res = env.step(&a);
+        clearance.record(&mut env, |i| alive[i] && !res.dones[i]);
         for i in 0..envs {
             if !alive[i] {
                 continue;
@@ -382,6 +377,7 @@ pub fn reference_tracking(
         envs,
         failures: alive.iter().filter(|a| !**a).count(),
         error: mean_std(&per),
+        leg_clearance: clearance.stats(),
     })
 }
 
@@ -408,6 +404,28 @@ pub struct RunningTargetResult {
     pub trace: Vec<(f64, f64, usize)>,
     /// Leg clearance of the robots while up.
     pub leg_clearance: ClearanceStats,
+}
+
+/// The randomization of the paper's Table I protocol: torso mass x U(0.9, 1.1), torso CoM
+/// +-5 cm in x and y and +-1 cm in z, joint damping x U(0.95, 1.05) (on the PD's kd), no
+/// pushes, the robot's own foot friction.
+pub fn table1_randomization(robot: &Robot) -> DomainRandomization {
+    DomainRandomization {
+        foot_friction: [robot.config.collision.foot_friction; 2],
+        torso_mass_scale: [0.9, 1.1],
+        torso_com_offset_xy: 0.05,
+        torso_com_offset_z: 0.01,
+        joint_frictionloss: [0.0, 0.0],
+        joint_damping: [0.0, 0.0],
+        armature_scale: [1.0, 1.0],
+        kp_scale: [1.0, 1.0],
+        kd_scale: [0.95, 1.05],
+        push: PushConfig {
+            enabled: false,
+            interval: [10.0, 15.0],
+            max_velocity: 0.0,
+        },
+    }
 }
 
 /// Leg clearance over a protocol's robot-steps while up ([`chase_env::clearance`]).

@@ -41,7 +41,79 @@ pub struct PolicyMetadata {
     pub policy_dt: f64,
     /// Hash of the training config.
     pub config_hash: String,
+    /// What a client outside chase needs to run the policy (format 2; absent in format 1).
+    #[serde(default)]
+    pub deployment: Option<Deployment>,
 }
+
+/// The policy's contract with a simulator or a robot: the actuators and their PD law, the
+/// phase clock, the commands, the model trained on, and a state to start running from
+/// (format 2 of the metadata).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Deployment {
+    /// Torque limit per joint (N m), action order.
+    pub effort_limit: Vec<f64>,
+    /// Reflected rotor inertia per joint (kg m^2), MuJoCo `dof_armature`.
+    pub armature: Vec<f64>,
+    /// Joint-velocity limit per joint (rad/s), for a client's safety checks.
+    pub velocity_limit: Vec<f64>,
+    /// The PD law, in words, and where it acts.
+    pub pd_law: String,
+    /// The gait clock, in words.
+    pub phase_convention: String,
+    /// Per gait the policy trained on: speed (m/s), cycle period (s), the foot that
+    /// touches down at phase 0 ("left" or "right").
+    pub gaits: Vec<TrainedGait>,
+    /// Training command ranges (vx, vy, yaw rate), min and max.
+    pub command_ranges: [[f64; 2]; 3],
+    /// The robot config trained on (collision model, solver, timestep, gains), as JSON.
+    pub robot_config: serde_json::Value,
+    /// The training gait library file and its reference type.
+    pub library: String,
+    /// Running starts: a state on each trained gait, with its phase.
+    pub running_starts: Vec<RunningStart>,
+}
+
+/// One gait of the training library.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainedGait {
+    /// Forward speed (m/s).
+    pub speed: f64,
+    /// Two-step cycle period (s).
+    pub period: f64,
+    /// The foot whose touchdown is phase 0.
+    pub phase_zero_touchdown: String,
+}
+
+/// A state to start a running episode from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunningStart {
+    /// The gait's speed (m/s).
+    pub speed: f64,
+    /// Gait phase of the state, in [0, 1).
+    pub phase: f64,
+    /// MuJoCo `qpos` (free joint: position, w-first quaternion; then the joints in the
+    /// model's order), the base over the origin.
+    pub qpos: Vec<f64>,
+    /// MuJoCo `qvel`.
+    pub qvel: Vec<f64>,
+}
+
+/// The PD law of the exported policies, in words.
+pub const PD_LAW: &str = "q_target = default_joint_pos + action_scale * action; \
+     tau = clip(kp (q_target - q) - kd dq, -effort_limit, effort_limit), applied at every \
+     physics step (a MuJoCo position actuator: gainprm kp, biasprm (0, -kp, -kd), forcerange \
+     +-effort_limit) with the action held for policy_dt / physics_dt steps";
+
+/// The gait clock of the running task, in words.
+pub const PHASE_CONVENTION: &str = "phi = ((t + t0) / period) mod 1 over the two-step cycle \
+     of the commanded speed's gait (the nearest trained gait), t the time since the start and \
+     t0 the start state's phase times the period; the observation holds (sin 2 pi phi, \
+     cos 2 pi phi). Phase 0 is the touchdown of `phase_zero_touchdown`, phase 0.5 that of the \
+     other foot";
 
 /// Errors of exporting or loading a policy.
 #[derive(Debug, thiserror::Error)]
@@ -136,6 +208,7 @@ impl PolicyMetadata {
             physics_dt: robot.model.timestep(),
             policy_dt,
             config_hash: fnv_hash(config_json),
+            deployment: None,
         }
     }
 

@@ -49,7 +49,11 @@ pub fn export_run(
     );
     let model = run_dir.join("model.ot");
     ppo.vs.load(&model).map_err(TrainError::torch(&model))?;
-    let periods = lib.gaits.iter().map(|g| (g.speed, g.period())).collect();
+    let trained = trained_gaits(&lib, &cfg.task);
+    let periods = trained
+        .iter()
+        .map(|&k| (lib.gaits[k].speed, lib.gaits[k].period()))
+        .collect();
     let config_json =
         serde_json::to_string(&record["config"]).map_err(TrainError::format(&run_json))?;
     let mut meta = PolicyMetadata::for_robot(
@@ -59,6 +63,8 @@ pub fn export_run(
         &config_json,
     );
     meta.config_hash = fnv_hash(&config_json);
+    meta.format = 2;
+    meta.deployment = Some(deployment(&robot, &lib, &trained, &cfg)?);
     export(&mut ppo.vs, &ppo.model, &meta, out)?;
     let policy = Policy::load(out, &robot)?;
     let (envs, steps) = (16, 8);
@@ -91,6 +97,76 @@ pub fn export_run(
         env.step(&want);
     }
     Ok((meta, agreement))
+}
+
+/// The gaits of `lib` a run with `task` trained on: the nearest gait of every forward
+/// command in the task's range, and the slowest gait when resets start there.
+pub fn trained_gaits(lib: &GaitLibrary, task: &chase_env::task::TaskConfig) -> Vec<usize> {
+    let mut used = std::collections::BTreeSet::new();
+    let n = 1000;
+    for k in 0..=n {
+        let v = task.vx[0] + (task.vx[1] - task.vx[0]) * k as f64 / n as f64;
+        let g = lib.nearest(v);
+        if let Some(i) = lib.gaits.iter().position(|x| std::ptr::eq(x, g)) {
+            used.insert(i);
+        }
+    }
+    if task.slowest_reset_share > 0.0 && !lib.gaits.is_empty() {
+        used.insert(0);
+    }
+    used.into_iter().collect()
+}
+
+/// The deployment record of a policy trained with `cfg` on the gaits `trained` of `lib`.
+fn deployment(
+    robot: &Robot,
+    lib: &GaitLibrary,
+    trained: &[usize],
+    cfg: &TrainConfig,
+) -> Result<crate::export::Deployment, TrainError> {
+    use crate::export::{Deployment, RunningStart, TrainedGait, PD_LAW, PHASE_CONVENTION};
+    let foot = |stance: usize| if stance == 0 { "left" } else { "right" }.to_string();
+    let gaits = trained
+        .iter()
+        .map(|&k| {
+            let g = &lib.gaits[k];
+            TrainedGait {
+                speed: g.speed,
+                period: g.period(),
+                phase_zero_touchdown: foot(g.stance),
+            }
+        })
+        .collect();
+    let running_starts = trained
+        .iter()
+        .map(|&k| {
+            let g = &lib.gaits[k];
+            let mut qpos = g.nodes.q[0].clone();
+            qpos[0] = 0.0;
+            qpos[1] = 0.0;
+            qpos[2] += 0.03;
+            RunningStart {
+                speed: g.speed,
+                phase: (g.nodes.t[0] / g.period()).rem_euclid(1.0),
+                qpos,
+                qvel: g.nodes.v[0].clone(),
+            }
+        })
+        .collect();
+    let t = &cfg.task;
+    Ok(Deployment {
+        effort_limit: robot.effort.clone(),
+        armature: robot.armature.clone(),
+        velocity_limit: robot.velocity_limit.clone(),
+        pd_law: PD_LAW.to_string(),
+        phase_convention: PHASE_CONVENTION.to_string(),
+        gaits,
+        command_ranges: [t.vx, t.vy, t.wz],
+        robot_config: serde_json::to_value(&robot.config)
+            .map_err(|e| TrainError::Refused(format!("robot config: {e}")))?,
+        library: format!("{} ({:?})", cfg.library.display(), lib.reference_type),
+        running_starts,
+    })
 }
 
 /// One logged sample of a play run.

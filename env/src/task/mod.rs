@@ -372,20 +372,9 @@ impl VecEnv for RunningTask {
                     let outputs = t.cache.clone().unwrap_or_else(|| this.fresh_outputs(i));
                     let inputs = observations::inputs(robot, d, t, phi, &outputs);
                     let mut rng = rand_pcg::Pcg64Mcg::new((i as u128) << 64 | t.steps as u128);
-                    observations::write_observation(
-                        ACTOR_TERMS,
-                        &inputs,
-                        &this.config,
-                        &mut rng,
-                        o,
-                    );
-                    observations::write_observation(
-                        CRITIC_TERMS,
-                        &inputs,
-                        &this.config,
-                        &mut rng,
-                        co,
-                    );
+                    let noise = &this.config.noise;
+                    observations::write_observation(ACTOR_TERMS, &inputs, noise, &mut rng, o);
+                    observations::write_observation(CRITIC_TERMS, &inputs, noise, &mut rng, co);
                 });
         });
     }

@@ -12,13 +12,12 @@
 use crate::gait::Reference;
 use crate::robot::Robot;
 use crate::spatial::{projected_gravity, rotate_to_body};
-use crate::task::config::TaskConfig;
 use crate::task::outputs::{NUM_JOINTS, NUM_OUTPUTS, NUM_OUTPUT_COORDS};
-use crate::task::state::EnvTask;
 use mujoco_sys::Data;
 use rand::Rng;
 
-/// Where a term's noise amplitude comes from: the entry of [`TaskConfig::noise`].
+/// Where a term's noise amplitude comes from: the entry of
+/// [`crate::task::TaskConfig::noise`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Noise {
     /// `noise[0]`: base angular velocity (rad/s).
@@ -48,27 +47,68 @@ pub enum MirrorRule {
     Undefined,
 }
 
-/// What the terms read: one environment's simulation and task state, with the quantities
-/// several terms share computed once.
+/// What the terms read: one environment's simulation, command, last action and gait
+/// clock, with the quantities several terms share computed once; the critic's terms also
+/// read the CLF outputs.
 pub struct ObsInputs<'a> {
     /// The robot.
     pub robot: &'a Robot,
     /// The environment's simulation.
     pub data: &'a Data,
-    /// The environment's task state.
-    pub(crate) task: &'a EnvTask,
+    /// The command (vx, vy, yaw rate).
+    pub command: [f64; 3],
+    /// The last action.
+    pub action: &'a [f64],
     /// Base orientation (w-first).
     pub quat: [f64; 4],
     /// Gravity in the base frame.
     pub gravity: [f64; 3],
     /// The gait clock `(sin 2 pi phi, cos 2 pi phi)`.
     pub phase: [f64; 2],
+    /// The outputs the critic terms read (None: actor terms only).
+    pub outputs: Option<OutputInputs<'a>>,
+}
+
+/// The CLF outputs at the current state, for the critic's terms.
+pub struct OutputInputs<'a> {
     /// The reference at the current state.
     pub reference: &'a Reference,
     /// Desired outputs (y 56, dy 51).
     pub desired: (Vec<f64>, Vec<f64>),
     /// Actual outputs (y 56, dy 51).
     pub actual: (&'a [f64], &'a [f64]),
+}
+
+impl<'a> ObsInputs<'a> {
+    /// The inputs of the actor terms: `data`'s state, `command`, `action` and the gait
+    /// phase `phi` in [0, 1).
+    pub fn actor(
+        robot: &'a Robot,
+        data: &'a Data,
+        command: [f64; 3],
+        action: &'a [f64],
+        phi: f64,
+    ) -> ObsInputs<'a> {
+        let q = data.qpos();
+        let quat = [q[3], q[4], q[5], q[6]];
+        let (s2, c2) = (2.0 * std::f64::consts::PI * phi).sin_cos();
+        ObsInputs {
+            robot,
+            data,
+            command,
+            action,
+            quat,
+            gravity: projected_gravity(quat),
+            phase: [s2, c2],
+            outputs: None,
+        }
+    }
+
+    fn outputs(&self) -> &OutputInputs<'a> {
+        self.outputs
+            .as_ref()
+            .expect("a critic term needs the CLF outputs in its inputs")
+    }
 }
 
 /// One observation term.
@@ -97,7 +137,7 @@ fn projected_gravity_term(i: &ObsInputs, out: &mut [f64]) {
     out.copy_from_slice(&i.gravity);
 }
 fn command(i: &ObsInputs, out: &mut [f64]) {
-    out.copy_from_slice(&i.task.command);
+    out.copy_from_slice(&i.command);
 }
 fn joint_position(i: &ObsInputs, out: &mut [f64]) {
     let q = i.data.qpos();
@@ -112,7 +152,7 @@ fn joint_velocity(i: &ObsInputs, out: &mut [f64]) {
     }
 }
 fn previous_action(i: &ObsInputs, out: &mut [f64]) {
-    out.copy_from_slice(&i.task.action);
+    out.copy_from_slice(i.action);
 }
 fn gait_phase(i: &ObsInputs, out: &mut [f64]) {
     out.copy_from_slice(&i.phase);
@@ -125,20 +165,21 @@ fn base_orientation(i: &ObsInputs, out: &mut [f64]) {
     out.copy_from_slice(&i.quat);
 }
 fn stance_foot(i: &ObsInputs, out: &mut [f64]) {
-    out[0] = (i.reference.stance == 0) as u8 as f64;
-    out[1] = (i.reference.stance == 1) as u8 as f64;
+    let stance = i.outputs().reference.stance;
+    out[0] = (stance == 0) as u8 as f64;
+    out[1] = (stance == 1) as u8 as f64;
 }
 fn desired_outputs(i: &ObsInputs, out: &mut [f64]) {
-    out.copy_from_slice(&i.desired.0);
+    out.copy_from_slice(&i.outputs().desired.0);
 }
 fn actual_outputs(i: &ObsInputs, out: &mut [f64]) {
-    out.copy_from_slice(i.actual.0);
+    out.copy_from_slice(i.outputs().actual.0);
 }
 fn desired_output_rates(i: &ObsInputs, out: &mut [f64]) {
-    out.copy_from_slice(&i.desired.1);
+    out.copy_from_slice(&i.outputs().desired.1);
 }
 fn actual_output_rates(i: &ObsInputs, out: &mut [f64]) {
-    out.copy_from_slice(i.actual.1);
+    out.copy_from_slice(i.outputs().actual.1);
 }
 
 const fn term(
@@ -399,7 +440,7 @@ pub fn find_term(terms: &[ObsTerm], name: &str) -> Option<(usize, ObsTerm)> {
 pub fn write_observation(
     terms: &[ObsTerm],
     inputs: &ObsInputs,
-    config: &TaskConfig,
+    noise: &[f64; 4],
     rng: &mut impl Rng,
     out: &mut [f32],
 ) {
@@ -411,7 +452,7 @@ pub fn write_observation(
         for &x in raw.iter() {
             let mut y = x;
             if let Some(slot) = term.noise {
-                let a = config.noise[slot as usize];
+                let a = noise[slot as usize];
                 y += if a > 0.0 {
                     rng.random_range(-a..a)
                 } else {
@@ -429,26 +470,20 @@ pub fn write_observation(
     debug_assert_eq!(k, out.len());
 }
 
-/// The shared quantities of [`ObsInputs`] for one environment.
+/// The inputs of every term (actor and critic) for one environment of the task.
 pub(crate) fn inputs<'a>(
     robot: &'a Robot,
     data: &'a Data,
-    task: &'a EnvTask,
+    task: &'a crate::task::state::EnvTask,
     phi: f64,
     outputs: &'a (Reference, Vec<f64>, Vec<f64>),
 ) -> ObsInputs<'a> {
-    let q = data.qpos();
-    let quat = [q[3], q[4], q[5], q[6]];
-    let (s2, c2) = (2.0 * std::f64::consts::PI * phi).sin_cos();
     ObsInputs {
-        robot,
-        data,
-        task,
-        quat,
-        gravity: projected_gravity(quat),
-        phase: [s2, c2],
-        reference: &outputs.0,
-        desired: crate::task::outputs::desired_outputs(&outputs.0),
-        actual: (&outputs.1, &outputs.2),
+        outputs: Some(OutputInputs {
+            reference: &outputs.0,
+            desired: crate::task::outputs::desired_outputs(&outputs.0),
+            actual: (&outputs.1, &outputs.2),
+        }),
+        ..ObsInputs::actor(robot, data, task.command, &task.action, phi)
     }
 }

@@ -1,0 +1,183 @@
+//! Running an exported policy from its file alone, as an outside client would: the robot
+//! config, the policy's metadata (PD law, phase clock, running start) and nothing else, no
+//! gait library and no task. The cargo sim-to-sim suite (`tests/sim_to_sim_policies.rs`)
+//! and `scripts/run_policy_mujoco.py` (the same loop in Python MuJoCo) run policies this way.
+//!
+//! Per policy step of every robot: the actor observation from the declared actor terms
+//! (no noise) with the command `(speed, 0, 0)` and the phase
+//! `phi = ((t + phase_0 T) / T) mod 1` of the trained gait nearest the speed, the policy's
+//! action, the PD targets `q_default + scale a`, `policy_dt / physics_dt` physics steps.
+use crate::error::TrainError;
+use crate::eval::{ClearanceStats, MeanStd};
+use crate::export::Policy;
+use chase_env::batch::{BatchConfig, BatchedSim};
+use chase_env::clearance::{LegClearance, CLEARANCE_CAP_M};
+use chase_env::spatial::{heading_velocity, yaw_of};
+use chase_env::task::observations::{write_observation, ObsInputs};
+use chase_env::task::{ACTOR_OBS, ACTOR_TERMS};
+use chase_env::{DomainRandomization, Robot};
+use serde::Serialize;
+use std::sync::Arc;
+
+/// Pelvis height below which a deployed robot counts as fallen (the training termination).
+pub const FALL_HEIGHT_M: f64 = 0.25;
+
+/// What a deployed run measured.
+#[derive(Debug, Clone, Serialize)]
+pub struct DeployResult {
+    /// Commanded forward speed (m/s).
+    pub speed: f64,
+    /// Robots.
+    pub envs: usize,
+    /// Seconds run.
+    pub seconds: f64,
+    /// Physics timestep (s) and physics steps per policy step.
+    pub physics_dt: f64,
+    /// Physics steps per policy step.
+    pub decimation: usize,
+    /// Robots that fell (pelvis below [`FALL_HEIGHT_M`]).
+    pub falls: usize,
+    /// Per robot up at the end, the mean forward speed (heading frame) over the last 5 s.
+    pub final_speed: MeanStd,
+    /// Largest |final speed - command| over the robots up.
+    pub worst_speed_error: f64,
+    /// Leg clearance while up.
+    pub leg_clearance: ClearanceStats,
+}
+
+/// Runs `policy` on `envs` copies of `robot` (randomized by `dr`, seeded by `seed`) from
+/// its running start on the gait nearest `speed`, commanded `(speed, 0, 0)` for `seconds`.
+#[allow(clippy::too_many_arguments)]
+pub fn run_deployed(
+    policy: &Policy,
+    robot: Arc<Robot>,
+    speed: f64,
+    envs: usize,
+    seconds: f64,
+    dr: Option<DomainRandomization>,
+    threads: usize,
+    seed: u64,
+) -> Result<DeployResult, TrainError> {
+    let meta = &policy.metadata;
+    let dep = meta.deployment.as_ref().ok_or_else(|| {
+        TrainError::Refused(format!(
+            "the policy's metadata (format {}) has no deployment record: export it again",
+            meta.format
+        ))
+    })?;
+    if !(speed.is_finite() && speed > 0.0 && envs > 0 && seconds.is_finite() && seconds > 5.0) {
+        return Err(TrainError::Refused(format!(
+            "speed {speed}, envs {envs}, seconds {seconds}: speed and envs > 0, seconds > 5"
+        )));
+    }
+    let nearest = |v: f64| (v - speed).abs();
+    let gait = dep
+        .gaits
+        .iter()
+        .min_by(|a, b| nearest(a.speed).total_cmp(&nearest(b.speed)))
+        .ok_or_else(|| TrainError::Refused("the policy lists no trained gait".into()))?;
+    let start = dep
+        .running_starts
+        .iter()
+        .min_by(|a, b| nearest(a.speed).total_cmp(&nearest(b.speed)))
+        .ok_or_else(|| TrainError::Refused("the policy lists no running start".into()))?;
+    let physics_dt = robot.model.timestep();
+    let ratio = meta.policy_dt / physics_dt;
+    let decimation = ratio.round() as usize;
+    if decimation == 0 || (ratio - decimation as f64).abs() > 1e-6 {
+        return Err(TrainError::Refused(format!(
+            "physics timestep {physics_dt} s does not divide the policy's {} s",
+            meta.policy_dt
+        )));
+    }
+    if start.qpos.len() != robot.model.nq() || start.qvel.len() != robot.model.nv() {
+        return Err(TrainError::Refused(format!(
+            "the running start has {} / {} numbers, the robot needs nq {} / nv {}",
+            start.qpos.len(),
+            start.qvel.len(),
+            robot.model.nq(),
+            robot.model.nv()
+        )));
+    }
+    let mut sim = BatchedSim::new(
+        robot.clone(),
+        BatchConfig {
+            num_envs: envs,
+            decimation,
+            threads,
+            seed,
+        },
+        dr,
+    );
+    for i in 0..envs {
+        sim.reset(i, &start.qpos, &start.qvel);
+    }
+    let nj = robot.num_joints();
+    let dt = meta.policy_dt;
+    let steps = (seconds / dt).round() as usize;
+    let window = (5.0 / dt).round() as usize;
+    let pairs = LegClearance::new(&robot);
+    let (mut obs, mut actions) = (vec![0.0f32; envs * ACTOR_OBS], vec![0.0f64; envs * nj]);
+    let mut targets = vec![0.0; envs * nj];
+    let (mut fell, mut final_sum) = (vec![false; envs], vec![0.0; envs]);
+    let (mut min_c, mut below, mut samples) = (CLEARANCE_CAP_M, 0u64, 0u64);
+    let mut no_rng = rand_pcg::Pcg64Mcg::new(0);
+    let command = [speed, 0.0, 0.0];
+    for k in 0..steps {
+        let phi = ((k as f64 * dt + start.phase * gait.period) / gait.period).rem_euclid(1.0);
+        for i in 0..envs {
+            let a = &actions[i * nj..(i + 1) * nj];
+            let inputs = ObsInputs::actor(&robot, sim.data(i), command, a, phi);
+            let row = &mut obs[i * ACTOR_OBS..(i + 1) * ACTOR_OBS];
+            write_observation(ACTOR_TERMS, &inputs, &[0.0; 4], &mut no_rng, row);
+        }
+        let out = policy.act(&obs);
+        for i in 0..envs {
+            for j in 0..nj {
+                actions[i * nj + j] = out[i * nj + j] as f64;
+            }
+            robot.action_to_targets(
+                &actions[i * nj..(i + 1) * nj],
+                &mut targets[i * nj..(i + 1) * nj],
+            );
+        }
+        sim.step(&targets);
+        for i in 0..envs {
+            if fell[i] {
+                continue;
+            }
+            let (model, data) = sim.model_data_mut(i);
+            if data.qpos()[2] < FALL_HEIGHT_M || !data.qpos().iter().all(|x| x.is_finite()) {
+                fell[i] = true;
+                continue;
+            }
+            let c = pairs.measure(model, data);
+            min_c = min_c.min(c);
+            below += (c < -0.005) as u64;
+            samples += 1;
+            if k + window >= steps {
+                let v = heading_velocity(yaw_of(&data.qpos()[3..7]), data.qvel());
+                final_sum[i] += v[0] / window as f64;
+            }
+        }
+    }
+    let finals: Vec<f64> = (0..envs)
+        .filter(|&i| !fell[i])
+        .map(|i| final_sum[i])
+        .collect();
+    Ok(DeployResult {
+        speed,
+        envs,
+        seconds,
+        physics_dt,
+        decimation,
+        falls: fell.iter().filter(|&&f| f).count(),
+        worst_speed_error: finals.iter().map(|v| (v - speed).abs()).fold(0.0, f64::max),
+        final_speed: crate::eval::mean_std(&finals),
+        leg_clearance: ClearanceStats {
+            min_m: min_c,
+            share_below_5mm: below as f64 / samples.max(1) as f64,
+            samples,
+        },
+    })
+}
