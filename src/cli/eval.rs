@@ -46,6 +46,31 @@ enum Command {
         #[arg(long, default_value = "runs/eval-target")]
         out: PathBuf,
     },
+    /// An exported policy from its file alone, as an outside client runs it: the metadata's
+    /// PD law, phase clock and running start, no gait library; the Table I randomization;
+    /// falls, forward speed over the last 5 s and leg clearance.
+    Deployed {
+        /// Exported policy (.pt, metadata format 2).
+        policy: PathBuf,
+        /// Robot config (the training physics or a sim-to-sim variant).
+        #[arg(long, default_value = "configs/robot/g1.toml")]
+        robot: PathBuf,
+        /// Commanded forward speed (m/s).
+        #[arg(long, default_value_t = 3.6)]
+        speed: f64,
+        /// Robots.
+        #[arg(long, default_value_t = 16)]
+        envs: usize,
+        /// Seconds.
+        #[arg(long, default_value_t = 20.0)]
+        seconds: f64,
+        /// Threads.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
     /// Sim-to-sim: the learning-target protocol on the training robot and on each variant
     /// in a folder (finer timestep, RK4, elliptic cones, CG, capsule feet), one table.
     Sim2sim {
@@ -130,6 +155,31 @@ enum Command {
 /// Runs one protocol, prints its table and writes its report.
 pub fn run(args: Args) -> Result<()> {
     match args.which {
+        Command::Deployed {
+            policy,
+            robot,
+            speed,
+            envs,
+            seconds,
+            threads,
+            seed,
+        } => {
+            let robot = std::sync::Arc::new(chase_env::Robot::from_config_file(&resolve(&robot))?);
+            let p = chase_agents::export::Policy::load(&resolve(&policy), &robot)?;
+            let dr = eval::table1_randomization(&robot);
+            let r = chase_agents::deploy::run_deployed(
+                &p,
+                robot,
+                speed,
+                envs,
+                seconds,
+                Some(dr),
+                threads,
+                seed,
+            )?;
+            println!("{}", serde_json::to_string_pretty(&r)?);
+            Ok(())
+        }
         Command::Target {
             policy,
             library,

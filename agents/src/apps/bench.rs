@@ -41,7 +41,9 @@ pub fn bench_train(
     threads: &[usize],
     iterations: usize,
 ) -> Result<Vec<TrainBenchRow>, TrainError> {
-    let robot = Arc::new(Robot::load_default()?);
+    let robot = Arc::new(Robot::from_config_file(&chase_env::config::resolve(
+        &cfg.robot,
+    ))?);
     let lib = GaitLibrary::load(&chase_env::config::resolve(&cfg.library), &robot)?;
     let mut rows = vec![];
     for &t in threads {

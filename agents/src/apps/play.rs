@@ -38,7 +38,7 @@ pub fn export_run(
         serde_json::from_str(&text).map_err(TrainError::format(&run_json))?;
     let cfg: TrainConfig = serde_json::from_value(record["config"].clone())
         .map_err(|e| TrainError::format(&run_json)(format!("config: {e}")))?;
-    let robot = Robot::load_default()?;
+    let robot = crate::train::run_robot(run_dir, &cfg)?;
     let lib = GaitLibrary::load(&chase_env::config::resolve(&cfg.library), &robot)?;
     let mut ppo = Ppo::new(
         ACTOR_OBS as i64,

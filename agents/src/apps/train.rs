@@ -19,6 +19,10 @@ use tch::Tensor;
 pub struct TrainConfig {
     /// Gait library (JSON, from `chase retarget kinematic` or the optimizer).
     pub library: PathBuf,
+    /// Robot config the run trains on (default `configs/robot/g1.toml`); its content is
+    /// saved as `robot.json` in the run folder, which a resume and an export use.
+    #[serde(default = "default_robot")]
+    pub robot: PathBuf,
     /// Environments.
     pub num_envs: usize,
     /// Steps per environment per iteration.
@@ -41,10 +45,34 @@ pub struct TrainConfig {
     pub ppo: PpoConfig,
 }
 
+fn default_robot() -> PathBuf {
+    "configs/robot/g1.toml".into()
+}
+
+/// The robot of a run: `robot.json` in its folder when present (the model it trained on),
+/// else the config's robot file.
+pub fn run_robot(run: &Path, cfg: &TrainConfig) -> Result<Robot, TrainError> {
+    let saved = run.join(ROBOT_FILE);
+    if saved.exists() {
+        let text = std::fs::read_to_string(&saved).map_err(TrainError::io(&saved))?;
+        let rc: chase_env::RobotConfig =
+            serde_json::from_str(&text).map_err(TrainError::format(&saved))?;
+        Ok(Robot::build(rc)?)
+    } else {
+        Ok(Robot::from_config_file(&chase_env::config::resolve(
+            &cfg.robot,
+        ))?)
+    }
+}
+
+/// The robot config a run trained on, in its folder.
+pub const ROBOT_FILE: &str = "robot.json";
+
 impl Default for TrainConfig {
     fn default() -> Self {
         TrainConfig {
             library: "cache/retarget/kinematic-retarget.json".into(),
+            robot: default_robot(),
             num_envs: 256,
             steps_per_env: 24,
             iterations: 1000,
@@ -150,7 +178,17 @@ pub fn train(
         None
     };
     let start = info.as_ref().map_or(0, |i| i.iteration);
-    let robot = Arc::new(Robot::load_default()?);
+    let robot = Arc::new(if info.is_some() {
+        run_robot(out, cfg)?
+    } else {
+        Robot::from_config_file(&chase_env::config::resolve(&cfg.robot))?
+    });
+    if info.is_none() {
+        let path = out.join(ROBOT_FILE);
+        let text =
+            serde_json::to_string_pretty(&robot.config).map_err(TrainError::format(&path))?;
+        write_atomic(&path, text.as_bytes()).map_err(TrainError::io(&path))?;
+    }
     let lib_path = chase_env::config::resolve(&cfg.library);
     let library = GaitLibrary::load(&lib_path, &robot)?;
     let dr = cfg.randomize.then(DomainRandomization::default);

@@ -1,0 +1,85 @@
+//! Sim-to-sim of the committed policies: every exported policy of [`POLICIES`], run from its
+//! file alone (`chase_agents::deploy`: its metadata's PD law, phase clock and running
+//! start; no gait library) on the training physics and on each variant of [`VARIANTS`]
+//! (`configs/robot/sim2sim/`), a few robots with the Table I randomization for 10 s at each
+//! of its speeds. Each must hold: nobody falls, the forward speed over the last 5 s within
+//! [`SPEED_TOLERANCE`] of the command for every robot, leg clearance never below
+//! [`CLEARANCE_FLOOR_M`].
+//!
+//! A new policy slots in by adding its path and speeds to [`POLICIES`].
+use chase_agents::deploy::run_deployed;
+use chase_agents::eval::table1_randomization;
+use chase_agents::export::Policy;
+use chase_env::config::repo_root;
+use chase_env::Robot;
+use std::sync::Arc;
+
+/// Committed exported policies and the speeds they are held to (m/s).
+const POLICIES: &[(&str, &[f64])] = &[("checkpoints/running-36-honest/policy.pt", &[3.6])];
+
+/// The physics setups: the training robot, then the variants.
+const VARIANTS: &[&str] = &[
+    "configs/robot/g1.toml",
+    "configs/robot/sim2sim/mjlab-full-collision.toml",
+    "configs/robot/sim2sim/timestep-2ms.toml",
+    "configs/robot/sim2sim/rk4.toml",
+    "configs/robot/sim2sim/elliptic-cone.toml",
+    "configs/robot/sim2sim/cg-solver.toml",
+];
+
+/// Robots per (policy, speed, physics).
+const ROBOTS: usize = 4;
+/// Seconds per run.
+const SECONDS: f64 = 10.0;
+/// Largest accepted |mean forward speed over the last 5 s - command| (m/s).
+const SPEED_TOLERANCE: f64 = 0.15;
+/// Smallest accepted leg clearance (m).
+const CLEARANCE_FLOOR_M: f64 = -0.005;
+
+#[test]
+fn every_committed_policy_runs_in_every_physics() {
+    let root = repo_root();
+    let mut failures = vec![];
+    let mut table = vec![];
+    for (policy_path, speeds) in POLICIES {
+        for variant in VARIANTS {
+            let robot = Arc::new(
+                Robot::from_config_file(&root.join(variant))
+                    .unwrap_or_else(|e| panic!("{variant}: {e}")),
+            );
+            let policy = Policy::load(&root.join(policy_path), &robot)
+                .unwrap_or_else(|e| panic!("{policy_path}: {e}"));
+            for &speed in *speeds {
+                let dr = table1_randomization(&robot);
+                let r = run_deployed(
+                    &policy,
+                    robot.clone(),
+                    speed,
+                    ROBOTS,
+                    SECONDS,
+                    Some(dr),
+                    2,
+                    7,
+                )
+                .unwrap_or_else(|e| panic!("{policy_path} on {variant}: {e}"));
+                let line = format!(
+                    "{policy_path} {speed:.1} m/s on {variant}: {} of {ROBOTS} fell, speed {:.3} +- {:.3} (worst error {:.3}), clearance min {:.1} mm",
+                    r.falls,
+                    r.final_speed.mean,
+                    r.final_speed.std,
+                    r.worst_speed_error,
+                    r.leg_clearance.min_m * 1e3
+                );
+                if r.falls > 0
+                    || r.worst_speed_error > SPEED_TOLERANCE
+                    || r.leg_clearance.min_m < CLEARANCE_FLOOR_M
+                {
+                    failures.push(line.clone());
+                }
+                table.push(line);
+            }
+        }
+    }
+    println!("{}", table.join("\n"));
+    assert!(failures.is_empty(), "failed:\n{}", failures.join("\n"));
+}
