@@ -53,7 +53,43 @@ fn a_short_training_run_writes_metrics_and_a_checkpoint() {
         out.join("model.ot").is_file()
             && out.join("run.json").is_file()
             && out.join("learning_curve.svg").is_file()
+            && out.join("reward_terms.svg").is_file()
+            && out.join("robot.json").is_file()
     );
+    // One column per declared reward term.
+    let header = csv.lines().next().unwrap();
+    for name in chase_env::task::reward_term_names() {
+        assert!(
+            header.split(',').any(|c| c == name),
+            "{name} not in {header}"
+        );
+    }
+    // The export carries a deployment record, and the file runs from it alone.
+    let policy_path = out.join("policy.pt");
+    let (meta, agreement) = chase_agents::play::export_run(&out, &policy_path).unwrap();
+    chase_agents::export::check_agreement(&agreement, &policy_path).unwrap();
+    assert_eq!(meta.format, 2);
+    let dep = meta.deployment.as_ref().unwrap();
+    let robot = std::sync::Arc::new(chase_env::Robot::load_default().unwrap());
+    assert_eq!(dep.gaits.len(), 1);
+    assert_eq!(dep.running_starts[0].qpos.len(), robot.model.nq());
+    assert_eq!(dep.qpos_joint_names.len() + 7, robot.model.nq());
+    assert_eq!(dep.effort_limit, robot.effort);
+    let policy = chase_agents::export::Policy::load(&policy_path, &robot).unwrap();
+    assert_eq!(policy.metadata, meta);
+    let r = chase_agents::deploy::run_deployed(
+        &policy,
+        robot.clone(),
+        dep.gaits[0].speed,
+        2,
+        6.0,
+        None,
+        1,
+        0,
+    )
+    .unwrap();
+    assert_eq!(r.envs, 2);
+    assert!(r.leg_clearance.samples > 0 && r.leg_clearance.min_m.is_finite());
     let _ = std::fs::remove_dir_all(&out);
 }
 

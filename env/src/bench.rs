@@ -168,7 +168,7 @@ pub fn batched(
 /// The rows of [`sim_bench`], in order: the chosen model (raw `mj_step`; the environment on
 /// 1 and 2 threads; with domain randomization; with joint friction too) and mjlab's capsule
 /// feet (raw; the environment on 1 and 2 threads).
-pub const SIM_BENCH_ROWS: [&str; 8] = [
+pub const SIM_BENCH_ROWS: [&str; 10] = [
     "chosen: raw mj_step",
     "chosen: env",
     "chosen: env",
@@ -177,6 +177,8 @@ pub const SIM_BENCH_ROWS: [&str; 8] = [
     "mjlab capsule feet: raw mj_step",
     "mjlab capsule feet: env",
     "mjlab capsule feet: env",
+    "chosen, no self-collision: raw mj_step",
+    "chosen, no self-collision: env",
 ];
 
 /// Throughput ratios between rows of [`sim_bench`] (physics steps per second).
@@ -198,6 +200,10 @@ pub struct SimBenchRatios {
     pub capsules_env2_over_env1: f64,
     /// Raw `mj_step`: the chosen model over capsule feet.
     pub chosen_raw_over_capsules_raw: f64,
+    /// Raw `mj_step`: the chosen model over the same without self-collision (its cost).
+    pub chosen_raw_over_no_self_collision_raw: f64,
+    /// The environment on 2 threads: the chosen model over the same without self-collision.
+    pub chosen_env2_over_no_self_collision_env2: f64,
 }
 
 /// Result of [`sim_bench`].
@@ -233,8 +239,11 @@ pub fn sim_bench(
     let bc = bench;
     let mut capsules = config.clone();
     capsules.collision.feet = FootCollision::Capsules;
+    let mut no_self = config.clone();
+    no_self.collision.self_collision = crate::config::SelfCollision::None;
     let chosen = Arc::new(Robot::build(config.clone())?);
     let capsules = Arc::new(Robot::build(capsules)?);
+    let no_self = Arc::new(Robot::build(no_self)?);
     let friction = DomainRandomization {
         joint_frictionloss: [0.0, 0.3],
         ..Default::default()
@@ -250,6 +259,8 @@ pub fn sim_bench(
         Box::new(|| named(raw_mj_step(&capsules, bc), n[5])),
         Box::new(|| batched(&capsules, bc, 1, None, n[6])),
         Box::new(|| batched(&capsules, bc, 2, None, n[7])),
+        Box::new(|| named(raw_mj_step(&no_self, bc), n[8])),
+        Box::new(|| batched(&no_self, bc, 2, None, n[9])),
     ];
     let mut runs: Vec<Vec<SimBenchRow>> = vec![Vec::new(); jobs.len()];
     for rep in 0..reps {
@@ -278,6 +289,8 @@ pub fn sim_bench(
         capsules_env1_over_raw: ratio(6, 5),
         capsules_env2_over_env1: ratio(7, 6),
         chosen_raw_over_capsules_raw: ratio(0, 5),
+        chosen_raw_over_no_self_collision_raw: ratio(0, 8),
+        chosen_env2_over_no_self_collision_env2: ratio(2, 9),
     };
     Ok(SimBenchReport { rows, ratios })
 }

@@ -73,6 +73,9 @@ pub struct Deployment {
     pub library: String,
     /// Running starts: a state on each trained gait, with its phase.
     pub running_starts: Vec<RunningStart>,
+    /// The hinge joints of `qpos[7..]` (and `qvel[6..]`) in order: the model's joints after
+    /// the robot config's welds, so a client can map a running start onto its own model.
+    pub qpos_joint_names: Vec<String>,
 }
 
 /// One gait of the training library.

@@ -117,6 +117,20 @@ pub fn trained_gaits(lib: &GaitLibrary, task: &chase_env::task::TaskConfig) -> V
     used.into_iter().collect()
 }
 
+/// The joints of `qpos[7..]` in order (the free joint first is skipped).
+fn qpos_joint_names(robot: &Robot) -> Vec<String> {
+    let m = &robot.model;
+    let mut named: Vec<(usize, String)> = robot
+        .joint_names
+        .iter()
+        .zip(&robot.qpos_adr)
+        .map(|(n, &a)| (a, n.clone()))
+        .collect();
+    named.sort();
+    debug_assert_eq!(named.len() + 7, m.nq());
+    named.into_iter().map(|(_, n)| n).collect()
+}
+
 /// The deployment record of a policy trained with `cfg` on the gaits `trained` of `lib`.
 fn deployment(
     robot: &Robot,
@@ -166,6 +180,7 @@ fn deployment(
             .map_err(|e| TrainError::Refused(format!("robot config: {e}")))?,
         library: format!("{} ({:?})", cfg.library.display(), lib.reference_type),
         running_starts,
+        qpos_joint_names: qpos_joint_names(robot),
     })
 }
 
