@@ -69,6 +69,17 @@ pub enum TrainError {
     /// A chart.
     #[error(transparent)]
     Plot(#[from] chase_env::plot::PlotError),
+    /// Training diverged: the run stopped before writing anything of this iteration, and
+    /// the last checkpoint (if any) is intact.
+    #[error("training diverged at iteration {iteration}: {what}; the last good checkpoint is {}", match kept { Some(k) => format!("iteration {k}, kept"), None => "none (none was written)".to_string() })]
+    Diverged {
+        /// The iteration that produced it.
+        iteration: usize,
+        /// What was not finite.
+        what: String,
+        /// The iteration of the checkpoint left in place.
+        kept: Option<usize>,
+    },
     /// A request the protocol refuses (with why).
     #[error("{0}")]
     Refused(String),

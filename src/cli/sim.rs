@@ -31,6 +31,14 @@ pub fn run(args: Args) -> Result<()> {
         out,
     } = args;
     let mut cfg = RobotConfig::load(&robot_path)?;
+    anyhow::ensure!(
+        seconds.is_finite() && seconds > 0.0 && seconds <= 3600.0,
+        "--seconds {seconds}: must be in (0, 3600]"
+    );
+    anyhow::ensure!(
+        gain_scale.is_finite() && gain_scale > 0.0 && gain_scale <= 1000.0,
+        "--gain-scale {gain_scale}: must be in (0, 1000]"
+    );
     cfg.pd.gain_scale = gain_scale;
     cfg.validate(&robot_path)?;
     let robot = Robot::build(cfg.clone())?;

@@ -18,6 +18,10 @@ pub struct Args {
     /// Continue the run in this folder from its last checkpoint (its own config).
     #[arg(long, conflicts_with = "out")]
     resume: Option<PathBuf>,
+    /// Start afresh in an --out folder that holds a run: the old run is moved aside to
+    /// `<out>.replaced-<unix time>` first (never deleted).
+    #[arg(long, conflicts_with = "resume")]
+    force: bool,
 }
 
 /// Trains (or resumes) a run and prints where it went.
@@ -33,10 +37,26 @@ pub fn run(args: Args) -> Result<()> {
                     .unwrap_or(0);
                 PathBuf::from(format!("runs/train-{t}"))
             });
+            if out.join("run.json").exists() {
+                if !args.force {
+                    anyhow::bail!(
+                        "--out {} holds a run (run.json): --resume it, choose another --out, or pass --force to move it aside",
+                        out.display()
+                    );
+                }
+                let t = std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map(|d| d.as_secs())
+                    .unwrap_or(0);
+                let aside = PathBuf::from(format!("{}.replaced-{t}", out.display()));
+                std::fs::rename(&out, &aside)?;
+                eprintln!("moved the run in {} to {}", out.display(), aside.display());
+            }
             (cfg, out, false)
         }
     };
     if let Some(n) = args.iterations {
+        anyhow::ensure!(n >= 1, "--iterations must be >= 1, got {n}");
         cfg.iterations = n;
     }
     let stats = train(&cfg, &out, resuming, |line| eprintln!("{line}"))?;

@@ -65,11 +65,14 @@ pub fn run_deployed(
             meta.format
         ))
     })?;
-    if !(speed.is_finite() && speed > 0.0 && envs > 0 && seconds.is_finite() && seconds > 5.0) {
+    crate::eval::check_run_size(envs, seconds, threads)?;
+    if seconds <= 5.0 {
         return Err(TrainError::Refused(format!(
-            "speed {speed}, envs {envs}, seconds {seconds}: speed and envs > 0, seconds > 5"
+            "--seconds {seconds}: must be > 5 (the speed is measured over the last 5 s)"
         )));
     }
+    crate::eval::check_speed_value(speed)?;
+    crate::eval::check_speed_range(policy, std::path::Path::new("the policy"), speed)?;
     let nearest = |v: f64| (v - speed).abs();
     let gait = dep
         .gaits

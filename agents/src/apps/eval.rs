@@ -97,6 +97,7 @@ pub fn velocity_tracking(
     threads: usize,
     seed: u64,
 ) -> Result<Vec<SpeedResult>, TrainError> {
+    check_run_size(trials, 14.0, threads)?;
     let robot = Arc::new(Robot::load_default()?);
     let (policy, lib) = policy_and_library(policy_path, library, &robot, speeds)?;
     let v0 = lib.gaits.first().map(|g| g.speed).unwrap_or(1.0);
@@ -243,7 +244,13 @@ pub(crate) fn policy_and_library(
     robot: &Robot,
     speeds: &[f64],
 ) -> Result<(Policy, GaitLibrary), TrainError> {
+    for &v in speeds {
+        check_speed_value(v)?;
+    }
     let policy = Policy::load(policy_path, robot)?;
+    for &v in speeds {
+        check_speed_range(&policy, policy_path, v)?;
+    }
     let lib = GaitLibrary::load(library, robot)?;
     check_speeds(&policy, policy_path, &lib, library, speeds)?;
     Ok((policy, lib))
@@ -258,12 +265,86 @@ fn check_speeds(
     speeds: &[f64],
 ) -> Result<(), TrainError> {
     for &v in speeds {
+        check_speed(policy, policy_path, lib, library, v)?;
         policy.metadata.check_gait(
             lib,
             &library.display().to_string(),
             v,
             &policy_path.display().to_string(),
         )?;
+    }
+    Ok(())
+}
+
+/// Refuses run sizes a protocol cannot run or that would exhaust memory: 1 to 4096 robots,
+/// 1 to 256 threads, more than 0 and at most 3600 simulated seconds.
+pub fn check_run_size(envs: usize, seconds: f64, threads: usize) -> Result<(), TrainError> {
+    if !(1..=4096).contains(&envs) {
+        return Err(TrainError::Refused(format!(
+            "--envs {envs}: must be in [1, 4096]"
+        )));
+    }
+    if !(1..=256).contains(&threads) {
+        return Err(TrainError::Refused(format!(
+            "--threads {threads}: must be in [1, 256]"
+        )));
+    }
+    if !(seconds.is_finite() && seconds > 0.0 && seconds <= 3600.0) {
+        return Err(TrainError::Refused(format!(
+            "--seconds {seconds}: must be in (0, 3600]"
+        )));
+    }
+    Ok(())
+}
+
+/// Refuses a forward speed that is not finite and positive.
+pub fn check_speed_value(v: f64) -> Result<(), TrainError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(TrainError::Refused(format!(
+            "speed {v}: must be a finite forward speed > 0 m/s"
+        )))
+    }
+}
+
+/// Refuses a forward speed outside the command range the policy trained on (format 2
+/// metadata; a format 1 file records no range).
+pub fn check_speed_range(policy: &Policy, policy_path: &Path, v: f64) -> Result<(), TrainError> {
+    if let Some(dep) = &policy.metadata.deployment {
+        let [lo, hi] = dep.command_ranges[0];
+        if v < lo - MAX_GAIT_DISTANCE || v > hi + MAX_GAIT_DISTANCE {
+            return Err(TrainError::Refused(format!(
+                "speed {v} m/s: {} trained on forward commands in [{lo}, {hi}] m/s",
+                policy_path.display()
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Largest distance (m/s) from a commanded speed to the library gait that serves it.
+pub const MAX_GAIT_DISTANCE: f64 = 0.2;
+
+/// Refuses a forward speed that is not finite and positive, outside the command range the
+/// policy trained on (format 2 metadata), or farther than [`MAX_GAIT_DISTANCE`] from every
+/// gait of the library.
+pub fn check_speed(
+    policy: &Policy,
+    policy_path: &Path,
+    lib: &GaitLibrary,
+    library: &Path,
+    v: f64,
+) -> Result<(), TrainError> {
+    check_speed_value(v)?;
+    check_speed_range(policy, policy_path, v)?;
+    let g = lib.nearest(v);
+    if (g.speed - v).abs() > MAX_GAIT_DISTANCE {
+        return Err(TrainError::Refused(format!(
+            "speed {v} m/s: the nearest gait of {} is {:.2} m/s (more than {MAX_GAIT_DISTANCE} m/s away)",
+            library.display(),
+            g.speed
+        )));
     }
     Ok(())
 }
@@ -283,6 +364,7 @@ fn fixed_speed_task(
     threads: usize,
     seed: u64,
 ) -> Result<(Policy, RunningTask), TrainError> {
+    check_run_size(envs, seconds, threads)?;
     let robot = Arc::new(Robot::from_config_file(robot_config)?);
     let (policy, lib) = policy_and_library(policy_path, library, &robot, &[speed])?;
     let physics_dt = robot.model.timestep();

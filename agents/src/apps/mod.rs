@@ -11,3 +11,4 @@ pub mod metrics;
 pub mod play;
 pub mod sim2sim;
 pub mod train;
+pub mod validate;

@@ -207,6 +207,12 @@ pub fn play(
     seconds: f64,
     ramp_s: f64,
 ) -> Result<Vec<PlaySample>, TrainError> {
+    crate::eval::check_run_size(1, seconds, 1)?;
+    if !(ramp_s.is_finite() && (0.0..=3600.0).contains(&ramp_s)) {
+        return Err(TrainError::Refused(format!(
+            "--ramp {ramp_s}: must be in [0, 3600]"
+        )));
+    }
     let robot = Arc::new(Robot::load_default()?);
     let (policy, lib) = crate::eval::policy_and_library(policy_path, library, &robot, &[speed])?;
     // The first command, and the gait the robot starts on.

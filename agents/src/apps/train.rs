@@ -98,18 +98,10 @@ impl TrainConfig {
             path: path.display().to_string(),
             message: e.to_string().trim_end().to_string(),
         })?;
-        c.task
-            .validate()
-            .map_err(|(key, message)| TrainError::Config {
-                path: path.display().to_string(),
-                message: format!("key `{key}`: {message}"),
-            })?;
-        if c.num_envs == 0 || c.steps_per_env == 0 || c.threads == 0 {
-            return Err(TrainError::Config {
-                path: path.display().to_string(),
-                message: "num_envs, steps_per_env and threads must be >= 1".into(),
-            });
-        }
+        crate::validate::validate(&c).map_err(|(key, message)| TrainError::Config {
+            path: path.display().to_string(),
+            message: format!("key `{key}`: {message}"),
+        })?;
         Ok(c)
     }
 }
@@ -163,6 +155,16 @@ pub fn train(
     resume: bool,
     progress: impl Fn(&str),
 ) -> Result<Vec<IterationStats>, TrainError> {
+    crate::validate::validate(cfg).map_err(|(key, message)| TrainError::Config {
+        path: out.join("run.json").display().to_string(),
+        message: format!("key `{key}`: {message}"),
+    })?;
+    if !resume && out.join("run.json").exists() {
+        return Err(TrainError::Refused(format!(
+            "{} holds a run already (run.json): resume it or train into another folder",
+            out.display()
+        )));
+    }
     std::fs::create_dir_all(out).map_err(TrainError::io(out))?;
     let info: Option<CheckpointInfo> = if resume {
         let p = out.join("checkpoint.json");
@@ -276,6 +278,15 @@ pub fn train(
     let mut all = vec![];
     for it in start..cfg.iterations {
         let s = runner.iterate(&mut env, &mut ppo);
+        if let Some(what) = non_finite(&s, &ppo) {
+            // The curve of what was logged; a run that diverged at once has none.
+            let _ = learning_curve(out);
+            return Err(TrainError::Diverged {
+                iteration: s.iteration,
+                what,
+                kept: info_iteration(out),
+            });
+        }
         csv.append(&s, dt, &env.reward_terms())?;
         let el = started.elapsed().as_secs_f64();
         let done_here = (it + 1 - start) as f64;
@@ -327,6 +338,39 @@ pub fn train(
     }
     learning_curve(out)?;
     Ok(all)
+}
+
+/// The first non-finite quantity of an iteration (its losses, mean reward, learning rate, or
+/// a network parameter), if any.
+fn non_finite(s: &IterationStats, ppo: &Ppo) -> Option<String> {
+    let u = &s.update;
+    for (name, x) in [
+        ("the surrogate loss", u.surrogate),
+        ("the value loss", u.value),
+        ("the entropy", u.entropy),
+        ("the KL", u.kl),
+        ("the learning rate", u.learning_rate),
+        ("the mean reward", s.mean_reward),
+    ] {
+        if !x.is_finite() {
+            return Some(format!("{name} is {x}"));
+        }
+    }
+    for (name, t) in ppo.vs.variables() {
+        let finite = t.isfinite().all().int64_value(&[]) != 0;
+        if !finite {
+            return Some(format!("parameter {name} is not finite"));
+        }
+    }
+    None
+}
+
+/// The iteration of the checkpoint in `out`, if any.
+fn info_iteration(out: &Path) -> Option<usize> {
+    let text = std::fs::read_to_string(out.join("checkpoint.json")).ok()?;
+    serde_json::from_str::<CheckpointInfo>(&text)
+        .ok()
+        .map(|i| i.iteration)
 }
 
 /// Draws `learning_curve.svg` (reward per step and episode length) and `reward_terms.svg`

@@ -1,0 +1,170 @@
+//! Bad input at the command line gets a one-line error that names the flag, file or key, a
+//! non-zero exit, and no panic; nothing is written where it was refused.
+use std::path::PathBuf;
+use std::process::Command;
+
+const POLICY: &str = "checkpoints/running-36-honest/policy.pt";
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// Runs `chase args` in the repository root; returns (success, stderr).
+fn chase(args: &[&str]) -> (bool, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_chase"))
+        .args(args)
+        .current_dir(root())
+        .env_remove("RUST_BACKTRACE")
+        .output()
+        .expect("the chase binary runs");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn refused(args: &[&str], needle: &str) {
+    let (ok, err) = chase(args);
+    assert!(!ok, "chase {args:?} succeeded");
+    assert!(!err.contains("panicked"), "chase {args:?} panicked:\n{err}");
+    assert!(
+        err.contains(needle),
+        "chase {args:?}: {err:?} does not name {needle:?}"
+    );
+}
+
+fn temp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("chase-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn bad_numbers_are_named() {
+    refused(&["sim", "--seconds=-1"], "--seconds -1");
+    refused(&["sim", "--seconds=inf"], "--seconds inf");
+    refused(&["sim", "--gain-scale=nan"], "--gain-scale NaN");
+    for speed in ["nan", "inf", "1e30", "-1", "0"] {
+        refused(
+            &[
+                "play",
+                POLICY,
+                &format!("--speed={speed}"),
+                "--seconds",
+                "1",
+            ],
+            "speed",
+        );
+    }
+    // Outside the command range the policy trained on (3.52-3.7 m/s), before any library.
+    refused(
+        &["play", POLICY, "--speed=9", "--seconds", "1"],
+        "trained on forward commands",
+    );
+    refused(&["eval", "target", POLICY, "--threads", "0"], "--threads 0");
+    refused(
+        &["eval", "target", POLICY, "--seconds=1e9"],
+        "--seconds 1000000000",
+    );
+    refused(&["eval", "deployed", POLICY, "--envs", "0"], "--envs 0");
+    refused(&["eval", "deployed", POLICY, "--speed=nan"], "speed NaN");
+}
+
+#[test]
+fn bad_training_settings_are_named_and_nothing_is_written() {
+    let dir = temp("train");
+    let base =
+        std::fs::read_to_string(root().join("configs/train/running_36_honest.toml")).unwrap();
+    for (from, to, key) in [
+        (
+            "learning_rate = 0.001",
+            "learning_rate = 0.0",
+            "ppo.learning_rate",
+        ),
+        (
+            "learning_rate = 0.001",
+            "learning_rate = nan",
+            "ppo.learning_rate",
+        ),
+        ("epochs = 3", "epochs = 0", "ppo.epochs"),
+        ("minibatches = 4", "minibatches = 100000", "ppo.minibatches"),
+        ("gamma = 0.99", "gamma = 2.0", "ppo.gamma"),
+        ("init_std = 1.0", "init_std = 0.0", "network.init_std"),
+        (
+            "clf_sigma = 642.8304",
+            "clf_sigma = 0.0",
+            "task.rewards.clf_sigma",
+        ),
+        (
+            "min_pelvis_height = 0.25",
+            "min_pelvis_height = 5.0",
+            "task.min_pelvis_height",
+        ),
+    ] {
+        assert!(base.contains(from), "the config has no {from:?}");
+        let cfg = dir.join("bad.toml");
+        std::fs::write(&cfg, base.replace(from, to)).unwrap();
+        let out = dir.join("run");
+        refused(
+            &[
+                "train",
+                cfg.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ],
+            key,
+        );
+        assert!(
+            !out.exists(),
+            "{key}: a refused config wrote {}",
+            out.display()
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn an_existing_run_is_not_overwritten() {
+    let dir = temp("existing");
+    let run = dir.join("run");
+    std::fs::create_dir_all(&run).unwrap();
+    std::fs::write(run.join("run.json"), "{}").unwrap();
+    std::fs::write(run.join("metrics.csv"), "kept\n").unwrap();
+    refused(
+        &[
+            "train",
+            "configs/train/running_36_honest.toml",
+            "--out",
+            run.to_str().unwrap(),
+        ],
+        "--force",
+    );
+    assert_eq!(
+        std::fs::read_to_string(run.join("metrics.csv")).unwrap(),
+        "kept\n"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn atomic_writes_replace_only_regular_files_and_leave_no_temporaries() {
+    let dir = temp("atomic");
+    let target = dir.join("out.json");
+    chase_env::provenance::write_atomic(&target, b"one").unwrap();
+    chase_env::provenance::write_atomic(&target, b"two").unwrap();
+    assert_eq!(std::fs::read(&target).unwrap(), b"two");
+    // A directory where the file should go is refused and left as it is.
+    let blocked = dir.join("blocked");
+    std::fs::create_dir_all(&blocked).unwrap();
+    let e = chase_env::provenance::write_atomic(&blocked, b"x").unwrap_err();
+    assert!(e.to_string().contains("not a regular file"), "{e}");
+    assert!(blocked.is_dir());
+    let leftovers: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+        .collect();
+    assert!(leftovers.is_empty(), "temporaries left: {leftovers:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
