@@ -4,6 +4,7 @@
 //! [`eval`] (the Table I, Fig. 3 and learning-target protocols), [`sim2sim`] (the
 //! learning-target protocol across physics setups) and [`bench`](mod@bench) (`chase bench train`).
 pub mod bench;
+pub mod checkpoint;
 pub mod deploy;
 pub mod eval;
 pub mod export;

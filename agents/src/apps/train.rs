@@ -106,16 +106,7 @@ impl TrainConfig {
     }
 }
 
-/// Where a run stands, written beside each checkpoint.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct CheckpointInfo {
-    /// Iterations done.
-    pub iteration: usize,
-    /// Samples collected.
-    pub samples: u64,
-    /// Learning rate of the adaptive schedule.
-    pub learning_rate: f64,
-}
+pub use crate::checkpoint::CheckpointInfo;
 
 /// The environments at a checkpoint (`env_state.json`): with it, `--resume` continues the
 /// episodes in progress bit for bit instead of starting fresh ones.
@@ -167,10 +158,7 @@ pub fn train(
     }
     std::fs::create_dir_all(out).map_err(TrainError::io(out))?;
     let info: Option<CheckpointInfo> = if resume {
-        let p = out.join("checkpoint.json");
-        let text = std::fs::read_to_string(&p)
-            .map_err(|e| TrainError::Refused(format!("--resume: {}: {e}", p.display())))?;
-        Some(serde_json::from_str(&text).map_err(TrainError::format(&p))?)
+        Some(crate::checkpoint::recover(out)?)
     } else {
         let config =
             serde_json::to_value(cfg).map_err(TrainError::format(&out.join("run.json")))?;
@@ -306,34 +294,33 @@ pub fn train(
         ));
         all.push(s);
         if (it + 1) % cfg.checkpoint_every.max(1) == 0 || it + 1 == cfg.iterations {
-            // Each file is written to a temporary name and renamed, the info last, so an
-            // interruption leaves the previous checkpoint usable.
-            let tmp = out.join("model.ot.tmp");
+            // Staged files, then checkpoint.json with their hashes (the commit point), then
+            // the renames: a kill anywhere leaves the old checkpoint or the new one.
+            use crate::checkpoint::staged;
+            let tmp = staged(out, "model.ot");
             ppo.vs.save(&tmp).map_err(TrainError::torch(&tmp))?;
-            std::fs::rename(&tmp, out.join("model.ot")).map_err(TrainError::io(&tmp))?;
-            let tmp = out.join("adam.ot.tmp");
+            let tmp = staged(out, "adam.ot");
             let state = ppo.optimizer.state();
             let named: Vec<(&str, &Tensor)> = state.iter().map(|(n, t)| (n.as_str(), t)).collect();
             Tensor::save_multi(&named, &tmp).map_err(TrainError::torch(&tmp))?;
-            std::fs::rename(&tmp, out.join("adam.ot")).map_err(TrainError::io(&tmp))?;
             let saved = EnvCheckpoint {
                 iteration: it + 1,
                 task: env.snapshot(),
                 episode_return: runner.episode_return.clone(),
                 episode_length: runner.episode_length.clone(),
             };
-            let env_path = out.join("env_state.json");
+            let env_path = staged(out, "env_state.json");
             let text = serde_json::to_string(&saved).map_err(TrainError::format(&env_path))?;
-            write_atomic(&env_path, text.as_bytes()).map_err(TrainError::io(&env_path))?;
-            let info = CheckpointInfo {
-                iteration: it + 1,
-                samples: s.samples,
-                learning_rate: ppo.learning_rate,
-            };
-            let info_path = out.join("checkpoint.json");
-            let text =
-                serde_json::to_string_pretty(&info).map_err(TrainError::format(&info_path))?;
-            write_atomic(&info_path, text.as_bytes()).map_err(TrainError::io(&info_path))?;
+            std::fs::write(&env_path, text.as_bytes()).map_err(TrainError::io(&env_path))?;
+            crate::checkpoint::commit(
+                out,
+                CheckpointInfo {
+                    iteration: it + 1,
+                    samples: s.samples,
+                    learning_rate: ppo.learning_rate,
+                    files: vec![],
+                },
+            )?;
         }
     }
     learning_curve(out)?;

@@ -1,0 +1,68 @@
+//! A checkpoint is whole or absent: the record of `checkpoint.json` (file hashes) verifies a
+//! resume, a committed checkpoint whose renames were cut short is rolled forward, staged
+//! files of an uncommitted one are dropped, and a torn checkpoint is refused by name.
+use chase_agents::checkpoint::{recover, staged, FILES};
+use chase_env::synthetic_gait::synthetic_library;
+use chase_env::Robot;
+
+fn trained_run(name: &str) -> std::path::PathBuf {
+    let robot = Robot::load_default().unwrap();
+    let lib = synthetic_library(&robot, &[3.0]);
+    let out = std::env::temp_dir().join(format!("chase-ckpt-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    std::fs::create_dir_all(&out).unwrap();
+    let lib_path = out.join("lib.json");
+    lib.save(&lib_path).unwrap();
+    let cfg = chase_agents::train::TrainConfig {
+        library: lib_path,
+        num_envs: 4,
+        steps_per_env: 4,
+        iterations: 2,
+        checkpoint_every: 1,
+        threads: 1,
+        network: chase_agents::ActorCriticConfig {
+            actor_hidden: vec![16],
+            critic_hidden: vec![16],
+            init_std: 1.0,
+            actor_output_scale: 1.0,
+        },
+        ..Default::default()
+    };
+    chase_agents::train::train(&cfg, &out, false, |_| {}).unwrap();
+    out
+}
+
+#[test]
+fn a_checkpoint_is_verified_rolled_forward_or_refused() {
+    let out = trained_run("verify");
+    let info = recover(&out).unwrap();
+    assert_eq!(info.iteration, 2);
+    assert_eq!(info.files.len(), FILES.len());
+    let model = out.join("model.ot");
+    let good = std::fs::read(&model).unwrap();
+
+    // Killed after the commit, before the rename of model.ot: rolled forward.
+    std::fs::write(staged(&out, "model.ot"), &good).unwrap();
+    std::fs::write(&model, b"the previous iteration's model").unwrap();
+    recover(&out).unwrap();
+    assert_eq!(std::fs::read(&model).unwrap(), good);
+    assert!(!staged(&out, "model.ot").exists());
+
+    // Killed while staging the next checkpoint (before its commit): the staged file goes,
+    // the checkpoint in place stays.
+    std::fs::write(staged(&out, "adam.ot"), b"half written").unwrap();
+    recover(&out).unwrap();
+    assert!(!staged(&out, "adam.ot").exists());
+
+    // A file that matches neither: refused, by name.
+    std::fs::write(&model, b"garbage").unwrap();
+    let e = recover(&out).unwrap_err().to_string();
+    assert!(e.contains("model.ot") && e.contains("torn"), "{e}");
+    let cfg = chase_agents::train::run_config(&out).unwrap();
+    let e = chase_agents::train::train(&cfg, &out, true, |_| {})
+        .err()
+        .expect("a torn checkpoint does not resume")
+        .to_string();
+    assert!(e.contains("torn"), "{e}");
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -1,0 +1,165 @@
+//! SIGKILL at random points of a training run that checkpoints every iteration, then
+//! `--resume`, again and again: the run still ends with the same `metrics.csv` as one
+//! that was never interrupted, number for number. `CHASE_KILLS` sets the number of kills
+//! tried (default 10, about 15 s; the run is 20 iterations per kill, so `CHASE_KILLS=50`
+//! kills a 1000-iteration run about 50 times).
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+fn chase() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_chase"));
+    c.current_dir(env!("CARGO_MANIFEST_DIR"))
+        .env_remove("RUST_BACKTRACE");
+    c
+}
+
+fn setup(dir: &Path, iterations: usize) -> PathBuf {
+    let robot = chase_env::Robot::load_default().unwrap();
+    let lib = chase_env::synthetic_gait::synthetic_library(&robot, &[3.0]);
+    let lib_path = dir.join("lib.json");
+    lib.save(&lib_path).unwrap();
+    let cfg = chase_agents::train::TrainConfig {
+        library: lib_path,
+        num_envs: 8,
+        steps_per_env: 8,
+        iterations,
+        checkpoint_every: 1,
+        threads: 1,
+        network: chase_agents::ActorCriticConfig {
+            actor_hidden: vec![32],
+            critic_hidden: vec![32],
+            init_std: 1.0,
+            actor_output_scale: 1.0,
+        },
+        ..Default::default()
+    };
+    let path = dir.join("train.toml");
+    std::fs::write(&path, toml::to_string(&cfg).unwrap()).unwrap();
+    path
+}
+
+/// The iteration of `run`'s checkpoint.
+fn iteration(run: &Path) -> Option<usize> {
+    let text = std::fs::read_to_string(run.join("checkpoint.json")).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    v["iteration"].as_u64().map(|i| i as usize)
+}
+
+/// The logged numbers of a run, without the timing columns (samples/s vary).
+fn numbers(run: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let keep: Vec<usize> = (0..header.len())
+        .filter(|&i| !header[i].ends_with("_sps"))
+        .collect();
+    text.lines()
+        .map(|l| {
+            let c: Vec<&str> = l.split(',').collect();
+            keep.iter().map(|&i| c[i]).collect::<Vec<_>>().join(",")
+        })
+        .collect()
+}
+
+#[test]
+fn killed_runs_resume_bit_for_bit() {
+    let kills: usize = std::env::var("CHASE_KILLS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(10);
+    let iterations = 20 * kills.max(10);
+    let dir = std::env::temp_dir().join(format!("chase-kill-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = setup(&dir, iterations);
+    let straight = dir.join("straight");
+    let t0 = Instant::now();
+    let ok = chase()
+        .args([
+            "train",
+            cfg.to_str().unwrap(),
+            "--out",
+            straight.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    let full = t0.elapsed();
+
+    let killed = dir.join("killed");
+    let mut rng: u64 = 0x9E37_79B9_7F4A_7C15;
+    let mut done = false;
+    let mut at = vec![];
+    for k in 0..kills {
+        let mut c = chase();
+        if k == 0 {
+            c.args([
+                "train",
+                cfg.to_str().unwrap(),
+                "--out",
+                killed.to_str().unwrap(),
+            ]);
+        } else {
+            c.args(["train", "--resume", killed.to_str().unwrap()]);
+        }
+        let mut child = c
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        let wait = full.mul_f64((0.4 + 0.8 * (rng % 1000) as f64 / 1000.0) / kills as f64);
+        std::thread::sleep(wait);
+        if child.try_wait().unwrap().is_some() {
+            done = true;
+            break;
+        }
+        child.kill().unwrap(); // SIGKILL
+        child.wait().unwrap();
+        if let Some(it) = iteration(&killed) {
+            at.push(it);
+        }
+        if !killed.join("checkpoint.json").exists() {
+            // Killed before the first checkpoint: start again.
+            let _ = std::fs::remove_dir_all(&killed);
+        }
+    }
+    if !done {
+        let mut c = chase();
+        if killed.join("checkpoint.json").exists() {
+            c.args(["train", "--resume", killed.to_str().unwrap()]);
+        } else {
+            let _ = std::fs::remove_dir_all(&killed);
+            c.args([
+                "train",
+                cfg.to_str().unwrap(),
+                "--out",
+                killed.to_str().unwrap(),
+            ]);
+        }
+        let out = c.output().unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    eprintln!(
+        "killed {} times; the checkpoint after each kill: {at:?}",
+        at.len()
+    );
+    assert!(
+        at.windows(2).any(|w| w[1] > w[0]),
+        "no kill landed between two checkpoints: {at:?}"
+    );
+    let (a, b) = (numbers(&straight), numbers(&killed));
+    assert_eq!(a.len(), iterations + 1, "every iteration and the header");
+    assert_eq!(a, b, "the killed-and-resumed run logged other numbers");
+    let _ = std::fs::remove_dir_all(&dir);
+}
