@@ -60,8 +60,7 @@ fn a_checkpoint_is_verified_rolled_forward_or_refused() {
     assert!(e.contains("model.ot") && e.contains("torn"), "{e}");
     let cfg = chase_agents::train::run_config(&out).unwrap();
     let e = chase_agents::train::train(&cfg, &out, true, |_| {})
-        .err()
-        .expect("a torn checkpoint does not resume")
+        .expect_err("a torn checkpoint does not resume")
         .to_string();
     assert!(e.contains("torn"), "{e}");
     let _ = std::fs::remove_dir_all(&out);
