@@ -86,67 +86,81 @@ const ANGULAR_VELOCITY: MirrorRule = MirrorRule::Signs(&[-1.0, 1.0, -1.0]);
 const VECTOR: MirrorRule = MirrorRule::Signs(&[1.0, -1.0, 1.0]);
 const COMMAND: MirrorRule = MirrorRule::Signs(&[1.0, -1.0, -1.0]);
 
+const BASE_ANGULAR_VELOCITY: ObsTerm = term(
+    "base_angular_velocity",
+    3,
+    1.0,
+    Some(Noise::AngularVelocity),
+    ANGULAR_VELOCITY,
+    base_angular_velocity,
+);
+const PROJECTED_GRAVITY: ObsTerm = term(
+    "projected_gravity",
+    3,
+    1.0,
+    Some(Noise::Gravity),
+    VECTOR,
+    projected_gravity_term,
+);
+const COMMAND_TERM: ObsTerm = term(
+    "command_vx_vy_yaw_rate",
+    3,
+    COMMAND_SCALE,
+    None,
+    COMMAND,
+    command,
+);
+const JOINT_POSITION: ObsTerm = term(
+    "joint_position_minus_default",
+    NUM_JOINTS,
+    1.0,
+    Some(Noise::JointPosition),
+    MirrorRule::Joints,
+    joint_position,
+);
+const JOINT_VELOCITY: ObsTerm = term(
+    "joint_velocity",
+    NUM_JOINTS,
+    JOINT_VELOCITY_SCALE,
+    Some(Noise::JointVelocity),
+    MirrorRule::Joints,
+    joint_velocity,
+);
+const PREVIOUS_ACTION: ObsTerm = term(
+    "previous_action",
+    NUM_JOINTS,
+    1.0,
+    None,
+    MirrorRule::Joints,
+    previous_action,
+);
+const GAIT_PHASE: ObsTerm = term(
+    "gait_phase_sin_cos",
+    2,
+    1.0,
+    None,
+    MirrorRule::Negate,
+    gait_phase,
+);
+
+/// A term without its noise (the critic sees the true state).
+const fn clean(t: ObsTerm) -> ObsTerm {
+    ObsTerm { noise: None, ..t }
+}
+
 /// The actor observation (what a deployed policy reads).
 pub const ACTOR_TERMS: &[ObsTerm] = &[
-    term(
-        "base_angular_velocity",
-        3,
-        1.0,
-        Some(Noise::AngularVelocity),
-        ANGULAR_VELOCITY,
-        base_angular_velocity,
-    ),
-    term(
-        "projected_gravity",
-        3,
-        1.0,
-        Some(Noise::Gravity),
-        VECTOR,
-        projected_gravity_term,
-    ),
-    term(
-        "command_vx_vy_yaw_rate",
-        3,
-        COMMAND_SCALE,
-        None,
-        COMMAND,
-        command,
-    ),
-    term(
-        "joint_position_minus_default",
-        NUM_JOINTS,
-        1.0,
-        Some(Noise::JointPosition),
-        MirrorRule::Joints,
-        joint_position,
-    ),
-    term(
-        "joint_velocity",
-        NUM_JOINTS,
-        JOINT_VELOCITY_SCALE,
-        Some(Noise::JointVelocity),
-        MirrorRule::Joints,
-        joint_velocity,
-    ),
-    term(
-        "previous_action",
-        NUM_JOINTS,
-        1.0,
-        None,
-        MirrorRule::Joints,
-        previous_action,
-    ),
-    term(
-        "gait_phase_sin_cos",
-        2,
-        1.0,
-        None,
-        MirrorRule::Negate,
-        gait_phase,
-    ),
+    BASE_ANGULAR_VELOCITY,
+    PROJECTED_GRAVITY,
+    COMMAND_TERM,
+    JOINT_POSITION,
+    JOINT_VELOCITY,
+    PREVIOUS_ACTION,
+    GAIT_PHASE,
 ];
 
-/// The critic's privileged observation (noise-free).
+/// The critic's privileged observation (noise-free): the actor's terms without noise,
+/// with the base's linear velocity and orientation, the stance foot and the CLF outputs.
 pub const CRITIC_TERMS: &[ObsTerm] = &[
     term(
         "base_linear_velocity_body",
@@ -156,14 +170,7 @@ pub const CRITIC_TERMS: &[ObsTerm] = &[
         VECTOR,
         base_linear_velocity,
     ),
-    term(
-        "base_angular_velocity",
-        3,
-        1.0,
-        None,
-        ANGULAR_VELOCITY,
-        base_angular_velocity,
-    ),
+    clean(BASE_ANGULAR_VELOCITY),
     term(
         "base_orientation",
         4,
@@ -172,54 +179,12 @@ pub const CRITIC_TERMS: &[ObsTerm] = &[
         MirrorRule::Signs(&[1.0, -1.0, 1.0, -1.0]),
         base_orientation,
     ),
-    term(
-        "projected_gravity",
-        3,
-        1.0,
-        None,
-        VECTOR,
-        projected_gravity_term,
-    ),
-    term(
-        "command_vx_vy_yaw_rate",
-        3,
-        COMMAND_SCALE,
-        None,
-        COMMAND,
-        command,
-    ),
-    term(
-        "joint_position_minus_default",
-        NUM_JOINTS,
-        1.0,
-        None,
-        MirrorRule::Joints,
-        joint_position,
-    ),
-    term(
-        "joint_velocity",
-        NUM_JOINTS,
-        JOINT_VELOCITY_SCALE,
-        None,
-        MirrorRule::Joints,
-        joint_velocity,
-    ),
-    term(
-        "previous_action",
-        NUM_JOINTS,
-        1.0,
-        None,
-        MirrorRule::Joints,
-        previous_action,
-    ),
-    term(
-        "gait_phase_sin_cos",
-        2,
-        1.0,
-        None,
-        MirrorRule::Negate,
-        gait_phase,
-    ),
+    clean(PROJECTED_GRAVITY),
+    COMMAND_TERM,
+    clean(JOINT_POSITION),
+    clean(JOINT_VELOCITY),
+    PREVIOUS_ACTION,
+    GAIT_PHASE,
     term(
         "stance_foot_one_hot",
         2,
