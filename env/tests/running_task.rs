@@ -165,3 +165,46 @@ fn falling_behind_the_command_ends_the_episode() {
     assert!(with < 40, "an episode outlived 40 steps behind the command");
     assert!(with + 10 < without, "{with} / {without}");
 }
+
+/// In the heading-control groups the observed yaw-rate command is the heading P control's
+/// `clip(-yaw)` (what the goal term tracks), not the drawn one; in the open-loop group it is
+/// the drawn command.
+#[test]
+fn the_heading_controlled_yaw_rate_is_the_observed_command() {
+    use chase_env::task::observations::{find_term, COMMAND_SCALE};
+    let (offset, _) = find_term(chase_env::task::ACTOR_TERMS, "command_vx_vy_yaw_rate").unwrap();
+    for (shares, heading) in [([0.0, 1.0, 0.0], true), ([1.0, 0.0, 0.0], false)] {
+        let cfg = TaskConfig {
+            slowest_reset_share: 0.0,
+            command_shares: shares,
+            ..TaskConfig::default()
+        };
+        let n = 6;
+        let mut t = task_with(n, cfg.clone());
+        let (mut obs, mut cobs) = (vec![0.0f32; n * ACTOR_OBS], vec![0.0f32; n * CRITIC_OBS]);
+        let zero = vec![0.0f32; n * 21];
+        let mut checked = 0;
+        for _ in 0..10 {
+            let out = t.step(&zero);
+            t.observe(&mut obs, &mut cobs);
+            for i in 0..n {
+                if out.dones[i] {
+                    continue;
+                }
+                let observed = obs[i * ACTOR_OBS + offset + 2] as f64 / COMMAND_SCALE;
+                let yaw = chase_env::spatial::yaw_of(&t.sim().data(i).qpos()[3..7]);
+                let heading_rate = (-yaw).clamp(cfg.wz[0], cfg.wz[1]);
+                if heading {
+                    assert!(
+                        (observed - heading_rate).abs() < 1e-6,
+                        "{observed} vs {heading_rate}"
+                    );
+                } else {
+                    assert!((cfg.wz[0]..=cfg.wz[1]).contains(&observed));
+                }
+                checked += 1;
+            }
+        }
+        assert!(checked > 20, "{checked}");
+    }
+}

@@ -23,6 +23,10 @@ pub struct TrainConfig {
     /// saved as `robot.json` in the run folder, which a resume and an export use.
     #[serde(default = "default_robot")]
     pub robot: PathBuf,
+    /// Start the networks from another run's `model.ot` (a fine-tune: fresh optimizer,
+    /// counters and environments; the networks must have this config's sizes).
+    #[serde(default)]
+    pub init_from: Option<PathBuf>,
     /// Environments.
     pub num_envs: usize,
     /// Steps per environment per iteration.
@@ -73,6 +77,7 @@ impl Default for TrainConfig {
         TrainConfig {
             library: "cache/retarget/kinematic-retarget.json".into(),
             robot: default_robot(),
+            init_from: None,
             num_envs: 256,
             steps_per_env: 24,
             iterations: 1000,
@@ -207,6 +212,11 @@ pub fn train(
             chase_env::symmetry::action_mirror(&robot.mirror),
         );
         ppo.set_symmetry(&om.perm, &om.sign, &am.perm, &am.sign);
+    }
+    if let (None, Some(from)) = (&info, &cfg.init_from) {
+        let model = chase_env::config::resolve(from).join("model.ot");
+        ppo.vs.load(&model).map_err(TrainError::torch(&model))?;
+        progress(&format!("networks from {}", model.display()));
     }
     let mut runner = Runner::new(&mut env, cfg.steps_per_env);
     runner.seed = cfg.seed;

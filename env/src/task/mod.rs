@@ -314,7 +314,7 @@ impl RunningTask {
     }
 
     /// Between steps of a running episode: the command resample when due, the lateral P(D)
-    /// control, and the stance latch.
+    /// and heading P control (their outputs are the observed command), and the stance latch.
     fn advance_commands(&mut self, i: usize) {
         let t_now = self.tasks[i].steps as f64 * self.dt();
         if t_now >= self.tasks[i].next_resample {
@@ -331,6 +331,12 @@ impl RunningTask {
             let d = self.sim.data(i);
             let vy = commands::lateral_velocity(&self.config, lateral, d.qpos()[1], d.qvel()[1]);
             self.tasks[i].command[1] = vy;
+        }
+        if self.tasks[i].heading_control {
+            // The heading P control's yaw rate is the command the policy sees (and the one
+            // the goal term tracks).
+            let yaw = yaw_of(&self.sim.data(i).qpos()[3..7]);
+            self.tasks[i].command[2] = commands::yaw_rate_command(&self.config, true, yaw, 0.0);
         }
         self.latch(i, false);
     }

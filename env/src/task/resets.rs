@@ -41,9 +41,13 @@ impl RunningTask {
         q[2] += 0.03;
         let t0 = g.nodes.t[node] + if mirrored { g.step_duration() } else { 0.0 };
         self.sim.reset(i, &q, &v);
+        let mut command = draw.command;
+        if draw.heading_control {
+            command[2] = commands::yaw_rate_command(&self.config, true, yaw_of(&q[3..7]), 0.0);
+        }
         self.tasks[i] = EnvTask {
             phase_offset: t0,
-            command: draw.command,
+            command,
             heading_control: draw.heading_control,
             lateral: draw.lateral,
             next_resample: resample,
