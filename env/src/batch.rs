@@ -324,6 +324,25 @@ impl BatchedSim {
         });
     }
 
+    /// `f(index, model, state)` of every environment, computed in parallel on the batch's
+    /// pool, in environment order.
+    pub fn map_envs<R, F>(&mut self, f: F) -> Vec<R>
+    where
+        R: Send,
+        F: Fn(usize, &Model, &mut EnvState) -> R + Sync + Send,
+    {
+        let envs = &mut self.envs;
+        self.pool.install(|| {
+            envs.par_iter_mut()
+                .enumerate()
+                .map(|(i, slot)| {
+                    let EnvSlot { model, state } = slot;
+                    f(i, model, state)
+                })
+                .collect()
+        })
+    }
+
     /// Runs `f(index, model, state)` on every environment in parallel on the batch's
     /// pool (for tasks that compute observations or rewards per environment).
     pub fn for_each_env<F>(&mut self, f: F)

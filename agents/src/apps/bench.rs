@@ -4,11 +4,8 @@
 //! inference on every libtorch thread (the previous scheme).
 use crate::runner::Runner;
 use crate::train::{TrainConfig, TrainError};
-use crate::Ppo;
 use chase_env::batch::{BatchConfig, BatchedSim};
 use chase_env::gait::GaitLibrary;
-use chase_env::task::RunningTask;
-use chase_env::vec_env::VecEnv;
 use chase_env::{DomainRandomization, Robot};
 use serde::Serialize;
 use std::sync::Arc;
@@ -49,23 +46,8 @@ pub fn bench_train(
     for &t in threads {
         tch::set_num_threads(t as i32);
         let dr = cfg.randomize.then(DomainRandomization::default);
-        let mut env = RunningTask::new(
-            robot.clone(),
-            lib.clone(),
-            cfg.task.clone(),
-            cfg.num_envs,
-            t,
-            cfg.seed,
-            dr,
-        );
-        let mut ppo = Ppo::seeded(
-            env.obs_dim() as i64,
-            env.critic_obs_dim() as i64,
-            env.act_dim() as i64,
-            &cfg.network,
-            cfg.ppo.clone(),
-            cfg.seed,
-        );
+        let (mut env, mut ppo) =
+            crate::train::task_and_learner(cfg, robot.clone(), lib.clone(), t, cfg.seed, dr);
         let mut runner = Runner::new(&mut env, cfg.steps_per_env);
         runner.seed = cfg.seed;
         runner.iterate(&mut env, &mut ppo);

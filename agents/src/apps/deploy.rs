@@ -8,10 +8,9 @@
 //! `phi = ((t + phase_0 T) / T) mod 1` of the trained gait nearest the speed, the policy's
 //! action, the PD targets `q_default + scale a`, `policy_dt / physics_dt` physics steps.
 use crate::error::TrainError;
-use crate::eval::{ClearanceStats, MeanStd};
+use crate::eval::{ClearanceMeter, MeanStd};
 use crate::export::Policy;
 use chase_env::batch::{BatchConfig, BatchedSim};
-use chase_env::clearance::{LegClearance, CLEARANCE_CAP_M};
 use chase_env::spatial::{heading_velocity, yaw_of};
 use chase_env::task::observations::{write_observation, ObsInputs};
 use chase_env::task::{ACTOR_OBS, ACTOR_TERMS};
@@ -42,7 +41,7 @@ pub struct DeployResult {
     /// Largest |final speed - command| over the robots up.
     pub worst_speed_error: f64,
     /// Leg clearance while up.
-    pub leg_clearance: ClearanceStats,
+    pub leg_clearance: crate::eval::ClearanceStats,
 }
 
 /// Runs `policy` on `envs` copies of `robot` (randomized by `dr`, seeded by `seed`) from
@@ -119,11 +118,10 @@ pub fn run_deployed(
     let dt = meta.policy_dt;
     let steps = (seconds / dt).round() as usize;
     let window = (5.0 / dt).round() as usize;
-    let pairs = LegClearance::new(&robot);
+    let mut clearance = ClearanceMeter::new(&robot);
     let (mut obs, mut actions) = (vec![0.0f32; envs * ACTOR_OBS], vec![0.0f64; envs * nj]);
     let mut targets = vec![0.0; envs * nj];
     let (mut fell, mut final_sum) = (vec![false; envs], vec![0.0; envs]);
-    let (mut min_c, mut below, mut samples) = (CLEARANCE_CAP_M, 0u64, 0u64);
     let mut no_rng = rand_pcg::Pcg64Mcg::new(0);
     let command = [speed, 0.0, 0.0];
     for k in 0..steps {
@@ -154,10 +152,8 @@ pub fn run_deployed(
                 fell[i] = true;
                 continue;
             }
-            let c = pairs.measure(model, data);
-            min_c = min_c.min(c);
-            below += (c < -0.005) as u64;
-            samples += 1;
+            let c = clearance.pairs().measure(model, data);
+            clearance.add(c);
             if k + window >= steps {
                 let v = heading_velocity(yaw_of(&data.qpos()[3..7]), data.qvel());
                 final_sum[i] += v[0] / window as f64;
@@ -177,10 +173,6 @@ pub fn run_deployed(
         falls: fell.iter().filter(|&&f| f).count(),
         worst_speed_error: finals.iter().map(|v| (v - speed).abs()).fold(0.0, f64::max),
         final_speed: crate::eval::mean_std(&finals),
-        leg_clearance: ClearanceStats {
-            min_m: min_c,
-            share_below_5mm: below as f64 / samples.max(1) as f64,
-            samples,
-        },
+        leg_clearance: clearance.stats(),
     })
 }

@@ -130,7 +130,7 @@ pub fn velocity_tracking(
             vec![0.0f32; CRITIC_OBS * trials],
         );
         let mut alive = vec![true; trials];
-        let mut clearance = ClearanceMeter::new(&env);
+        let mut clearance = ClearanceMeter::new(env.sim().robot());
         let mut hist: Vec<Vec<[f64; 3]>> = vec![vec![]; trials];
         let (mut ex, mut ey, mut ew, mut vx46) = (vec![], vec![], vec![], vec![]);
         for k in 0..steps {
@@ -409,11 +409,6 @@ pub fn reference_tracking(
     threads: usize,
     seed: u64,
 ) -> Result<TrackingResult, TrainError> {
-    if speed.is_nan() || speed <= 0.0 || envs == 0 || seconds.is_nan() || seconds <= 0.0 {
-        return Err(TrainError::Refused(format!(
-            "speed {speed}, envs {envs}, seconds {seconds}: all must be > 0"
-        )));
-    }
     let (policy, mut env) = fixed_speed_task(
         policy_path,
         library,
@@ -432,7 +427,7 @@ pub fn reference_tracking(
     let mut alive = vec![true; envs];
     let mut sum = vec![0.0; envs];
     let mut count = vec![0usize; envs];
-    let mut clearance = ClearanceMeter::new(&env);
+    let mut clearance = ClearanceMeter::new(env.sim().robot());
     for _ in 0..steps {
         env.observe(&mut obs, &mut cobs);
         let a = policy.act(&obs);
@@ -530,23 +525,33 @@ pub struct ClearanceMeter {
 }
 
 impl ClearanceMeter {
-    /// A meter for the leg geoms of `env`'s robot.
-    pub fn new(env: &RunningTask) -> ClearanceMeter {
+    /// A meter for the leg geoms of `robot`.
+    pub fn new(robot: &Robot) -> ClearanceMeter {
         ClearanceMeter {
-            pairs: chase_env::clearance::LegClearance::new(env.sim().robot()),
+            pairs: chase_env::clearance::LegClearance::new(robot),
             min: chase_env::clearance::CLEARANCE_CAP_M,
             below: 0,
             samples: 0,
         }
     }
 
+    /// Records one measured clearance (m).
+    pub fn add(&mut self, c: f64) {
+        self.min = self.min.min(c);
+        self.below += (c < -0.005) as u64;
+        self.samples += 1;
+    }
+
+    /// The geom pairs measured.
+    pub fn pairs(&self) -> &chase_env::clearance::LegClearance {
+        &self.pairs
+    }
+
     /// Measures every environment of `env` and records those for which `up(i)`.
     pub fn record(&mut self, env: &mut RunningTask, up: impl Fn(usize) -> bool) {
         for (i, c) in env.leg_clearances(&self.pairs).into_iter().enumerate() {
             if up(i) {
-                self.min = self.min.min(c);
-                self.below += (c < -0.005) as u64;
-                self.samples += 1;
+                self.add(c);
             }
         }
     }
@@ -578,9 +583,9 @@ pub fn running_target(
     threads: usize,
     seed: u64,
 ) -> Result<RunningTargetResult, TrainError> {
-    if speed.is_nan() || speed <= 0.0 || envs == 0 || seconds.is_nan() || seconds <= 5.0 {
+    if seconds <= 5.0 {
         return Err(TrainError::Refused(format!(
-            "speed {speed}, envs {envs}, seconds {seconds}: speed and envs must be > 0, seconds > 5"
+            "--seconds {seconds}: must be > 5 (the speed is measured over the last 5 s)"
         )));
     }
     let (policy, mut env) = fixed_speed_task(
@@ -604,7 +609,7 @@ pub fn running_target(
     let mut fell_at = vec![None; envs];
     let mut final_sum = vec![0.0; envs];
     let mut trace = Vec::with_capacity(steps);
-    let mut clearance = ClearanceMeter::new(&env);
+    let mut clearance = ClearanceMeter::new(env.sim().robot());
     for k in 0..steps {
         env.observe(&mut obs, &mut cobs);
         let a = policy.act(&obs);

@@ -188,31 +188,7 @@ pub fn train(
     let library = GaitLibrary::load(&lib_path, &robot)?;
     let dr = cfg.randomize.then(DomainRandomization::default);
     let env_seed = cfg.seed ^ (start as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    let mut env = RunningTask::new(
-        robot,
-        library,
-        cfg.task.clone(),
-        cfg.num_envs,
-        cfg.threads,
-        env_seed,
-        dr,
-    );
-    let mut ppo = Ppo::seeded(
-        env.obs_dim() as i64,
-        env.critic_obs_dim() as i64,
-        env.act_dim() as i64,
-        &cfg.network,
-        cfg.ppo.clone(),
-        cfg.seed,
-    );
-    if cfg.ppo.symmetry_coef > 0.0 || cfg.ppo.symmetry_augmentation {
-        let robot = env.sim().robot().clone();
-        let (om, am) = (
-            chase_env::symmetry::actor_obs_mirror(&robot.mirror),
-            chase_env::symmetry::action_mirror(&robot.mirror),
-        );
-        ppo.set_symmetry(&om.perm, &om.sign, &am.perm, &am.sign);
-    }
+    let (mut env, mut ppo) = task_and_learner(cfg, robot, library, cfg.threads, env_seed, dr);
     if let (None, Some(from)) = (&info, &cfg.init_from) {
         let model = chase_env::config::resolve(from).join("model.ot");
         ppo.vs.load(&model).map_err(TrainError::torch(&model))?;
@@ -335,6 +311,45 @@ pub fn train(
     }
     learning_curve(out)?;
     Ok(all)
+}
+
+/// The running task of `cfg` on `robot` and `library` (`threads` workers, environments
+/// seeded by `env_seed`, randomized by `dr`) and its PPO learner seeded by `cfg.seed`, with
+/// the mirror set when the config uses the symmetry loss or augmentation.
+pub fn task_and_learner(
+    cfg: &TrainConfig,
+    robot: Arc<Robot>,
+    library: GaitLibrary,
+    threads: usize,
+    env_seed: u64,
+    dr: Option<DomainRandomization>,
+) -> (RunningTask, Ppo) {
+    let env = RunningTask::new(
+        robot,
+        library,
+        cfg.task.clone(),
+        cfg.num_envs,
+        threads,
+        env_seed,
+        dr,
+    );
+    let mut ppo = Ppo::seeded(
+        env.obs_dim() as i64,
+        env.critic_obs_dim() as i64,
+        env.act_dim() as i64,
+        &cfg.network,
+        cfg.ppo.clone(),
+        cfg.seed,
+    );
+    if cfg.ppo.symmetry_coef > 0.0 || cfg.ppo.symmetry_augmentation {
+        let mirror = &env.sim().robot().mirror;
+        let (om, am) = (
+            chase_env::symmetry::actor_obs_mirror(mirror),
+            chase_env::symmetry::action_mirror(mirror),
+        );
+        ppo.set_symmetry(&om.perm, &om.sign, &am.perm, &am.sign);
+    }
+    (env, ppo)
 }
 
 /// The first non-finite quantity of an iteration (its losses, mean reward, learning rate, or

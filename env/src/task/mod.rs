@@ -239,16 +239,8 @@ impl RunningTask {
     /// The leg clearance of every environment at its current state (m, negative: one leg
     /// inside the other), in parallel on the batch's pool.
     pub fn leg_clearances(&mut self, clearance: &crate::clearance::LegClearance) -> Vec<f64> {
-        let out: Vec<std::sync::Mutex<f64>> = (0..self.num_envs())
-            .map(|_| std::sync::Mutex::new(0.0))
-            .collect();
-        self.sim.for_each_env(|i, model, state| {
-            *out[i].lock().expect("one writer per slot") =
-                clearance.measure(model, &mut state.data);
-        });
-        out.into_iter()
-            .map(|m| m.into_inner().expect("no poisoned slot"))
-            .collect()
+        self.sim
+            .map_envs(|_, model, state| clearance.measure(model, &mut state.data))
     }
 
     /// The CLF value V of every environment at its current state.
