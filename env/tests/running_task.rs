@@ -166,6 +166,39 @@ fn falling_behind_the_command_ends_the_episode() {
     assert!(with + 10 < without, "{with} / {without}");
 }
 
+/// The mirror of the lag limit: a robot that stands while commanded backwards is "ahead"
+/// of its command by `|vx| t`; with `max_lead_m` the episode fails once that exceeds the
+/// limit, and without it the lag integral stays floored at -0.5 m and nothing fires.
+#[test]
+fn running_ahead_of_the_command_ends_the_episode() {
+    let run = |max_lead_m: f64| -> usize {
+        let cfg = TaskConfig {
+            slowest_reset_share: 0.0,
+            max_lead_m,
+            ..TaskConfig::default()
+        };
+        let mut t = task_with(2, cfg);
+        let (mut o, mut co) = (vec![0.0; 2 * ACTOR_OBS], vec![0.0; 2 * CRITIC_OBS]);
+        let zero = vec![0.0f32; 2 * 21];
+        let mut first = usize::MAX;
+        for k in 0..30 {
+            for i in 0..2 {
+                t.set_command(i, [-1.0, 0.0, 0.0]);
+            }
+            t.observe(&mut o, &mut co);
+            if t.step(&zero).dones.iter().any(|d| *d) && first == usize::MAX {
+                first = k;
+            }
+        }
+        first
+    };
+    let with = run(0.1);
+    let without = run(0.0);
+    println!("first episode end: step {with} with the lead limit, {without} without");
+    assert!(with < 10, "the lead limit did not fire: {with}");
+    assert!(without > with + 10, "{with} / {without}");
+}
+
 /// In the heading-control groups the observed yaw-rate command is the heading P control's
 /// `clip(-yaw)` (what the goal term tracks), not the drawn one; in the open-loop group it is
 /// the drawn command.

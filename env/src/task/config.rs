@@ -130,6 +130,13 @@ pub struct TaskConfig {
     /// distance a robot that stands or backs away loses to the command (0 = off; default 0).
     #[serde(default)]
     pub max_lag_m: f64,
+    /// Early termination on running ahead, the mirror of `max_lag_m`: the episode fails
+    /// when the same integral falls below `-max_lead_m` (m), so that the incentive about
+    /// the commanded speed is symmetric (0 = off, and the integral is floored at -0.5 m as
+    /// before; default 0). With both set the achieved distance stays within
+    /// `[-max_lead_m, max_lag_m]` of the commanded one over every command segment.
+    #[serde(default)]
+    pub max_lead_m: f64,
 }
 
 impl Default for TaskConfig {
@@ -151,6 +158,7 @@ impl Default for TaskConfig {
             rewards: RewardConfig::default(),
             adjust_reference: false,
             max_lag_m: 0.0,
+            max_lead_m: 0.0,
         }
     }
 }
@@ -158,11 +166,13 @@ impl Default for TaskConfig {
 impl TaskConfig {
     /// Checks ranges and shares; on error returns (key, message).
     pub fn validate(&self) -> Result<(), (String, String)> {
-        if self.max_lag_m.is_nan() || self.max_lag_m < 0.0 {
-            return Err((
-                "task.max_lag_m".into(),
-                format!("must be >= 0, got {}", self.max_lag_m),
-            ));
+        for (key, value) in [
+            ("task.max_lag_m", self.max_lag_m),
+            ("task.max_lead_m", self.max_lead_m),
+        ] {
+            if !value.is_finite() || value < 0.0 {
+                return Err((key.into(), format!("must be finite and >= 0, got {value}")));
+            }
         }
         let sum: f64 = self.command_shares.iter().sum();
         if (sum - 1.0).abs() > 1e-6 || self.command_shares.iter().any(|&x| x < 0.0) {

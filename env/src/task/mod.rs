@@ -293,7 +293,7 @@ impl RunningTask {
         let mut terms = std::mem::take(&mut t.reward_terms);
         let total = rewards::evaluate(&inputs, &mut terms) * dt;
         t.reward_terms = terms;
-        t.lag = terminations::update_lag(t.lag, t.command[0], hv[0], dt);
+        t.lag = terminations::update_lag(cfg, t.lag, t.command[0], hv[0], dt);
         let failed = terminations::failure(&terminations::TerminationInputs {
             config: cfg,
             qpos: q,

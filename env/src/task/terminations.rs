@@ -35,6 +35,10 @@ pub const TERMINATION_TERMS: &[TerminationTerm] = &[
         name: "fell_behind_command",
         fires: |i| i.config.max_lag_m > 0.0 && i.lag > i.config.max_lag_m,
     },
+    TerminationTerm {
+        name: "ran_ahead_of_command",
+        fires: |i| i.config.max_lead_m > 0.0 && i.lag < -i.config.max_lead_m,
+    },
 ];
 
 /// The first failure condition that fires, if any.
@@ -45,10 +49,17 @@ pub fn failure(inputs: &TerminationInputs) -> Option<&'static str> {
         .map(|t| t.name)
 }
 
-/// The lag integral after a step: `lag + (vx_cmd - vx) dt`, floored at -0.5 m (a robot
-/// ahead of its command banks at most half a metre).
-pub fn update_lag(lag: f64, commanded_vx: f64, vx: f64, dt: f64) -> f64 {
-    (lag + (commanded_vx - vx) * dt).max(-0.5)
+/// The lag integral after a step: `lag + (vx_cmd - vx) dt`. Without a lead termination
+/// (`max_lead_m = 0`) it is floored at -0.5 m (a robot ahead of its command banks at most
+/// half a metre); with one it is not floored, so running ahead is a failure as falling
+/// behind is.
+pub fn update_lag(config: &TaskConfig, lag: f64, commanded_vx: f64, vx: f64, dt: f64) -> f64 {
+    let next = lag + (commanded_vx - vx) * dt;
+    if config.max_lead_m > 0.0 {
+        next
+    } else {
+        next.max(-0.5)
+    }
 }
 
 /// The time limit: `steps dt >= episode_s`.
