@@ -167,8 +167,10 @@ pub struct Reference {
     pub joint_vel: Vec<f64>,
     /// Output frames.
     pub frames: Vec<FrameRef>,
-    /// Domain index (0 single support, 1 flight).
+    /// Domain index (0 single support, 1 flight or double support).
     pub domain: usize,
+    /// Whether the stance foot is on the ground (single and double support, not flight).
+    pub stance_down: bool,
     /// Current stance foot (0 left, 1 right).
     pub stance: usize,
     /// Whether this is the mirrored second half-stride.
@@ -198,6 +200,13 @@ impl Gait {
     /// Duration of one step (s).
     pub fn step_duration(&self) -> f64 {
         self.domains.iter().map(|d| d.duration).sum()
+    }
+
+    /// Whether this is a walking gait (its second domain is double support).
+    pub fn is_walking(&self) -> bool {
+        self.domains
+            .get(1)
+            .is_some_and(|d| d.name == "double_support")
     }
 
     /// Period of the full two-step cycle (s).
@@ -268,6 +277,7 @@ impl Gait {
                 joint_vel,
                 frames,
                 domain,
+                stance_down: d.name != "flight",
                 stance: self.stance,
                 mirrored,
             };
@@ -293,6 +303,7 @@ impl Gait {
             joint_vel: mjv,
             frames: mframes,
             domain,
+            stance_down: d.name != "flight",
             stance: 1 - self.stance,
             mirrored,
         }
@@ -384,6 +395,61 @@ impl GaitLibrary {
         })
     }
 
+    /// One library from several (a walking and a running one, say): the gaits of all,
+    /// sorted by speed, for one lookup by commanded speed. The parts must agree on format,
+    /// reference type, joints and frames, and no two gaits may share a speed (within
+    /// 1e-6 m/s); `origins` names each part in errors. The provenance records each part's.
+    pub fn merge(parts: Vec<(String, GaitLibrary)>) -> Result<GaitLibrary, GaitError> {
+        let Some((first_origin, first)) = parts.first() else {
+            return Err(GaitError::Invalid {
+                path: "(merge)".into(),
+                message: "no libraries to merge".into(),
+            });
+        };
+        let mut gaits = vec![];
+        let mut provenance = serde_json::Map::new();
+        for (origin, lib) in &parts {
+            let bad = |message: String| GaitError::Invalid {
+                path: origin.clone(),
+                message,
+            };
+            if lib.format != first.format
+                || lib.joint_names != first.joint_names
+                || lib.frames != first.frames
+            {
+                return Err(bad(format!(
+                    "format, joints or frames differ from {first_origin}'s"
+                )));
+            }
+            if lib.reference_type != first.reference_type {
+                return Err(bad(format!(
+                    "reference type {:?} differs from {first_origin}'s {:?}",
+                    lib.reference_type, first.reference_type
+                )));
+            }
+            provenance.insert(origin.clone(), lib.provenance.clone());
+            gaits.extend(lib.gaits.iter().cloned());
+        }
+        gaits.sort_by(|a, b| a.speed.total_cmp(&b.speed));
+        if let Some(w) = gaits
+            .windows(2)
+            .find(|w| (w[1].speed - w[0].speed).abs() < 1e-6)
+        {
+            return Err(GaitError::Invalid {
+                path: "(merge)".into(),
+                message: format!("two gaits at {:.3} m/s", w[0].speed),
+            });
+        }
+        Ok(GaitLibrary {
+            format: first.format,
+            reference_type: first.reference_type,
+            joint_names: first.joint_names.clone(),
+            frames: first.frames.clone(),
+            gaits,
+            provenance: serde_json::json!({ "merged_from": provenance }),
+        })
+    }
+
     /// The gait nearest to `speed` (the paper picks by the commanded forward speed).
     pub fn nearest(&self, speed: f64) -> &Gait {
         self.gaits
@@ -404,8 +470,8 @@ impl GaitLibrary {
     }
 }
 
-/// Fits a gait to one step's nodes: `t` from 0, `q` and `v` per node, `split` the node index
-/// where flight begins (shared by both domains), `stance` the stance foot.
+/// Fits a running gait to one step's nodes: `t` from 0, `q` and `v` per node, `split` the
+/// node index where flight begins (shared by both domains), `stance` the stance foot.
 #[allow(clippy::too_many_arguments)]
 pub fn fit_gait(
     robot: &Robot,
@@ -414,6 +480,57 @@ pub fn fit_gait(
     stance: usize,
     degree: usize,
     report: serde_json::Value,
+) -> Gait {
+    fit_gait_with(
+        robot,
+        nodes,
+        split,
+        stance,
+        degree,
+        report,
+        SecondDomain::flight(),
+    )
+}
+
+/// The second domain of a step: its name and, when an impact opens it (the other foot's
+/// touchdown at the start of a walking step's double support), the post-impact velocity
+/// its curves start from instead of the node's pre-impact one.
+#[derive(Debug, Clone)]
+pub struct SecondDomain {
+    /// "flight" or "double_support".
+    pub name: &'static str,
+    /// Post-impact velocity at the split node (nv), if an impact opens the domain.
+    pub start_velocity: Option<Vec<f64>>,
+}
+
+impl SecondDomain {
+    /// A running step's flight (no impact at its start).
+    pub fn flight() -> Self {
+        SecondDomain {
+            name: "flight",
+            start_velocity: None,
+        }
+    }
+
+    /// A walking step's double support, opened by the impact that ends in `v_plus`.
+    pub fn double_support(v_plus: Vec<f64>) -> Self {
+        SecondDomain {
+            name: "double_support",
+            start_velocity: Some(v_plus),
+        }
+    }
+}
+
+/// Fits a gait to one step's nodes, as [`fit_gait`], with the second domain `second`.
+#[allow(clippy::too_many_arguments)]
+pub fn fit_gait_with(
+    robot: &Robot,
+    nodes: Nodes,
+    split: usize,
+    stance: usize,
+    degree: usize,
+    report: serde_json::Value,
+    second: SecondDomain,
 ) -> Gait {
     let m = &robot.model;
     let mut d = Data::new(m);
@@ -438,7 +555,15 @@ pub fn fit_gait(
     let mut per_node: Vec<Vec<[f64; 13]>> = vec![];
     let mut jacp = vec![0.0; 3 * nv];
     let mut jacr = vec![0.0; 3 * nv];
-    for (q, v) in nodes.q.iter().zip(&nodes.v) {
+    // The split node once more with the post-impact velocity (the second domain's start).
+    let impact_node = second.start_velocity.as_ref().map(|v| (split, v));
+    let node_list: Vec<(&Vec<f64>, &Vec<f64>)> = nodes
+        .q
+        .iter()
+        .zip(&nodes.v)
+        .chain(impact_node.map(|(k, v)| (&nodes.q[k], v)))
+        .collect();
+    for (q, v) in node_list {
         d.qpos_mut().copy_from_slice(q);
         d.kinematics_com(m);
         let mut frames = vec![];
@@ -470,7 +595,22 @@ pub fn fit_gait(
     }
     let n = nodes.t.len();
     let bounds = [(0usize, split), (split, n - 1)];
-    let names = ["single_support", "flight"];
+    let names = ["single_support", second.name];
+    // Node k's per-node row and velocity in domain di: the post-impact ones at the start
+    // of the second domain when an impact opens it.
+    let row_of = |di: usize, k: usize| {
+        if di == 1 && k == split && second.start_velocity.is_some() {
+            n
+        } else {
+            k
+        }
+    };
+    let vel_of = |di: usize, k: usize| -> &[f64] {
+        match (&second.start_velocity, di == 1 && k == split) {
+            (Some(v), true) => v,
+            _ => &nodes.v[k],
+        }
+    };
     let mut err_pos = 0.0f64;
     let mut err_ang = 0.0f64;
     let mut domains = vec![];
@@ -491,12 +631,12 @@ pub fn fit_gait(
             let (bz, e) = fit((a..=b).map(|k| nodes.q[k][qa]).collect());
             err_ang = err_ang.max(e);
             joints.push(bz);
-            joint_vel.push(fit((a..=b).map(|k| nodes.v[k][va]).collect()).0);
+            joint_vel.push(fit((a..=b).map(|k| vel_of(di, k)[va]).collect()).0);
         }
         let mut frames = vec![];
         #[allow(clippy::needless_range_loop)]
         for f in 0..frame_ids.len() {
-            let comp = |i: usize| fit((a..=b).map(|k| per_node[k][f][i]).collect());
+            let comp = |i: usize| fit((a..=b).map(|k| per_node[row_of(di, k)][f][i]).collect());
             let pos: Vec<Bezier> = (0..3)
                 .map(|i| {
                     let (bz, e) = comp(i);

@@ -111,6 +111,7 @@ fn mimic_groups_and_the_adjusted_reference() {
         joint_vel: vec![0.0; 21],
         frames: (0..5).map(|i| frame(i as f64 * 0.1)).collect(),
         domain: 0,
+        stance_down: true,
         stance: 0,
         mirrored: false,
     };

@@ -33,6 +33,7 @@ fn main() {
             rep.stance,
             &rep.stance_pos,
             rep.stance_yaw,
+            s.target.other_foot_target(),
         );
         println!(
             "k {k:>2}: stance dp [{:+.4} {:+.4} {:+.4}] drot [{:+.4} {:+.4} {:+.4}] swing z [{:.3} {:.3} {:.3} {:.3}] stance z [{:.3} {:.3} {:.3} {:.3}] sep {:.3}",

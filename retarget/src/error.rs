@@ -26,8 +26,16 @@ pub enum RetargetError {
     #[error(transparent)]
     Plot(#[from] chase_env::plot::PlotError),
     /// A speed outside what a gait can be solved for.
-    #[error("speed {0}: must be > 0")]
+    #[error("speed {0}: must be finite, > 0 for running and >= 0 for walking")]
     BadSpeed(f64),
+    /// The human step is of another kind than the problem.
+    #[error("the human step is a {step} step but the problem is {problem}: pass a step of the same kind (--gait)")]
+    GaitKindMismatch {
+        /// The step's kind.
+        step: String,
+        /// The problem's kind.
+        problem: String,
+    },
     /// No gait converged, so there is no library.
     #[error("no gait converged ({0} m/s): no library written")]
     NoGaitConverged(String),

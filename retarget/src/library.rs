@@ -7,13 +7,16 @@ use crate::clip::{Clip, ClipError};
 use crate::error::RetargetError;
 use crate::reference::periodic_nodes;
 use crate::sqp::{IterationLog, SqpReport};
-use crate::stride::{detect_contacts, find_steps, ContactConfig, Contacts, StepCandidate};
-use crate::trajopt::{
-    dynamics_model, inverse_dynamics, kinematic_outputs, mirrored_shifted, quat_log,
-    solve_half_stride, stance_clearance_at, swing_clearance_at, yaw_quat, FootGeometry,
-    Formulation, HalfStrideProblem, HalfStrideTarget, TrajOptConfig, Trajectory, TORQUE_ROW_SCALE,
+use crate::stride::{
+    detect_contacts, find_steps, find_steps_of, ContactConfig, Contacts, StepCandidate,
 };
-use chase_env::gait::{fit_gait, Gait, Nodes};
+use crate::trajopt::{
+    dynamics_model, inverse_dynamics, kinematic_outputs, mirrored_shifted, other_foot_target,
+    quat_log, solve_half_stride, stance_clearance_at, swing_clearance_at, yaw_quat, FootGeometry,
+    Formulation, GaitKind, HalfStrideProblem, HalfStrideTarget, TrajOptConfig, Trajectory,
+    TORQUE_ROW_SCALE,
+};
+use chase_env::gait::{fit_gait_with, Gait, Nodes, SecondDomain};
 use chase_env::Robot;
 use mujoco_sys::{differentiate_pos, integrate_pos, Data};
 use serde::{Deserialize, Serialize};
@@ -31,12 +34,12 @@ pub fn target_from_step(
 ) -> HalfStrideTarget {
     let m = &robot.model;
     let nodes = periodic_nodes(robot, clip, step);
-    let (t_single, t_flight) = (step.t_single, step.t_flight);
-    let (ns, nf) = (config.single_support_intervals, config.flight_intervals);
+    let (t_single, t_second) = (step.t_single, step.t_flight + step.t_double);
+    let (ns, nf) = (config.single_support_intervals, config.second_intervals());
     let mut times: Vec<f64> = (0..ns).map(|k| k as f64 * t_single / ns as f64).collect();
-    times.extend((0..=nf).map(|k| t_single + k as f64 * t_flight / nf as f64));
+    times.extend((0..=nf).map(|k| t_single + k as f64 * t_second / nf as f64));
     let human_length = nodes.q.last().expect("nodes")[0] - nodes.q[0][0];
-    let scale = speed * (t_single + t_flight) / human_length;
+    let scale = speed * (t_single + t_second) / human_length;
     let nv = m.nv();
     let last = nodes.q.len() - 1;
     let (mut ref_q, mut ref_v) = (vec![], vec![]);
@@ -67,7 +70,8 @@ pub fn target_from_step(
     HalfStrideTarget {
         speed,
         t_single,
-        t_flight,
+        t_flight: step.t_flight,
+        t_double: step.t_double,
         stance: step.stance,
         ref_q,
         ref_v,
@@ -86,7 +90,7 @@ pub fn posture_target(
     config: &TrajOptConfig,
 ) -> HalfStrideTarget {
     let m = &robot.model;
-    let n = config.single_support_intervals + config.flight_intervals;
+    let n = config.intervals();
     let mut d = Data::new(m);
     d.qpos_mut().copy_from_slice(&robot.default_qpos);
     d.kinematics_com(m);
@@ -96,6 +100,7 @@ pub fn posture_target(
         speed,
         t_single: step.t_single,
         t_flight: step.t_flight,
+        t_double: step.t_double,
         stance: step.stance,
         ref_q: vec![robot.default_qpos.clone(); n + 1],
         ref_v: vec![vec![0.0; m.nv()]; n + 1],
@@ -117,7 +122,8 @@ pub struct Violations {
     pub impact: f64,
     /// Mirrored periodicity (rad, m, rad/s, m/s).
     pub periodicity: f64,
-    /// Friction cones and unilateral forces (N).
+    /// Friction cones, unilateral forces and (walking) each foot's least normal force in
+    /// double support (N).
     pub friction: f64,
     /// Torque limits (N m).
     pub torque: f64,
@@ -160,8 +166,11 @@ pub struct OptimizedReport {
     pub speed: f64,
     /// Single-support duration (s).
     pub t_single: f64,
-    /// Flight duration (s).
+    /// Flight duration (s); 0 walking.
     pub t_flight: f64,
+    /// Double-support duration (s); 0 running (and in files from before walking gaits).
+    #[serde(default)]
+    pub t_double: f64,
     /// Stance foot.
     pub stance: usize,
     /// Stance-foot body position.
@@ -172,6 +181,9 @@ pub struct OptimizedReport {
     pub v_plus: Vec<f64>,
     /// Landing impulse wrench.
     pub impulse: Vec<f64>,
+    /// Walking: the stance foot's impulse wrench at the impact (empty running).
+    #[serde(default)]
+    pub impulse_stance: Vec<f64>,
     /// Solver outcome (its per-iteration log dropped to keep files small).
     pub sqp: SqpReport,
     /// Independent check at the time of writing.
@@ -193,19 +205,31 @@ pub fn verify(robot: &Robot, nodes: &Nodes, rep: &OptimizedReport) -> Violations
     let geo = FootGeometry::of(robot);
     let (nv, nj) = (m.nv(), robot.num_joints());
     let n = nodes.q.len() - 1;
-    let ns = rep.config.single_support_intervals;
+    let cfg = &rep.config;
+    let ns = cfg.single_support_intervals;
+    let walking = cfg.gait == GaitKind::Walking;
+    // The other foot's impact: at the end running, at the end of single support walking.
+    let ni = if walking { ns } else { n };
     let dynamics = rep.formulation != Formulation::Kinematic;
-    let mu = rep.config.friction;
+    let mu = cfg.friction;
+    let length = rep.speed * (rep.t_single + rep.t_flight + rep.t_double);
+    let other = other_foot_target(&rep.stance_pos, rep.stance_yaw, length);
     let mut viol = Violations::default();
     let upd = |x: &mut f64, v: f64| *x = x.max(v.abs());
     for k in 0..=n {
         let q = &nodes.q[k];
+        // The velocity interval k starts from: v+ after the walking impact.
+        let vk = if walking && k == ns {
+            &rep.v_plus
+        } else {
+            &nodes.v[k]
+        };
         if k < n {
             let h = nodes.t[k + 1] - nodes.t[k];
             for i in 0..nv {
                 upd(
                     &mut viol.integration,
-                    nodes.v[k + 1][i] - nodes.v[k][i] - h * nodes.a[k][i],
+                    nodes.v[k + 1][i] - vk[i] - h * nodes.a[k][i],
                 );
             }
             let mut pred = q.clone();
@@ -213,32 +237,39 @@ pub fn verify(robot: &Robot, nodes: &Nodes, rep: &OptimizedReport) -> Violations
             let mut res = vec![0.0; nv];
             differentiate_pos(&m, &mut res, 1.0, &pred, &nodes.q[k + 1]);
             res.iter().for_each(|r| upd(&mut viol.integration, *r));
+            let (stance_down, other_down) = cfg.feet_in_contact(k);
+            let feet: Vec<usize> = [(stance_down, rep.stance), (other_down, 1 - rep.stance)]
+                .iter()
+                .filter(|(down, _)| *down)
+                .map(|(_, f)| *f)
+                .collect();
             if dynamics {
                 d.qpos_mut().copy_from_slice(q);
-                d.qvel_mut().copy_from_slice(&nodes.v[k]);
+                d.qvel_mut().copy_from_slice(vk);
                 d.qacc_mut().copy_from_slice(&nodes.a[k]);
                 d.inverse(&m);
                 let mut f = d.qfrc_inverse().to_vec();
                 for j in 0..nj {
                     f[robot.dof_adr[j]] -= nodes.u[k][j];
                 }
-                if k < ns {
-                    let body = robot.foot_bodies[rep.stance];
-                    let mut jacp = vec![0.0; 3 * nv];
+                let mut jacp = vec![0.0; 3 * nv];
+                for (fi, &foot) in feet.iter().enumerate() {
+                    let body = robot.foot_bodies[foot];
                     let (p, r) = (
                         d.xpos()[3 * body..3 * body + 3].to_vec(),
                         d.xmat()[9 * body..9 * body + 9].to_vec(),
                     );
-                    for (c, l) in geo.corners[rep.stance].iter().enumerate() {
+                    for (c, l) in geo.corners[foot].iter().enumerate() {
                         let w: Vec<f64> = (0..3)
                             .map(|i| {
                                 p[i] + r[3 * i] * l[0] + r[3 * i + 1] * l[1] + r[3 * i + 2] * l[2]
                             })
                             .collect();
                         d.jac(&m, [w[0], w[1], w[2]], body, Some(&mut jacp), None);
+                        let f0 = 12 * fi + 3 * c;
                         for j in 0..nv {
                             f[j] -= (0..3)
-                                .map(|rr| jacp[rr * nv + j] * nodes.forces[k][3 * c + rr])
+                                .map(|rr| jacp[rr * nv + j] * nodes.forces[k][f0 + rr])
                                 .sum::<f64>();
                         }
                     }
@@ -248,13 +279,17 @@ pub fn verify(robot: &Robot, nodes: &Nodes, rep: &OptimizedReport) -> Violations
             for j in 0..nj {
                 viol.torque = viol
                     .torque
-                    .max(nodes.u[k][j].abs() - robot.effort[j] * rep.config.effort_scale);
+                    .max(nodes.u[k][j].abs() - robot.effort[j] * cfg.effort_scale);
             }
-            if k < ns {
-                for c in 0..4 {
-                    let fc = &nodes.forces[k][3 * c..3 * c + 3];
-                    let tan = (fc[0] * fc[0] + fc[1] * fc[1]).sqrt();
-                    viol.friction = viol.friction.max(tan - mu * fc[2]).max(-fc[2]);
+            for c in 0..4 * feet.len() {
+                let fc = &nodes.forces[k][3 * c..3 * c + 3];
+                let tan = (fc[0] * fc[0] + fc[1] * fc[1]).sqrt();
+                viol.friction = viol.friction.max(tan - mu * fc[2]).max(-fc[2]);
+            }
+            if feet.len() == 2 {
+                for fi in 0..2 {
+                    let fz: f64 = (0..4).map(|c| nodes.forces[k][12 * fi + 3 * c + 2]).sum();
+                    viol.friction = viol.friction.max(cfg.double_support_min_force - fz);
                 }
             }
         }
@@ -267,23 +302,29 @@ pub fn verify(robot: &Robot, nodes: &Nodes, rep: &OptimizedReport) -> Violations
             rep.stance,
             &rep.stance_pos,
             rep.stance_yaw,
+            other,
         );
-        if k <= ns {
+        if cfg.stance_fixed_at(k) {
             y[..6].iter().for_each(|v| upd(&mut viol.stance_foot, *v));
         }
-        let clr = swing_clearance_at(&rep.config, k, n);
-        if k < n {
+        if cfg.other_fixed_at(k) {
+            y[15..21]
+                .iter()
+                .for_each(|v| upd(&mut viol.stance_foot, *v));
+        }
+        let clr = swing_clearance_at(cfg, k, n);
+        if k < n && !(walking && k >= ns) {
             for c in 0..4 {
                 viol.clearance = viol.clearance.max(geo.radius + clr - y[6 + c]);
             }
         }
-        if k > ns {
-            let clr = stance_clearance_at(&rep.config, k, n);
+        if !walking && k > ns {
+            let clr = stance_clearance_at(cfg, k, n);
             for c in 0..4 {
                 viol.clearance = viol.clearance.max(geo.radius + clr - y[10 + c]);
             }
         }
-        viol.clearance = viol.clearance.max(rep.config.min_foot_separation - y[14]);
+        viol.clearance = viol.clearance.max(cfg.min_foot_separation - y[14]);
         for j in 0..nj {
             let [lo, hi] = robot.joint_range[j];
             let qj = q[robot.qpos_adr[j]];
@@ -292,48 +333,68 @@ pub fn verify(robot: &Robot, nodes: &Nodes, rep: &OptimizedReport) -> Violations
             viol.velocity = viol.velocity.max(vj.abs() - robot.velocity_limit[j]);
         }
     }
-    // Impact and periodicity.
-    let qn = &nodes.q[n];
+    // The impact at node ni: M(q)(v+ - v_ni) = J_L' Lambda [+ J_S' Lambda_S], J_L v+ = 0
+    // [and J_S v+ = 0 walking].
+    let qi = &nodes.q[ni];
     let zero = vec![0.0; nv];
-    inverse_dynamics(&m, &mut d, qn, &zero, &zero);
+    inverse_dynamics(&m, &mut d, qi, &zero, &zero);
     let mut mfull = vec![0.0; nv * nv];
     d.full_m(&m, &mut mfull);
-    let landing = robot.foot_bodies[1 - rep.stance];
-    let mut jp = vec![0.0; 3 * nv];
-    let mut jr = vec![0.0; 3 * nv];
-    d.jac_body(&m, landing, Some(&mut jp), Some(&mut jr));
+    let jac_of = |d: &Data, body: usize| {
+        let mut jp = vec![0.0; 3 * nv];
+        let mut jr = vec![0.0; 3 * nv];
+        d.jac_body(&m, body, Some(&mut jp), Some(&mut jr));
+        (jp, jr)
+    };
+    let mut wrenches = vec![(jac_of(&d, robot.foot_bodies[1 - rep.stance]), &rep.impulse)];
+    if walking {
+        wrenches.push((
+            jac_of(&d, robot.foot_bodies[rep.stance]),
+            &rep.impulse_stance,
+        ));
+    }
     if dynamics {
         for i in 0..nv {
             let mom: f64 = (0..nv)
-                .map(|j| mfull[i * nv + j] * (rep.v_plus[j] - nodes.v[n][j]))
+                .map(|j| mfull[i * nv + j] * (rep.v_plus[j] - nodes.v[ni][j]))
                 .sum();
-            let jl: f64 = (0..3)
-                .map(|r| jp[r * nv + i] * rep.impulse[r] + jr[r * nv + i] * rep.impulse[3 + r])
+            let jl: f64 = wrenches
+                .iter()
+                .map(|((jp, jr), lam)| {
+                    (0..3)
+                        .map(|r| jp[r * nv + i] * lam[r] + jr[r * nv + i] * lam[3 + r])
+                        .sum::<f64>()
+                })
                 .sum();
             upd(&mut viol.impact, mom - jl);
         }
-        let lam = &rep.impulse;
-        viol.friction = viol
-            .friction
-            .max((lam[0] * lam[0] + lam[1] * lam[1]).sqrt() - mu * lam[2]);
+        for (_, lam) in &wrenches {
+            viol.friction = viol
+                .friction
+                .max((lam[0] * lam[0] + lam[1] * lam[1]).sqrt() - mu * lam[2]);
+        }
     }
-    for r in 0..3 {
-        upd(
-            &mut viol.impact,
-            (0..nv).map(|j| jp[r * nv + j] * rep.v_plus[j]).sum::<f64>(),
-        );
-        upd(
-            &mut viol.impact,
-            (0..nv).map(|j| jr[r * nv + j] * rep.v_plus[j]).sum::<f64>(),
-        );
+    for ((jp, jr), _) in &wrenches {
+        for r in 0..3 {
+            upd(
+                &mut viol.impact,
+                (0..nv).map(|j| jp[r * nv + j] * rep.v_plus[j]).sum::<f64>(),
+            );
+            upd(
+                &mut viol.impact,
+                (0..nv).map(|j| jr[r * nv + j] * rep.v_plus[j]).sum::<f64>(),
+            );
+        }
     }
-    let length = rep.speed * (rep.t_single + rep.t_flight);
-    let target = mirrored_shifted(robot, qn, length);
+    // Periodicity: q_0 = Mirror(q_N) - L e_x, v_0 = Mirror(v_end) (v+ running, v_N
+    // walking).
+    let target = mirrored_shifted(robot, &nodes.q[n], length);
     let mut res = vec![0.0; nv];
     differentiate_pos(&m, &mut res, 1.0, &nodes.q[0], &target);
     res.iter().for_each(|r| upd(&mut viol.periodicity, *r));
+    let v_end = if walking { &nodes.v[n] } else { &rep.v_plus };
     let mut mv = vec![0.0; nv];
-    robot.mirror.qvel(&rep.v_plus, &mut mv);
+    robot.mirror.qvel(v_end, &mut mv);
     for i in 0..nv {
         upd(&mut viol.periodicity, nodes.v[0][i] - mv[i]);
     }
@@ -377,21 +438,24 @@ pub fn optimize_gait(
     let (traj, rep) = solve_half_stride(&problem, warm, progress);
     let n = problem.n();
     let ns = config.single_support_intervals;
+    // Per interval: the stance foot's 4 corners, then (walking) the other foot's, zeros
+    // where a foot is in the air.
+    let width = match config.gait {
+        GaitKind::Running => 12,
+        GaitKind::Walking => 24,
+    };
+    let mut forces = traj.f.clone();
+    forces.resize(n, vec![]);
+    for f in &mut forces {
+        f.resize(width, 0.0);
+    }
     let nodes = Nodes {
         t: problem.times(),
         q: traj.q.clone(),
         v: traj.v.clone(),
         a: traj.a.clone(),
         u: traj.u.clone(),
-        forces: (0..n)
-            .map(|k| {
-                if k < ns {
-                    traj.f[k].clone()
-                } else {
-                    vec![0.0; 12]
-                }
-            })
-            .collect(),
+        forces,
     };
     let nv = robot.model.nv();
     let (mut sj, mut sp) = (0.0, 0.0);
@@ -407,11 +471,13 @@ pub fn optimize_gait(
         speed: target.speed,
         t_single: target.t_single,
         t_flight: target.t_flight,
+        t_double: target.t_double,
         stance: target.stance,
         stance_pos: target.stance_pos,
         stance_yaw: target.stance_yaw,
         v_plus: traj.v_plus.clone(),
         impulse: traj.impulse.clone(),
+        impulse_stance: traj.impulse_stance.clone(),
         sqp: SqpReport {
             log: vec![],
             ..rep.clone()
@@ -422,13 +488,14 @@ pub fn optimize_gait(
         source,
     };
     report.violations = verify(robot, &nodes, &report);
-    let gait = fit_gait(
+    let gait = fit_gait_with(
         robot,
         nodes,
         ns,
         target.stance,
         degree,
         serde_json::to_value(&report).expect("report serializes"),
+        second_domain(config.gait, &traj.v_plus),
     );
     (
         SolvedGait {
@@ -438,6 +505,14 @@ pub fn optimize_gait(
         },
         rep,
     )
+}
+
+/// The second domain of a gait of `kind` whose impact ends in `v_plus`.
+pub fn second_domain(kind: GaitKind, v_plus: &[f64]) -> SecondDomain {
+    match kind {
+        GaitKind::Running => SecondDomain::flight(),
+        GaitKind::Walking => SecondDomain::double_support(v_plus.to_vec()),
+    }
 }
 
 /// Reads a finished gait from the work folder, if it is there and whole.
@@ -476,8 +551,33 @@ pub struct GaitRow {
     pub resumed: bool,
     /// Largest Bezier fit error over the outputs (m, rad).
     pub fit_error: (f64, f64),
-    /// Lowest sole-corner height of both feet in flight (m): > 0 is a real flight phase.
+    /// Running: lowest sole-corner height of both feet in flight (m): > 0 is a real
+    /// flight phase. Walking: NaN (no flight).
     pub flight_min_height: f64,
+    /// Walking: the smaller foot's total normal force, least over the double-support
+    /// intervals (N): > 0 is real double support. Running: NaN.
+    #[serde(default = "nan")]
+    pub double_support_min_force: f64,
+}
+
+fn nan() -> f64 {
+    f64::NAN
+}
+
+/// The least, over the double-support intervals, of the smaller of the two feet's total
+/// normal forces (N); NaN for a running gait.
+fn double_support_force(g: &SolvedGait, rep: &OptimizedReport) -> f64 {
+    if rep.config.gait != GaitKind::Walking {
+        return f64::NAN;
+    }
+    let ns = rep.config.single_support_intervals;
+    g.gait.nodes.forces[ns..]
+        .iter()
+        .map(|f| {
+            let total = |foot: usize| (0..4).map(|c| f[12 * foot + 3 * c + 2]).sum::<f64>();
+            total(0).min(total(1))
+        })
+        .fold(f64::INFINITY, f64::min)
 }
 
 /// The report of an optimized gait, read back from its `Gait::report`.
@@ -488,6 +588,9 @@ pub fn optimized_report(gait: &Gait) -> Option<OptimizedReport> {
 /// Lowest sole-corner height of both feet over the flight nodes strictly between lift-off
 /// and touchdown (m).
 fn flight_clearance(g: &SolvedGait, rep: &OptimizedReport) -> f64 {
+    if rep.config.gait != GaitKind::Running {
+        return f64::NAN;
+    }
     let robot = match Robot::load_default() {
         Ok(r) => r,
         Err(_) => return f64::NAN,
@@ -534,10 +637,11 @@ pub fn gait_row(g: &SolvedGait, seconds: f64, resumed: bool) -> GaitRow {
         rms_pelvis: rep.rms_pelvis_vs_human,
         peak_torque: peak,
         step_length: g.target.step_length(),
-        step_time: rep.t_single + rep.t_flight,
+        step_time: rep.t_single + rep.t_flight + rep.t_double,
         resumed,
         fit_error: g.gait.fit_error,
         flight_min_height: flight_clearance(g, &rep),
+        double_support_min_force: double_support_force(g, &rep),
     }
 }
 
@@ -546,8 +650,10 @@ pub fn gait_file(work: &Path, speed: f64) -> std::path::PathBuf {
     work.join(format!("gait-{speed:.2}.json"))
 }
 
-/// Solves the gaits of `speeds` in order, each warm-started from the last converged one
-/// (the first from the human reference), skipping those already in `work`. Returns the
+/// Solves the gaits of `speeds` in order, each warm-started from the converged gait
+/// nearest in speed solved so far (the first from the human reference), skipping those
+/// already in `work`; so `0.6,0.8,1.0,0.4,0.2,0.0` continues up from 0.6 and then down from
+/// it. Speeds must be > 0 for running and >= 0 for walking (0: stepping in place). Returns the
 /// solved gaits (converged or not) with their table rows. `on_iter(speed, log)` sees each
 /// SQP iteration; `on_gait(row)` each finished gait.
 #[allow(clippy::too_many_arguments)]
@@ -564,51 +670,72 @@ pub fn continuation(
     mut on_gait: impl FnMut(&GaitRow),
 ) -> Result<Vec<(SolvedGait, GaitRow)>, RetargetError> {
     std::fs::create_dir_all(work).map_err(RetargetError::io(work))?;
+    if step.kind != config.gait {
+        return Err(RetargetError::GaitKindMismatch {
+            step: format!("{:?}", step.kind),
+            problem: format!("{:?}", config.gait),
+        });
+    }
     let mut out: Vec<(SolvedGait, GaitRow)> = vec![];
-    let mut warm: Option<(Trajectory, f64)> = None;
+    // Converged gaits so far, for warm starts from the nearest.
+    let mut solved: Vec<(Trajectory, f64)> = vec![];
+    let nearest = |solved: &[(Trajectory, f64)], speed: f64| -> Option<(Trajectory, f64)> {
+        solved
+            .iter()
+            .min_by(|a, b| (a.1 - speed).abs().total_cmp(&(b.1 - speed).abs()))
+            .cloned()
+    };
     let source = serde_json::json!({
         "clip": clip.path, "frames": [step.start, step.end], "flight_start": step.flight_start,
-        "human_speed": step.speed, "periodicity_score": step.score
+        "gait": step.kind, "human_speed": step.speed, "periodicity_score": step.score
     });
+    let slowest = match config.gait {
+        GaitKind::Running => f64::MIN_POSITIVE,
+        GaitKind::Walking => 0.0,
+    };
     for &speed in speeds {
-        if !(speed > 0.0 && speed.is_finite()) {
+        if !(speed >= slowest && speed.is_finite()) {
             return Err(RetargetError::BadSpeed(speed));
         }
         let path = gait_file(work, speed);
         if let Some(mut done) = load_solved(&path) {
+            let rep = optimized_report(&done.gait);
             // Re-fit the Bezier outputs from the stored nodes (cheap), so a resumed gait
             // always has the current fit.
-            done.gait = fit_gait(
+            done.gait = fit_gait_with(
                 robot,
                 done.gait.nodes.clone(),
                 config.single_support_intervals,
                 done.target.stance,
                 degree,
                 done.gait.report.clone(),
+                second_domain(config.gait, &done.trajectory.v_plus),
             );
-            let same = optimized_report(&done.gait)
+            let same = rep
                 .map(|r| {
                     r.formulation == formulation
+                        && r.config.gait == config.gait
                         && r.config.single_support_intervals == config.single_support_intervals
-                        && r.config.flight_intervals == config.flight_intervals
+                        && r.config.second_intervals() == config.second_intervals()
                 })
                 .unwrap_or(false);
             let row = gait_row(&done, 0.0, true);
             // A finished feasible gait is kept; an infeasible one is solved again.
             if same && row.converged {
                 on_gait(&row);
-                warm = Some((done.trajectory.clone(), speed));
+                solved.push((done.trajectory.clone(), speed));
                 out.push((done, row));
                 continue;
             }
         }
+        let warm = nearest(&solved, speed);
         let target = if formulation == Formulation::Posture {
             posture_target(robot, step, speed, config)
         } else {
             target_from_step(robot, clip, step, speed, config)
         };
         let t = std::time::Instant::now();
-        let (solved, _) = optimize_gait(
+        let (result, _) = optimize_gait(
             robot,
             config,
             formulation,
@@ -618,8 +745,8 @@ pub fn continuation(
             degree,
             |log| on_iter(speed, log),
         );
-        let row = gait_row(&solved, t.elapsed().as_secs_f64(), false);
-        let text = serde_json::to_string(&solved).map_err(|e| RetargetError::Format {
+        let row = gait_row(&result, t.elapsed().as_secs_f64(), false);
+        let text = serde_json::to_string(&result).map_err(|e| RetargetError::Format {
             path: path.clone(),
             message: e.to_string(),
         })?;
@@ -627,9 +754,9 @@ pub fn continuation(
             .map_err(RetargetError::io(&path))?;
         on_gait(&row);
         if row.converged {
-            warm = Some((solved.trajectory.clone(), speed));
+            solved.push((result.trajectory.clone(), speed));
         }
-        out.push((solved, row));
+        out.push((result, row));
     }
     Ok(out)
 }
@@ -666,6 +793,9 @@ pub fn assemble(
 
 /// Slowest human step the library searches consider (m/s).
 pub const SEARCH_MIN_SPEED: f64 = 0.5;
+
+/// Slowest human walking step the walking library's search considers (m/s).
+pub const WALKING_SEARCH_MIN_SPEED: f64 = 0.3;
 
 /// The clips the kinematic-retarget library draws its steps from.
 pub const KINEMATIC_CLIPS: [&str; 2] = ["sprint1_subject2.csv", "run1_subject2.csv"];
@@ -704,22 +834,29 @@ pub fn pooled_step_near(
         .min_by(|a, b| a.1.score.total_cmp(&b.1.score))
 }
 
-/// The default human step of an optimized library: the most periodic running step of
-/// `clip` (at least [`SEARCH_MIN_SPEED`]) within [`HUMAN_STEP_WINDOW`] of the fastest of
-/// `speeds`; an error naming that speed when there is none.
+/// The default human step of an optimized library: the most periodic step of `kind` in
+/// `clip` (at least [`SEARCH_MIN_SPEED`] running, [`WALKING_SEARCH_MIN_SPEED`] walking)
+/// within [`HUMAN_STEP_WINDOW`] of the first of `speeds` (where the continuation starts:
+/// the fastest, 3.6 m/s, for the running library); an error naming that speed when there
+/// is none.
 pub fn human_step_for(
     robot: &Robot,
     clip: &Clip,
     contacts: &Contacts,
     speeds: &[f64],
+    kind: GaitKind,
 ) -> Result<StepCandidate, RetargetError> {
-    let fastest = speeds.iter().cloned().fold(f64::MIN, f64::max);
-    find_steps(robot, clip, contacts, SEARCH_MIN_SPEED)
+    let first = speeds.first().copied().unwrap_or(f64::NAN);
+    let min_speed = match kind {
+        GaitKind::Running => SEARCH_MIN_SPEED,
+        GaitKind::Walking => WALKING_SEARCH_MIN_SPEED,
+    };
+    find_steps_of(robot, clip, contacts, min_speed, kind)
         .into_iter()
-        .filter(|s| (s.speed - fastest).abs() <= HUMAN_STEP_WINDOW)
+        .filter(|s| (s.speed - first).abs() <= HUMAN_STEP_WINDOW)
         .min_by(|a, b| a.score.total_cmp(&b.score))
         .ok_or(RetargetError::NoHumanStep {
             window: HUMAN_STEP_WINDOW,
-            speed: fastest,
+            speed: first,
         })
 }

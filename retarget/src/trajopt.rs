@@ -32,7 +32,23 @@
 //! `L / L_human`, velocities) plus small regularization of `u`, `a`, forces and impulse.
 //! The posture variant tracks the default pose moving at `v_des` instead; the kinematic
 //! variant drops the inverse-dynamics and impact-momentum rows.
+//!
+//! **Walking** ([`GaitKind::Walking`]): the step runs from the other foot's lift-off through
+//! single support on `0..Ns`, the other foot's impact at `Ns`, and double support on
+//! `Ns..N` (`h_d = T_ds / (N - Ns)`), to the stance foot's lift-off at `N`. Changes:
+//! - the stance foot is fixed and flat at every node; the other foot is fixed and flat at
+//!   `(p_s,x + L, -p_s,y)` with yaw `-psi_s` on `Ns..N-1` (at `N` periodicity and the fixed
+//!   stance foot already imply it, so the row would be redundant);
+//! - corner forces on both feet in double support (24), on the stance foot in single
+//!   support, each corner in its exact cone;
+//! - the impact at `Ns` with both feet on the ground: `M (v+ - v_Ns) = J_L' Lambda_L +
+//!   J_S' Lambda_S`, `J_L v+ = 0`, `J_S v+ = 0`, both impulses' forces in their cones; the
+//!   interval `Ns -> Ns+1` starts from `v+` (`v_{Ns+1} = v+ + h a_Ns`, `ID(q, v+, a)`);
+//! - periodicity without an impact at the end: `q_0 = Mirror(q_N) - L e_x`, `v_0 =
+//!   Mirror(v_N)`;
+//! - swing clearance on the single-support nodes away from its ends; no flight rows.
 use crate::sqp::{Evaluation, LinearRow, Problem, SqpReport, SqpSettings, Triplets};
+pub use crate::stride::GaitKind;
 use chase_env::gait::ReferenceType;
 use chase_env::spatial::{quat_conj, quat_mul};
 use chase_env::Robot;
@@ -114,10 +130,18 @@ impl Default for CostScales {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrajOptConfig {
+    /// Running (single support + flight) or walking (single support + double support)
+    /// (default running).
+    pub gait: GaitKind,
     /// Intervals in single support (default 10).
     pub single_support_intervals: usize,
-    /// Intervals in flight (default 5).
+    /// Intervals in flight, running (default 5).
     pub flight_intervals: usize,
+    /// Intervals in double support, walking (default 4).
+    pub double_support_intervals: usize,
+    /// Least total normal force on each foot over every double-support interval (N), so
+    /// that double support is real: both feet carry load (default 20).
+    pub double_support_min_force: f64,
     /// Friction coefficient of the cones (default 0.7).
     pub friction: f64,
     /// Swing-foot sole clearance away from the domain ends (m) (default 0.02).
@@ -145,11 +169,66 @@ fn default_flight_clearance() -> f64 {
     0.01
 }
 
+impl TrajOptConfig {
+    /// Intervals of the second domain: flight (running) or double support (walking).
+    pub fn second_intervals(&self) -> usize {
+        match self.gait {
+            GaitKind::Running => self.flight_intervals,
+            GaitKind::Walking => self.double_support_intervals,
+        }
+    }
+
+    /// Number of intervals `N`.
+    pub fn intervals(&self) -> usize {
+        self.single_support_intervals + self.second_intervals()
+    }
+
+    /// The node of the other foot's impact: `N` running, `Ns` walking.
+    pub fn impact_node(&self) -> usize {
+        match self.gait {
+            GaitKind::Running => self.intervals(),
+            GaitKind::Walking => self.single_support_intervals,
+        }
+    }
+
+    /// Feet with corner forces over interval `k`, as (stance, other): single support
+    /// (stance only), flight (none), double support (both).
+    pub fn feet_in_contact(&self, k: usize) -> (bool, bool) {
+        let single = k < self.single_support_intervals;
+        match self.gait {
+            GaitKind::Running => (single, false),
+            GaitKind::Walking => (true, !single),
+        }
+    }
+
+    /// Corner-force entries of interval `k` (12 per foot in contact).
+    pub fn forces_at(&self, k: usize) -> usize {
+        let (s, o) = self.feet_in_contact(k);
+        12 * (s as usize + o as usize)
+    }
+
+    /// Whether the stance foot is fixed and flat at node `k`.
+    pub fn stance_fixed_at(&self, k: usize) -> bool {
+        match self.gait {
+            GaitKind::Running => k <= self.single_support_intervals,
+            GaitKind::Walking => true,
+        }
+    }
+
+    /// Whether the other foot is fixed and flat at node `k` (walking's double support but
+    /// its last node, which periodicity implies).
+    pub fn other_fixed_at(&self, k: usize) -> bool {
+        self.gait == GaitKind::Walking && k >= self.single_support_intervals && k < self.intervals()
+    }
+}
 impl Default for TrajOptConfig {
     fn default() -> Self {
         TrajOptConfig {
+            gait: GaitKind::Running,
             single_support_intervals: 10,
             flight_intervals: 5,
+            double_support_intervals: 4,
+            double_support_min_force: 20.0,
             friction: 0.7,
             swing_clearance: 0.02,
             flight_clearance: 0.01,
@@ -173,8 +252,11 @@ pub struct HalfStrideTarget {
     pub speed: f64,
     /// Single-support duration (s).
     pub t_single: f64,
-    /// Flight duration (s).
+    /// Flight duration (s); 0 walking.
     pub t_flight: f64,
+    /// Double-support duration (s); 0 running.
+    #[serde(default)]
+    pub t_double: f64,
     /// Stance foot: 0 left, 1 right.
     pub stance: usize,
     /// Reference configurations on the grid (N + 1).
@@ -188,10 +270,30 @@ pub struct HalfStrideTarget {
 }
 
 impl HalfStrideTarget {
-    /// Step length L = v (T_ss + T_fl).
+    /// Step length L = v (T_ss + T_fl + T_ds).
     pub fn step_length(&self) -> f64 {
-        self.speed * (self.t_single + self.t_flight)
+        self.speed * self.step_duration()
     }
+
+    /// Step duration T_ss + T_fl + T_ds (s).
+    pub fn step_duration(&self) -> f64 {
+        self.t_single + self.t_flight + self.t_double
+    }
+
+    /// Where a walking step's other foot stands in double support: the mirrored stance
+    /// foot one step ahead, `(p_s,x + L, -p_s,y, p_s,z)` with yaw `-psi_s`.
+    pub fn other_foot_target(&self) -> ([f64; 3], f64) {
+        other_foot_target(&self.stance_pos, self.stance_yaw, self.step_length())
+    }
+}
+
+/// The other foot's double-support placement for a stance foot at `stance_pos` with yaw
+/// `stance_yaw` and step length `length` (see [`HalfStrideTarget::other_foot_target`]).
+pub fn other_foot_target(stance_pos: &[f64; 3], stance_yaw: f64, length: f64) -> ([f64; 3], f64) {
+    (
+        [stance_pos[0] + length, -stance_pos[1], stance_pos[2]],
+        -stance_yaw,
+    )
 }
 
 /// A half-stride trajectory: the decision variables.
@@ -205,12 +307,18 @@ pub struct Trajectory {
     pub a: Vec<Vec<f64>>,
     /// Joint torques (N, 21 each).
     pub u: Vec<Vec<f64>>,
-    /// Stance-foot corner forces (Ns, 12 each: corner-major x, y, z, world frame).
+    /// Corner forces per interval with a foot in contact (corner-major x, y, z, world
+    /// frame; the stance foot's 4 corners, then the other foot's in double support):
+    /// running `Ns` of 12, walking `N` of 12 (single support) or 24 (double support).
     pub f: Vec<Vec<f64>>,
     /// Post-impact velocity.
     pub v_plus: Vec<f64>,
     /// Landing-foot impulse wrench (force 3, torque 3; world frame, at the foot origin).
     pub impulse: Vec<f64>,
+    /// Walking: the stance foot's impulse wrench at the other foot's impact (empty
+    /// running).
+    #[serde(default)]
+    pub impulse_stance: Vec<f64>,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -220,6 +328,8 @@ struct NodeOffsets {
     a: Option<usize>,
     u: Option<usize>,
     f: Option<usize>,
+    /// Corner-force entries at `f` (12 or 24).
+    nf: usize,
 }
 
 /// The robot-specific geometry the problem and the checker share.
@@ -262,8 +372,17 @@ impl FootGeometry {
 }
 
 /// Swing-foot sole clearance required at node k of N: `swing_clearance` away from the
-/// domain ends, at least `flight_clearance` strictly inside flight.
+/// domain ends, at least `flight_clearance` strictly inside flight. Walking: the swing
+/// domain is single support (`0..=Ns`), so `swing_clearance` on `2..=Ns-2`.
 pub fn swing_clearance_at(config: &TrajOptConfig, k: usize, n: usize) -> f64 {
+    if config.gait == GaitKind::Walking {
+        let ns = config.single_support_intervals;
+        return if k >= 2 && k + 2 <= ns {
+            config.swing_clearance
+        } else {
+            0.0
+        };
+    }
     let mut c = 0.0;
     if k >= 2 && k + 2 <= n {
         c = config.swing_clearance;
@@ -274,9 +393,9 @@ pub fn swing_clearance_at(config: &TrajOptConfig, k: usize, n: usize) -> f64 {
     c
 }
 
-/// Stance-foot (lifting-off) sole clearance required at flight node k of N.
+/// Stance-foot (lifting-off) sole clearance required at flight node k of N (running).
 pub fn stance_clearance_at(config: &TrajOptConfig, k: usize, n: usize) -> f64 {
-    if k > config.single_support_intervals && k < n {
+    if config.gait == GaitKind::Running && k > config.single_support_intervals && k < n {
         config.flight_clearance
     } else {
         0.0
@@ -311,7 +430,9 @@ fn body_point(d: &Data, body: usize, local: &[f64; 3]) -> [f64; 3] {
 
 /// Kinematic outputs of one node, shared by the problem and the checker:
 /// `[stance foot position - p_s (3), log(R_s' R_foot) (3), swing corner z (4),
-/// stance corner z (4), y_left - y_right (1)]`.
+/// stance corner z (4), y_left - y_right (1), other foot position - p_o (3),
+/// log(R_o' R_other) (3)]`, where `(p_o, psi_o)` is `other` (the walking double-support
+/// placement; for running any value, the rows are not used).
 #[allow(clippy::too_many_arguments)]
 pub fn kinematic_outputs(
     robot: &Robot,
@@ -322,10 +443,11 @@ pub fn kinematic_outputs(
     stance: usize,
     stance_pos: &[f64; 3],
     stance_yaw: f64,
-) -> [f64; 15] {
+    other: ([f64; 3], f64),
+) -> [f64; KINEMATIC_OUTPUTS] {
     d.qpos_mut().copy_from_slice(q);
     d.kinematics_com(model);
-    let mut out = [0.0; 15];
+    let mut out = [0.0; KINEMATIC_OUTPUTS];
     let sb = robot.foot_bodies[stance];
     for i in 0..3 {
         out[i] = d.xpos()[3 * sb + i] - stance_pos[i];
@@ -342,10 +464,30 @@ pub fn kinematic_outputs(
     }
     let (l, r) = (robot.foot_bodies[0], robot.foot_bodies[1]);
     out[14] = d.xpos()[3 * l + 1] - d.xpos()[3 * r + 1];
+    let ob = robot.foot_bodies[swing];
+    for i in 0..3 {
+        out[15 + i] = d.xpos()[3 * ob + i] - other.0[i];
+    }
+    let err = quat_mul(quat_conj(yaw_quat(other.1)), xquat(d, ob));
+    out[18..21].copy_from_slice(&quat_log(&err));
     out
 }
 
-/// `sum_c J_c(q)' f_c` for the stance foot's corners (after kinematics).
+/// Number of [`kinematic_outputs`].
+pub const KINEMATIC_OUTPUTS: usize = 21;
+
+/// The feet whose corners carry the forces of `f`: the stance foot, then the other foot
+/// when `f` holds 24 entries (double support).
+pub fn force_feet(stance: usize, f_len: usize) -> Vec<usize> {
+    if f_len >= 24 {
+        vec![stance, 1 - stance]
+    } else {
+        vec![stance]
+    }
+}
+
+/// `sum_c J_c(q)' f_c` over the corners of the feet in contact (the stance foot's, then the
+/// other's when `f` has 24 entries; after kinematics).
 fn contact_generalized_force(
     robot: &Robot,
     model: &Model,
@@ -357,13 +499,16 @@ fn contact_generalized_force(
 ) {
     let nv = model.nv();
     out.iter_mut().for_each(|x| *x = 0.0);
-    let body = robot.foot_bodies[stance];
     let mut jacp = vec![0.0; 3 * nv];
-    for (c, local) in geo.corners[stance].iter().enumerate() {
-        let p = body_point(d, body, local);
-        d.jac(model, p, body, Some(&mut jacp), None);
-        for j in 0..nv {
-            out[j] += (0..3).map(|r| jacp[r * nv + j] * f[3 * c + r]).sum::<f64>();
+    for (fi, foot) in force_feet(stance, f.len()).into_iter().enumerate() {
+        let body = robot.foot_bodies[foot];
+        for (c, local) in geo.corners[foot].iter().enumerate() {
+            let p = body_point(d, body, local);
+            d.jac(model, p, body, Some(&mut jacp), None);
+            let f0 = 12 * fi + 3 * c;
+            for j in 0..nv {
+                out[j] += (0..3).map(|r| jacp[r * nv + j] * f[f0 + r]).sum::<f64>();
+            }
         }
     }
 }
@@ -426,6 +571,8 @@ pub struct HalfStrideProblem<'a> {
     nodes: Vec<NodeOffsets>,
     v_plus: usize,
     impulse: usize,
+    /// Walking: the stance foot's impulse wrench.
+    impulse_stance: Option<usize>,
     dim: usize,
     mirror_v: Vec<f64>,
 }
@@ -440,10 +587,7 @@ impl<'a> HalfStrideProblem<'a> {
     ) -> Self {
         let model = dynamics_model(robot);
         let (nv, nj) = (model.nv(), robot.num_joints());
-        let (ns, n) = (
-            config.single_support_intervals,
-            config.single_support_intervals + config.flight_intervals,
-        );
+        let n = config.intervals();
         assert_eq!(target.ref_q.len(), n + 1, "reference must have N + 1 nodes");
         let mut nodes = vec![];
         let mut off = 0;
@@ -454,22 +598,28 @@ impl<'a> HalfStrideProblem<'a> {
                 a: None,
                 u: None,
                 f: None,
+                nf: 0,
             };
             off += 2 * nv;
             if k < n {
                 o.a = Some(off);
                 o.u = Some(off + nv);
                 off += nv + nj;
-            }
-            if k < ns {
-                o.f = Some(off);
-                off += 12;
+                let nf = config.forces_at(k);
+                if nf > 0 {
+                    o.f = Some(off);
+                    o.nf = nf;
+                    off += nf;
+                }
             }
             nodes.push(o);
         }
         let v_plus = off;
         let impulse = off + nv;
-        let dim = impulse + 6;
+        let (impulse_stance, dim) = match config.gait {
+            GaitKind::Running => (None, impulse + 6),
+            GaitKind::Walking => (Some(impulse + 6), impulse + 12),
+        };
         let mut mirror_v = vec![0.0; nv * nv];
         let mut e = vec![0.0; nv];
         let mut out = vec![0.0; nv];
@@ -492,6 +642,7 @@ impl<'a> HalfStrideProblem<'a> {
             nodes,
             v_plus,
             impulse,
+            impulse_stance,
             dim,
             mirror_v,
         }
@@ -499,7 +650,7 @@ impl<'a> HalfStrideProblem<'a> {
 
     /// Number of nodes minus one.
     pub fn n(&self) -> usize {
-        self.config.single_support_intervals + self.config.flight_intervals
+        self.config.intervals()
     }
 
     fn ns(&self) -> usize {
@@ -511,8 +662,32 @@ impl<'a> HalfStrideProblem<'a> {
         if k < self.ns() {
             self.target.t_single / self.ns() as f64
         } else {
-            self.target.t_flight / self.config.flight_intervals as f64
+            (self.target.t_flight + self.target.t_double) / self.config.second_intervals() as f64
         }
+    }
+
+    /// The velocity interval k starts from: `v+` after the walking impact at `Ns`, else
+    /// `v_k`.
+    fn v_out<'t>(&self, x: &'t Trajectory, k: usize) -> &'t [f64] {
+        if self.config.gait == GaitKind::Walking && k == self.ns() {
+            &x.v_plus
+        } else {
+            &x.v[k]
+        }
+    }
+
+    /// Tangent offset of the velocity interval k starts from (see `v_out`).
+    fn v_out_offset(&self, k: usize) -> usize {
+        if self.config.gait == GaitKind::Walking && k == self.ns() {
+            self.v_plus
+        } else {
+            self.nodes[k].v
+        }
+    }
+
+    /// The walking other foot's double-support placement.
+    fn other_target(&self) -> ([f64; 3], f64) {
+        self.target.other_foot_target()
     }
 
     /// Node times from the half-stride's start.
@@ -540,7 +715,12 @@ impl<'a> HalfStrideProblem<'a> {
         let n = self.n();
         if let Some((w, old_speed)) = warm {
             let mut t = w.clone();
-            let s = self.target.speed / old_speed;
+            // From a standing-in-place neighbour (speed 0) x is not rescaled.
+            let s = if old_speed.abs() > 1e-9 {
+                self.target.speed / old_speed
+            } else {
+                1.0
+            };
             for k in 0..=n {
                 t.q[k][0] *= s;
                 t.v[k][0] *= s;
@@ -549,6 +729,9 @@ impl<'a> HalfStrideProblem<'a> {
                 a[0] *= s;
             }
             t.v_plus[0] *= s;
+            if self.config.gait == GaitKind::Walking && t.impulse_stance.len() != 6 {
+                t.impulse_stance = vec![0.0, 0.0, 5.0, 0.0, 0.0, 0.0];
+            }
             return self.clamp(t);
         }
         if self.posture {
@@ -574,10 +757,12 @@ impl<'a> HalfStrideProblem<'a> {
                 .map(|i| (v[k + 1][i] - v[k][i]) / self.h(k))
                 .collect();
             let id = inverse_dynamics(&self.model, &mut d, &q[k], &v[k], &ak);
-            let mut fk = vec![0.0; 12];
-            if k < self.ns() {
-                for c in 0..4 {
-                    fk[3 * c + 2] = id[2].max(50.0) / 4.0;
+            let nf = self.config.forces_at(k);
+            let mut fk = vec![0.0; nf];
+            if nf > 0 {
+                let corners = nf / 3;
+                for c in 0..corners {
+                    fk[3 * c + 2] = id[2].max(50.0) / corners as f64;
                 }
                 contact_generalized_force(
                     self.robot,
@@ -601,7 +786,12 @@ impl<'a> HalfStrideProblem<'a> {
             a.push(ak);
             u.push(uk);
         }
+        let walking = self.config.gait == GaitKind::Walking;
         let v_plus = v_plus.unwrap_or_else(|| {
+            if walking {
+                // No jump to start from: the pre-impact velocity.
+                return v[self.ns()].clone();
+            }
             let mut vp = vec![0.0; nv];
             self.robot.mirror.qvel(&v[0], &mut vp);
             vp
@@ -614,6 +804,11 @@ impl<'a> HalfStrideProblem<'a> {
             f,
             v_plus,
             impulse: vec![0.0, 0.0, 5.0, 0.0, 0.0, 0.0],
+            impulse_stance: if walking {
+                vec![0.0, 0.0, 5.0, 0.0, 0.0, 0.0]
+            } else {
+                vec![]
+            },
         })
     }
 
@@ -638,23 +833,23 @@ impl<'a> HalfStrideProblem<'a> {
             }
         }
         let mu = self.config.friction;
+        let inside = |f: &mut [f64], floor: f64| {
+            f[2] = f[2].max(floor);
+            let tan = (f[0].powi(2) + f[1].powi(2)).sqrt();
+            let lim = 0.999 * mu * f[2];
+            if tan > lim {
+                f[0] *= lim / tan;
+                f[1] *= lim / tan;
+            }
+        };
         for f in &mut t.f {
-            for c in 0..4 {
-                f[3 * c + 2] = f[3 * c + 2].max(1.0);
-                let tan = (f[3 * c].powi(2) + f[3 * c + 1].powi(2)).sqrt();
-                let lim = 0.999 * mu * f[3 * c + 2];
-                if tan > lim {
-                    f[3 * c] *= lim / tan;
-                    f[3 * c + 1] *= lim / tan;
-                }
+            for c in f.chunks_mut(3) {
+                inside(c, 1.0);
             }
         }
-        t.impulse[2] = t.impulse[2].max(1e-3);
-        let tan = (t.impulse[0].powi(2) + t.impulse[1].powi(2)).sqrt();
-        let lim = 0.999 * mu * t.impulse[2];
-        if tan > lim {
-            t.impulse[0] *= lim / tan;
-            t.impulse[1] *= lim / tan;
+        inside(&mut t.impulse[..3], 1e-3);
+        if t.impulse_stance.len() == 6 {
+            inside(&mut t.impulse_stance[..3], 1e-3);
         }
         t
     }
@@ -690,11 +885,14 @@ impl<'a> HalfStrideProblem<'a> {
             }
         };
         for f in &mut t.f {
-            for c in 0..4 {
-                cone(&mut f[3 * c..3 * c + 3]);
+            for c in f.chunks_mut(3) {
+                cone(c);
             }
         }
         cone(&mut t.impulse[..3]);
+        if t.impulse_stance.len() == 6 {
+            cone(&mut t.impulse_stance[..3]);
+        }
         t
     }
 
@@ -740,11 +938,12 @@ impl<'a> HalfStrideProblem<'a> {
             let oa = o.a.expect("a");
             // v_{k+1} - v_k - h a_k.
             let row0 = e.eq.len();
+            let (vk, ovk) = (self.v_out(x, k), self.v_out_offset(k));
             for i in 0..nv {
-                e.eq.push(x.v[k + 1][i] - x.v[k][i] - h * x.a[k][i]);
+                e.eq.push(x.v[k + 1][i] - vk[i] - h * x.a[k][i]);
                 if jac {
                     e.eq_jac.push(row0 + i, o1.v + i, 1.0);
-                    e.eq_jac.push(row0 + i, o.v + i, -1.0);
+                    e.eq_jac.push(row0 + i, ovk + i, -1.0);
                     e.eq_jac.push(row0 + i, oa + i, -h);
                 }
             }
@@ -792,9 +991,9 @@ impl<'a> HalfStrideProblem<'a> {
             if self.formulation.dynamics() {
                 // ID(q, v, a) - B u - J_c' f, scaled.
                 let ou = o.u.expect("u");
-                let id = inverse_dynamics(m, d, &x.q[k], &x.v[k], &x.a[k]);
+                let id = inverse_dynamics(m, d, &x.q[k], vk, &x.a[k]);
                 let mut jf = vec![0.0; nv];
-                let in_stance = k < self.ns();
+                let in_stance = o.f.is_some();
                 if in_stance {
                     contact_generalized_force(r, m, d, &self.geo, tgt.stance, &x.f[k], &mut jf);
                 }
@@ -813,7 +1012,7 @@ impl<'a> HalfStrideProblem<'a> {
                     let (mut dq, mut dv, mut da) = (vec![0.0; nv2], vec![0.0; nv2], vec![0.0; nv2]);
                     // inverse_fd works at the Data's current (qpos, qvel, qacc).
                     d.qpos_mut().copy_from_slice(&x.q[k]);
-                    d.qvel_mut().copy_from_slice(&x.v[k]);
+                    d.qvel_mut().copy_from_slice(vk);
                     d.qacc_mut().copy_from_slice(&x.a[k]);
                     d.inverse_fd(
                         m,
@@ -827,7 +1026,7 @@ impl<'a> HalfStrideProblem<'a> {
                         for j in 0..nv {
                             // Transposed layout: entry (j, i) is d f_i / d x_j.
                             e.eq_jac.push(row0 + i, o.dq + j, s * dq[j * nv + i]);
-                            e.eq_jac.push(row0 + i, o.v + j, s * dv[j * nv + i]);
+                            e.eq_jac.push(row0 + i, ovk + j, s * dv[j * nv + i]);
                             e.eq_jac
                                 .push(row0 + i, o.a.expect("a") + j, s * da[j * nv + i]);
                         }
@@ -860,18 +1059,20 @@ impl<'a> HalfStrideProblem<'a> {
                         // d/d f: -J_c'.
                         d.qpos_mut().copy_from_slice(&x.q[k]);
                         d.kinematics_com(m);
-                        let body = r.foot_bodies[tgt.stance];
                         let mut jacp = vec![0.0; 3 * nv];
-                        for (c, local) in self.geo.corners[tgt.stance].iter().enumerate() {
-                            let p = body_point(d, body, local);
-                            d.jac(m, p, body, Some(&mut jacp), None);
-                            for rr in 0..3 {
-                                for i in 0..nv {
-                                    e.eq_jac.push(
-                                        row0 + i,
-                                        of + 3 * c + rr,
-                                        -s * jacp[rr * nv + i],
-                                    );
+                        for (fi, foot) in force_feet(tgt.stance, o.nf).into_iter().enumerate() {
+                            let body = r.foot_bodies[foot];
+                            for (c, local) in self.geo.corners[foot].iter().enumerate() {
+                                let p = body_point(d, body, local);
+                                d.jac(m, p, body, Some(&mut jacp), None);
+                                for rr in 0..3 {
+                                    for i in 0..nv {
+                                        e.eq_jac.push(
+                                            row0 + i,
+                                            of + 12 * fi + 3 * c + rr,
+                                            -s * jacp[rr * nv + i],
+                                        );
+                                    }
                                 }
                             }
                         }
@@ -880,6 +1081,7 @@ impl<'a> HalfStrideProblem<'a> {
             }
         }
         // Kinematic outputs.
+        let other = self.other_target();
         let kin = |q: &[f64], d: &mut Data| {
             kinematic_outputs(
                 r,
@@ -890,6 +1092,7 @@ impl<'a> HalfStrideProblem<'a> {
                 tgt.stance,
                 &tgt.stance_pos,
                 tgt.stance_yaw,
+                other,
             )
             .to_vec()
         };
@@ -899,7 +1102,7 @@ impl<'a> HalfStrideProblem<'a> {
             self.fd_q(&x.q[k], |q| kin(q, d), 0, 0, &mut ky);
         }
         let ky_rows: Vec<Vec<(usize, f64)>> = {
-            let mut rows = vec![vec![]; 15];
+            let mut rows = vec![vec![]; KINEMATIC_OUTPUTS];
             for ((&ri, &ci), &v) in ky.rows.iter().zip(&ky.cols).zip(&ky.vals) {
                 rows[ri].push((ci, v));
             }
@@ -912,8 +1115,13 @@ impl<'a> HalfStrideProblem<'a> {
                 e.eq_jac.push(row, o.dq + c, v);
             }
         };
-        if k <= self.ns() {
+        if self.config.stance_fixed_at(k) {
             for i in 0..6 {
+                put_eq(&mut e, i, y[i]);
+            }
+        }
+        if self.config.other_fixed_at(k) {
+            for i in 15..21 {
                 put_eq(&mut e, i, y[i]);
             }
         }
@@ -926,13 +1134,14 @@ impl<'a> HalfStrideProblem<'a> {
             }
         };
         let rad = self.geo.radius;
-        if k < n {
+        let walking = self.config.gait == GaitKind::Walking;
+        if k < n && !(walking && k >= self.ns()) {
             let clr = self.clearance(k);
             for c in 0..4 {
                 put_in(&mut e, 6 + c, rad + clr - y[6 + c], -1.0);
             }
         }
-        if k > self.ns() {
+        if !walking && k > self.ns() {
             let clr = stance_clearance_at(&self.config, k, n);
             for c in 0..4 {
                 put_in(&mut e, 10 + c, rad + clr - y[10 + c], -1.0);
@@ -974,9 +1183,19 @@ impl<'a> HalfStrideProblem<'a> {
                 });
             }
         }
+        if let (Some(of), 24) = (o.f, o.nf) {
+            // Double support: each foot carries at least the configured normal force.
+            for fi in 0..2 {
+                let fz: f64 = (0..4).map(|c| x.f[k][12 * fi + 3 * c + 2]).sum();
+                e.nonneg.push(LinearRow {
+                    value: fz - self.config.double_support_min_force,
+                    coefs: (0..4).map(|c| (of + 12 * fi + 3 * c + 2, 1.0)).collect(),
+                });
+            }
+        }
         if let Some(of) = o.f {
             let mu = self.config.friction;
-            for c in 0..4 {
+            for c in 0..o.nf / 3 {
                 let fc = &x.f[k][3 * c..3 * c + 3];
                 e.cones.push([
                     LinearRow {
@@ -1035,7 +1254,7 @@ impl<'a> HalfStrideProblem<'a> {
             }
         }
         if let Some(of) = o.f {
-            for i in 0..12 {
+            for i in 0..o.nf {
                 let row = e.residual.len();
                 e.residual.push(w * x.f[k][i] / cs.force);
                 e.residual_jac.push(row, of + i, w / cs.force);
@@ -1065,12 +1284,21 @@ impl<'a> HalfStrideProblem<'a> {
         let (m, r) = (&self.model, self.robot);
         let nv = m.nv();
         let n = self.n();
-        let (o0, on) = (self.nodes[0], self.nodes[n]);
+        let ni = self.config.impact_node();
+        let (o0, on, oi) = (self.nodes[0], self.nodes[n], self.nodes[ni]);
         let (ovp, oim) = (self.v_plus, self.impulse);
         let landing = r.foot_bodies[1 - self.target.stance];
+        let stance_body = r.foot_bodies[self.target.stance];
+        let lam_s: Option<&[f64]> = self.impulse_stance.map(|_| &x.impulse_stance[..]);
         let mut e = Evaluation::default();
-        // Impact: M(q_N)(v+ - v_N) - J_L' Lambda (momentum rows), J_L v+ (velocity rows).
-        let impact = |q: &[f64], vp: &[f64], vn: &[f64], lam: &[f64], d: &mut Data| {
+        // Impact at node ni: M(q)(v+ - v_ni) - J_L' Lambda [- J_S' Lambda_S] (momentum
+        // rows), J_L v+ [and J_S v+] (velocity rows; walking keeps the stance foot down).
+        let impact = |q: &[f64],
+                      vp: &[f64],
+                      vn: &[f64],
+                      lam: &[f64],
+                      lam_s: Option<&[f64]>,
+                      d: &mut Data| {
             let zero = vec![0.0; nv];
             inverse_dynamics(m, d, q, &zero, &zero);
             let dv: Vec<f64> = (0..nv).map(|i| vp[i] - vn[i]).collect();
@@ -1080,51 +1308,72 @@ impl<'a> HalfStrideProblem<'a> {
             let mut jv = vec![0.0; 6];
             body_wrench(m, d, landing, lam, &mut jl, Some((vp, &mut jv)));
             let mut out: Vec<f64> = (0..nv).map(|i| mom[i] - jl[i]).collect();
+            let mut jvs = vec![];
+            if let Some(ls) = lam_s {
+                let mut js = vec![0.0; nv];
+                jvs = vec![0.0; 6];
+                body_wrench(m, d, stance_body, ls, &mut js, Some((vp, &mut jvs)));
+                for i in 0..nv {
+                    out[i] -= js[i];
+                }
+            }
             out.extend(jv);
+            out.extend(jvs);
             out
         };
         let dynamics = self.formulation.dynamics();
-        let imp = impact(&x.q[n], &x.v_plus, &x.v[n], &x.impulse, d);
+        let imp = impact(&x.q[ni], &x.v_plus, &x.v[ni], &x.impulse, lam_s, d);
         let skip = if dynamics { 0 } else { nv };
         let row0 = e.eq.len();
         e.eq.extend_from_slice(&imp[skip..]);
         if jac {
             let mut fd = Triplets::default();
             self.fd_q(
-                &x.q[n],
-                |q| impact(q, &x.v_plus, &x.v[n], &x.impulse, d),
+                &x.q[ni],
+                |q| impact(q, &x.v_plus, &x.v[ni], &x.impulse, lam_s, d),
                 0,
                 0,
                 &mut fd,
             );
             for ((&ri, &ci), &v) in fd.rows.iter().zip(&fd.cols).zip(&fd.vals) {
                 if ri >= skip {
-                    e.eq_jac.push(row0 + ri - skip, on.dq + ci, v);
+                    e.eq_jac.push(row0 + ri - skip, oi.dq + ci, v);
                 }
             }
             // Linear parts by unit perturbations (exact: the rows are linear in them).
             for j in 0..nv {
                 let mut vp = x.v_plus.clone();
                 vp[j] += 1.0;
-                let a = impact(&x.q[n], &vp, &x.v[n], &x.impulse, d);
+                let a = impact(&x.q[ni], &vp, &x.v[ni], &x.impulse, lam_s, d);
                 for i in skip..a.len() {
                     e.eq_jac.push(row0 + i - skip, ovp + j, a[i] - imp[i]);
                     if i < nv {
-                        // d/d v_N = -M.
-                        e.eq_jac.push(row0 + i - skip, on.v + j, -(a[i] - imp[i]));
+                        // d/d v_ni = -M.
+                        e.eq_jac.push(row0 + i - skip, oi.v + j, -(a[i] - imp[i]));
                     }
                 }
             }
             for j in 0..6 {
                 let mut lam = x.impulse.clone();
                 lam[j] += 1.0;
-                let a = impact(&x.q[n], &x.v_plus, &x.v[n], &lam, d);
+                let a = impact(&x.q[ni], &x.v_plus, &x.v[ni], &lam, lam_s, d);
                 for i in skip..nv {
                     e.eq_jac.push(row0 + i - skip, oim + j, a[i] - imp[i]);
                 }
             }
+            if let (Some(ois), Some(ls)) = (self.impulse_stance, lam_s) {
+                for j in 0..6 {
+                    let mut lam = ls.to_vec();
+                    lam[j] += 1.0;
+                    let a = impact(&x.q[ni], &x.v_plus, &x.v[ni], &x.impulse, Some(&lam), d);
+                    for i in skip..nv {
+                        e.eq_jac.push(row0 + i - skip, ois + j, a[i] - imp[i]);
+                    }
+                }
+            }
         }
-        // Periodicity: Mirror(q_N) - L e_x (-) q_0, and v_0 - Mirror(v+).
+        // Periodicity: Mirror(q_N) - L e_x (-) q_0, and v_0 - Mirror(v_end) with v_end = v+
+        // running (the impact ends the step) and v_N walking.
         let length = self.target.step_length();
         let per = |q0: &[f64], qn: &[f64]| {
             let target = mirrored_shifted(r, qn, length);
@@ -1138,41 +1387,49 @@ impl<'a> HalfStrideProblem<'a> {
             self.fd_q(&x.q[0], |q| per(q, &x.q[n]), row0, o0.dq, &mut e.eq_jac);
             self.fd_q(&x.q[n], |q| per(&x.q[0], q), row0, on.dq, &mut e.eq_jac);
         }
+        let (v_end, o_end) = match self.config.gait {
+            GaitKind::Running => (&x.v_plus, ovp),
+            GaitKind::Walking => (&x.v[n], on.v),
+        };
         let row0 = e.eq.len();
         for i in 0..nv {
-            let mv: f64 = (0..nv)
-                .map(|j| self.mirror_v[i * nv + j] * x.v_plus[j])
-                .sum();
+            let mv: f64 = (0..nv).map(|j| self.mirror_v[i * nv + j] * v_end[j]).sum();
             e.eq.push(x.v[0][i] - mv);
             if jac {
                 e.eq_jac.push(row0 + i, o0.v + i, 1.0);
                 for j in 0..nv {
-                    e.eq_jac.push(row0 + i, ovp + j, -self.mirror_v[i * nv + j]);
+                    e.eq_jac
+                        .push(row0 + i, o_end + j, -self.mirror_v[i * nv + j]);
                 }
             }
         }
-        // Impulse: inside its friction cone (so Lambda_z >= 0).
+        // Impulses: inside their friction cones (so Lambda_z >= 0).
         let mu = self.config.friction;
-        let lam = &x.impulse;
-        e.cones.push([
-            LinearRow {
-                value: mu * lam[2],
-                coefs: vec![(oim + 2, mu)],
-            },
-            LinearRow {
-                value: lam[0],
-                coefs: vec![(oim, 1.0)],
-            },
-            LinearRow {
-                value: lam[1],
-                coefs: vec![(oim + 1, 1.0)],
-            },
-        ]);
         let cs = &self.config.cost;
-        for j in 0..6 {
-            let row = e.residual.len();
-            e.residual.push(lam[j] / cs.impulse);
-            e.residual_jac.push(row, oim + j, 1.0 / cs.impulse);
+        let mut impulses = vec![(&x.impulse, oim)];
+        if let Some(ois) = self.impulse_stance {
+            impulses.push((&x.impulse_stance, ois));
+        }
+        for (lam, off) in impulses {
+            e.cones.push([
+                LinearRow {
+                    value: mu * lam[2],
+                    coefs: vec![(off + 2, mu)],
+                },
+                LinearRow {
+                    value: lam[0],
+                    coefs: vec![(off, 1.0)],
+                },
+                LinearRow {
+                    value: lam[1],
+                    coefs: vec![(off + 1, 1.0)],
+                },
+            ]);
+            for j in 0..6 {
+                let row = e.residual.len();
+                e.residual.push(lam[j] / cs.impulse);
+                e.residual_jac.push(row, off + j, 1.0 / cs.impulse);
+            }
         }
         e
     }
@@ -1203,7 +1460,7 @@ impl Problem for HalfStrideProblem<'_> {
                 s[u..u + nj].iter_mut().for_each(|x| *x = 10.0);
             }
             if let Some(f) = o.f {
-                s[f..f + 12].iter_mut().for_each(|x| *x = 50.0);
+                s[f..f + o.nf].iter_mut().for_each(|x| *x = 50.0);
             }
         }
         s[self.v_plus..self.v_plus + nv]
@@ -1212,6 +1469,9 @@ impl Problem for HalfStrideProblem<'_> {
         s[self.impulse..self.impulse + 6]
             .iter_mut()
             .for_each(|x| *x = 5.0);
+        if let Some(o) = self.impulse_stance {
+            s[o..o + 6].iter_mut().for_each(|x| *x = 5.0);
+        }
         s
     }
 
@@ -1264,7 +1524,7 @@ impl Problem for HalfStrideProblem<'_> {
                 }
             }
             if let Some(f) = o.f {
-                for i in 0..12 {
+                for i in 0..o.nf {
                     t.f[k][i] += dx[f + i];
                 }
             }
@@ -1274,6 +1534,11 @@ impl Problem for HalfStrideProblem<'_> {
         }
         for i in 0..6 {
             t.impulse[i] += dx[self.impulse + i];
+        }
+        if let Some(o) = self.impulse_stance {
+            for i in 0..6 {
+                t.impulse_stance[i] += dx[o + i];
+            }
         }
         self.project(t)
     }

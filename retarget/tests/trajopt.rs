@@ -159,7 +159,7 @@ fn speeds_must_be_positive() {
         )
         .unwrap_err()
         .to_string();
-        assert!(err.contains("must be > 0"), "{err}");
+        assert!(err.contains("> 0 for running"), "{err}");
     }
     assert!(!work.join("gait-0.00.json").exists());
     let _ = std::fs::remove_dir_all(&work);

@@ -12,7 +12,7 @@ use chase_retarget::library::{
 use chase_retarget::plots::plot_gaits;
 use chase_retarget::reference::kinematic_gait;
 use chase_retarget::stride::{
-    detect_contacts, find_steps, step_in_range, ContactConfig, StepCandidate,
+    detect_contacts, find_steps_of, step_of_in_range, ContactConfig, GaitKind, StepCandidate,
 };
 use chase_retarget::trajopt::{Formulation, TrajOptConfig};
 use clap::{Subcommand, ValueEnum};
@@ -55,9 +55,28 @@ impl From<FormulationArg> for Formulation {
     }
 }
 
+/// Which kind of step (`--gait`).
+#[derive(Clone, Copy, ValueEnum)]
+enum GaitArg {
+    /// Single support, flight, the other foot's touchdown.
+    Running,
+    /// Single support, the other foot's touchdown, double support.
+    Walking,
+}
+
+impl From<GaitArg> for GaitKind {
+    fn from(g: GaitArg) -> GaitKind {
+        match g {
+            GaitArg::Running => GaitKind::Running,
+            GaitArg::Walking => GaitKind::Walking,
+        }
+    }
+}
+
 #[derive(Subcommand)]
 enum Command {
-    /// Contact timing and the most periodic running steps of a clip (saved to the cache).
+    /// Contact timing and the most periodic running or walking steps of a clip (saved to
+    /// the cache).
     Strides {
         /// Folder of the LAFAN-G1 clips (else CHASE_LAFAN_DIR, else ../shared/data/lafan1_g1).
         #[arg(long)]
@@ -65,18 +84,27 @@ enum Command {
         /// Clip file name in that folder.
         #[arg(long, default_value = "sprint1_subject2.csv")]
         clip: String,
-        /// Slowest step considered (m/s).
-        #[arg(long, default_value_t = 2.5)]
-        min_speed: f64,
+        /// Which steps: running (single support + flight) or walking (single support +
+        /// double support).
+        #[arg(long, value_enum, default_value = "running")]
+        gait: GaitArg,
+        /// Slowest step considered (m/s; default 2.5 running, 0.3 walking).
+        #[arg(long)]
+        min_speed: Option<f64>,
         /// Candidates printed.
         #[arg(long, default_value_t = 10)]
         top: usize,
         /// Evaluate the step starting in this frame range instead, e.g. 4836..4860.
         #[arg(long)]
         frames: Option<String>,
-        /// Contact height threshold above the ground (m).
-        #[arg(long, default_value_t = 0.03)]
-        threshold: f64,
+        /// Contact height threshold above the ground (m; default 0.03 running, 0.02
+        /// walking).
+        #[arg(long)]
+        threshold: Option<f64>,
+        /// A foot is down only below this horizontal speed (m/s; default none running,
+        /// 0.4 walking).
+        #[arg(long)]
+        max_foot_speed: Option<f64>,
         /// Cache folder for derived data (never committed).
         #[arg(long, default_value = "cache/retarget")]
         cache: PathBuf,
@@ -109,26 +137,33 @@ enum Command {
         /// Problem to pose.
         #[arg(long, value_enum, default_value = "dynamic")]
         formulation: FormulationArg,
-        /// Speeds in continuation order (m/s), comma separated.
-        #[arg(
-            long,
-            default_value = "3.6,3.4,3.2,3.0,2.8,2.6,2.4,2.2,2.0,1.8,1.6,1.4,1.2",
-            value_delimiter = ','
-        )]
-        speeds: Vec<f64>,
-        /// Clip of the human step.
-        #[arg(long, default_value = "sprint1_subject2.csv")]
-        clip: String,
+        /// Running (single support + flight; the running library) or walking (single
+        /// support + the other foot's impact + double support; the walking library).
+        #[arg(long, value_enum, default_value = "running")]
+        gait: GaitArg,
+        /// Speeds in continuation order (m/s), comma separated; each gait is warm-started
+        /// from the solved one nearest in speed (default running
+        /// 3.6,3.4,...,1.2; walking 0.6,0.8,1.0,0.4,0.2,0.0: up from the human step's
+        /// speed, then down to stepping in place).
+        #[arg(long, value_delimiter = ',')]
+        speeds: Option<Vec<f64>>,
+        /// Clip of the human step (default running sprint1_subject2.csv, walking
+        /// walk1_subject1.csv).
+        #[arg(long)]
+        clip: Option<String>,
         /// Frame range of the human step, e.g. 4314..4323 (default: the most periodic
-        /// step of the clip within 0.15 m/s of the fastest speed).
+        /// step of the clip within 0.15 m/s of the first speed).
         #[arg(long)]
         frames: Option<String>,
         /// Intervals in single support.
         #[arg(long, default_value_t = 10)]
         single_support: usize,
-        /// Intervals in flight.
+        /// Intervals in flight (running).
         #[arg(long, default_value_t = 5)]
         flight: usize,
+        /// Intervals in double support (walking).
+        #[arg(long, default_value_t = 4)]
+        double_support: usize,
         /// Box (infinity-norm) trust region instead of the 2-norm one.
         #[arg(long)]
         box_trust_region: bool,
@@ -142,13 +177,25 @@ enum Command {
         /// target on the optimized 2.6-3.0 m/s gaits by up to 0.004 rad).
         #[arg(long, default_value_t = 6)]
         degree: usize,
-        /// Output library (default cache/retarget/<formulation>.json; never committed).
+        /// Output library (default cache/retarget/<formulation>.json running,
+        /// cache/retarget/walking-<formulation>.json walking; never committed).
         #[arg(long)]
         out: Option<PathBuf>,
         /// Work folder of finished gaits, reports and plots (default
-        /// cache/retarget/<formulation>/); a rerun resumes from it.
+        /// cache/retarget/<formulation>/ or walking-<formulation>/); a rerun resumes from
+        /// it.
         #[arg(long)]
         work: Option<PathBuf>,
+    },
+    /// One library from several (the walking and the running library): every gait of
+    /// each, sorted by speed, for one lookup by commanded speed.
+    Merge {
+        /// The libraries to merge.
+        #[arg(required = true, num_args = 2..)]
+        libraries: Vec<PathBuf>,
+        /// Output library (derived from LAFAN1: local only, never committed).
+        #[arg(long, default_value = "cache/retarget/walking-running.json")]
+        out: PathBuf,
     },
     /// Re-verify a gait library: format, joint order, periodicity of the nodes, continuity.
     Check {
@@ -157,17 +204,21 @@ enum Command {
     },
 }
 
-fn print_steps(steps: &[&StepCandidate]) {
+fn print_steps(steps: &[&StepCandidate], kind: GaitKind) {
+    let (second, t_second) = match kind {
+        GaitKind::Running => ("flight", "T_fl"),
+        GaitKind::Walking => ("double", "T_ds"),
+    };
     println!(
         "{:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>7} {:>6} {:>6} {:>6}",
         "start",
-        "flight",
+        second,
         "end",
         "stance",
         "m/s",
         "L [m]",
         "T_ss",
-        "T_fl",
+        t_second,
         "joints",
         "dz",
         "tilt",
@@ -183,7 +234,7 @@ fn print_steps(steps: &[&StepCandidate]) {
             s.speed,
             s.length,
             s.t_single,
-            s.t_flight,
+            s.t_flight + s.t_double,
             s.joint_rms,
             s.height_diff,
             s.tilt_diff,
@@ -266,11 +317,13 @@ pub fn run(args: Args) -> Result<()> {
         Command::Optimize {
             clips,
             formulation,
+            gait,
             speeds,
             clip,
             frames,
             single_support,
             flight,
+            double_support,
             max_iter,
             box_trust_region,
             effort_scale,
@@ -279,39 +332,72 @@ pub fn run(args: Args) -> Result<()> {
             work,
         } => {
             let form = Formulation::from(formulation);
+            let kind = GaitKind::from(gait);
+            let walking = kind == GaitKind::Walking;
+            let speeds = speeds.unwrap_or_else(|| {
+                if walking {
+                    vec![0.6, 0.8, 1.0, 0.4, 0.2, 0.0]
+                } else {
+                    (0..13)
+                        .map(|i| 3.6 - 0.2 * i as f64)
+                        .map(|v| (v * 10.0).round() / 10.0)
+                        .collect()
+                }
+            });
+            let clip = clip.unwrap_or_else(|| {
+                if walking {
+                    "walk1_subject1.csv"
+                } else {
+                    "sprint1_subject2.csv"
+                }
+                .to_string()
+            });
             anyhow::ensure!(!speeds.is_empty(), "--speeds: give at least one speed");
             for &v in &speeds {
-                anyhow::ensure!(v > 0.0 && v.is_finite(), "--speeds: {v} must be > 0");
+                if walking {
+                    anyhow::ensure!(
+                        v >= 0.0 && v.is_finite(),
+                        "--speeds: {v} must be >= 0 (walking)"
+                    );
+                } else {
+                    anyhow::ensure!(
+                        v > 0.0 && v.is_finite(),
+                        "--speeds: {v} must be > 0 (running)"
+                    );
+                }
             }
             anyhow::ensure!(
-                single_support >= 2 && flight >= 1,
-                "--single-support must be >= 2 and --flight >= 1"
+                single_support >= 2 && flight >= 1 && double_support >= 1,
+                "--single-support must be >= 2, --flight and --double-support >= 1"
             );
             let dir = clip_folder(clips.as_deref())?;
             let robot = Robot::load_default()?;
             let c = Clip::load(&dir.join(&clip), &robot)?;
-            let contacts = detect_contacts(&robot, &c, ContactConfig::default());
+            let contacts = detect_contacts(&robot, &c, ContactConfig::for_kind(kind));
             let step = match frames {
                 Some(range) => {
                     let (a, b) = parse_range(&range)?;
-                    step_in_range(&robot, &c, &contacts, a, b)?
+                    step_of_in_range(&robot, &c, &contacts, a, b, kind)?
                 }
-                None => human_step_for(&robot, &c, &contacts, &speeds)
+                None => human_step_for(&robot, &c, &contacts, &speeds, kind)
                     .map_err(|e| anyhow::anyhow!("{clip}: {e}"))?,
             };
             println!(
-                "human step {}:{}-{} ({:.2} m/s, T_ss {:.3} s, T_fl {:.3} s, stance {})",
+                "human step {}:{}-{} ({:.2} m/s, T_ss {:.3} s, {} {:.3} s, stance {})",
                 clip,
                 step.start,
                 step.end,
                 step.speed,
                 step.t_single,
-                step.t_flight,
+                if walking { "T_ds" } else { "T_fl" },
+                step.t_flight + step.t_double,
                 ["left", "right"][step.stance]
             );
             let config = TrajOptConfig {
+                gait: kind,
                 single_support_intervals: single_support,
                 flight_intervals: flight,
+                double_support_intervals: double_support,
                 effort_scale,
                 sqp: chase_retarget::sqp::SqpSettings {
                     max_iter,
@@ -320,7 +406,11 @@ pub fn run(args: Args) -> Result<()> {
                 },
                 ..TrajOptConfig::default()
             };
-            let name = formulation.name();
+            let name = if walking {
+                format!("walking-{}", formulation.name())
+            } else {
+                formulation.name()
+            };
             let work = work.unwrap_or_else(|| PathBuf::from(format!("cache/retarget/{name}")));
             let out = out.unwrap_or_else(|| PathBuf::from(format!("cache/retarget/{name}.json")));
             let solved = continuation(
@@ -387,6 +477,27 @@ pub fn run(args: Args) -> Result<()> {
             );
             Ok(())
         }
+        Command::Merge { libraries, out } => {
+            let robot = Robot::load_default()?;
+            let mut parts = vec![];
+            for path in &libraries {
+                parts.push((path.display().to_string(), GaitLibrary::load(path, &robot)?));
+            }
+            let lib = GaitLibrary::merge(parts)?;
+            lib.save(&out)?;
+            let speeds: Vec<String> = lib
+                .gaits
+                .iter()
+                .map(|g| format!("{:.2}{}", g.speed, if g.is_walking() { "w" } else { "r" }))
+                .collect();
+            println!(
+                "wrote {} ({} gaits: {} m/s; w walking, r running)",
+                out.display(),
+                lib.gaits.len(),
+                speeds.join(" ")
+            );
+            Ok(())
+        }
         Command::Check { library } => {
             let robot = Robot::load_default()?;
             let lib = GaitLibrary::load(&library, &robot)?;
@@ -416,39 +527,67 @@ pub fn run(args: Args) -> Result<()> {
         Command::Strides {
             clips,
             clip,
+            gait,
             min_speed,
             top,
             frames,
             threshold,
+            max_foot_speed,
             cache,
         } => {
-            anyhow::ensure!(min_speed > 0.0, "--min-speed must be > 0, got {min_speed}");
+            let kind = GaitKind::from(gait);
+            let min_speed = min_speed.unwrap_or(match kind {
+                GaitKind::Running => 2.5,
+                GaitKind::Walking => 0.3,
+            });
+            anyhow::ensure!(
+                min_speed > 0.0 && min_speed.is_finite(),
+                "--min-speed must be > 0, got {min_speed}"
+            );
             let dir = clip_folder(clips.as_deref())?;
             let robot = Robot::load_default()?;
             let c = Clip::load(&dir.join(&clip), &robot)?;
+            let base = ContactConfig::for_kind(kind);
             let cfg = ContactConfig {
-                threshold,
-                ..ContactConfig::default()
+                threshold: threshold.unwrap_or(base.threshold),
+                max_foot_speed: max_foot_speed.unwrap_or(base.max_foot_speed),
+                ..base
             };
+            anyhow::ensure!(
+                cfg.threshold.is_finite() && cfg.threshold > 0.0,
+                "--threshold must be finite and > 0, got {}",
+                cfg.threshold
+            );
+            anyhow::ensure!(
+                cfg.max_foot_speed > 0.0,
+                "--max-foot-speed must be > 0, got {}",
+                cfg.max_foot_speed
+            );
             let contacts = detect_contacts(&robot, &c, cfg);
             println!(
-                "{}: {} frames at {} fps, ground at {:.3} m, contact below +{threshold} m",
+                "{}: {} frames at {} fps, ground at {:.3} m, contact below +{} m and {} m/s",
                 clip,
                 c.len(),
                 c.fps,
-                contacts.ground
+                contacts.ground,
+                cfg.threshold,
+                cfg.max_foot_speed
             );
             let steps = match frames {
                 Some(range) => {
                     let (a, b) = parse_range(&range)?;
-                    vec![step_in_range(&robot, &c, &contacts, a, b)?]
+                    vec![step_of_in_range(&robot, &c, &contacts, a, b, kind)?]
                 }
-                None => find_steps(&robot, &c, &contacts, min_speed),
+                None => find_steps_of(&robot, &c, &contacts, min_speed, kind),
             };
             if steps.is_empty() {
-                bail!("{clip}: no running step at >= {min_speed} m/s");
+                let what = match kind {
+                    GaitKind::Running => "running step (single support + flight)",
+                    GaitKind::Walking => "walking step (single support + double support)",
+                };
+                bail!("{clip}: no {what} at >= {min_speed} m/s");
             }
-            print_steps(&steps.iter().take(top).collect::<Vec<_>>());
+            print_steps(&steps.iter().take(top).collect::<Vec<_>>(), kind);
             let out = cache.join(format!("strides-{}.json", clip.trim_end_matches(".csv")));
             write_atomic(
                 &out,
@@ -481,8 +620,16 @@ fn parse_range(range: &str) -> Result<(usize, usize)> {
 
 fn print_row(r: &GaitRow) {
     let v = &r.violations;
+    let last = if r.double_support_min_force.is_finite() {
+        format!(
+            "double support: least foot force {:.0} N",
+            r.double_support_min_force
+        )
+    } else {
+        format!("flight clearance {:.3} m", r.flight_min_height)
+    };
     println!(
-        "{:>5.2} m/s  {:<13} {:>4} it {:>7.1} s  eq {:.1e} (dyn {:.1e} N m)  ineq {:.1e}  RMS vs human {:.3} rad / {:.3} m  peak torque {:.0} N m  fit {:.4} m / {:.4} rad  flight clearance {:.3} m",
+        "{:>5.2} m/s  {:<13} {:>4} it {:>7.1} s  eq {:.1e} (dyn {:.1e} N m)  ineq {:.1e}  RMS vs human {:.3} rad / {:.3} m  peak torque {:.0} N m  fit {:.4} m / {:.4} rad  {}",
         r.speed,
         match (r.resumed, r.converged, r.optimal) {
             (true, _, _) => "(resumed)",
@@ -500,7 +647,7 @@ fn print_row(r: &GaitRow) {
         r.peak_torque,
         r.fit_error.0,
         r.fit_error.1,
-        r.flight_min_height
+        last
     );
 }
 

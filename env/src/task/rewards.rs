@@ -78,7 +78,7 @@ fn goal_yaw_rate(i: &RewardInputs) -> f64 {
     (-(i.data.qvel()[5] - i.yaw_rate_command).powi(2) / i.config.goal_sigma).exp()
 }
 fn contact_position(i: &RewardInputs) -> f64 {
-    if i.reference.domain != 0 {
+    if !i.reference.stance_down {
         return 0.0;
     }
     let foot = i.robot.foot_bodies[i.reference.stance];
@@ -88,7 +88,7 @@ fn contact_position(i: &RewardInputs) -> f64 {
     (-dist / i.config.contact_pos_sigma).exp()
 }
 fn contact_velocity(i: &RewardInputs) -> f64 {
-    if i.reference.domain != 0 {
+    if !i.reference.stance_down {
         return 0.0;
     }
     let foot = i.robot.foot_bodies[i.reference.stance];
