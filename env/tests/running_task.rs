@@ -242,3 +242,69 @@ fn the_heading_controlled_yaw_rate_is_the_observed_command() {
         assert!(checked > 20, "{checked}");
     }
 }
+
+/// A new command that picks a gait of another period carries the phase clock over: the
+/// observed phase is the same just before and just after the switch, and then advances at
+/// the new gait's rate (it used to jump to `(t + t0) / T_new`).
+#[test]
+fn a_gait_switch_carries_the_phase_over() {
+    use chase_env::gait::GaitLibrary;
+    use chase_env::gait::ReferenceType;
+    use chase_env::synthetic_gait::{synthetic_gait, SyntheticGaitConfig};
+    use chase_env::task::observations::find_term;
+    let robot = Robot::load_default().unwrap();
+    let slow = SyntheticGaitConfig {
+        t_single: 0.25,
+        t_flight: 0.15,
+        single_support_intervals: 12,
+        flight_intervals: 8,
+        ..SyntheticGaitConfig::at_speed(2.0)
+    };
+    let gaits = vec![
+        synthetic_gait(&robot, slow),
+        synthetic_gait(&robot, SyntheticGaitConfig::at_speed(3.0)),
+    ];
+    let (t_slow, t_fast) = (gaits[0].period(), gaits[1].period());
+    assert!((t_slow - t_fast).abs() > 0.1, "{t_slow} {t_fast}");
+    let lib = GaitLibrary::new(
+        ReferenceType::KinematicRetarget,
+        &robot,
+        gaits,
+        Default::default(),
+    );
+    let cfg = TaskConfig {
+        slowest_reset_share: 0.0,
+        ..TaskConfig::default()
+    };
+    let mut t = RunningTask::new(Arc::new(robot), lib, cfg, 1, 2, 3, None);
+    let (offset, _) = find_term(chase_env::task::ACTOR_TERMS, "gait_phase_sin_cos").unwrap();
+    let (mut o, mut co) = (vec![0.0; ACTOR_OBS], vec![0.0; CRITIC_OBS]);
+    let phase = |o: &[f32]| {
+        let (s, c) = (o[offset] as f64, o[offset + 1] as f64);
+        s.atan2(c).rem_euclid(std::f64::consts::TAU) / std::f64::consts::TAU
+    };
+    t.set_command(0, [2.0, 0.0, 0.0]);
+    let zero = vec![0.0f32; 21];
+    for _ in 0..5 {
+        t.observe(&mut o, &mut co);
+        assert!(!t.step(&zero).dones[0], "fell during the test");
+    }
+    t.observe(&mut o, &mut co);
+    let before = phase(&o);
+    t.set_command(0, [3.0, 0.0, 0.0]);
+    t.observe(&mut o, &mut co);
+    let after = phase(&o);
+    println!(
+        "phase {before:.4} -> {after:.4} at the switch (periods {t_slow:.3} -> {t_fast:.3} s)"
+    );
+    assert!((after - before).abs() < 1e-4, "{before} -> {after}");
+    t.step(&zero);
+    t.observe(&mut o, &mut co);
+    let next = phase(&o);
+    let rate = (next - after).rem_euclid(1.0);
+    assert!(
+        (rate - 0.02 / t_fast).abs() < 1e-4,
+        "{rate} vs {}",
+        0.02 / t_fast
+    );
+}

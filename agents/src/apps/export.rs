@@ -116,7 +116,9 @@ pub const PHASE_CONVENTION: &str = "phi = ((t + t0) / period) mod 1 over the two
      of the commanded speed's gait (the nearest trained gait), t the time since the start and \
      t0 the start state's phase times the period; the observation holds (sin 2 pi phi, \
      cos 2 pi phi). Phase 0 is the touchdown of `phase_zero_touchdown`, phase 0.5 that of the \
-     other foot";
+     other foot. When a new command picks another gait, phi carries over (plus 0.5 when the \
+     two gaits' phase_zero_touchdown feet differ) and advances at the new gait's rate from \
+     there";
 
 /// Errors of exporting or loading a policy.
 #[derive(Debug, thiserror::Error)]

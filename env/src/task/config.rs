@@ -114,8 +114,15 @@ pub struct TaskConfig {
     pub lateral_kd: [f64; 2],
     /// Range of the lateral target line around the start (m).
     pub lateral_target: [f64; 2],
-    /// Share of resets that start on the slowest gait.
+    /// Share of resets that start on the slowest gait (or on the gait nearest
+    /// `reset_gait_speed` when that is set) whatever the command, so that the policy
+    /// learns the transition from that gait into the commanded one.
     pub slowest_reset_share: f64,
+    /// The gait those resets start on, by speed (m/s): e.g. 1.0, the fastest walking gait,
+    /// for a running policy on a merged walking + running library (the paper's walk -> run
+    /// resets). None: the slowest gait (default).
+    #[serde(default)]
+    pub reset_gait_speed: Option<f64>,
     /// Observation noise amplitudes: angular velocity, gravity, joint position, joint velocity.
     pub noise: [f64; 4],
     /// Rewards.
@@ -154,6 +161,7 @@ impl Default for TaskConfig {
             lateral_kd: [0.2, 0.4],
             lateral_target: [-0.5, 0.5],
             slowest_reset_share: 0.4,
+            reset_gait_speed: None,
             noise: [0.2, 0.05, 0.01, 0.5],
             rewards: RewardConfig::default(),
             adjust_reference: false,
@@ -166,6 +174,14 @@ impl Default for TaskConfig {
 impl TaskConfig {
     /// Checks ranges and shares; on error returns (key, message).
     pub fn validate(&self) -> Result<(), (String, String)> {
+        if let Some(v) = self.reset_gait_speed {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err((
+                    "task.reset_gait_speed".into(),
+                    format!("must be finite and >= 0, got {v}"),
+                ));
+            }
+        }
         for (key, value) in [
             ("task.max_lag_m", self.max_lag_m),
             ("task.max_lead_m", self.max_lead_m),

@@ -218,8 +218,10 @@ impl RunningTask {
         t.heading_control = false;
         t.lateral = None;
         t.next_resample = f64::INFINITY;
-        // The command picks the gait (and shapes an adjusted reference).
+        // The command picks the gait (and shapes an adjusted reference); the phase clock
+        // carries over into it.
         t.cache = None;
+        self.sync_gait(i);
     }
 
     /// Drops the outputs cached by `step` (the next `observe` recomputes them); for tests
@@ -316,8 +318,10 @@ impl RunningTask {
             let t = &mut self.tasks[i];
             t.command = cmd;
             t.next_resample = next;
-            // Another command may pick another gait: the cached reference is stale.
+            // Another command may pick another gait: the cached reference is stale, and
+            // the phase clock carries over into the new gait.
             t.cache = None;
+            self.sync_gait(i);
         }
         if let Some(lateral) = self.tasks[i].lateral {
             let d = self.sim.data(i);

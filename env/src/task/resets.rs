@@ -20,10 +20,10 @@ impl RunningTask {
         let draw = commands::draw(&self.config, rng);
         let slowest = rng.random_bool(self.config.slowest_reset_share);
         let resample = commands::resample_delay(&self.config, rng);
-        let gi = if slowest {
-            0
-        } else {
-            self.gait_index(draw.command[0])
+        let gi = match (slowest, self.config.reset_gait_speed) {
+            (true, Some(speed)) => self.gait_index(speed),
+            (true, None) => 0,
+            (false, _) => self.gait_index(draw.command[0]),
         };
         let g = &self.library.gaits[gi.min(n_gaits - 1)];
         let nodes = g.nodes.q.len() - 1;
@@ -55,9 +55,41 @@ impl RunningTask {
             action: vec![0.0; robot.num_joints()],
             latch_key: (usize::MAX, false),
             reward_terms: vec![0.0; REWARD_TERMS.len()],
+            gait: Some(gi.min(n_gaits - 1)),
             ..EnvTask::default()
         };
+        // The clock starts on the reset gait and carries over into the command's.
+        self.sync_gait(i);
         self.latch(i, true);
+    }
+
+    /// Carries the phase clock over when the command picks another gait than the one the
+    /// clock runs on: the phase stays where it is (plus one half-stride when the two gaits'
+    /// first stance feet differ, so the same foot stays in stance), only its rate changes
+    /// to the new gait's period. So a walk -> run transition (different periods, 1.5 s
+    /// and 0.6 s) continues the step in progress instead of jumping to another part of the
+    /// cycle.
+    pub(super) fn sync_gait(&mut self, i: usize) {
+        let gi = self.gait_index(self.tasks[i].command[0]);
+        let dt = self.dt();
+        let t = &self.tasks[i];
+        match t.gait {
+            Some(old) if old != gi => {
+                let (g_old, g_new) = (&self.library.gaits[old], &self.library.gaits[gi]);
+                let mut phi = t.phase(g_old, dt);
+                if g_old.stance != g_new.stance {
+                    phi = (phi + 0.5).rem_euclid(1.0);
+                }
+                let elapsed = t.steps as f64 * dt;
+                let offset = phi * g_new.period() - elapsed;
+                let t = &mut self.tasks[i];
+                t.phase_offset = offset;
+                t.gait = Some(gi);
+                t.cache = None;
+            }
+            Some(_) => {}
+            None => self.tasks[i].gait = Some(gi),
+        }
     }
 
     /// A per-episode stream derived from the environment's own RNG state.

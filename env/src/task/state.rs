@@ -86,6 +86,12 @@ pub(crate) struct EnvTask {
     pub latch_key: (usize, bool),
     /// Stance-foot position at touchdown (the contact rewards' anchor).
     pub foot_touchdown: [f64; 3],
+    /// The gait the phase clock currently runs on (index into the library); when the
+    /// command picks another gait the phase is carried over (see
+    /// `RunningTask::sync_gait`). None in snapshots from before the carry-over: the next
+    /// sync adopts the command's gait without moving the phase.
+    #[serde(default)]
+    pub gait: Option<usize>,
     /// The weighted reward terms of the last step, in [`super::rewards::REWARD_TERMS`]
     /// order (logging only; older snapshots hold another layout, which the next step
     /// overwrites).
