@@ -118,35 +118,44 @@ pub fn plot_gaits(
         let mu = optimized_report(&s.gait)
             .map(|r| r.config.friction)
             .unwrap_or(0.7);
-        let (mut fz, mut ft, mut cone) = (vec![], vec![], vec![]);
-        for (tk, f) in t.iter().zip(&s.gait.nodes.forces) {
-            let z: f64 = (0..4).map(|c| f[3 * c + 2]).sum();
-            let tan: f64 = (0..4)
-                .map(|c| (f[3 * c].powi(2) + f[3 * c + 1].powi(2)).sqrt())
-                .sum();
-            fz.push((*tk, z));
-            ft.push((*tk, tan));
-            cone.push((*tk, mu * z));
+        // Per foot in contact: the stance foot's 4 corners, then (walking) the other's.
+        let feet = s.gait.nodes.forces.first().map_or(1, |f| f.len() / 12);
+        let foot_names = ["stance foot", "other foot"];
+        let mut labels = vec![];
+        for name in foot_names.iter().take(feet) {
+            labels.push([
+                format!("{name} normal"),
+                format!("{name} tangential (sum of corners)"),
+                format!("{name} cone limit mu * normal"),
+            ]);
         }
+        let mut curves: Vec<[Vec<(f64, f64)>; 3]> = vec![Default::default(); feet];
+        for (tk, f) in t.iter().zip(&s.gait.nodes.forces) {
+            for (fi, c3) in curves.iter_mut().enumerate() {
+                let z: f64 = (0..4).map(|c| f[12 * fi + 3 * c + 2]).sum();
+                let tan: f64 = (0..4)
+                    .map(|c| (f[12 * fi + 3 * c].powi(2) + f[12 * fi + 3 * c + 1].powi(2)).sqrt())
+                    .sum();
+                c3[0].push((*tk, z));
+                c3[1].push((*tk, tan));
+                c3[2].push((*tk, mu * z));
+            }
+        }
+        let force_series: Vec<Series> = curves
+            .into_iter()
+            .zip(&labels)
+            .flat_map(|(c3, l)| {
+                c3.into_iter()
+                    .zip(l.iter())
+                    .map(|(points, label)| Series { label, points })
+            })
+            .collect();
         line_chart(
             &dir.join("ground_forces.svg"),
-            "stance-foot ground reaction vs friction cone",
+            "ground reaction per foot vs friction cone",
             "t [s]",
             "N",
-            &[
-                Series {
-                    label: "normal",
-                    points: fz,
-                },
-                Series {
-                    label: "tangential (sum of corners)",
-                    points: ft,
-                },
-                Series {
-                    label: "cone limit mu * normal",
-                    points: cone,
-                },
-            ],
+            &force_series,
         )?;
         let mut tq = vec![];
         let tl: Vec<String> = names.iter().map(|n| n.replace("_joint", "")).collect();
@@ -219,6 +228,43 @@ pub fn plot_gaits(
             label: "peak |torque|",
             points: pts(&|r| r.peak_torque),
         }],
+    )?;
+    Ok(())
+}
+
+/// Step length and period against speed for every gait of `lib`, walking and running
+/// gaits as separate series (the whole-range library of `chase retarget merge`).
+pub fn plot_library_steps(
+    lib: &chase_env::gait::GaitLibrary,
+    path: &Path,
+) -> Result<(), RetargetError> {
+    let pick = |walking: bool, f: &dyn Fn(&chase_env::gait::Gait) -> f64| {
+        lib.gaits
+            .iter()
+            .filter(|g| g.is_walking() == walking)
+            .map(|g| (g.speed, f(g)))
+            .collect::<Vec<_>>()
+    };
+    let series = [
+        ("walking: step length [m]", pick(true, &|g| g.step_length)),
+        ("walking: period [s]", pick(true, &|g| g.period())),
+        ("running: step length [m]", pick(false, &|g| g.step_length)),
+        ("running: period [s]", pick(false, &|g| g.period())),
+    ];
+    let series: Vec<Series> = series
+        .iter()
+        .filter(|(_, p)| !p.is_empty())
+        .map(|(label, points)| Series {
+            label,
+            points: points.clone(),
+        })
+        .collect();
+    line_chart(
+        path,
+        "step length and period (two steps) vs speed",
+        "speed [m/s]",
+        "m, s",
+        &series,
     )?;
     Ok(())
 }

@@ -173,10 +173,12 @@ enum Command {
         /// SQP iteration limit per gait.
         #[arg(long, default_value_t = 150)]
         max_iter: usize,
-        /// Bezier degree per domain (6: degree 5, the authors', misses the 0.02 rad fit
-        /// target on the optimized 2.6-3.0 m/s gaits by up to 0.004 rad).
-        #[arg(long, default_value_t = 6)]
-        degree: usize,
+        /// Bezier degree per domain (default 6 running: degree 5, the authors', misses the
+        /// 0.02 rad fit target on the optimized 2.6-3.0 m/s gaits by up to 0.004 rad; 8
+        /// walking: its 0.57 s single support needs it, 6 gives 0.037 rad, 8 0.018 rad on
+        /// the 0.6 m/s gait).
+        #[arg(long)]
+        degree: Option<usize>,
         /// Output library (default cache/retarget/<formulation>.json running,
         /// cache/retarget/walking-<formulation>.json walking; never committed).
         #[arg(long)]
@@ -334,6 +336,11 @@ pub fn run(args: Args) -> Result<()> {
             let form = Formulation::from(formulation);
             let kind = GaitKind::from(gait);
             let walking = kind == GaitKind::Walking;
+            let degree = degree.unwrap_or(if walking { 8 } else { 6 });
+            anyhow::ensure!(
+                (1..=15).contains(&degree),
+                "--degree must be in 1..=15, got {degree}"
+            );
             let speeds = speeds.unwrap_or_else(|| {
                 if walking {
                     vec![0.6, 0.8, 1.0, 0.4, 0.2, 0.0]
@@ -485,16 +492,19 @@ pub fn run(args: Args) -> Result<()> {
             }
             let lib = GaitLibrary::merge(parts)?;
             lib.save(&out)?;
+            let plot = out.with_extension("steps.svg");
+            chase_retarget::plots::plot_library_steps(&lib, &plot)?;
             let speeds: Vec<String> = lib
                 .gaits
                 .iter()
                 .map(|g| format!("{:.2}{}", g.speed, if g.is_walking() { "w" } else { "r" }))
                 .collect();
             println!(
-                "wrote {} ({} gaits: {} m/s; w walking, r running)",
+                "wrote {} ({} gaits: {} m/s; w walking, r running) and {}",
                 out.display(),
                 lib.gaits.len(),
-                speeds.join(" ")
+                speeds.join(" "),
+                plot.display()
             );
             Ok(())
         }
