@@ -23,6 +23,21 @@ fn chase(args: &[&str]) -> (bool, String) {
     )
 }
 
+/// Runs `chase args` in the repository root; returns (success, stdout, stderr).
+fn chase_out(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_chase"))
+        .args(args)
+        .current_dir(root())
+        .env_remove("RUST_BACKTRACE")
+        .output()
+        .expect("the chase binary runs");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
 fn refused(args: &[&str], needle: &str) {
     let (ok, err) = chase(args);
     assert!(!ok, "chase {args:?} succeeded");
@@ -166,5 +181,45 @@ fn atomic_writes_replace_only_regular_files_and_leave_no_temporaries() {
         .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
         .collect();
     assert!(leftovers.is_empty(), "temporaries left: {leftovers:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_walled_in_goal_is_reported_as_a_failure_with_its_reason() {
+    let dir = temp("walled");
+    let (h, cx) = (2.0, 10.0);
+    let mut text = String::from(
+        "format = 1\nname = \"walled-in\"\nlength = 10.0\ngoal_radius = 0.5\nobstacle_height = 1.0\n",
+    );
+    for (from, to) in [
+        ([cx - h, h], [cx + h, h]),
+        ([cx - h, -h], [cx + h, -h]),
+        ([cx + h, -h], [cx + h, h]),
+        ([cx - h, -h], [cx - h, h]),
+    ] {
+        text.push_str(&format!(
+            "\n[[obstacles]]\nkind = \"wall\"\nfrom = {from:?}\nto = {to:?}\nthickness = 0.2\n"
+        ));
+    }
+    let course = dir.join("walled.toml");
+    std::fs::write(&course, text).unwrap();
+    let out = dir.join("out");
+    let (ok, stdout, stderr) = chase_out(&[
+        "course",
+        "run",
+        "--course",
+        course.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    assert!(
+        stdout.contains("success false: goal unreachable"),
+        "{stdout}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["result"]["success"], false);
+    assert_eq!(summary["result"]["failure"], "goal unreachable");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -112,7 +112,7 @@ pub fn course_bench(
             failures: runs
                 .iter()
                 .filter(|r| !r.success)
-                .map(|r| r.course.clone())
+                .map(|r| format!("{} ({})", r.course, r.failure.as_deref().unwrap_or("?")))
                 .collect(),
         });
     }

@@ -81,6 +81,9 @@ pub enum CourseError {
     },
 }
 
+/// Largest obstacle coordinate and course length accepted (m).
+pub const MAX_COORDINATE: f64 = 1000.0;
+
 /// Radius of the start area that must stay free (m).
 pub const START_CLEARANCE: f64 = 0.6;
 
@@ -160,10 +163,36 @@ impl Course {
         if !(self.length.is_finite() && self.length > 1.0) {
             return Err(bad(format!("length must be > 1 m, got {}", self.length)));
         }
-        if !(self.goal_radius > 0.0 && self.obstacle_height > 0.0) {
+        if self.length > MAX_COORDINATE {
+            return Err(bad(format!(
+                "length must be <= {MAX_COORDINATE} m, got {}",
+                self.length
+            )));
+        }
+        if !(self.goal_radius.is_finite()
+            && self.goal_radius > 0.0
+            && self.obstacle_height.is_finite()
+            && self.obstacle_height > 0.0)
+        {
             return Err(bad("goal_radius and obstacle_height must be > 0".into()));
         }
         for (i, o) in self.obstacles.iter().enumerate() {
+            let coords: Vec<(&str, f64)> = match o {
+                Obstacle::Post { x, y, .. } => vec![("x", *x), ("y", *y)],
+                Obstacle::Wall { from, to, .. } => vec![
+                    ("from[0]", from[0]),
+                    ("from[1]", from[1]),
+                    ("to[0]", to[0]),
+                    ("to[1]", to[1]),
+                ],
+            };
+            for (key, v) in coords {
+                if !(v.is_finite() && v.abs() <= MAX_COORDINATE) {
+                    return Err(bad(format!(
+                        "obstacles[{i}].{key}: must be finite and within +-{MAX_COORDINATE} m, got {v}"
+                    )));
+                }
+            }
             let size = match o {
                 Obstacle::Post { radius, .. } => *radius,
                 Obstacle::Wall { thickness, .. } => *thickness,
@@ -184,6 +213,80 @@ impl Course {
             }
         }
         Ok(())
+    }
+
+    /// Whether the stand-in body (its half width as clearance) can get from the start into
+    /// the goal region through the free plane: a flood fill over a grid around the course
+    /// and its obstacles. A walled-in goal is unreachable.
+    pub fn goal_reachable(&self) -> bool {
+        let margin = 2.0;
+        let (mut x0, mut x1, mut y0, mut y1) = (-margin, self.length + margin, -margin, margin);
+        for o in &self.obstacles {
+            let pts = match *o {
+                Obstacle::Post { x, y, radius } => {
+                    vec![[x - radius, y - radius], [x + radius, y + radius]]
+                }
+                Obstacle::Wall {
+                    from,
+                    to,
+                    thickness,
+                } => vec![
+                    [from[0] - thickness, from[1] - thickness],
+                    [from[0] + thickness, from[1] + thickness],
+                    [to[0] - thickness, to[1] - thickness],
+                    [to[0] + thickness, to[1] + thickness],
+                ],
+            };
+            for [x, y] in pts {
+                x0 = x0.min(x - margin);
+                x1 = x1.max(x + margin);
+                y0 = y0.min(y - margin);
+                y1 = y1.max(y + margin);
+            }
+        }
+        // At most about four million cells, at most 5 cm each way.
+        let cell = 0.05f64.max(((x1 - x0) * (y1 - y0) / 4.0e6).sqrt());
+        let nx = ((x1 - x0) / cell).ceil() as usize + 1;
+        let ny = ((y1 - y0) / cell).ceil() as usize + 1;
+        let centre = |i: usize, j: usize| (x0 + i as f64 * cell, y0 + j as f64 * cell);
+        // Lenient by one cell, so a passage as wide as the body is never called closed.
+        let free = |x: f64, y: f64| {
+            self.obstacles
+                .iter()
+                .all(|o| o.distance(x, y) > BODY_HALF_WIDTH - cell)
+        };
+        let index = |x: f64, y: f64| {
+            (
+                ((x - x0) / cell).round() as usize,
+                ((y - y0) / cell).round() as usize,
+            )
+        };
+        let mut seen = vec![false; nx * ny];
+        let (si, sj) = index(0.0, 0.0);
+        let mut stack = vec![(si, sj)];
+        seen[sj * nx + si] = true;
+        while let Some((i, j)) = stack.pop() {
+            let (x, y) = centre(i, j);
+            if (x - self.length).hypot(y) <= self.goal_radius {
+                return true;
+            }
+            let neighbours = [
+                (i.wrapping_sub(1), j),
+                (i + 1, j),
+                (i, j.wrapping_sub(1)),
+                (i, j + 1),
+            ];
+            for (a, b) in neighbours {
+                if a < nx && b < ny && !seen[b * nx + a] {
+                    seen[b * nx + a] = true;
+                    let (x, y) = centre(a, b);
+                    if free(x, y) {
+                        stack.push((a, b));
+                    }
+                }
+            }
+        }
+        false
     }
 
     /// Writes the course as TOML.

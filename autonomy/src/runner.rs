@@ -118,8 +118,12 @@ pub struct RunResult {
     pub safety: bool,
     /// Goal reached in time without collision.
     pub success: bool,
-    /// Goal reached in time.
+    /// Goal region (within `goal_radius` of the goal) reached in time.
     pub reached_goal: bool,
+    /// Why the run failed: "goal unreachable" (no free way for the body into the goal
+    /// region), "timeout" (the goal region not reached in time) or "collision"; `None` on
+    /// success.
+    pub failure: Option<String>,
     /// Control ticks with at least one robot-obstacle contact.
     pub collision_ticks: usize,
     /// Smallest true clearance (m).
@@ -223,7 +227,14 @@ pub fn run_course(
             }
         }
         // The layered command within what the running policy can follow.
-        let nominal = stack.mpc.limits.saturate(ctrl.command(speed, offset));
+        // The final approach heads for the goal itself: a detour offset held to the end
+        // would pass the goal beside it.
+        let nominal = stack.mpc.limits.saturate(match ctrl.odometry() {
+            Some(odo) if odo.x >= course.length - 2.0 * stack.detour.lookahead => {
+                toward(odo, [course.length, 0.0], speed, stack.control.heading_gain)
+            }
+            _ => ctrl.command(speed, offset),
+        });
         let cmd = if safety && have_map {
             let t0 = Instant::now();
             let out = mpc.solve(&safety_fn, truth, nominal);
@@ -291,18 +302,30 @@ pub fn run_course(
         }
         k += 1;
         let p = robot.pose();
-        if ctrl.path.locate(p.x, p.y).along >= course.length - course.goal_radius {
+        if (p.x - course.length).hypot(p.y) <= course.goal_radius {
             reached = true;
             break;
         }
     }
     let time = robot.time();
+    // A goal that no free way leads to is unreachable, even when the run got there
+    // through an obstacle.
+    let failure = if !course.goal_reachable() {
+        Some("goal unreachable")
+    } else if !reached {
+        Some("timeout")
+    } else if collision_ticks > 0 {
+        Some("collision")
+    } else {
+        None
+    };
     Ok(RunResult {
         course: course.name.clone(),
         speed,
         safety,
-        success: reached && collision_ticks == 0,
+        success: failure.is_none(),
         reached_goal: reached,
+        failure: failure.map(str::to_string),
         collision_ticks,
         min_clearance: min_clear,
         min_h,
@@ -317,6 +340,18 @@ pub fn run_course(
         trace,
         snapshot: record.then_some((map, safety_fn)),
     })
+}
+
+/// The body command at `speed` toward `goal` from `pose`, turning at `gain` times the
+/// bearing error (forward speed falls off with the cosine of the error, never backwards).
+fn toward(pose: Pose2, goal: [f64; 2], speed: f64, gain: f64) -> BodyCommand {
+    let bearing = (goal[1] - pose.y).atan2(goal[0] - pose.x);
+    let err = crate::geometry::wrap_angle(bearing - pose.yaw);
+    BodyCommand {
+        vx: speed * err.cos().max(0.0),
+        vy: 0.0,
+        wz: gain * err,
+    }
 }
 
 /// Errors of the stack configuration.

@@ -273,3 +273,65 @@ fn bad_course_input_is_named() {
         .to_string();
     assert!(err.contains("fov"), "{err}");
 }
+
+/// Four walls around (cx, 0), half size `h`; `door` leaves a 1.2 m gap in the near wall.
+fn box_around(cx: f64, h: f64, door: bool) -> Vec<Obstacle> {
+    let wall = |from: [f64; 2], to: [f64; 2]| Obstacle::Wall {
+        from,
+        to,
+        thickness: 0.2,
+    };
+    let mut w = vec![
+        wall([cx - h, h], [cx + h, h]),
+        wall([cx - h, -h], [cx + h, -h]),
+        wall([cx + h, -h], [cx + h, h]),
+    ];
+    if door {
+        w.push(wall([cx - h, -h], [cx - h, -0.6]));
+        w.push(wall([cx - h, 0.6], [cx - h, h]));
+    } else {
+        w.push(wall([cx - h, -h], [cx - h, h]));
+    }
+    w
+}
+
+#[test]
+fn a_walled_in_goal_is_a_failure_with_its_reason() {
+    let mut walled = course(box_around(10.0, 2.0, false), 10.0);
+    walled.goal_radius = 0.5;
+    assert!(!walled.goal_reachable());
+    let with_door = course(box_around(10.0, 2.0, true), 10.0);
+    assert!(with_door.goal_reachable());
+    assert!(course(vec![], 10.0).goal_reachable());
+    let stack = StackConfig::default();
+    let r = run_course(&walled, &stack, 2.0, true, 0, false).unwrap();
+    assert!(!r.success && !r.reached_goal, "{r:?}");
+    assert_eq!(r.failure.as_deref(), Some("goal unreachable"));
+    // Passing the goal's distance along the path beside the box is not reaching it.
+    let p = walled.length;
+    assert!(r.time > p / 2.0, "ended at {:.1} s", r.time);
+}
+
+#[test]
+fn an_open_course_succeeds_with_no_failure_reason() {
+    let c = course(vec![], 10.0);
+    let r = run_course(&c, &StackConfig::default(), 2.0, true, 0, false).unwrap();
+    assert!(r.success && r.reached_goal && r.failure.is_none(), "{r:?}");
+}
+
+#[test]
+fn a_course_with_a_non_finite_or_far_obstacle_is_refused_by_key() {
+    let text = |x: &str| {
+        format!(
+            "format = 1\nname = \"t\"\nlength = 10.0\ngoal_radius = 0.5\nobstacle_height = 1.0\n\n[[obstacles]]\nkind = \"post\"\nx = {x}\ny = 0.0\nradius = 0.2\n"
+        )
+    };
+    assert!(Course::parse(&text("5.0"), "c.toml").is_ok());
+    for x in ["nan", "inf", "1e9"] {
+        let e = Course::parse(&text(x), "c.toml").unwrap_err().to_string();
+        assert!(
+            e.contains("c.toml") && e.contains("obstacles[0].x"),
+            "{x}: {e}"
+        );
+    }
+}

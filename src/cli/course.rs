@@ -150,8 +150,8 @@ pub fn run(args: Args) -> Result<()> {
             let frames = (r.sim_time * stack.lidar.rate_hz).ceil().max(1.0);
             let ticks = (r.sim_time * stack.control_hz).round().max(1.0);
             println!(
-                "{}: success {} (goal {}, collision ticks {}), min clearance {:.3} m, min h {:.3}, mean speed {:.2} m/s, mean deviation {:.3}, {:.1} s",
-                c.name, r.success, r.reached_goal, r.collision_ticks, r.min_clearance, r.min_h, r.mean_speed, r.mean_deviation, r.time
+                "{}: success {}{} (goal {}, collision ticks {}), min clearance {:.3} m, min h {:.3}, mean speed {:.2} m/s, mean deviation {:.3}, {:.1} s",
+                c.name, r.success, r.failure.as_deref().map(|f| format!(": {f}")).unwrap_or_default(), r.reached_goal, r.collision_ticks, r.min_clearance, r.min_h, r.mean_speed, r.mean_deviation, r.time
             );
             let compute = s.lidar + s.map + s.poisson + s.mpc + s.filter;
             println!(
