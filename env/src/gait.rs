@@ -348,16 +348,48 @@ impl GaitLibrary {
         if self.joint_names != robot.joint_names {
             return Err(bad("joint names or order differ from the robot's".into()));
         }
+        if self.frames != OUTPUT_FRAMES {
+            return Err(bad(format!(
+                "frames {:?} are not the output frames {OUTPUT_FRAMES:?}",
+                self.frames
+            )));
+        }
         if self.gaits.is_empty() {
             return Err(bad("no gaits".into()));
         }
+        // Evaluation indexes 3 position, 4 quaternion, 3 + 3 velocity curves per frame, and
+        // shares one basis of at most 16 coefficients.
+        let curve_ok = |c: &Bezier| {
+            (1..=16).contains(&c.coeffs.len()) && c.coeffs.iter().all(|x| x.is_finite())
+        };
+        let frame_ok = |f: &FrameCurves| {
+            f.pos.len() == 3
+                && f.quat.len() == 4
+                && f.lin_vel.len() == 3
+                && f.ang_vel.len() == 3
+                && [&f.pos, &f.quat, &f.lin_vel, &f.ang_vel]
+                    .iter()
+                    .all(|cs| cs.iter().all(curve_ok))
+        };
         for (i, g) in self.gaits.iter().enumerate() {
+            if !(g.speed.is_finite() && g.step_length.is_finite()) {
+                return Err(bad(format!(
+                    "gaits[{i}]: speed {} and step_length {} must be finite",
+                    g.speed, g.step_length
+                )));
+            }
+            if g.stance > 1 {
+                return Err(bad(format!("gaits[{i}]: stance {} (0 or 1)", g.stance)));
+            }
             if g.domains.is_empty()
                 || g.domains.iter().any(|d| {
-                    d.duration.is_nan()
+                    !d.duration.is_finite()
                         || d.duration <= 0.0
                         || d.joints.len() != self.joint_names.len()
+                        || d.joint_vel.len() != self.joint_names.len()
                         || d.frames.len() != self.frames.len()
+                        || !d.joints.iter().chain(&d.joint_vel).all(curve_ok)
+                        || !d.frames.iter().all(frame_ok)
                 })
             {
                 return Err(bad(format!(

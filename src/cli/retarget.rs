@@ -406,8 +406,8 @@ pub fn run(args: Args) -> Result<()> {
                     );
                 }
                 println!(
-                    "  {:.2} m/s: step {:.3} m in {:.3} s, periodicity error {:.1e}, largest joint jump at a boundary {:.1e} rad, fit {:.4} m / {:.4} rad",
-                    g.speed, g.step_length, g.step_duration, g.periodicity, g.boundary_jump, g.fit_error.0, g.fit_error.1
+                    "  {:.2} m/s: step {:.3} m in {:.3} s, periodicity error {:.1e}, largest joint jump at a boundary {:.1e} rad, fit {:.4} m / {:.4} rad, curves vs a fresh fit of every node {:.1e}",
+                    g.speed, g.step_length, g.step_duration, g.periodicity, g.boundary_jump, g.fit_error.0, g.fit_error.1, g.curves.0
                 );
             })?;
             println!("ok");

@@ -8,6 +8,7 @@ use chase_retarget::clip::{clip_dir, Clip};
 
 /// Clip `name` (e.g. "sprint1_subject2.csv") from the LAFAN-G1 folder (`CHASE_LAFAN_DIR`,
 /// else `../shared/data/lafan1_g1`); panics with the reason when it cannot be read.
+#[allow(dead_code)]
 pub fn lafan_clip(robot: &Robot, name: &str) -> Clip {
     let Some(dir) = clip_dir(None) else {
         panic!(
