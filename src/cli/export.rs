@@ -1,6 +1,5 @@
 //! `chase export`: a training run's checkpoint as self-describing TorchScript.
 use anyhow::Result;
-use chase_agents::export::check_agreement;
 use chase_agents::play::export_run;
 use chase_env::provenance::write_atomic;
 use std::path::PathBuf;
@@ -19,7 +18,8 @@ pub struct Args {
     samples: Option<PathBuf>,
 }
 
-/// Exports, reports the reloaded file's agreement with the actor, refuses a mismatch.
+/// Exports, reports the reloaded file's agreement with the actor; a mismatch is refused
+/// before the file is moved into place.
 pub fn run(args: Args) -> Result<()> {
     let out = args.out.unwrap_or_else(|| args.run.join("policy.pt"));
     let (meta, agreement) = export_run(&args.run, &out)?;
@@ -33,7 +33,6 @@ pub fn run(args: Args) -> Result<()> {
         agreement.rows,
         agreement.max_abs_diff
     );
-    check_agreement(&agreement, &out)?;
     if let Some(path) = args.samples {
         write_atomic(&path, serde_json::to_string(&agreement)?.as_bytes())?;
         println!("wrote {}", path.display());

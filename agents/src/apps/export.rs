@@ -138,12 +138,14 @@ pub enum PolicyError {
         message: String,
     },
     /// The exported file does not reproduce the training actor.
-    #[error("{path}: exported actions differ from the actor mean by {max_abs_diff:.2e} (> {MAX_ACTION_DIFF:e})")]
+    #[error("{path}: exported actions differ from the actor mean by {max_abs_diff:.2e} (> {limit:e}); nothing written there")]
     Disagrees {
         /// File.
         path: String,
         /// Largest action difference.
         max_abs_diff: f64,
+        /// The largest accepted difference.
+        limit: f64,
     },
     /// The policy was made for another robot or observation.
     #[error("policy {path} does not match the robot: {message}")]
@@ -159,16 +161,26 @@ pub enum PolicyError {
 /// joints: float32 round-off of the same network, far below any behavioural difference.
 pub const MAX_ACTION_DIFF: f64 = 1e-5;
 
-/// Refuses the export written to `exported` when its actions differ from the in-training
+/// Refuses the export meant for `exported` when its actions differ from the in-training
 /// actor mean by more than [`MAX_ACTION_DIFF`] (an error naming the file and the difference).
 pub fn check_agreement(
     agreement: &crate::play::ExportAgreement,
     exported: &Path,
 ) -> Result<(), PolicyError> {
-    if agreement.max_abs_diff > MAX_ACTION_DIFF {
+    check_agreement_within(agreement, exported, MAX_ACTION_DIFF)
+}
+
+/// [`check_agreement`] with the largest accepted difference `limit` (NaN never agrees).
+pub fn check_agreement_within(
+    agreement: &crate::play::ExportAgreement,
+    exported: &Path,
+    limit: f64,
+) -> Result<(), PolicyError> {
+    if agreement.max_abs_diff.is_nan() || agreement.max_abs_diff > limit {
         return Err(PolicyError::Disagrees {
             path: exported.display().to_string(),
             max_abs_diff: agreement.max_abs_diff,
+            limit,
         });
     }
     Ok(())
@@ -432,7 +444,7 @@ mod tests {
             .to_string();
         assert_eq!(
             e,
-            "run/policy.pt: exported actions differ from the actor mean by 3.00e-5 (> 1e-5)"
+            "run/policy.pt: exported actions differ from the actor mean by 3.00e-5 (> 1e-5); nothing written there"
         );
     }
 }

@@ -28,9 +28,57 @@ pub struct ExportAgreement {
 /// loads the file back through [`Policy::load`] and compares its actions with the
 /// in-training actor mean on `rows` observations of the running task (16 robots stepped by
 /// the actor mean from reference resets, domain randomization off).
+///
+/// The file is written and checked under a staged name next to `out` and moved into place
+/// only when it reloads and agrees within [`crate::export::MAX_ACTION_DIFF`]: a failed export
+/// or check leaves `out` as it was (and no staged file).
 pub fn export_run(
     run_dir: &Path,
     out: &Path,
+) -> Result<(PolicyMetadata, ExportAgreement), TrainError> {
+    export_run_within(run_dir, out, crate::export::MAX_ACTION_DIFF)
+}
+
+/// [`export_run`] with the largest accepted action difference `limit`.
+pub fn export_run_within(
+    run_dir: &Path,
+    out: &Path,
+    limit: f64,
+) -> Result<(PolicyMetadata, ExportAgreement), TrainError> {
+    if let Ok(m) = std::fs::symlink_metadata(out) {
+        if !m.file_type().is_file() {
+            return Err(TrainError::Refused(format!(
+                "{} exists and is not a regular file",
+                out.display()
+            )));
+        }
+    }
+    let name = out
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let staged = out.with_file_name(format!(".{name}.{}.staged.pt", std::process::id()));
+    let result = export_checked(run_dir, &staged, out, limit);
+    let result = result.and_then(|r| {
+        std::fs::File::open(&staged)
+            .and_then(|f| f.sync_all())
+            .map_err(TrainError::io(&staged))?;
+        std::fs::rename(&staged, out).map_err(TrainError::io(out))?;
+        Ok(r)
+    });
+    if result.is_err() {
+        let _ = std::fs::remove_file(&staged);
+        let _ = std::fs::remove_file(staged.with_extension("pt.tmp"));
+    }
+    result
+}
+
+/// Exports to `staged`, reloads it and checks its agreement (errors name `out`).
+fn export_checked(
+    run_dir: &Path,
+    staged: &Path,
+    out: &Path,
+    limit: f64,
 ) -> Result<(PolicyMetadata, ExportAgreement), TrainError> {
     let run_json = run_dir.join("run.json");
     let text = std::fs::read_to_string(&run_json).map_err(TrainError::io(&run_json))?;
@@ -65,8 +113,8 @@ pub fn export_run(
     meta.config_hash = fnv_hash(&config_json);
     meta.format = 2;
     meta.deployment = Some(deployment(&robot, &lib, &trained, &cfg)?);
-    export(&mut ppo.vs, &ppo.model, &meta, out)?;
-    let policy = Policy::load(out, &robot)?;
+    export(&mut ppo.vs, &ppo.model, &meta, staged)?;
+    let policy = Policy::load(staged, &robot)?;
     let (envs, steps) = (16, 8);
     let mut env = RunningTask::new(Arc::new(robot), lib, cfg.task.clone(), envs, 1, 11, None);
     env.reset_all();
@@ -96,6 +144,7 @@ pub fn export_run(
         agreement.actor_mean.extend_from_slice(&want);
         env.step(&want);
     }
+    crate::export::check_agreement_within(&agreement, out, limit)?;
     Ok((meta, agreement))
 }
 
