@@ -103,6 +103,12 @@ fn bad_training_settings_are_named_and_nothing_is_written() {
             "ppo.learning_rate",
         ),
         ("epochs = 3", "epochs = 0", "ppo.epochs"),
+        // Not range-checked on its own: refused as NaN before run.json could hold a null.
+        (
+            "command_shares = [\n    0.2,",
+            "command_shares = [\n    nan,",
+            "task.command_shares[0]`: must be finite, got NaN",
+        ),
         ("minibatches = 4", "minibatches = 100000", "ppo.minibatches"),
         ("gamma = 0.99", "gamma = 2.0", "ppo.gamma"),
         ("init_std = 1.0", "init_std = 0.0", "network.init_std"),

@@ -113,3 +113,28 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     }
     result
 }
+
+/// The first non-finite number of `value` (as its dotted key and the value), if any: JSON
+/// would write it as `null`, and a record holding it could not be read back. Checked
+/// through TOML, which keeps NaN and infinities; a value TOML cannot hold is not checked.
+pub fn first_non_finite<T: Serialize>(value: &T) -> Option<(String, f64)> {
+    fn walk(v: &toml::Value, key: &str) -> Option<(String, f64)> {
+        match v {
+            toml::Value::Float(x) if !x.is_finite() => Some((key.to_string(), *x)),
+            toml::Value::Array(a) => a
+                .iter()
+                .enumerate()
+                .find_map(|(i, x)| walk(x, &format!("{key}[{i}]"))),
+            toml::Value::Table(t) => t.iter().find_map(|(k, x)| {
+                let key = if key.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{key}.{k}")
+                };
+                walk(x, &key)
+            }),
+            _ => None,
+        }
+    }
+    walk(&toml::Value::try_from(value).ok()?, "")
+}

@@ -41,6 +41,10 @@ fn count(n: usize, lo: usize, hi: usize, key: &str) -> Result<(), Invalid> {
 
 /// Checks every numeric setting of `c` (the task's own checks included).
 pub fn validate(c: &TrainConfig) -> Result<(), Invalid> {
+    // Every value exactly in run.json: JSON would write a NaN as null.
+    if let Some((key, value)) = chase_env::provenance::first_non_finite(c) {
+        return Err((key, format!("must be finite, got {value}")));
+    }
     count(c.num_envs, 1, 65_536, "num_envs")?;
     count(c.steps_per_env, 1, 10_000, "steps_per_env")?;
     count(c.iterations, 1, 10_000_000, "iterations")?;
