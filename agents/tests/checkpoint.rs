@@ -6,6 +6,13 @@ use chase_env::synthetic_gait::synthetic_library;
 use chase_env::Robot;
 
 fn trained_run(name: &str) -> std::path::PathBuf {
+    trained_run_seeded(name, 1).0
+}
+
+fn trained_run_seeded(
+    name: &str,
+    seed: u64,
+) -> (std::path::PathBuf, chase_agents::train::TrainConfig) {
     let robot = Robot::load_default().unwrap();
     let lib = synthetic_library(&robot, &[3.0]);
     let out = std::env::temp_dir().join(format!("chase-ckpt-{name}-{}", std::process::id()));
@@ -20,6 +27,7 @@ fn trained_run(name: &str) -> std::path::PathBuf {
         iterations: 2,
         checkpoint_every: 1,
         threads: 1,
+        seed,
         network: chase_agents::ActorCriticConfig {
             actor_hidden: vec![16],
             critic_hidden: vec![16],
@@ -29,7 +37,7 @@ fn trained_run(name: &str) -> std::path::PathBuf {
         ..Default::default()
     };
     chase_agents::train::train(&cfg, &out, false, |_| {}).unwrap();
-    out
+    (out, cfg)
 }
 
 #[test]
@@ -63,5 +71,56 @@ fn a_checkpoint_is_verified_rolled_forward_or_refused() {
         .expect_err("a torn checkpoint does not resume")
         .to_string();
     assert!(e.contains("torn"), "{e}");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn a_resume_refuses_the_checkpoint_of_a_run_with_another_seed() {
+    let (mine, mut cfg) = trained_run_seeded("seed-mine", 1);
+    let (other, _) = trained_run_seeded("seed-other", 2);
+    // The whole checkpoint of the other run (its hashes match its files).
+    for f in ["model.ot", "adam.ot", "env_state.json", "checkpoint.json"] {
+        std::fs::copy(other.join(f), mine.join(f)).unwrap();
+    }
+    cfg.iterations = 3;
+    let e = chase_agents::train::train(&cfg, &mine, true, |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("env_state.json") && e.contains("seed 2") && e.contains("seed is 1"),
+        "{e}"
+    );
+    let _ = std::fs::remove_dir_all(&mine);
+    let _ = std::fs::remove_dir_all(&other);
+}
+
+#[test]
+fn an_export_that_fails_its_check_leaves_nothing_at_the_destination() {
+    let out = trained_run("export");
+    let dest = out.join("policy.pt");
+    std::fs::write(&dest, b"the previous export").unwrap();
+    // No action difference is accepted: the check fails after the reload.
+    let e = chase_agents::play::export_run_within(&out, &dest, -1.0)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("policy.pt") && e.contains("nothing written there"),
+        "{e}"
+    );
+    assert_eq!(std::fs::read(&dest).unwrap(), b"the previous export");
+    let fresh = out.join("fresh.pt");
+    assert!(chase_agents::play::export_run_within(&out, &fresh, -1.0).is_err());
+    assert!(!fresh.exists());
+    let leftovers: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains("staged") || n.ends_with(".tmp"))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+    // Within the real limit it is moved into place and loads.
+    chase_agents::play::export_run(&out, &fresh).unwrap();
+    let robot = Robot::load_default().unwrap();
+    chase_agents::export::Policy::load(&fresh, &robot).unwrap();
     let _ = std::fs::remove_dir_all(&out);
 }

@@ -120,6 +120,9 @@ pub use crate::checkpoint::CheckpointInfo;
 pub struct EnvCheckpoint {
     /// The iteration the state belongs to (that of `checkpoint.json`).
     pub iteration: usize,
+    /// The run's seed (absent in older checkpoints): a resume refuses another run's state.
+    #[serde(default)]
+    pub seed: Option<u64>,
     /// The task and simulations.
     pub task: chase_env::task::TaskSnapshot,
     /// Return so far of each environment's episode.
@@ -214,6 +217,13 @@ pub fn train(
             let text = std::fs::read_to_string(&env_path).map_err(TrainError::io(&env_path))?;
             let saved: EnvCheckpoint =
                 serde_json::from_str(&text).map_err(TrainError::format(&env_path))?;
+            if let Some(seed) = saved.seed.filter(|&s| s != cfg.seed) {
+                return Err(TrainError::Refused(format!(
+                    "{}: the environments of a run with seed {seed}, but this run's seed is {} (run.json): not this run's checkpoint",
+                    env_path.display(),
+                    cfg.seed
+                )));
+            }
             if saved.iteration == info.iteration {
                 env.restore(&saved.task)
                     .map_err(|source| TrainError::Task {
@@ -291,6 +301,7 @@ pub fn train(
             Tensor::save_multi(&named, &tmp).map_err(TrainError::torch(&tmp))?;
             let saved = EnvCheckpoint {
                 iteration: it + 1,
+                seed: Some(cfg.seed),
                 task: env.snapshot(),
                 episode_return: runner.episode_return.clone(),
                 episode_length: runner.episode_length.clone(),
