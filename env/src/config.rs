@@ -349,6 +349,24 @@ impl RobotConfig {
             if g.joints.is_empty() {
                 return Err(bad(&format!("pd.groups[{i}].joints"), "empty".into()));
             }
+            for j in &g.joints {
+                let first = self
+                    .pd
+                    .groups
+                    .iter()
+                    .position(|h| h.joints.contains(j))
+                    .unwrap_or(i);
+                let twice = g.joints.iter().filter(|x| *x == j).count() > 1;
+                if first != i || twice {
+                    return Err(bad(
+                        &format!("pd.groups[{i}].joints"),
+                        format!(
+                            "{j:?} is already in pd.groups[{first}] ({}): every joint is in exactly one group",
+                            self.pd.groups[first].name
+                        ),
+                    ));
+                }
+            }
         }
         for (name, v) in &self.default_pose {
             if !v.is_finite() {

@@ -109,7 +109,12 @@ impl Robot {
 
     /// Builds the robot described by a config file.
     pub fn from_config_file(path: &Path) -> Result<Robot, RobotError> {
-        Robot::build(RobotConfig::load(path)?)
+        Robot::build(RobotConfig::load(path)?).map_err(|e| match e {
+            RobotError::Mismatch(m) => {
+                RobotError::Mismatch(format!("config {}: {m}", path.display()))
+            }
+            e => e,
+        })
     }
 
     /// Builds the robot: parse the upstream MJCF, weld, strip, add floor, feet, actuators
@@ -308,6 +313,16 @@ impl Robot {
                 return Err(mismatch(format!(
                     "default_pose.{name}: no such actuated joint"
                 )));
+            }
+        }
+        for (name, &v) in &config.default_pose {
+            if let Some(i) = joint_names.iter().position(|n| n == name) {
+                let [lo, hi] = joint_range[i];
+                if lo < hi && !(lo..=hi).contains(&v) {
+                    return Err(mismatch(format!(
+                        "default_pose.{name}: {v} rad is outside the joint range [{lo}, {hi}]"
+                    )));
+                }
             }
         }
         for (gi, g) in config.pd.groups.iter().enumerate() {
