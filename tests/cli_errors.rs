@@ -229,3 +229,79 @@ fn a_walled_in_goal_is_reported_as_a_failure_with_its_reason() {
     assert_eq!(summary["result"]["failure"], "goal unreachable");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn retarget_flags_are_checked_before_any_work() {
+    refused(
+        &["retarget", "strides", "--threshold", "nan"],
+        "--threshold NaN",
+    );
+    refused(
+        &["retarget", "kinematic", "--degree", "0"],
+        "--degree 0: must be in 3..=15",
+    );
+    refused(
+        &["retarget", "optimize", "--effort-scale=-1"],
+        "--effort-scale -1",
+    );
+}
+
+#[test]
+fn a_robot_config_with_a_joint_in_two_groups_or_a_default_outside_its_range_is_refused() {
+    let dir = temp("robot");
+    let base = std::fs::read_to_string(root().join("configs/robot/g1.toml")).unwrap();
+    let model = root().join(".deps/mjlab/mjlab/asset_zoo/robots/unitree_g1/xmls/g1.xml");
+    let base = base.replace(
+        "model_file = \".deps/mjlab/mjlab/asset_zoo/robots/unitree_g1/xmls/g1.xml\"",
+        &format!("model_file = {:?}", model.display().to_string()),
+    );
+    assert!(base.contains(&model.display().to_string()));
+    for (from, to, needle) in [
+        (
+            "joints = [\"left_hip_pitch_joint\", ",
+            "joints = [\"left_knee_joint\", \"left_hip_pitch_joint\", ",
+            "key `pd.groups[1].joints`: \"left_knee_joint\" is already in pd.groups[0]",
+        ),
+        (
+            "left_knee_joint = 0.46",
+            "left_knee_joint = 100.0",
+            "default_pose.left_knee_joint: 100 rad is outside the joint range",
+        ),
+    ] {
+        assert!(base.contains(from), "g1.toml has no {from:?}");
+        let cfg = dir.join("robot.toml");
+        std::fs::write(&cfg, base.replace(from, to)).unwrap();
+        let xml = dir.join("scene.xml");
+        refused(
+            &[
+                "robot",
+                "--robot",
+                cfg.to_str().unwrap(),
+                "--xml",
+                xml.to_str().unwrap(),
+            ],
+            needle,
+        );
+        let (_, err) = chase(&[
+            "robot",
+            "--robot",
+            cfg.to_str().unwrap(),
+            "--xml",
+            xml.to_str().unwrap(),
+        ]);
+        assert!(err.contains(cfg.to_str().unwrap()), "{err}");
+        assert!(!xml.exists());
+    }
+    // The base itself loads.
+    let cfg = dir.join("robot.toml");
+    std::fs::write(&cfg, &base).unwrap();
+    let (ok, err) = chase(&[
+        "robot",
+        "--robot",
+        cfg.to_str().unwrap(),
+        "--xml",
+        dir.join("scene.xml").to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -587,12 +587,7 @@ pub fn continuation(
                 done.gait.report.clone(),
             );
             let same = optimized_report(&done.gait)
-                .map(|r| {
-                    r.formulation == formulation
-                        && r.config.single_support_intervals == config.single_support_intervals
-                        && r.config.flight_intervals == config.flight_intervals
-                })
-                .unwrap_or(false);
+                .is_some_and(|r| same_settings(&r, formulation, config, &source));
             let row = gait_row(&done, 0.0, true);
             // A finished feasible gait is kept; an infeasible one is solved again.
             if same && row.converged {
@@ -632,6 +627,34 @@ pub fn continuation(
         out.push((solved, row));
     }
     Ok(out)
+}
+
+/// Whether a gait solved with `rep` was posed as `formulation` with `config` on the human
+/// step `source` (clip, frames): every setting that shapes the gait (the SQP's iteration
+/// limit aside), so a resume re-solves a gait of other settings instead of keeping it.
+pub fn same_settings(
+    rep: &OptimizedReport,
+    formulation: Formulation,
+    config: &TrajOptConfig,
+    source: &serde_json::Value,
+) -> bool {
+    let mut stored = rep.config.clone();
+    stored.sqp.max_iter = config.sqp.max_iter;
+    // The clip by its file name (the folder it was read from may be spelled otherwise).
+    let step = |s: &serde_json::Value| {
+        let mut s = s.clone();
+        if let Some(c) = s.get_mut("clip") {
+            let name = c
+                .as_str()
+                .and_then(|p| std::path::Path::new(p).file_name())
+                .map(|n| n.to_string_lossy().into_owned());
+            *c = serde_json::json!(name);
+        }
+        s
+    };
+    rep.formulation == formulation
+        && serde_json::to_value(&stored).ok() == serde_json::to_value(config).ok()
+        && step(&rep.source) == step(source)
 }
 
 /// Assembles the library from the converged gaits only; an error (and no library) when

@@ -166,3 +166,37 @@ fn malformed_dynamic_nodes_are_named_not_a_panic() {
     let e = check(&robot, &few).unwrap_err().to_string();
     assert!(e.contains("must be equal"), "{e}");
 }
+
+#[test]
+fn a_resume_keeps_a_gait_only_under_the_settings_it_was_solved_with() {
+    use chase_retarget::library::{optimized_report, same_settings};
+    let (_, lib) = dynamic_library();
+    let rep = optimized_report(&lib.gaits[0]).unwrap();
+    let config = rep.config.clone();
+    let source = serde_json::json!(null);
+    assert!(same_settings(&rep, Formulation::Dynamic, &config, &source));
+    let mut longer = config.clone();
+    longer.sqp.max_iter += 50;
+    assert!(same_settings(&rep, Formulation::Dynamic, &longer, &source));
+    let mut weaker = config.clone();
+    weaker.effort_scale = 0.5;
+    assert!(!same_settings(&rep, Formulation::Dynamic, &weaker, &source));
+    let mut friction = config.clone();
+    friction.friction = 0.5;
+    assert!(!same_settings(
+        &rep,
+        Formulation::Dynamic,
+        &friction,
+        &source
+    ));
+    assert!(!same_settings(&rep, Formulation::Posture, &config, &source));
+    // Another clip or other frames of it.
+    let mut rep = rep;
+    rep.source = serde_json::json!({"clip": "/a/sprint1_subject2.csv", "frames": [4314, 4323]});
+    let same = serde_json::json!({"clip": "/b/../b/sprint1_subject2.csv", "frames": [4314, 4323]});
+    assert!(same_settings(&rep, Formulation::Dynamic, &config, &same));
+    let frames = serde_json::json!({"clip": "/a/sprint1_subject2.csv", "frames": [4314, 4324]});
+    assert!(!same_settings(&rep, Formulation::Dynamic, &config, &frames));
+    let clip = serde_json::json!({"clip": "/a/run1_subject2.csv", "frames": [4314, 4323]});
+    assert!(!same_settings(&rep, Formulation::Dynamic, &config, &clip));
+}

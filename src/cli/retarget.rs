@@ -123,7 +123,9 @@ enum Command {
         /// step of the clip within 0.15 m/s of the fastest speed).
         #[arg(long)]
         frames: Option<String>,
-        /// Intervals in single support.
+        /// Intervals in single support. A rerun keeps a finished gait of the work folder
+        /// only when every setting that shaped it (formulation, intervals, effort scale and
+        /// the other problem settings, clip and frames) is the same; else it is solved again.
         #[arg(long, default_value_t = 10)]
         single_support: usize,
         /// Intervals in flight.
@@ -209,6 +211,12 @@ pub fn run(args: Args) -> Result<()> {
             degree,
             out,
         } => {
+            check_degree(degree)?;
+            check_speeds(&speeds)?;
+            anyhow::ensure!(
+                tolerance.is_finite() && tolerance > 0.0,
+                "--tolerance {tolerance}: must be > 0 m/s"
+            );
             let dir = clip_folder(clips.as_deref())?;
             let robot = Robot::load_default()?;
             let pool = step_pool(&robot, &dir, &KINEMATIC_CLIPS)?;
@@ -287,13 +295,19 @@ pub fn run(args: Args) -> Result<()> {
                 single_support >= 2 && flight >= 1,
                 "--single-support must be >= 2 and --flight >= 1"
             );
+            check_degree(degree)?;
+            check_speeds(&speeds)?;
+            anyhow::ensure!(
+                effort_scale.is_finite() && effort_scale > 0.0 && effort_scale <= 10.0,
+                "--effort-scale {effort_scale}: must be in (0, 10]"
+            );
             let dir = clip_folder(clips.as_deref())?;
             let robot = Robot::load_default()?;
             let c = Clip::load(&dir.join(&clip), &robot)?;
             let contacts = detect_contacts(&robot, &c, ContactConfig::default());
             let step = match frames {
                 Some(range) => {
-                    let (a, b) = parse_range(&range)?;
+                    let (a, b) = parse_range(&range, c.len())?;
                     step_in_range(&robot, &c, &contacts, a, b)?
                 }
                 None => human_step_for(&robot, &c, &contacts, &speeds)
@@ -422,7 +436,14 @@ pub fn run(args: Args) -> Result<()> {
             threshold,
             cache,
         } => {
-            anyhow::ensure!(min_speed > 0.0, "--min-speed must be > 0, got {min_speed}");
+            anyhow::ensure!(
+                min_speed.is_finite() && min_speed > 0.0,
+                "--min-speed must be > 0, got {min_speed}"
+            );
+            anyhow::ensure!(
+                threshold.is_finite() && threshold > 0.0 && threshold <= 0.5,
+                "--threshold {threshold}: must be in (0, 0.5] m"
+            );
             let dir = clip_folder(clips.as_deref())?;
             let robot = Robot::load_default()?;
             let c = Clip::load(&dir.join(&clip), &robot)?;
@@ -440,7 +461,7 @@ pub fn run(args: Args) -> Result<()> {
             );
             let steps = match frames {
                 Some(range) => {
-                    let (a, b) = parse_range(&range)?;
+                    let (a, b) = parse_range(&range, c.len())?;
                     vec![step_in_range(&robot, &c, &contacts, a, b)?]
                 }
                 None => find_steps(&robot, &c, &contacts, min_speed),
@@ -467,8 +488,9 @@ pub fn run(args: Args) -> Result<()> {
     }
 }
 
-fn parse_range(range: &str) -> Result<(usize, usize)> {
-    range
+/// `FIRST..LAST` of a clip of `frames` frames: FIRST < LAST <= its last frame.
+fn parse_range(range: &str, frames: usize) -> Result<(usize, usize)> {
+    let (a, b) = range
         .split_once("..")
         .and_then(|(a, b)| {
             Some((
@@ -476,7 +498,38 @@ fn parse_range(range: &str) -> Result<(usize, usize)> {
                 b.trim_start_matches('=').parse::<usize>().ok()?,
             ))
         })
-        .with_context(|| format!("--frames {range:?}: expected FIRST..LAST"))
+        .with_context(|| format!("--frames {range:?}: expected FIRST..LAST"))?;
+    anyhow::ensure!(
+        a < b,
+        "--frames {range}: FIRST ({a}) must be before LAST ({b})"
+    );
+    anyhow::ensure!(
+        b < frames,
+        "--frames {range}: past the clip's last frame {}",
+        frames.saturating_sub(1)
+    );
+    Ok((a, b))
+}
+
+/// Bezier degrees the gait format holds (16 coefficients at most); below 3 a curve cannot
+/// follow a step (degree 0 fitted with a 0.9 rad error).
+fn check_degree(degree: usize) -> Result<()> {
+    anyhow::ensure!(
+        (3..=15).contains(&degree),
+        "--degree {degree}: must be in 3..=15"
+    );
+    Ok(())
+}
+
+/// Speeds finite and in (0, 10] m/s.
+fn check_speeds(speeds: &[f64]) -> Result<()> {
+    for &v in speeds {
+        anyhow::ensure!(
+            v.is_finite() && v > 0.0 && v <= 10.0,
+            "--speeds {v}: each speed must be in (0, 10] m/s"
+        );
+    }
+    Ok(())
 }
 
 fn print_row(r: &GaitRow) {
@@ -507,6 +560,20 @@ fn print_row(r: &GaitRow) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn frame_ranges_are_checked_against_the_clip() {
+        assert_eq!(parse_range("4314..4323", 8194).unwrap(), (4314, 4323));
+        assert_eq!(parse_range("1..=5", 10).unwrap(), (1, 5));
+        let e = parse_range("10..5", 8194).unwrap_err().to_string();
+        assert!(e.contains("FIRST (10) must be before LAST (5)"), "{e}");
+        let e = parse_range("0..100000", 8194).unwrap_err().to_string();
+        assert!(e.contains("past the clip's last frame 8193"), "{e}");
+        assert!(parse_range("a..b", 10).is_err());
+        assert!(check_degree(0).is_err() && check_degree(16).is_err());
+        assert!(check_degree(5).is_ok());
+        assert!(check_speeds(&[3.0, f64::NAN]).is_err() && check_speeds(&[-1.0]).is_err());
+    }
 
     #[test]
     fn formulation_flags_are_the_formulations_serde_names() {
