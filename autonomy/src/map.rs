@@ -58,8 +58,12 @@ pub struct ConfigValueError {
     pub message: String,
 }
 
+/// Largest map side in cells (a million cells; the Poisson grid is as large per slice).
+pub const MAX_CELLS_PER_SIDE: usize = 1000;
+
 impl MapConfig {
-    /// Checks ranges; the error names the key.
+    /// Checks ranges (the error names the key); a map of more than [`MAX_CELLS_PER_SIDE`] cells a side is refused
+    /// before anything is allocated.
     pub fn validate(&self) -> Result<(), ConfigValueError> {
         let bad = |key: &str, message: String| ConfigValueError {
             key: format!("map.{key}"),
@@ -75,6 +79,16 @@ impl MapConfig {
             return Err(bad(
                 "size_m",
                 format!("must span at least 10 cells, got {}", self.size_m),
+            ));
+        }
+        let cells = self.size_m / self.resolution;
+        if cells > MAX_CELLS_PER_SIDE as f64 {
+            return Err(bad(
+                "size_m",
+                format!(
+                    "{} m at {} m cells is {cells:.0} cells a side, at most {MAX_CELLS_PER_SIDE}",
+                    self.size_m, self.resolution
+                ),
             ));
         }
         if self.height_band[0] >= self.height_band[1] {

@@ -415,8 +415,11 @@ impl StackConfig {
         };
         self.map.validate().map_err(|e| bad(&e.key, e.message))?;
         let p = &self.poisson;
-        if p.yaw_slices == 0 {
-            return Err(bad("poisson.yaw_slices", "must be >= 1".into()));
+        if p.yaw_slices == 0 || p.yaw_slices > 72 {
+            return Err(bad(
+                "poisson.yaw_slices",
+                format!("must be in 1..=72, got {}", p.yaw_slices),
+            ));
         }
         if !(p.omega > 0.0 && p.omega < 2.0) {
             return Err(bad(

@@ -335,3 +335,24 @@ fn a_course_with_a_non_finite_or_far_obstacle_is_refused_by_key() {
         );
     }
 }
+
+#[test]
+fn a_map_too_large_to_allocate_is_refused_by_key() {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../configs/autonomy/stack.toml"
+    ))
+    .unwrap();
+    assert!(text.contains("size_m = 8.0"));
+    StackConfig::parse(&text, "stack.toml").unwrap();
+    let e = StackConfig::parse(
+        &text.replace("size_m = 8.0", "size_m = 10000.0"),
+        "stack.toml",
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("stack.toml") && e.contains("map.size_m") && e.contains("at most 1000"),
+        "{e}"
+    );
+}
