@@ -74,3 +74,39 @@ fn a_corrupt_file_is_an_error_not_a_crash() {
         .to_string();
     assert!(err.contains("corrupt.pt"), "{err}");
 }
+
+/// A policy whose TorchScript code is garbage (metadata intact): libtorch's error, which
+/// carries some 20 C++ stack frames, is reported on one line.
+#[test]
+fn a_libtorch_error_is_one_line() {
+    use std::io::Write;
+    let (robot, mut ppo, meta) = setup();
+    let good = tmp("good_for_corruption.pt");
+    export(&mut ppo.vs, &ppo.model, &meta, &good).unwrap();
+    let bad = tmp("corrupt_pickle.pt");
+    let mut zin = zip::ZipArchive::new(std::fs::File::open(&good).unwrap()).unwrap();
+    let mut zout = zip::ZipWriter::new(std::fs::File::create(&bad).unwrap());
+    let opts =
+        zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Stored);
+    let mut corrupted = 0;
+    for i in 0..zin.len() {
+        let f = zin.by_index_raw(i).unwrap();
+        let name = f.name().to_string();
+        if name.ends_with("data.pkl") {
+            drop(f);
+            zout.start_file(name, opts).unwrap();
+            zout.write_all(&b"garbage".repeat(10)).unwrap();
+            corrupted += 1;
+        } else {
+            zout.raw_copy_file(f).unwrap();
+        }
+    }
+    zout.finish().unwrap();
+    assert!(corrupted > 0);
+    let e = match Policy::load(&bad, &robot) {
+        Ok(_) => panic!("a corrupt policy loaded"),
+        Err(e) => e.to_string(),
+    };
+    assert!(!e.contains('\n') && !e.contains("frame #"), "{e}");
+    assert!(e.contains("corrupt_pickle.pt"), "{e}");
+}

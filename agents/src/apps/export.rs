@@ -325,7 +325,7 @@ pub fn export(
 ) -> Result<(), PolicyError> {
     let err = |m: String| PolicyError::File {
         path: path.display().to_string(),
-        message: m,
+        message: crate::error::first_line(&m),
     };
     let example = Tensor::zeros([1, model.obs_dim], (Kind::Float, tch::Device::Cpu));
     // Freeze while tracing and saving (a traced module saved unfrozen fails to load).
@@ -371,7 +371,7 @@ pub fn export(
 pub fn read_metadata(path: &Path) -> Result<PolicyMetadata, PolicyError> {
     let err = |m: String| PolicyError::File {
         path: path.display().to_string(),
-        message: m,
+        message: crate::error::first_line(&m),
     };
     let f = std::fs::File::open(path).map_err(|e| err(e.to_string()))?;
     let mut z =
@@ -402,7 +402,7 @@ impl Policy {
         metadata.check(robot, &path.display().to_string())?;
         let module = CModule::load(path).map_err(|e| PolicyError::File {
             path: path.display().to_string(),
-            message: e.to_string(),
+            message: crate::error::first_line(&e.to_string()),
         })?;
         Ok(Policy { metadata, module })
     }
