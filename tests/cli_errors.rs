@@ -23,6 +23,21 @@ fn chase(args: &[&str]) -> (bool, String) {
     )
 }
 
+/// Runs `chase args` in the repository root; returns (success, stdout, stderr).
+fn chase_out(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_chase"))
+        .args(args)
+        .current_dir(root())
+        .env_remove("RUST_BACKTRACE")
+        .output()
+        .expect("the chase binary runs");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
 fn refused(args: &[&str], needle: &str) {
     let (ok, err) = chase(args);
     assert!(!ok, "chase {args:?} succeeded");
@@ -88,6 +103,12 @@ fn bad_training_settings_are_named_and_nothing_is_written() {
             "ppo.learning_rate",
         ),
         ("epochs = 3", "epochs = 0", "ppo.epochs"),
+        // Not range-checked on its own: refused as NaN before run.json could hold a null.
+        (
+            "command_shares = [\n    0.2,",
+            "command_shares = [\n    nan,",
+            "task.command_shares[0]`: must be finite, got NaN",
+        ),
         ("minibatches = 4", "minibatches = 100000", "ppo.minibatches"),
         ("gamma = 0.99", "gamma = 2.0", "ppo.gamma"),
         ("init_std = 1.0", "init_std = 0.0", "network.init_std"),
@@ -166,5 +187,121 @@ fn atomic_writes_replace_only_regular_files_and_leave_no_temporaries() {
         .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
         .collect();
     assert!(leftovers.is_empty(), "temporaries left: {leftovers:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_walled_in_goal_is_reported_as_a_failure_with_its_reason() {
+    let dir = temp("walled");
+    let (h, cx) = (2.0, 10.0);
+    let mut text = String::from(
+        "format = 1\nname = \"walled-in\"\nlength = 10.0\ngoal_radius = 0.5\nobstacle_height = 1.0\n",
+    );
+    for (from, to) in [
+        ([cx - h, h], [cx + h, h]),
+        ([cx - h, -h], [cx + h, -h]),
+        ([cx + h, -h], [cx + h, h]),
+        ([cx - h, -h], [cx - h, h]),
+    ] {
+        text.push_str(&format!(
+            "\n[[obstacles]]\nkind = \"wall\"\nfrom = {from:?}\nto = {to:?}\nthickness = 0.2\n"
+        ));
+    }
+    let course = dir.join("walled.toml");
+    std::fs::write(&course, text).unwrap();
+    let out = dir.join("out");
+    let (ok, stdout, stderr) = chase_out(&[
+        "course",
+        "run",
+        "--course",
+        course.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    assert!(
+        stdout.contains("success false: goal unreachable"),
+        "{stdout}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["result"]["success"], false);
+    assert_eq!(summary["result"]["failure"], "goal unreachable");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn retarget_flags_are_checked_before_any_work() {
+    refused(
+        &["retarget", "strides", "--threshold", "nan"],
+        "--threshold NaN",
+    );
+    refused(
+        &["retarget", "kinematic", "--degree", "0"],
+        "--degree 0: must be in 3..=15",
+    );
+    refused(
+        &["retarget", "optimize", "--effort-scale=-1"],
+        "--effort-scale -1",
+    );
+}
+
+#[test]
+fn a_robot_config_with_a_joint_in_two_groups_or_a_default_outside_its_range_is_refused() {
+    let dir = temp("robot");
+    let base = std::fs::read_to_string(root().join("configs/robot/g1.toml")).unwrap();
+    let model = root().join(".deps/mjlab/mjlab/asset_zoo/robots/unitree_g1/xmls/g1.xml");
+    let base = base.replace(
+        "model_file = \".deps/mjlab/mjlab/asset_zoo/robots/unitree_g1/xmls/g1.xml\"",
+        &format!("model_file = {:?}", model.display().to_string()),
+    );
+    assert!(base.contains(&model.display().to_string()));
+    for (from, to, needle) in [
+        (
+            "joints = [\"left_hip_pitch_joint\", ",
+            "joints = [\"left_knee_joint\", \"left_hip_pitch_joint\", ",
+            "key `pd.groups[1].joints`: \"left_knee_joint\" is already in pd.groups[0]",
+        ),
+        (
+            "left_knee_joint = 0.46",
+            "left_knee_joint = 100.0",
+            "default_pose.left_knee_joint: 100 rad is outside the joint range",
+        ),
+    ] {
+        assert!(base.contains(from), "g1.toml has no {from:?}");
+        let cfg = dir.join("robot.toml");
+        std::fs::write(&cfg, base.replace(from, to)).unwrap();
+        let xml = dir.join("scene.xml");
+        refused(
+            &[
+                "robot",
+                "--robot",
+                cfg.to_str().unwrap(),
+                "--xml",
+                xml.to_str().unwrap(),
+            ],
+            needle,
+        );
+        let (_, err) = chase(&[
+            "robot",
+            "--robot",
+            cfg.to_str().unwrap(),
+            "--xml",
+            xml.to_str().unwrap(),
+        ]);
+        assert!(err.contains(cfg.to_str().unwrap()), "{err}");
+        assert!(!xml.exists());
+    }
+    // The base itself loads.
+    let cfg = dir.join("robot.toml");
+    std::fs::write(&cfg, &base).unwrap();
+    let (ok, err) = chase(&[
+        "robot",
+        "--robot",
+        cfg.to_str().unwrap(),
+        "--xml",
+        dir.join("scene.xml").to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -685,10 +685,14 @@ pub fn continuation(
             .min_by(|a, b| (a.1 - speed).abs().total_cmp(&(b.1 - speed).abs()))
             .cloned()
     };
-    let source = serde_json::json!({
+    let mut source = serde_json::json!({
         "clip": clip.path, "frames": [step.start, step.end], "flight_start": step.flight_start,
-        "gait": step.kind, "human_speed": step.speed, "periodicity_score": step.score
+        "human_speed": step.speed, "periodicity_score": step.score
     });
+    // (Running sources keep their old shape, so older work folders still resume.)
+    if step.kind == GaitKind::Walking {
+        source["gait"] = serde_json::json!(step.kind);
+    }
     let slowest = match config.gait {
         GaitKind::Running => f64::MIN_POSITIVE,
         GaitKind::Walking => 0.0,
@@ -699,7 +703,6 @@ pub fn continuation(
         }
         let path = gait_file(work, speed);
         if let Some(mut done) = load_solved(&path) {
-            let rep = optimized_report(&done.gait);
             // Re-fit the Bezier outputs from the stored nodes (cheap), so a resumed gait
             // always has the current fit.
             done.gait = fit_gait_with(
@@ -711,14 +714,8 @@ pub fn continuation(
                 done.gait.report.clone(),
                 second_domain(config.gait, &done.trajectory.v_plus),
             );
-            let same = rep
-                .map(|r| {
-                    r.formulation == formulation
-                        && r.config.gait == config.gait
-                        && r.config.single_support_intervals == config.single_support_intervals
-                        && r.config.second_intervals() == config.second_intervals()
-                })
-                .unwrap_or(false);
+            let same = optimized_report(&done.gait)
+                .is_some_and(|r| same_settings(&r, formulation, config, &source));
             let row = gait_row(&done, 0.0, true);
             // A finished feasible gait is kept; an infeasible one is solved again.
             if same && row.converged {
@@ -759,6 +756,34 @@ pub fn continuation(
         out.push((result, row));
     }
     Ok(out)
+}
+
+/// Whether a gait solved with `rep` was posed as `formulation` with `config` on the human
+/// step `source` (clip, frames): every setting that shapes the gait (the SQP's iteration
+/// limit aside), so a resume re-solves a gait of other settings instead of keeping it.
+pub fn same_settings(
+    rep: &OptimizedReport,
+    formulation: Formulation,
+    config: &TrajOptConfig,
+    source: &serde_json::Value,
+) -> bool {
+    let mut stored = rep.config.clone();
+    stored.sqp.max_iter = config.sqp.max_iter;
+    // The clip by its file name (the folder it was read from may be spelled otherwise).
+    let step = |s: &serde_json::Value| {
+        let mut s = s.clone();
+        if let Some(c) = s.get_mut("clip") {
+            let name = c
+                .as_str()
+                .and_then(|p| std::path::Path::new(p).file_name())
+                .map(|n| n.to_string_lossy().into_owned());
+            *c = serde_json::json!(name);
+        }
+        s
+    };
+    rep.formulation == formulation
+        && serde_json::to_value(&stored).ok() == serde_json::to_value(config).ok()
+        && step(&rep.source) == step(source)
 }
 
 /// Assembles the library from the converged gaits only; an error (and no library) when

@@ -155,7 +155,9 @@ enum Command {
         /// step of the clip within 0.15 m/s of the first speed).
         #[arg(long)]
         frames: Option<String>,
-        /// Intervals in single support.
+        /// Intervals in single support. A rerun keeps a finished gait of the work folder
+        /// only when every setting that shaped it (formulation, intervals, effort scale and
+        /// the other problem settings, clip and frames) is the same; else it is solved again.
         #[arg(long, default_value_t = 10)]
         single_support: usize,
         /// Intervals in flight (running).
@@ -262,6 +264,12 @@ pub fn run(args: Args) -> Result<()> {
             degree,
             out,
         } => {
+            check_degree(degree)?;
+            check_speeds(&speeds, false)?;
+            anyhow::ensure!(
+                tolerance.is_finite() && tolerance > 0.0,
+                "--tolerance {tolerance}: must be > 0 m/s"
+            );
             let dir = clip_folder(clips.as_deref())?;
             let robot = Robot::load_default()?;
             let pool = step_pool(&robot, &dir, &KINEMATIC_CLIPS)?;
@@ -337,10 +345,6 @@ pub fn run(args: Args) -> Result<()> {
             let kind = GaitKind::from(gait);
             let walking = kind == GaitKind::Walking;
             let degree = degree.unwrap_or(if walking { 8 } else { 6 });
-            anyhow::ensure!(
-                (1..=15).contains(&degree),
-                "--degree must be in 1..=15, got {degree}"
-            );
             let speeds = speeds.unwrap_or_else(|| {
                 if walking {
                     vec![0.6, 0.8, 1.0, 0.4, 0.2, 0.0]
@@ -360,22 +364,15 @@ pub fn run(args: Args) -> Result<()> {
                 .to_string()
             });
             anyhow::ensure!(!speeds.is_empty(), "--speeds: give at least one speed");
-            for &v in &speeds {
-                if walking {
-                    anyhow::ensure!(
-                        v >= 0.0 && v.is_finite(),
-                        "--speeds: {v} must be >= 0 (walking)"
-                    );
-                } else {
-                    anyhow::ensure!(
-                        v > 0.0 && v.is_finite(),
-                        "--speeds: {v} must be > 0 (running)"
-                    );
-                }
-            }
             anyhow::ensure!(
                 single_support >= 2 && flight >= 1 && double_support >= 1,
                 "--single-support must be >= 2, --flight and --double-support >= 1"
+            );
+            check_degree(degree)?;
+            check_speeds(&speeds, walking)?;
+            anyhow::ensure!(
+                effort_scale.is_finite() && effort_scale > 0.0 && effort_scale <= 10.0,
+                "--effort-scale {effort_scale}: must be in (0, 10]"
             );
             let dir = clip_folder(clips.as_deref())?;
             let robot = Robot::load_default()?;
@@ -383,7 +380,7 @@ pub fn run(args: Args) -> Result<()> {
             let contacts = detect_contacts(&robot, &c, ContactConfig::for_kind(kind));
             let step = match frames {
                 Some(range) => {
-                    let (a, b) = parse_range(&range)?;
+                    let (a, b) = parse_range(&range, c.len())?;
                     step_of_in_range(&robot, &c, &contacts, a, b, kind)?
                 }
                 None => human_step_for(&robot, &c, &contacts, &speeds, kind)
@@ -527,8 +524,8 @@ pub fn run(args: Args) -> Result<()> {
                     );
                 }
                 println!(
-                    "  {:.2} m/s: step {:.3} m in {:.3} s, periodicity error {:.1e}, largest joint jump at a boundary {:.1e} rad, fit {:.4} m / {:.4} rad",
-                    g.speed, g.step_length, g.step_duration, g.periodicity, g.boundary_jump, g.fit_error.0, g.fit_error.1
+                    "  {:.2} m/s: step {:.3} m in {:.3} s, periodicity error {:.1e}, largest joint jump at a boundary {:.1e} rad, fit {:.4} m / {:.4} rad, curves vs a fresh fit of every node {:.1e}",
+                    g.speed, g.step_length, g.step_duration, g.periodicity, g.boundary_jump, g.fit_error.0, g.fit_error.1, g.curves.0
                 );
             })?;
             println!("ok");
@@ -564,13 +561,13 @@ pub fn run(args: Args) -> Result<()> {
                 ..base
             };
             anyhow::ensure!(
-                cfg.threshold.is_finite() && cfg.threshold > 0.0,
-                "--threshold must be finite and > 0, got {}",
+                cfg.threshold.is_finite() && cfg.threshold > 0.0 && cfg.threshold <= 0.5,
+                "--threshold {}: must be in (0, 0.5] m",
                 cfg.threshold
             );
             anyhow::ensure!(
                 cfg.max_foot_speed > 0.0,
-                "--max-foot-speed must be > 0, got {}",
+                "--max-foot-speed {}: must be > 0 m/s",
                 cfg.max_foot_speed
             );
             let contacts = detect_contacts(&robot, &c, cfg);
@@ -585,7 +582,7 @@ pub fn run(args: Args) -> Result<()> {
             );
             let steps = match frames {
                 Some(range) => {
-                    let (a, b) = parse_range(&range)?;
+                    let (a, b) = parse_range(&range, c.len())?;
                     vec![step_of_in_range(&robot, &c, &contacts, a, b, kind)?]
                 }
                 None => find_steps_of(&robot, &c, &contacts, min_speed, kind),
@@ -616,8 +613,9 @@ pub fn run(args: Args) -> Result<()> {
     }
 }
 
-fn parse_range(range: &str) -> Result<(usize, usize)> {
-    range
+/// `FIRST..LAST` of a clip of `frames` frames: FIRST < LAST <= its last frame.
+fn parse_range(range: &str, frames: usize) -> Result<(usize, usize)> {
+    let (a, b) = range
         .split_once("..")
         .and_then(|(a, b)| {
             Some((
@@ -625,7 +623,43 @@ fn parse_range(range: &str) -> Result<(usize, usize)> {
                 b.trim_start_matches('=').parse::<usize>().ok()?,
             ))
         })
-        .with_context(|| format!("--frames {range:?}: expected FIRST..LAST"))
+        .with_context(|| format!("--frames {range:?}: expected FIRST..LAST"))?;
+    anyhow::ensure!(
+        a < b,
+        "--frames {range}: FIRST ({a}) must be before LAST ({b})"
+    );
+    anyhow::ensure!(
+        b < frames,
+        "--frames {range}: past the clip's last frame {}",
+        frames.saturating_sub(1)
+    );
+    Ok((a, b))
+}
+
+/// Bezier degrees the gait format holds (16 coefficients at most); below 3 a curve cannot
+/// follow a step (degree 0 fitted with a 0.9 rad error).
+fn check_degree(degree: usize) -> Result<()> {
+    anyhow::ensure!(
+        (3..=15).contains(&degree),
+        "--degree {degree}: must be in 3..=15"
+    );
+    Ok(())
+}
+
+/// Speeds finite and in (0, 10] m/s ([0, 10] for walking: 0 is stepping in place).
+fn check_speeds(speeds: &[f64], walking: bool) -> Result<()> {
+    for &v in speeds {
+        let ok = v.is_finite() && v <= 10.0 && (v > 0.0 || walking && v == 0.0);
+        if walking {
+            anyhow::ensure!(
+                ok,
+                "--speeds {v}: each walking speed must be in [0, 10] m/s"
+            );
+        } else {
+            anyhow::ensure!(ok, "--speeds {v}: each speed must be in (0, 10] m/s");
+        }
+    }
+    Ok(())
 }
 
 fn print_row(r: &GaitRow) {
@@ -664,6 +698,22 @@ fn print_row(r: &GaitRow) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn frame_ranges_are_checked_against_the_clip() {
+        assert_eq!(parse_range("4314..4323", 8194).unwrap(), (4314, 4323));
+        assert_eq!(parse_range("1..=5", 10).unwrap(), (1, 5));
+        let e = parse_range("10..5", 8194).unwrap_err().to_string();
+        assert!(e.contains("FIRST (10) must be before LAST (5)"), "{e}");
+        let e = parse_range("0..100000", 8194).unwrap_err().to_string();
+        assert!(e.contains("past the clip's last frame 8193"), "{e}");
+        assert!(parse_range("a..b", 10).is_err());
+        assert!(check_degree(0).is_err() && check_degree(16).is_err());
+        assert!(check_degree(5).is_ok());
+        assert!(
+            check_speeds(&[3.0, f64::NAN], false).is_err() && check_speeds(&[-1.0], false).is_err()
+        );
+    }
 
     #[test]
     fn formulation_flags_are_the_formulations_serde_names() {

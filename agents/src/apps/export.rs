@@ -140,12 +140,14 @@ pub enum PolicyError {
         message: String,
     },
     /// The exported file does not reproduce the training actor.
-    #[error("{path}: exported actions differ from the actor mean by {max_abs_diff:.2e} (> {MAX_ACTION_DIFF:e})")]
+    #[error("{path}: exported actions differ from the actor mean by {max_abs_diff:.2e} (> {limit:e}); nothing written there")]
     Disagrees {
         /// File.
         path: String,
         /// Largest action difference.
         max_abs_diff: f64,
+        /// The largest accepted difference.
+        limit: f64,
     },
     /// The policy was made for another robot or observation.
     #[error("policy {path} does not match the robot: {message}")]
@@ -161,16 +163,26 @@ pub enum PolicyError {
 /// joints: float32 round-off of the same network, far below any behavioural difference.
 pub const MAX_ACTION_DIFF: f64 = 1e-5;
 
-/// Refuses the export written to `exported` when its actions differ from the in-training
+/// Refuses the export meant for `exported` when its actions differ from the in-training
 /// actor mean by more than [`MAX_ACTION_DIFF`] (an error naming the file and the difference).
 pub fn check_agreement(
     agreement: &crate::play::ExportAgreement,
     exported: &Path,
 ) -> Result<(), PolicyError> {
-    if agreement.max_abs_diff > MAX_ACTION_DIFF {
+    check_agreement_within(agreement, exported, MAX_ACTION_DIFF)
+}
+
+/// [`check_agreement`] with the largest accepted difference `limit` (NaN never agrees).
+pub fn check_agreement_within(
+    agreement: &crate::play::ExportAgreement,
+    exported: &Path,
+    limit: f64,
+) -> Result<(), PolicyError> {
+    if agreement.max_abs_diff.is_nan() || agreement.max_abs_diff > limit {
         return Err(PolicyError::Disagrees {
             path: exported.display().to_string(),
             max_abs_diff: agreement.max_abs_diff,
+            limit,
         });
     }
     Ok(())
@@ -315,7 +327,7 @@ pub fn export(
 ) -> Result<(), PolicyError> {
     let err = |m: String| PolicyError::File {
         path: path.display().to_string(),
-        message: m,
+        message: crate::error::first_line(&m),
     };
     let example = Tensor::zeros([1, model.obs_dim], (Kind::Float, tch::Device::Cpu));
     // Freeze while tracing and saving (a traced module saved unfrozen fails to load).
@@ -361,7 +373,7 @@ pub fn export(
 pub fn read_metadata(path: &Path) -> Result<PolicyMetadata, PolicyError> {
     let err = |m: String| PolicyError::File {
         path: path.display().to_string(),
-        message: m,
+        message: crate::error::first_line(&m),
     };
     let f = std::fs::File::open(path).map_err(|e| err(e.to_string()))?;
     let mut z =
@@ -392,7 +404,7 @@ impl Policy {
         metadata.check(robot, &path.display().to_string())?;
         let module = CModule::load(path).map_err(|e| PolicyError::File {
             path: path.display().to_string(),
-            message: e.to_string(),
+            message: crate::error::first_line(&e.to_string()),
         })?;
         Ok(Policy { metadata, module })
     }
@@ -434,7 +446,7 @@ mod tests {
             .to_string();
         assert_eq!(
             e,
-            "run/policy.pt: exported actions differ from the actor mean by 3.00e-5 (> 1e-5)"
+            "run/policy.pt: exported actions differ from the actor mean by 3.00e-5 (> 1e-5); nothing written there"
         );
     }
 }
