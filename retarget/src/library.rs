@@ -672,8 +672,8 @@ pub fn continuation(
     std::fs::create_dir_all(work).map_err(RetargetError::io(work))?;
     if step.kind != config.gait {
         return Err(RetargetError::GaitKindMismatch {
-            step: format!("{:?}", step.kind),
-            problem: format!("{:?}", config.gait),
+            step: format!("{:?}", step.kind).to_lowercase(),
+            problem: format!("{:?}", config.gait).to_lowercase(),
         });
     }
     let mut out: Vec<(SolvedGait, GaitRow)> = vec![];

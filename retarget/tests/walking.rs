@@ -72,7 +72,7 @@ fn a_small_walking_step_solves_with_real_double_support() {
     .unwrap_err()
     .to_string();
     assert!(
-        err.contains("walking step but the problem is Running"),
+        err.contains("walking step but the problem is running"),
         "{err}"
     );
     let solved = continuation(
