@@ -45,7 +45,7 @@ fn main() {
     let bindings = bindgen::Builder::default()
         .header(header.to_string_lossy())
         .clang_arg(format!("-I{}", include_dir.display()))
-        .allowlist_function("mj_.*|mjs_.*|mjd_.*|mju_.*|mjv_defaultOption")
+        .allowlist_function("mj_.*|mjs_.*|mjd_.*|mju_.*|mjv_.*|mjr_.*")
         .allowlist_type("mj.*")
         .allowlist_var("mj.*")
         .derive_default(true)

@@ -173,13 +173,18 @@ impl Data {
     }
 
     #[inline]
-    fn check(&self, model: &Model) {
+    pub(crate) fn check(&self, model: &Model) {
         assert!(
             self.layout == model.layout(),
             "mujoco-sys: Data used with a model of another layout ({:?} vs {:?})",
             self.layout,
             model.layout()
         );
+    }
+
+    /// The raw pointer, for FFI calls that write the data (`&mut self` makes it unique).
+    pub(crate) fn as_mut_ptr(&mut self) -> *mut ffi::mjData {
+        self.ptr.as_ptr()
     }
 
     /// The raw `mjData`, for scalar fields (`time`, `ncon`, warnings).

@@ -12,8 +12,8 @@
 //! that makes it sound.
 #![warn(missing_docs)]
 
-/// Raw bindgen declarations of `mujoco.h` (functions `mj_*`, `mjs_*`, `mjd_*`, `mju_*`, and
-/// all `mj*` types and constants).
+/// Raw bindgen declarations of `mujoco.h` (functions `mj_*`, `mjs_*`, `mjd_*`, `mju_*`,
+/// the visualizer `mjv_*` and renderer `mjr_*`, and all `mj*` types and constants).
 #[allow(
     non_upper_case_globals,
     non_camel_case_types,
@@ -28,10 +28,12 @@ pub mod ffi {
 
 mod data;
 mod model;
+pub mod render;
 mod spec;
 
 pub use data::{differentiate_pos, integrate_pos, Contact, Data, StateSig};
 pub use model::{Model, ObjType};
+pub use render::{Camera, Frame, Marker, MarkerShape, RenderOptions, Renderer};
 pub use spec::{GeomContact, GeomDef, GeomEntry, GeomKind, Spec};
 
 use std::ffi::CStr;
@@ -78,6 +80,9 @@ pub enum Error {
     /// The model editor refused an operation.
     #[error("MuJoCo spec: {0}")]
     Spec(String),
+    /// Offscreen rendering failed (no EGL / OpenGL, bad options, model mismatch).
+    #[error("MuJoCo render: {0}")]
+    Render(String),
 }
 
 /// Result alias of this crate.
