@@ -7,7 +7,8 @@
 //! - [`mirror`]: the left-right reflection;
 //! - [`randomize`]: domain randomization of model parameters and pushes;
 //! - [`batch`]: N environments stepped in parallel with rayon, deterministic per seed
-//!   whatever the thread count.
+//!   whatever the thread count;
+//! - [`video`]: MP4 video and PNG filmstrip of a run (MuJoCo's renderer, ffmpeg).
 #![warn(missing_docs)]
 
 pub mod batch;
@@ -34,3 +35,4 @@ pub mod symmetry;
 pub mod synthetic_gait;
 pub mod task;
 pub mod vec_env;
+pub mod video;
