@@ -80,6 +80,9 @@ pub enum TrainError {
         /// The iteration of the checkpoint left in place.
         kept: Option<usize>,
     },
+    /// A video of a run (`--video`).
+    #[error(transparent)]
+    Video(#[from] chase_env::video::VideoError),
     /// A request the protocol refuses (with why).
     #[error("{0}")]
     Refused(String),

@@ -9,6 +9,8 @@ use crate::lidar::{Lidar, LidarConfig};
 use crate::map::{MapConfig, OccupancyMap};
 use crate::mpc::{realtime_filter, CbfMpc, MpcConfig};
 use crate::poisson::{Forcing, PoissonConfig, PoissonSafety};
+use chase_env::video::{Recorder, VideoConfig, VideoError, VideoSummary};
+use mujoco_sys::{Marker, MarkerShape};
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
@@ -150,6 +152,17 @@ pub struct RunResult {
     pub snapshot: Option<(OccupancyMap, PoissonSafety)>,
 }
 
+/// Errors of a course run with a video.
+#[derive(Debug, thiserror::Error)]
+pub enum CourseRunError {
+    /// The course scene.
+    #[error(transparent)]
+    Mujoco(#[from] mujoco_sys::Error),
+    /// The video (`--video`).
+    #[error(transparent)]
+    Video(#[from] VideoError),
+}
+
 /// Runs `course` at nominal `speed`; `safety = false` sends the layered command unfiltered.
 pub fn run_course(
     course: &Course,
@@ -159,7 +172,62 @@ pub fn run_course(
     seed: u64,
     record: bool,
 ) -> Result<RunResult, mujoco_sys::Error> {
+    match run_course_video(course, stack, speed, safety, seed, record, None) {
+        Ok((r, _)) => Ok(r),
+        Err(CourseRunError::Mujoco(e)) => Err(e),
+        Err(CourseRunError::Video(e)) => unreachable!("a run without video failed on it: {e}"),
+    }
+}
+
+/// Most lidar hits drawn in a video frame (every k-th hit of the latest scan beyond this).
+pub const VIDEO_MAX_HITS: usize = 1000;
+
+/// The course's video markers: the goal disc and the latest scan's hits above the floor.
+fn course_markers(course: &Course, hits: &[[f64; 3]]) -> Vec<Marker> {
+    let mut out = vec![Marker {
+        shape: MarkerShape::Cylinder,
+        size: [course.goal_radius, 0.004, 0.0],
+        pos: [course.length, 0.0, 0.004],
+        mat: Marker::IDENTITY,
+        rgba: [0.2, 0.8, 0.3, 0.8],
+    }];
+    let above: Vec<&[f64; 3]> = hits.iter().filter(|p| p[2] > 0.05).collect();
+    let every = above.len().div_ceil(VIDEO_MAX_HITS).max(1);
+    out.extend(above.iter().step_by(every).map(|p| Marker {
+        shape: MarkerShape::Box,
+        size: [0.025; 3],
+        pos: **p,
+        mat: Marker::IDENTITY,
+        rgba: [0.1, 0.9, 0.9, 1.0],
+    }));
+    out
+}
+
+/// [`run_course`], and with `video` an MP4 of the run (camera tracking the robot, the
+/// obstacles, the goal and the latest lidar hits drawn) and its filmstrip.
+pub fn run_course_video(
+    course: &Course,
+    stack: &StackConfig,
+    speed: f64,
+    safety: bool,
+    seed: u64,
+    record: bool,
+    video: Option<(&std::path::Path, &VideoConfig)>,
+) -> Result<(RunResult, Option<VideoSummary>), CourseRunError> {
     let mut robot = KinematicRobot::new(course)?;
+    let mut recorder = match video {
+        Some((path, cfg)) => {
+            let mut r = Recorder::new(&robot.model, robot.body, path, cfg)?;
+            r.capture(
+                &robot.model,
+                &mut robot.data,
+                0.0,
+                &course_markers(course, &[]),
+            )?;
+            Some(r)
+        }
+        None => None,
+    };
     let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed);
     let mut ctrl = LayeredController::new(stack.control.clone(), Path::straight(course.length));
     let mut lidar = Lidar::new(stack.lidar.clone());
@@ -290,6 +358,13 @@ pub fn run_course(
             });
         }
         k += 1;
+        if let Some(r) = recorder.as_mut() {
+            if r.due(robot.time()) {
+                let markers = course_markers(course, &points);
+                let t = robot.time();
+                r.capture(&robot.model, &mut robot.data, t, &markers)?;
+            }
+        }
         let p = robot.pose();
         if ctrl.path.locate(p.x, p.y).along >= course.length - course.goal_radius {
             reached = true;
@@ -297,7 +372,8 @@ pub fn run_course(
         }
     }
     let time = robot.time();
-    Ok(RunResult {
+    let video = recorder.map(Recorder::finish).transpose()?;
+    let result = RunResult {
         course: course.name.clone(),
         speed,
         safety,
@@ -316,7 +392,8 @@ pub fn run_course(
         mpc_failures,
         trace,
         snapshot: record.then_some((map, safety_fn)),
-    })
+    };
+    Ok((result, video))
 }
 
 /// Errors of the stack configuration.

@@ -4,9 +4,10 @@ use anyhow::{Context, Result};
 use chase_autonomy::bench::{course_bench, follow_path, sor_error, zigzag_path};
 use chase_autonomy::course::{Course, CourseKind};
 use chase_autonomy::report;
-use chase_autonomy::runner::{run_course, StackConfig};
+use chase_autonomy::runner::{run_course_video, StackConfig};
 use chase_env::config::resolve;
 use chase_env::provenance::{write_atomic, RunRecord};
+use chase_env::video::VideoConfig;
 use clap::{Subcommand, ValueEnum};
 use std::path::{Path, PathBuf};
 
@@ -69,6 +70,11 @@ enum Command {
         /// Output folder.
         #[arg(long, default_value = "runs/course")]
         out: PathBuf,
+        /// Also render the run to this MP4 (640x360, 30 fps of simulated time, a camera
+        /// tracking the robot; obstacles, goal and lidar hits drawn) and a PNG filmstrip
+        /// beside it (FILE.filmstrip.png). Needs ffmpeg.
+        #[arg(long, value_name = "FILE.mp4")]
+        video: Option<PathBuf>,
     },
     /// Many seeded courses at several speeds, with and without the safety layer, on one core.
     Bench {
@@ -99,6 +105,17 @@ enum Command {
         /// Destination file.
         file: PathBuf,
     },
+}
+
+/// The course camera: higher and farther than play's, so the obstacles ahead and the
+/// lidar hits show.
+fn course_video_config() -> VideoConfig {
+    VideoConfig {
+        distance: 6.0,
+        azimuth: 35.0,
+        elevation: -28.0,
+        ..VideoConfig::default()
+    }
 }
 
 fn load_stack(path: &Path) -> Result<StackConfig> {
@@ -135,6 +152,7 @@ pub fn run(args: Args) -> Result<()> {
             no_safety,
             config,
             out,
+            video,
         } => {
             anyhow::ensure!(
                 speed > 0.0 && speed.is_finite(),
@@ -145,7 +163,20 @@ pub fn run(args: Args) -> Result<()> {
                 Some(p) => Course::load(&p)?,
                 None => Course::generate(kind.into(), seed),
             };
-            let r = one_core(|| run_course(&c, &stack, speed, !no_safety, seed, true))?;
+            let video_cfg = course_video_config();
+            let started = std::time::Instant::now();
+            let (r, video) = one_core(|| {
+                run_course_video(
+                    &c,
+                    &stack,
+                    speed,
+                    !no_safety,
+                    seed,
+                    true,
+                    video.as_deref().map(|p| (p, &video_cfg)),
+                )
+            })?;
+            let wall = started.elapsed().as_secs_f64();
             let s = &r.stage_seconds;
             let frames = (r.sim_time * stack.lidar.rate_hz).ceil().max(1.0);
             let ticks = (r.sim_time * stack.control_hz).round().max(1.0);
@@ -165,6 +196,19 @@ pub fn run(args: Args) -> Result<()> {
                 r.sor_max_sweeps,
                 r.sor_final_update
             );
+            if let Some(v) = &video {
+                let ticks_ms = 1e3
+                    * (wall
+                        - 1e-3 * v.render_ms_per_frame * v.frames as f64
+                        - 1e-3 * v.encode_ms_per_frame * v.frames as f64)
+                    / ticks;
+                crate::cli::play::print_video(v, ticks_ms, "control tick (stack + stand-in)");
+                println!(
+                    "wall time {wall:.1} s for {:.1} s of course ({:.2}x its duration)",
+                    r.sim_time,
+                    wall / r.sim_time.max(1e-9)
+                );
+            }
             let sor = sor_error(&r);
             if let Some(e) = sor {
                 println!("SOR error vs converged at the last frame: max {:.4} m, within 2 m of the robot {:.4} m", e.max_abs, e.max_abs_near_robot);
@@ -175,8 +219,10 @@ pub fn run(args: Args) -> Result<()> {
             write_atomic(&out.join("course.toml"), c.to_toml().as_bytes())?;
             write_atomic(
                 &out.join("summary.json"),
-                serde_json::to_string_pretty(&serde_json::json!({"result": r, "sor_error": sor}))?
-                    .as_bytes(),
+                serde_json::to_string_pretty(
+                    &serde_json::json!({"result": r, "sor_error": sor, "video": video}),
+                )?
+                .as_bytes(),
             )?;
             RunRecord::new(seed, serde_json::to_value(&stack)?).write(&out)?;
             println!(

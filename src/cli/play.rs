@@ -3,6 +3,7 @@ use anyhow::Result;
 use chase_agents::play::{play, PlaySample};
 use chase_env::plot;
 use chase_env::provenance::write_atomic;
+use chase_env::video::VideoConfig;
 use std::path::PathBuf;
 
 /// Run an exported policy on the G1 in MuJoCo; plot commanded vs achieved velocity.
@@ -26,6 +27,11 @@ pub struct Args {
     /// Output folder.
     #[arg(long, default_value = "runs/play")]
     out: PathBuf,
+    /// Also render the run to this MP4 (640x360, 30 fps of simulated time, a camera
+    /// tracking the pelvis from the side-rear) and a PNG filmstrip beside it
+    /// (FILE.filmstrip.png). Needs ffmpeg.
+    #[arg(long, value_name = "FILE.mp4")]
+    video: Option<PathBuf>,
 }
 
 /// Plays the policy, plots and writes its log.
@@ -37,14 +43,18 @@ pub fn run(args: Args) -> Result<()> {
         seconds,
         ramp,
         out,
+        video,
     } = args;
-    let log = play(
+    let video_cfg = VideoConfig::default();
+    let run = play(
         &policy,
         &chase_env::config::resolve(&library),
         speed,
         seconds,
         ramp,
+        video.as_deref().map(|p| (p, &video_cfg)),
     )?;
+    let log = run.log;
     let last = log.last().copied();
     std::fs::create_dir_all(&out)?;
     let pts = |f: &dyn Fn(&PlaySample) -> f64| log.iter().map(|s| (s.t, f(s))).collect::<Vec<_>>();
@@ -88,5 +98,42 @@ pub fn run(args: Args) -> Result<()> {
         ),
         None => println!("no steps"),
     }
+    if let Some(v) = &run.video {
+        write_atomic(
+            &out.join("video.json"),
+            serde_json::to_string_pretty(&serde_json::json!({
+                "video": v,
+                "sim_ms_per_step": run.sim_ms_per_step,
+            }))?
+            .as_bytes(),
+        )?;
+        print_video(v, run.sim_ms_per_step, "policy step (simulation + policy)");
+    }
     Ok(())
+}
+
+/// Prints what a video holds and what it cost against the simulation.
+pub fn print_video(v: &chase_env::video::VideoSummary, sim_ms_per_step: f64, step: &str) {
+    println!(
+        "video: {} ({} frames, {}x{} at {} fps, {:.2} s){}",
+        v.path.display(),
+        v.frames,
+        v.width,
+        v.height,
+        v.fps,
+        v.seconds,
+        match &v.filmstrip {
+            Some(f) => format!(", filmstrip {}", f.display()),
+            None => String::new(),
+        }
+    );
+    println!(
+        "video cost: render {:.1} ms/frame + encode hand-off {:.1} ms/frame; {step} {:.2} ms \
+         (render / step = {:.1}x); {}",
+        v.render_ms_per_frame,
+        v.encode_ms_per_frame,
+        sim_ms_per_step,
+        v.render_ms_per_frame / sim_ms_per_step.max(1e-9),
+        v.renderer
+    );
 }

@@ -6,10 +6,12 @@ use crate::Ppo;
 use chase_env::gait::GaitLibrary;
 use chase_env::task::{RunningTask, ACTOR_OBS, CRITIC_OBS};
 use chase_env::vec_env::VecEnv;
+use chase_env::video::{RobotVideo, VideoConfig};
 use chase_env::Robot;
 use serde::Serialize;
 use std::path::Path;
 use std::sync::Arc;
+use std::time::Instant;
 
 /// What `export_run` checked: the exported file against the in-training actor mean.
 #[derive(Debug, Clone, Serialize)]
@@ -197,21 +199,38 @@ pub struct PlaySample {
     pub pelvis_z: f64,
 }
 
+/// A play run: the log and, with a video, what it holds and cost.
+#[derive(Debug, Clone, Serialize)]
+pub struct PlayRun {
+    /// One sample per policy step.
+    pub log: Vec<PlaySample>,
+    /// The video, if one was asked for.
+    pub video: Option<chase_env::video::VideoSummary>,
+    /// Wall time per policy step of the simulation and the policy (ms), without rendering.
+    pub sim_ms_per_step: f64,
+}
+
 /// Runs `policy_path` on one G1 for `seconds` with the forward speed ramped from 0.3 `speed`
 /// to `speed` over `ramp_s` seconds (0: `speed` from the start, the robot reset on its
-/// gait), using `library` for the phase clock; stops at the first fall.
+/// gait), using `library` for the phase clock; stops at the first fall. With `video`, the
+/// run is rendered at `video.1.fps` of simulated time into the MP4 `video.0` and its
+/// filmstrip (from a render copy of the robot; the simulation is unchanged).
 pub fn play(
     policy_path: &Path,
     library: &Path,
     speed: f64,
     seconds: f64,
     ramp_s: f64,
-) -> Result<Vec<PlaySample>, TrainError> {
+    video: Option<(&Path, &VideoConfig)>,
+) -> Result<PlayRun, TrainError> {
     crate::eval::check_run_size(1, seconds, 1)?;
     if !(ramp_s.is_finite() && (0.0..=3600.0).contains(&ramp_s)) {
         return Err(TrainError::Refused(format!(
             "--ramp {ramp_s}: must be in [0, 3600]"
         )));
+    }
+    if let Some((path, _)) = video {
+        chase_env::video::prepare_output(path)?;
     }
     let robot = Arc::new(Robot::load_default()?);
     let (policy, lib) = crate::eval::policy_and_library(policy_path, library, &robot, &[speed])?;
@@ -224,10 +243,19 @@ pub fn play(
         ..Default::default()
     };
     let mut env = RunningTask::new(robot.clone(), lib, cfg, 1, 1, 7, None);
+    let mut recorder = match video {
+        Some((path, vcfg)) => {
+            let mut r = RobotVideo::new(&robot, path, vcfg)?;
+            r.capture(env.sim().data(0).qpos(), 0.0)?;
+            Some(r)
+        }
+        None => None,
+    };
     let (mut obs, mut cobs) = (vec![0.0f32; ACTOR_OBS], vec![0.0f32; CRITIC_OBS]);
     let dt = env.dt();
     let mut log = vec![];
     let steps = (seconds / dt).round() as usize;
+    let mut sim_s = 0.0;
     for k in 0..steps {
         let t = k as f64 * dt;
         let ramp = if ramp_s > 0.0 {
@@ -236,10 +264,12 @@ pub fn play(
             1.0
         };
         let cmd = [speed * ramp, 0.0, 0.0];
+        let t0 = Instant::now();
         env.set_command(0, cmd);
         env.observe(&mut obs, &mut cobs);
         let a = policy.act(&obs);
         let out = env.step(&a);
+        sim_s += t0.elapsed().as_secs_f64();
         log.push(PlaySample {
             t: t + dt,
             command: cmd,
@@ -247,8 +277,18 @@ pub fn play(
             pelvis_z: env.sim().data(0).qpos()[2],
         });
         if out.dones[0] {
+            // The step that ended the episode has reset the robot: the video stops on the
+            // last frame before it.
             break;
         }
+        if let Some(r) = recorder.as_mut() {
+            r.capture(env.sim().data(0).qpos(), t + dt)?;
+        }
     }
-    Ok(log)
+    let video = recorder.map(RobotVideo::finish).transpose()?;
+    Ok(PlayRun {
+        sim_ms_per_step: 1e3 * sim_s / log.len().max(1) as f64,
+        log,
+        video,
+    })
 }
