@@ -70,6 +70,10 @@ enum Command {
         /// Seed.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Also render the first robot (until it falls) to this MP4 and a PNG filmstrip
+        /// beside it (FILE.filmstrip.png). Needs ffmpeg.
+        #[arg(long, value_name = "FILE.mp4")]
+        video: Option<PathBuf>,
     },
     /// Sim-to-sim: the learning-target protocol on the training robot and on each variant
     /// in a folder (finer timestep, RK4, elliptic cones, CG, capsule feet), one table.
@@ -163,11 +167,14 @@ pub fn run(args: Args) -> Result<()> {
             seconds,
             threads,
             seed,
+            video,
         } => {
             let robot = std::sync::Arc::new(chase_env::Robot::from_config_file(&resolve(&robot))?);
             let p = chase_agents::export::Policy::load(&resolve(&policy), &robot)?;
             let dr = eval::table1_randomization(&robot);
-            let r = chase_agents::deploy::run_deployed(
+            let video_cfg = chase_env::video::VideoConfig::default();
+            let started = std::time::Instant::now();
+            let (r, video) = chase_agents::deploy::run_deployed_video(
                 &p,
                 robot,
                 speed,
@@ -176,8 +183,25 @@ pub fn run(args: Args) -> Result<()> {
                 Some(dr),
                 threads,
                 seed,
+                video.as_deref().map(|v| (v, &video_cfg)),
             )?;
+            let wall = started.elapsed().as_secs_f64();
             println!("{}", serde_json::to_string_pretty(&r)?);
+            if let Some(v) = &video {
+                // The JSON above stays the whole of stdout; the video's lines go to stderr.
+                let steps = (seconds / p.metadata.policy_dt).round().max(1.0);
+                let video_s =
+                    1e-3 * (v.render_ms_per_frame + v.encode_ms_per_frame) * v.frames as f64;
+                let step_ms = 1e3 * (wall - video_s) / steps;
+                eprintln!(
+                    "{}",
+                    crate::cli::play::video_lines(
+                        v,
+                        step_ms,
+                        &format!("policy step of {envs} robots")
+                    )
+                );
+            }
             Ok(())
         }
         Command::Target {

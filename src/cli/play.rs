@@ -114,8 +114,15 @@ pub fn run(args: Args) -> Result<()> {
 
 /// Prints what a video holds and what it cost against the simulation.
 pub fn print_video(v: &chase_env::video::VideoSummary, sim_ms_per_step: f64, step: &str) {
-    println!(
-        "video: {} ({} frames, {}x{} at {} fps, {:.2} s){}",
+    println!("{}", video_lines(v, sim_ms_per_step, step));
+}
+
+/// What a video holds and what it cost against a simulation step of `sim_ms_per_step`.
+pub fn video_lines(v: &chase_env::video::VideoSummary, sim_ms_per_step: f64, step: &str) -> String {
+    format!(
+        "video: {} ({} frames, {}x{} at {} fps, {:.2} s){}\n\
+         video cost: render {:.1} ms/frame + encode hand-off {:.1} ms/frame; {step} {:.2} ms \
+         (render / step = {:.1}x); {}",
         v.path.display(),
         v.frames,
         v.width,
@@ -125,15 +132,11 @@ pub fn print_video(v: &chase_env::video::VideoSummary, sim_ms_per_step: f64, ste
         match &v.filmstrip {
             Some(f) => format!(", filmstrip {}", f.display()),
             None => String::new(),
-        }
-    );
-    println!(
-        "video cost: render {:.1} ms/frame + encode hand-off {:.1} ms/frame; {step} {:.2} ms \
-         (render / step = {:.1}x); {}",
+        },
         v.render_ms_per_frame,
         v.encode_ms_per_frame,
         sim_ms_per_step,
         v.render_ms_per_frame / sim_ms_per_step.max(1e-9),
         v.renderer
-    );
+    )
 }

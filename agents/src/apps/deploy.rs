@@ -14,6 +14,7 @@ use chase_env::batch::{BatchConfig, BatchedSim};
 use chase_env::spatial::{heading_velocity, yaw_of};
 use chase_env::task::observations::{write_observation, ObsInputs};
 use chase_env::task::{ACTOR_OBS, ACTOR_TERMS};
+use chase_env::video::{RobotVideo, VideoConfig, VideoSummary};
 use chase_env::{DomainRandomization, Robot};
 use serde::Serialize;
 use std::sync::Arc;
@@ -57,6 +58,26 @@ pub fn run_deployed(
     threads: usize,
     seed: u64,
 ) -> Result<DeployResult, TrainError> {
+    run_deployed_video(policy, robot, speed, envs, seconds, dr, threads, seed, None).map(|(r, _)| r)
+}
+
+/// [`run_deployed`], and with `video` an MP4 of the first robot (until it falls) and its
+/// filmstrip, rendered from a copy of `robot` that keeps the visual meshes.
+#[allow(clippy::too_many_arguments)]
+pub fn run_deployed_video(
+    policy: &Policy,
+    robot: Arc<Robot>,
+    speed: f64,
+    envs: usize,
+    seconds: f64,
+    dr: Option<DomainRandomization>,
+    threads: usize,
+    seed: u64,
+    video: Option<(&std::path::Path, &VideoConfig)>,
+) -> Result<(DeployResult, Option<VideoSummary>), TrainError> {
+    if let Some((path, _)) = video {
+        chase_env::video::prepare_output(path)?;
+    }
     let meta = &policy.metadata;
     let dep = meta.deployment.as_ref().ok_or_else(|| {
         TrainError::Refused(format!(
@@ -114,6 +135,14 @@ pub fn run_deployed(
     for i in 0..envs {
         sim.reset(i, &start.qpos, &start.qvel);
     }
+    let mut recorder = match video {
+        Some((path, cfg)) => {
+            let mut r = RobotVideo::new(&robot, path, cfg)?;
+            r.capture(sim.data(0).qpos(), 0.0)?;
+            Some(r)
+        }
+        None => None,
+    };
     let nj = robot.num_joints();
     let dt = meta.policy_dt;
     let steps = (seconds / dt).round() as usize;
@@ -159,12 +188,16 @@ pub fn run_deployed(
                 final_sum[i] += v[0] / window as f64;
             }
         }
+        if let Some(r) = recorder.as_mut().filter(|_| !fell[0]) {
+            r.capture(sim.data(0).qpos(), (k + 1) as f64 * dt)?;
+        }
     }
+    let video = recorder.map(RobotVideo::finish).transpose()?;
     let finals: Vec<f64> = (0..envs)
         .filter(|&i| !fell[i])
         .map(|i| final_sum[i])
         .collect();
-    Ok(DeployResult {
+    let result = DeployResult {
         speed,
         envs,
         seconds,
@@ -174,5 +207,6 @@ pub fn run_deployed(
         worst_speed_error: finals.iter().map(|v| (v - speed).abs()).fold(0.0, f64::max),
         final_speed: crate::eval::mean_std(&finals),
         leg_clearance: clearance.stats(),
-    })
+    };
+    Ok((result, video))
 }
