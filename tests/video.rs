@@ -137,3 +137,46 @@ fn play_writes_a_video_ffprobe_reads_and_refuses_bad_paths() {
     assert!(dir.join("clips/play.filmstrip.png").is_file());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `chase retarget video`: a gait's reference replayed for one two-step cycle is one frame
+/// per 1/30 s of it (ffprobe's count), with the filmstrip beside it; a speed out of range
+/// is refused by flag.
+#[test]
+fn a_gait_replays_as_a_video() {
+    let dir = std::env::temp_dir().join(format!("chase-gait-video-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let robot = chase_env::Robot::load_default().unwrap();
+    let lib = chase_env::synthetic_gait::synthetic_library(&robot, &[3.0]);
+    let lib_path = dir.join("lib.json");
+    lib.save(&lib_path).unwrap();
+    let video = dir.join("gait.mp4");
+    ok(chase().args(["retarget", "video"]).arg(&lib_path).args([
+        "--speed",
+        "3.0",
+        "--cycles",
+        "1",
+        "--video",
+        video.to_str().unwrap(),
+    ]));
+    let frames = (lib.gaits[0].period() * 30.0).floor() as usize + 1;
+    let probe = Command::new("ffprobe")
+        .args(["-v", "error", "-count_frames", "-select_streams", "v:0"])
+        .args(["-show_entries", "stream=nb_read_frames"])
+        .args(["-of", "csv=p=0"])
+        .arg(&video)
+        .output()
+        .expect("ffprobe runs (scripts/setup installs ffmpeg)");
+    let probed = String::from_utf8_lossy(&probe.stdout).trim().to_string();
+    assert_eq!(probed, frames.to_string());
+    assert!(dir.join("gait.filmstrip.png").is_file());
+    let out = chase()
+        .args(["retarget", "video"])
+        .arg(&lib_path)
+        .args(["--speed", "nan", "--video"])
+        .arg(dir.join("x.mp4"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--speed"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

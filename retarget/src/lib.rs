@@ -24,6 +24,7 @@ pub mod error;
 pub mod library;
 pub mod plots;
 pub mod reference;
+pub mod replay;
 pub mod sqp;
 pub mod stride;
 pub mod trajopt;

@@ -201,6 +201,21 @@ enum Command {
         #[arg(long, default_value = "cache/retarget/walking-running.json")]
         out: PathBuf,
     },
+    /// Watch a gait: the library's reference for one speed replayed over a few two-step
+    /// cycles (kinematically, from its nodes) as an MP4 and a PNG filmstrip.
+    Video {
+        /// The library file.
+        library: PathBuf,
+        /// The gait nearest this speed (m/s).
+        #[arg(long)]
+        speed: f64,
+        /// Two-step cycles to replay.
+        #[arg(long, default_value_t = 3)]
+        cycles: usize,
+        /// The video (.mp4; a FILE.filmstrip.png is written beside it).
+        #[arg(long)]
+        video: PathBuf,
+    },
     /// Re-verify a gait library: format, joint order, periodicity of the nodes, continuity.
     Check {
         /// The library file.
@@ -502,6 +517,50 @@ pub fn run(args: Args) -> Result<()> {
                 lib.gaits.len(),
                 speeds.join(" "),
                 plot.display()
+            );
+            Ok(())
+        }
+        Command::Video {
+            library,
+            speed,
+            cycles,
+            video,
+        } => {
+            anyhow::ensure!(
+                speed.is_finite() && (0.0..=10.0).contains(&speed),
+                "--speed {speed}: must be in [0, 10] m/s"
+            );
+            anyhow::ensure!(
+                (1..=100).contains(&cycles),
+                "--cycles {cycles}: must be in 1..=100"
+            );
+            let robot = Robot::load_default()?;
+            let lib = GaitLibrary::load(&library, &robot)?;
+            let g = lib.nearest(speed);
+            let cfg = chase_env::video::VideoConfig::default();
+            let mut rec = chase_env::video::RobotVideo::new(&robot, &video, &cfg)?;
+            let seconds = cycles as f64 * g.period();
+            let frames = (seconds * cfg.fps).floor() as usize;
+            for i in 0..=frames {
+                let t = i as f64 / cfg.fps;
+                let q = chase_retarget::replay::configuration_at(&robot, g, t);
+                rec.capture(&q, t)?;
+            }
+            let v = rec.finish()?;
+            println!(
+                "{}: the {:.2} m/s {} gait (period {:.3} s, step {:.3} m), {} cycles: {} frames to {}{}",
+                library.display(),
+                g.speed,
+                if g.is_walking() { "walking" } else { "running" },
+                g.period(),
+                g.step_length,
+                cycles,
+                v.frames,
+                v.path.display(),
+                v.filmstrip
+                    .as_ref()
+                    .map(|f| format!(" and {}", f.display()))
+                    .unwrap_or_default()
             );
             Ok(())
         }
