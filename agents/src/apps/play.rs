@@ -55,6 +55,10 @@ pub fn export_run_within(
             )));
         }
     }
+    // The folder of `out` is made if missing (as every other output of the CLI).
+    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(TrainError::io(parent))?;
+    }
     let name = out
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
