@@ -15,7 +15,10 @@ pub mod apps;
 pub mod error;
 pub mod learner;
 
-pub use apps::{bench, checkpoint, deploy, eval, export, metrics, play, sim2sim, train, validate};
+pub use apps::{
+    bench, checkpoint, deploy, eval, export, metrics, play, policy_set, sim2sim, startstop, train,
+    validate,
+};
 pub use error::TrainError;
 pub use learner::{adam, model, ppo, runner, storage};
 pub use model::{ActorCritic, ActorCriticConfig};

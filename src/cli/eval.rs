@@ -75,6 +75,33 @@ enum Command {
         #[arg(long, value_name = "FILE.mp4")]
         video: Option<PathBuf>,
     },
+    /// Start, stop and switch: a policy set (a folder with policies.toml, or one exported
+    /// policy) run from its files alone through a schedule of forward-speed commands, the
+    /// walking / running switch with its hysteresis inside; per segment the forward speed
+    /// over its second half, falls, switches and leg clearance; startstop.json and
+    /// startstop.svg (commanded vs achieved speed).
+    Startstop {
+        /// Policy set folder (policies.toml), policies.toml itself, or one exported policy.
+        policy: PathBuf,
+        /// Commands as VX:SECONDS,... (m/s, s).
+        #[arg(long, default_value = chase_agents::startstop::DEFAULT_SCHEDULE)]
+        schedule: String,
+        /// Robot config (the training physics or a sim-to-sim variant).
+        #[arg(long, default_value = "configs/robot/g1.toml")]
+        robot: PathBuf,
+        /// Robots (Table I randomization).
+        #[arg(long, default_value_t = 8)]
+        envs: usize,
+        /// Threads.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output folder.
+        #[arg(long, default_value = "runs/eval-startstop")]
+        out: PathBuf,
+    },
     /// Sim-to-sim: the learning-target protocol on the training robot and on each variant
     /// in a folder (finer timestep, RK4, elliptic cones, CG, capsule feet), one table.
     Sim2sim {
@@ -159,6 +186,90 @@ enum Command {
 /// Runs one protocol, prints its table and writes its report.
 pub fn run(args: Args) -> Result<()> {
     match args.which {
+        Command::Startstop {
+            policy,
+            schedule,
+            robot,
+            envs,
+            threads,
+            seed,
+            out,
+        } => {
+            let segments = chase_agents::startstop::parse_schedule(&schedule)?;
+            let robot = std::sync::Arc::new(chase_env::Robot::from_config_file(&resolve(&robot))?);
+            let set = chase_agents::policy_set::PolicySet::load(&resolve(&policy), &robot)?;
+            let dr = eval::table1_randomization(&robot);
+            let r = chase_agents::startstop::run_startstop(
+                &set,
+                robot,
+                &segments,
+                envs,
+                Some(dr),
+                threads,
+                seed,
+            )?;
+            println!(
+                "{:>7} {:>6} {:>10} {:>15} {:>9} {:>6}",
+                "vx", "s", "policy", "speed", "|error|", "falls"
+            );
+            for s in &r.segments {
+                println!(
+                    "{:>7.2} {:>6.1} {:>10} {:>7.3} +- {:<5.3} {:>9.3} {:>6}",
+                    s.segment.vx,
+                    s.segment.seconds,
+                    s.policy,
+                    s.speed.mean,
+                    s.speed.std,
+                    s.mean_error,
+                    s.falls
+                );
+            }
+            println!(
+                "{} robots, {} fell, {} policy switches; leg clearance min {:.1} mm, {:.1} % of robot-steps below -5 mm",
+                r.envs,
+                r.falls,
+                r.switches,
+                1e3 * r.leg_clearance.min_m,
+                100.0 * r.leg_clearance.share_below_5mm
+            );
+            std::fs::create_dir_all(&out)?;
+            let json = out.join("startstop.json");
+            chase_env::provenance::write_atomic(
+                &json,
+                serde_json::to_string_pretty(&serde_json::json!({
+                    "result": r,
+                    "run": RunRecord::new(seed, serde_json::json!({
+                        "policy": policy, "schedule": schedule, "envs": envs,
+                    })),
+                }))?
+                .as_bytes(),
+            )?;
+            let commanded: Vec<(f64, f64)> = r.trace.iter().map(|p| (p.0, p.1)).collect();
+            let achieved: Vec<(f64, f64)> = r.trace.iter().map(|p| (p.0, p.2)).collect();
+            let active: Vec<(f64, f64)> = r.trace.iter().map(|p| (p.0, p.3 as f64)).collect();
+            chase_env::plot::line_chart(
+                &out.join("startstop.svg"),
+                "start, stop and switch: forward speed",
+                "t [s]",
+                "m/s (policy index)",
+                &[
+                    chase_env::plot::Series {
+                        label: "commanded",
+                        points: commanded,
+                    },
+                    chase_env::plot::Series {
+                        label: "achieved (mean of the robots up)",
+                        points: achieved,
+                    },
+                    chase_env::plot::Series {
+                        label: "active policy (index)",
+                        points: active,
+                    },
+                ],
+            )?;
+            println!("wrote {} and startstop.svg", json.display());
+            Ok(())
+        }
         Command::Deployed {
             policy,
             robot,

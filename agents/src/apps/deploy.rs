@@ -45,6 +45,98 @@ pub struct DeployResult {
     pub leg_clearance: crate::eval::ClearanceStats,
 }
 
+/// Where a deployed run starts: the policy's trained gait nearest the commanded speed, its
+/// running start nearest it (a state and its phase), and the physics steps per policy
+/// step, each checked against the robot.
+#[derive(Debug, Clone)]
+pub struct DeployStart {
+    /// The trained gait the phase clock runs on.
+    pub gait: crate::export::TrainedGait,
+    /// Phase of the start state, in [0, 1).
+    pub phase: f64,
+    /// The start state.
+    pub qpos: Vec<f64>,
+    /// Its velocity.
+    pub qvel: Vec<f64>,
+    /// Physics steps per policy step.
+    pub decimation: usize,
+}
+
+impl DeployStart {
+    /// The start of `policy` on `robot` for the forward command `speed`.
+    pub fn new(policy: &Policy, robot: &Robot, speed: f64) -> Result<DeployStart, TrainError> {
+        let meta = &policy.metadata;
+        let dep = meta.deployment.as_ref().ok_or_else(|| {
+            TrainError::Refused(format!(
+                "the policy's metadata (format {}) has no deployment record: export it again",
+                meta.format
+            ))
+        })?;
+        let nearest = |v: f64| (v - speed).abs();
+        let gait = dep
+            .gaits
+            .iter()
+            .min_by(|a, b| nearest(a.speed).total_cmp(&nearest(b.speed)))
+            .ok_or_else(|| TrainError::Refused("the policy lists no trained gait".into()))?;
+        let start = dep
+            .running_starts
+            .iter()
+            .min_by(|a, b| nearest(a.speed).total_cmp(&nearest(b.speed)))
+            .ok_or_else(|| TrainError::Refused("the policy lists no running start".into()))?;
+        let physics_dt = robot.model.timestep();
+        let ratio = meta.policy_dt / physics_dt;
+        let decimation = ratio.round() as usize;
+        if decimation == 0 || (ratio - decimation as f64).abs() > 1e-6 {
+            return Err(TrainError::Refused(format!(
+                "physics timestep {physics_dt} s does not divide the policy's {} s",
+                meta.policy_dt
+            )));
+        }
+        if start.qpos.len() != robot.model.nq() || start.qvel.len() != robot.model.nv() {
+            return Err(TrainError::Refused(format!(
+                "the running start has {} / {} numbers, the robot needs nq {} / nv {}",
+                start.qpos.len(),
+                start.qvel.len(),
+                robot.model.nq(),
+                robot.model.nv()
+            )));
+        }
+        Ok(DeployStart {
+            gait: gait.clone(),
+            phase: start.phase,
+            qpos: start.qpos.clone(),
+            qvel: start.qvel.clone(),
+            decimation,
+        })
+    }
+
+    /// `envs` copies of `robot` (randomized by `dr`, seeded by `seed`), each at the start
+    /// state.
+    pub fn sim(
+        &self,
+        robot: Arc<Robot>,
+        envs: usize,
+        threads: usize,
+        seed: u64,
+        dr: Option<DomainRandomization>,
+    ) -> BatchedSim {
+        let mut sim = BatchedSim::new(
+            robot,
+            BatchConfig {
+                num_envs: envs,
+                decimation: self.decimation,
+                threads,
+                seed,
+            },
+            dr,
+        );
+        for i in 0..envs {
+            sim.reset(i, &self.qpos, &self.qvel);
+        }
+        sim
+    }
+}
+
 /// Runs `policy` on `envs` copies of `robot` (randomized by `dr`, seeded by `seed`) from
 /// its running start on the gait nearest `speed`, commanded `(speed, 0, 0)` for `seconds`.
 #[allow(clippy::too_many_arguments)]
@@ -78,13 +170,6 @@ pub fn run_deployed_video(
     if let Some((path, _)) = video {
         chase_env::video::prepare_output(path)?;
     }
-    let meta = &policy.metadata;
-    let dep = meta.deployment.as_ref().ok_or_else(|| {
-        TrainError::Refused(format!(
-            "the policy's metadata (format {}) has no deployment record: export it again",
-            meta.format
-        ))
-    })?;
     crate::eval::check_run_size(envs, seconds, threads)?;
     if seconds <= 5.0 {
         return Err(TrainError::Refused(format!(
@@ -93,48 +178,11 @@ pub fn run_deployed_video(
     }
     crate::eval::check_speed_value(speed)?;
     crate::eval::check_speed_range(policy, std::path::Path::new("the policy"), speed)?;
-    let nearest = |v: f64| (v - speed).abs();
-    let gait = dep
-        .gaits
-        .iter()
-        .min_by(|a, b| nearest(a.speed).total_cmp(&nearest(b.speed)))
-        .ok_or_else(|| TrainError::Refused("the policy lists no trained gait".into()))?;
-    let start = dep
-        .running_starts
-        .iter()
-        .min_by(|a, b| nearest(a.speed).total_cmp(&nearest(b.speed)))
-        .ok_or_else(|| TrainError::Refused("the policy lists no running start".into()))?;
-    let physics_dt = robot.model.timestep();
-    let ratio = meta.policy_dt / physics_dt;
-    let decimation = ratio.round() as usize;
-    if decimation == 0 || (ratio - decimation as f64).abs() > 1e-6 {
-        return Err(TrainError::Refused(format!(
-            "physics timestep {physics_dt} s does not divide the policy's {} s",
-            meta.policy_dt
-        )));
-    }
-    if start.qpos.len() != robot.model.nq() || start.qvel.len() != robot.model.nv() {
-        return Err(TrainError::Refused(format!(
-            "the running start has {} / {} numbers, the robot needs nq {} / nv {}",
-            start.qpos.len(),
-            start.qvel.len(),
-            robot.model.nq(),
-            robot.model.nv()
-        )));
-    }
-    let mut sim = BatchedSim::new(
-        robot.clone(),
-        BatchConfig {
-            num_envs: envs,
-            decimation,
-            threads,
-            seed,
-        },
-        dr,
-    );
-    for i in 0..envs {
-        sim.reset(i, &start.qpos, &start.qvel);
-    }
+    let meta = &policy.metadata;
+    let start = DeployStart::new(policy, &robot, speed)?;
+    let (physics_dt, decimation) = (robot.model.timestep(), start.decimation);
+    let gait = &start.gait;
+    let mut sim = start.sim(robot.clone(), envs, threads, seed, dr);
     let mut recorder = match video {
         Some((path, cfg)) => {
             let mut r = RobotVideo::new(&robot, path, cfg)?;

@@ -297,13 +297,14 @@ pub fn check_run_size(envs: usize, seconds: f64, threads: usize) -> Result<(), T
     Ok(())
 }
 
-/// Refuses a forward speed that is not finite and positive.
+/// Refuses a forward speed that is not finite and non-negative (0 is stepping in place,
+/// for a policy that trained on it; the trained range is [`check_speed_range`]'s).
 pub fn check_speed_value(v: f64) -> Result<(), TrainError> {
-    if v.is_finite() && v > 0.0 {
+    if v.is_finite() && v >= 0.0 {
         Ok(())
     } else {
         Err(TrainError::Refused(format!(
-            "speed {v}: must be a finite forward speed > 0 m/s"
+            "speed {v}: must be a finite forward speed >= 0 m/s"
         )))
     }
 }

@@ -10,6 +10,8 @@ pub mod eval;
 pub mod export;
 pub mod metrics;
 pub mod play;
+pub mod policy_set;
 pub mod sim2sim;
+pub mod startstop;
 pub mod train;
 pub mod validate;

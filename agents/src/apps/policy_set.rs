@@ -1,0 +1,344 @@
+//! Policy sets: several exported policies behind one command interface (the walking and
+//! the running policy of the paper), each with the forward-speed range it runs, and the
+//! switch between neighbours with hysteresis.
+//!
+//! A set is a folder with `policies.toml`:
+//!
+//! ```toml
+//! [[policy]]
+//! name = "walking"
+//! path = "walking/policy.pt"   # relative to the folder
+//! vx = [0.0, 1.1]              # within the forward range the policy trained on
+//!
+//! [[policy]]
+//! name = "running"
+//! path = "running/policy.pt"
+//! vx = [1.1, 3.7]
+//!
+//! [switch]
+//! up = [1.2]     # policy i -> i + 1 once the commanded vx rises above up[i]
+//! down = [1.0]   # policy i + 1 -> i once it falls below down[i]
+//! ```
+//!
+//! Policies are listed by increasing speed; `down[i] < up[i]`, and both lie strictly
+//! between `vx[i].min` and `vx[i + 1].max`. The active policy sees the command clipped to
+//! its own `vx` range, so between a policy's top and the switch up it is commanded its top
+//! speed. A single exported file is a set of one (its trained forward range, no switch).
+use crate::error::TrainError;
+use crate::export::Policy;
+use chase_env::Robot;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// The file name of a policy set in its folder.
+pub const POLICY_SET_FILE: &str = "policies.toml";
+
+/// One entry of `policies.toml`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PolicyEntry {
+    /// A name for tables and logs.
+    pub name: String,
+    /// The exported policy, relative to the set's folder.
+    pub path: PathBuf,
+    /// The forward commands (m/s) this policy runs: min, max.
+    pub vx: [f64; 2],
+}
+
+/// The switch thresholds of `policies.toml` (m/s), one per neighbouring pair.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SwitchThresholds {
+    /// Policy i -> i + 1 above `up[i]`.
+    pub up: Vec<f64>,
+    /// Policy i + 1 -> i below `down[i]`.
+    pub down: Vec<f64>,
+}
+
+/// `policies.toml`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PolicySetFile {
+    /// The policies, by increasing speed.
+    pub policy: Vec<PolicyEntry>,
+    /// The switch thresholds (empty for a set of one).
+    #[serde(default)]
+    pub switch: SwitchThresholds,
+}
+
+impl PolicySetFile {
+    /// Checks the ranges and thresholds; on error returns (key, message).
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        let n = self.policy.len();
+        if n == 0 {
+            return Err(("policy".into(), "no policies".into()));
+        }
+        for (i, p) in self.policy.iter().enumerate() {
+            let [lo, hi] = p.vx;
+            if !(lo.is_finite() && hi.is_finite() && lo >= 0.0 && lo < hi) {
+                return Err((
+                    format!("policy[{i}].vx"),
+                    format!("must be finite with 0 <= min < max, got [{lo}, {hi}]"),
+                ));
+            }
+            if i > 0 && (lo <= self.policy[i - 1].vx[0] || hi <= self.policy[i - 1].vx[1]) {
+                return Err((
+                    format!("policy[{i}].vx"),
+                    "policies must be listed by increasing speed".into(),
+                ));
+            }
+        }
+        let (up, down) = (&self.switch.up, &self.switch.down);
+        if up.len() != n - 1 || down.len() != n - 1 {
+            return Err((
+                "switch".into(),
+                format!(
+                    "{n} policies need {} up and {} down thresholds, got {} and {}",
+                    n - 1,
+                    n - 1,
+                    up.len(),
+                    down.len()
+                ),
+            ));
+        }
+        for i in 0..n - 1 {
+            let (lo, hi) = (self.policy[i].vx[0], self.policy[i + 1].vx[1]);
+            let (u, d) = (up[i], down[i]);
+            if !(u.is_finite() && d.is_finite() && lo < d && d < u && u < hi) {
+                return Err((
+                    format!("switch.up[{i}], switch.down[{i}]"),
+                    format!(
+                        "need {lo} < down < up < {hi} (between policy {i}'s min and policy {}'s max), got down {d}, up {u}",
+                        i + 1
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A loaded policy set.
+pub struct PolicySet {
+    /// Where it was read from (names it in errors).
+    pub origin: PathBuf,
+    /// The entries, by increasing speed.
+    pub entries: Vec<PolicyEntry>,
+    /// The loaded policies, in entry order.
+    pub policies: Vec<Policy>,
+    /// The switch thresholds.
+    pub switch: SwitchThresholds,
+}
+
+impl std::fmt::Debug for PolicySet {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PolicySet")
+            .field("origin", &self.origin)
+            .field("entries", &self.entries)
+            .field("switch", &self.switch)
+            .finish()
+    }
+}
+
+impl PolicySet {
+    /// Loads a set from a folder holding `policies.toml`, from that file itself, or from
+    /// one exported policy file (a set of one over its trained forward range). Every policy
+    /// is loaded for `robot` (refused if made for another), and each entry's `vx` must lie
+    /// within the forward range its policy trained on.
+    pub fn load(path: &Path, robot: &Robot) -> Result<PolicySet, TrainError> {
+        let file = if path.is_dir() {
+            path.join(POLICY_SET_FILE)
+        } else {
+            path.to_path_buf()
+        };
+        let is_toml = file.extension().is_some_and(|e| e == "toml");
+        if !is_toml {
+            let policy = Policy::load(&file, robot)?;
+            let vx = policy
+                .metadata
+                .deployment
+                .as_ref()
+                .map(|d| d.command_ranges[0])
+                .ok_or_else(|| {
+                    TrainError::Refused(format!(
+                        "{}: the policy's metadata has no deployment record (its command range): export it again",
+                        file.display()
+                    ))
+                })?;
+            let name = file
+                .parent()
+                .and_then(|p| p.file_name())
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "policy".into());
+            return Ok(PolicySet {
+                origin: file.clone(),
+                entries: vec![PolicyEntry {
+                    name,
+                    path: file,
+                    vx,
+                }],
+                policies: vec![policy],
+                switch: SwitchThresholds::default(),
+            });
+        }
+        let text = std::fs::read_to_string(&file).map_err(TrainError::io(&file))?;
+        let set: PolicySetFile = toml::from_str(&text).map_err(|e| TrainError::Config {
+            path: file.display().to_string(),
+            message: e.to_string(),
+        })?;
+        set.validate()
+            .map_err(|(key, message)| TrainError::Config {
+                path: file.display().to_string(),
+                message: format!("key {key}: {message}"),
+            })?;
+        let folder = file.parent().unwrap_or(Path::new("."));
+        let mut policies = vec![];
+        for (i, e) in set.policy.iter().enumerate() {
+            let p = folder.join(&e.path);
+            let policy = Policy::load(&p, robot)?;
+            if let Some(dep) = &policy.metadata.deployment {
+                let [lo, hi] = dep.command_ranges[0];
+                if e.vx[0] < lo - 1e-9 || e.vx[1] > hi + 1e-9 {
+                    return Err(TrainError::Config {
+                        path: file.display().to_string(),
+                        message: format!(
+                            "key policy[{i}].vx: [{}, {}] leaves the forward range [{lo}, {hi}] that {} trained on",
+                            e.vx[0],
+                            e.vx[1],
+                            p.display()
+                        ),
+                    });
+                }
+            }
+            policies.push(policy);
+        }
+        Ok(PolicySet {
+            origin: file,
+            entries: set.policy,
+            policies,
+            switch: set.switch,
+        })
+    }
+
+    /// The policy for a first command `vx`: the first whose range holds it (else the
+    /// nearest range's).
+    pub fn initial(&self, vx: f64) -> usize {
+        if let Some(i) = self
+            .entries
+            .iter()
+            .position(|e| vx >= e.vx[0] && vx <= e.vx[1])
+        {
+            return i;
+        }
+        let dist = |e: &PolicyEntry| (e.vx[0] - vx).abs().min((e.vx[1] - vx).abs());
+        (0..self.entries.len())
+            .min_by(|&a, &b| dist(&self.entries[a]).total_cmp(&dist(&self.entries[b])))
+            .unwrap_or(0)
+    }
+
+    /// The policy after `active` for the command `vx`, with hysteresis: up while `vx`
+    /// exceeds the next `up` threshold, down while it is below the previous `down`.
+    pub fn select(&self, active: usize, vx: f64) -> usize {
+        let mut a = active.min(self.entries.len() - 1);
+        while a + 1 < self.entries.len() && vx > self.switch.up[a] {
+            a += 1;
+        }
+        while a > 0 && vx < self.switch.down[a - 1] {
+            a -= 1;
+        }
+        a
+    }
+
+    /// The forward command the policy `i` sees for `vx`: clipped to its range.
+    pub fn command_for(&self, i: usize, vx: f64) -> f64 {
+        let [lo, hi] = self.entries[i].vx;
+        vx.clamp(lo, hi)
+    }
+
+    /// The forward range the whole set runs.
+    pub fn range(&self) -> [f64; 2] {
+        let lo = self
+            .entries
+            .iter()
+            .map(|e| e.vx[0])
+            .fold(f64::MAX, f64::min);
+        let hi = self
+            .entries
+            .iter()
+            .map(|e| e.vx[1])
+            .fold(f64::MIN, f64::max);
+        [lo, hi]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn two() -> PolicySetFile {
+        toml::from_str(
+            r#"
+            [[policy]]
+            name = "walking"
+            path = "w.pt"
+            vx = [0.0, 1.1]
+            [[policy]]
+            name = "running"
+            path = "r.pt"
+            vx = [1.1, 3.7]
+            [switch]
+            up = [1.2]
+            down = [1.0]
+            "#,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn thresholds_are_checked_by_key() {
+        two().validate().unwrap();
+        let mut bad = two();
+        bad.switch.down = vec![1.3];
+        let (key, msg) = bad.validate().unwrap_err();
+        assert!(
+            key.contains("switch") && msg.contains("down < up"),
+            "{key}: {msg}"
+        );
+        let mut bad = two();
+        bad.switch.up = vec![];
+        assert_eq!(bad.validate().unwrap_err().0, "switch");
+        let mut bad = two();
+        bad.policy[1].vx = [0.0, 0.5];
+        assert!(bad.validate().unwrap_err().0.starts_with("policy[1]"));
+        let mut bad = two();
+        bad.policy[0].vx = [f64::NAN, 1.0];
+        assert_eq!(bad.validate().unwrap_err().0, "policy[0].vx");
+        assert!(toml::from_str::<PolicySetFile>(
+            "[[policy]]\nname='a'\npath='a'\nvx=[0,1]\nspeed=2"
+        )
+        .is_err());
+    }
+
+    /// Between the thresholds the active policy is kept (hysteresis); the command is
+    /// clipped to the active policy's range.
+    #[test]
+    fn the_switch_has_hysteresis() {
+        let f = two();
+        let set = PolicySet {
+            origin: "policies.toml".into(),
+            entries: f.policy,
+            policies: vec![],
+            switch: f.switch,
+        };
+        assert_eq!(set.initial(0.5), 0);
+        assert_eq!(set.initial(3.0), 1);
+        assert_eq!(set.select(0, 1.15), 0);
+        assert_eq!(set.select(0, 1.25), 1);
+        assert_eq!(set.select(1, 1.05), 1);
+        assert_eq!(set.select(1, 0.95), 0);
+        assert_eq!(set.select(0, 3.0), 1);
+        assert_eq!(set.command_for(0, 1.15), 1.1);
+        assert_eq!(set.command_for(1, 1.05), 1.1);
+        assert_eq!(set.range(), [0.0, 3.7]);
+    }
+}

@@ -1,0 +1,125 @@
+//! Policy sets: `policies.toml` loads two exported policies, refuses a range outside what a
+//! policy trained on, and the start/stop runner switches between them at the set's
+//! thresholds (with hysteresis) as the schedule's command crosses them. The policies are
+//! untrained networks with hand-written metadata: this tests the plumbing, not walking.
+use chase_agents::export::{
+    export, Deployment, PolicyMetadata, RunningStart, TrainedGait, PD_LAW, PHASE_CONVENTION,
+};
+use chase_agents::policy_set::PolicySet;
+use chase_agents::startstop::{parse_schedule, run_startstop};
+use chase_agents::{ActorCriticConfig, Ppo, PpoConfig};
+use chase_env::Robot;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+fn dir() -> PathBuf {
+    let d = std::env::temp_dir().join(format!("chase-policy-set-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// An untrained policy that claims to have trained on forward commands `vx` with one gait
+/// at `speed` (period `period`, phase 0 on `foot`).
+fn policy(robot: &Robot, path: &Path, vx: [f64; 2], speed: f64, period: f64, foot: &str) {
+    let net = ActorCriticConfig {
+        actor_hidden: vec![16],
+        critic_hidden: vec![16],
+        init_std: 1.0,
+        actor_output_scale: 0.01,
+    };
+    let mut ppo = Ppo::new(74, 10, 21, &net, PpoConfig::default());
+    let mut meta = PolicyMetadata::for_robot(robot, 0.02, vec![(speed, period)], "{}");
+    let nj = robot.num_joints();
+    meta.deployment = Some(Deployment {
+        effort_limit: robot.effort.clone(),
+        armature: vec![0.0; nj],
+        velocity_limit: robot.velocity_limit.clone(),
+        pd_law: PD_LAW.into(),
+        phase_convention: PHASE_CONVENTION.into(),
+        gaits: vec![TrainedGait {
+            speed,
+            period,
+            phase_zero_touchdown: foot.into(),
+        }],
+        command_ranges: [vx, [0.0, 0.0], [0.0, 0.0]],
+        robot_config: serde_json::json!({}),
+        library: "test".into(),
+        running_starts: vec![RunningStart {
+            speed,
+            phase: 0.0,
+            qpos: robot.default_qpos.clone(),
+            qvel: vec![0.0; robot.model.nv()],
+        }],
+        qpos_joint_names: vec![],
+    });
+    export(&mut ppo.vs, &ppo.model, &meta, path).unwrap();
+}
+
+fn set_file(dir: &Path, walking_hi: f64) -> PathBuf {
+    let path = dir.join("policies.toml");
+    std::fs::write(
+        &path,
+        format!(
+            "[[policy]]\nname = \"walking\"\npath = \"walking.pt\"\nvx = [0.0, {walking_hi}]\n\
+             [[policy]]\nname = \"running\"\npath = \"running.pt\"\nvx = [1.1, 3.7]\n\
+             [switch]\nup = [1.2]\ndown = [1.0]\n"
+        ),
+    )
+    .unwrap();
+    path
+}
+
+#[test]
+fn a_set_switches_at_its_thresholds() {
+    let robot = Robot::load_default().unwrap();
+    let d = dir();
+    policy(&robot, &d.join("walking.pt"), [0.0, 1.1], 1.0, 1.5, "left");
+    policy(&robot, &d.join("running.pt"), [1.1, 3.7], 2.0, 0.6, "right");
+    // A range beyond what the walking policy trained on is refused by key.
+    set_file(&d, 1.5);
+    let err = PolicySet::load(&d, &robot).unwrap_err().to_string();
+    assert!(
+        err.contains("policy[0].vx") && err.contains("trained on"),
+        "{err}"
+    );
+    set_file(&d, 1.1);
+    let set = PolicySet::load(&d, &robot).unwrap();
+    assert_eq!(set.entries.len(), 2);
+    // 0.5 (walking) -> 1.15 (between walking's top and the switch up: still walking)
+    // -> 2.0 (running) -> 1.05 (above the switch down: still running) -> 0.5 (walking).
+    let schedule = parse_schedule("0.5:2.2,1.15:2.2,2.0:2.2,1.05:2.2,0.5:2.2").unwrap();
+    let r = run_startstop(&set, Arc::new(robot), &schedule, 2, None, 1, 0).unwrap();
+    let names: Vec<&str> = r.segments.iter().map(|s| s.policy.as_str()).collect();
+    assert_eq!(
+        names,
+        ["walking", "walking", "running", "running", "walking"],
+        "{names:?}"
+    );
+    assert_eq!(r.switches, 2);
+    // The trace records the active policy per step, following the same pattern.
+    assert_eq!(r.trace.first().unwrap().3, 0);
+    assert!(r.trace.iter().any(|p| p.3 == 1));
+    assert_eq!(r.trace.last().unwrap().3, 0);
+    // A schedule outside the set's range is refused by segment.
+    let far = parse_schedule("0.5:3,5.0:3").unwrap();
+    let robot = Robot::load_default().unwrap();
+    let err = run_startstop(&set, Arc::new(robot), &far, 2, None, 1, 0)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("segment 1"), "{err}");
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn bad_schedules_are_named() {
+    for (text, needle) in [
+        ("1.0", "expected VX:SECONDS"),
+        ("a:3", "not a number"),
+        ("-1:3", "[0, 10]"),
+        ("1:1", "(2, 600]"),
+        ("nan:3", "[0, 10]"),
+    ] {
+        let e = parse_schedule(text).unwrap_err().to_string();
+        assert!(e.contains(needle), "{text}: {e}");
+    }
+}
