@@ -50,7 +50,8 @@ enum Command {
     /// PD law, phase clock and running start, no gait library; the Table I randomization;
     /// falls, forward speed over the last 5 s and leg clearance.
     Deployed {
-        /// Exported policy (.pt, metadata format 2).
+        /// Exported policy (.pt, metadata format 2), or a policy set (a folder with
+        /// policies.toml: the policy whose range holds --speed runs).
         policy: PathBuf,
         /// Robot config (the training physics or a sim-to-sim variant).
         #[arg(long, default_value = "configs/robot/g1.toml")]
@@ -281,7 +282,9 @@ pub fn run(args: Args) -> Result<()> {
             video,
         } => {
             let robot = std::sync::Arc::new(chase_env::Robot::from_config_file(&resolve(&robot))?);
-            let p = chase_agents::export::Policy::load(&resolve(&policy), &robot)?;
+            // One exported policy, or a policy set: its policy for the commanded speed.
+            let mut set = chase_agents::policy_set::PolicySet::load(&resolve(&policy), &robot)?;
+            let p = set.policies.swap_remove(set.initial(speed));
             let dr = eval::table1_randomization(&robot);
             let video_cfg = chase_env::video::VideoConfig::default();
             let started = std::time::Instant::now();
