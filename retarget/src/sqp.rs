@@ -171,12 +171,85 @@ pub struct SqpSettings {
     pub proximal: f64,
     /// Accept a step when actual / predicted merit reduction exceeds this (default 0.1).
     pub accept_ratio: f64,
+    /// Try a second-order correction when actual / predicted merit reduction is below this
+    /// (default 0.75, nearly every step; at `accept_ratio`, only when the step would be
+    /// rejected, measured 3x the SQP iterations on the 3.4 m/s gait: keep it).
+    pub correction_below_ratio: f64,
     /// Trust region in the 2-norm of the scaled step (one second-order cone) instead of
-    /// the infinity norm (a box) (default true).
+    /// the infinity norm (a box) (default true; the box measured 3.2x the SQP iterations
+    /// on the 3.4 m/s gait).
     pub l2_trust_region: bool,
     /// clarabel's sparse LDL factorization ["qdldl"; "faer" needs clarabel's faer-sparse
     /// feature and measured 2.3x slower on the half-stride problem].
     pub linear_solver: String,
+    /// The subproblem solver's settings (see [`QpSettings`]).
+    pub qp: QpSettings,
+}
+
+/// clarabel's settings for the subproblem, and how the subproblem is posed (defaults in
+/// brackets, the legacy values of [`QpSettings::legacy`] in parentheses).
+///
+/// Measured on the 3.4 m/s gait warm-started from 3.6 m/s (`chase bench retarget`, issue
+/// 12): clarabel's LDL factorization (qdldl) is 81 % of the time and its setup 1.5 %, so
+/// what counts is the number of interior-point iterations. The legacy tolerances took 31
+/// per subproblem; these 26, with the same SQP iterations and the same certified gait.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct QpSettings {
+    /// Absolute duality-gap tolerance [1e-7] (1e-11).
+    pub tol_gap_abs: f64,
+    /// Relative duality-gap tolerance [1e-7] (1e-10).
+    pub tol_gap_rel: f64,
+    /// Primal and dual feasibility tolerance [1e-8] (1e-10): the linearized constraints
+    /// hold to it after a step, so it stays below the SQP's `tol_feas`.
+    pub tol_feas: f64,
+    /// Interior-point iteration limit [200] (200).
+    pub max_iter: u32,
+    /// clarabel's Ruiz equilibration [true] (true; off measured 7 % slower).
+    pub equilibrate: bool,
+    /// Gap and feasibility tolerance of the second-order correction's subproblem, which
+    /// only needs to bring the step back near the constraints (None: the tolerances
+    /// above) [1e-6] (None).
+    pub correction_tol: Option<f64>,
+    /// Interior-point iteration limit of the correction's subproblem (its last iterate is
+    /// used when it runs out, and kept only if it improves the merit) [200] (200).
+    pub correction_max_iter: u32,
+    /// Elastic slacks only where a row needs one: an inequality strictly satisfied at the
+    /// current point (`g < 0`) is kept exactly in the model (the zero step still
+    /// satisfies it), so its slack and nonnegativity row are left out [false] (false;
+    /// measured no faster: the slacks add little fill to the factorization).
+    pub slack_active_only: bool,
+}
+
+impl Default for QpSettings {
+    fn default() -> Self {
+        QpSettings {
+            tol_gap_abs: 1e-7,
+            tol_gap_rel: 1e-7,
+            tol_feas: 1e-8,
+            max_iter: 200,
+            equilibrate: true,
+            correction_tol: Some(1e-6),
+            correction_max_iter: 200,
+            slack_active_only: false,
+        }
+    }
+}
+
+impl QpSettings {
+    /// The subproblem as it was solved before issue 12.
+    pub fn legacy() -> QpSettings {
+        QpSettings {
+            tol_gap_abs: 1e-11,
+            tol_gap_rel: 1e-10,
+            tol_feas: 1e-10,
+            max_iter: 200,
+            equilibrate: true,
+            correction_tol: None,
+            correction_max_iter: 200,
+            slack_active_only: false,
+        }
+    }
 }
 
 impl Default for SqpSettings {
@@ -194,8 +267,22 @@ impl Default for SqpSettings {
             max_penalty: 1e5,
             proximal: 1e-8,
             accept_ratio: 0.1,
+            correction_below_ratio: 0.75,
             l2_trust_region: true,
             linear_solver: "qdldl".into(),
+            qp: QpSettings::default(),
+        }
+    }
+}
+
+impl SqpSettings {
+    /// The solver as it was before issue 12's speed-ups (clarabel at 1e-10/1e-11, every
+    /// row elastic), kept selectable so that `chase bench retarget` can compare.
+    pub fn legacy() -> SqpSettings {
+        SqpSettings {
+            qp: QpSettings::legacy(),
+            correction_below_ratio: 0.75,
+            ..SqpSettings::default()
         }
     }
 }
@@ -221,6 +308,12 @@ pub struct IterationLog {
     pub qp_status: String,
     /// Seconds in the subproblem solve.
     pub qp_seconds: f64,
+    /// Subproblems solved in this iteration (steering re-solves and corrections included).
+    #[serde(default)]
+    pub qp_solves: usize,
+    /// clarabel's interior-point iterations over those subproblems.
+    #[serde(default)]
+    pub qp_iterations: usize,
 }
 
 /// The outcome of [`solve`].
@@ -242,6 +335,15 @@ pub struct SqpReport {
     pub eval_seconds: f64,
     /// Seconds spent in clarabel.
     pub qp_seconds: f64,
+    /// Of those, seconds in clarabel's setup (equilibration, KKT assembly, ordering).
+    #[serde(default)]
+    pub qp_setup_seconds: f64,
+    /// Subproblems solved.
+    #[serde(default)]
+    pub qp_solves: usize,
+    /// clarabel's interior-point iterations over all subproblems.
+    #[serde(default)]
+    pub qp_iterations: usize,
     /// Per-iteration log (empty in stored gait reports).
     #[serde(default)]
     pub log: Vec<IterationLog>,
@@ -299,19 +401,40 @@ fn model_merit(ev: &Evaluation, dx: &[f64], rho: f64) -> f64 {
         + rho * (c.iter().map(|x| x.abs()).sum::<f64>() + g.iter().map(|x| x.max(0.0)).sum::<f64>())
 }
 
-/// Solves the subproblem; returns the tangent step `dx` and clarabel's status.
+/// One subproblem's outcome.
+struct QpOutcome {
+    /// The tangent step, when clarabel returned a usable one.
+    dx: Option<Vec<f64>>,
+    /// clarabel's status (or the setup error).
+    status: String,
+    /// Interior-point iterations.
+    iterations: usize,
+    /// Seconds in clarabel's setup.
+    setup_seconds: f64,
+}
+
+/// Solves the subproblem at trust radius `radius` and penalty `rho`.
 fn subproblem(
     ev: &Evaluation,
     scale: &[f64],
     radius: f64,
     rho: f64,
-    mu: f64,
-    l2: bool,
-    linear_solver: &str,
-) -> (Option<Vec<f64>>, String) {
+    settings: &SqpSettings,
+    correction: bool,
+) -> QpOutcome {
+    let (mu, l2, qs) = (settings.proximal, settings.l2_trust_region, &settings.qp);
+    let (gap_abs, gap_rel, feas) = match qs.correction_tol {
+        Some(t) if correction => (t, t, t),
+        _ => (qs.tol_gap_abs, qs.tol_gap_rel, qs.tol_feas),
+    };
     let n = scale.len();
     let (me, mi) = (ev.eq.len(), ev.ineq.len());
-    let nz = n + 2 * me + mi;
+    // Inequalities with an elastic slack: all, or only those violated at the point.
+    let elastic: Vec<usize> = (0..mi)
+        .filter(|&k| !qs.slack_active_only || ev.ineq[k] > 0.0)
+        .collect();
+    let mt = elastic.len();
+    let nz = n + 2 * me + mt;
     let scaled = |t: &Triplets| Triplets {
         rows: t.rows.clone(),
         cols: t.cols.clone(),
@@ -364,16 +487,16 @@ fn subproblem(
     // Nonnegative cone: J_g D d - t <= -g; -p, -m, -t <= 0; |d| <= radius; exact rows.
     let jg = scaled(&ev.ineq_jac);
     a.append_shifted(&jg, row);
-    for k in 0..mi {
-        a.push(row + k, n + 2 * me + k, -1.0);
-        b.push(-ev.ineq[k]);
+    for (j, &k) in elastic.iter().enumerate() {
+        a.push(row + k, n + 2 * me + j, -1.0);
     }
+    b.extend(ev.ineq.iter().map(|g| -g));
     row += mi;
-    for k in 0..(2 * me + mi) {
+    for k in 0..(2 * me + mt) {
         a.push(row + k, n + k, -1.0);
         b.push(0.0);
     }
-    row += 2 * me + mi;
+    row += 2 * me + mt;
     if !l2 {
         for i in 0..n {
             a.push(row, i, 1.0);
@@ -419,31 +542,48 @@ fn subproblem(
     if l2 {
         cones.push(SupportedConeT::SecondOrderConeT(n + 1));
     }
-    let settings = DefaultSettingsBuilder::default()
+    let cl = DefaultSettingsBuilder::default()
         .verbose(false)
-        .max_iter(200)
-        .tol_gap_abs(1e-11)
-        .tol_gap_rel(1e-10)
-        .tol_feas(1e-10)
-        .direct_solve_method(linear_solver.to_string())
+        .max_iter(if correction {
+            qs.correction_max_iter
+        } else {
+            qs.max_iter
+        })
+        .tol_gap_abs(gap_abs)
+        .tol_gap_rel(gap_rel)
+        .tol_feas(feas)
+        .equilibrate_enable(qs.equilibrate)
+        .direct_solve_method(settings.linear_solver.clone())
         .build()
         .expect("valid clarabel settings");
-    let mut solver = match DefaultSolver::new(&pm, &q, &am, &b, &cones, settings) {
+    let t = Instant::now();
+    let mut solver = match DefaultSolver::new(&pm, &q, &am, &b, &cones, cl) {
         Ok(s) => s,
-        Err(e) => return (None, format!("setup: {e:?}")),
-    };
-    solver.solve();
-    let status = format!("{:?}", solver.solution.status);
-    match solver.solution.status {
-        SolverStatus::Solved | SolverStatus::AlmostSolved | SolverStatus::MaxIterations => {
-            let dx: Vec<f64> = (0..n).map(|i| solver.solution.x[i] * scale[i]).collect();
-            if dx.iter().all(|v| v.is_finite()) {
-                (Some(dx), status)
-            } else {
-                (None, status)
+        Err(e) => {
+            return QpOutcome {
+                dx: None,
+                status: format!("setup: {e:?}"),
+                iterations: 0,
+                setup_seconds: t.elapsed().as_secs_f64(),
             }
         }
-        _ => (None, status),
+    };
+    let setup_seconds = t.elapsed().as_secs_f64();
+    solver.solve();
+    let status = format!("{:?}", solver.solution.status);
+    let iterations = solver.info.iterations as usize;
+    let dx = match solver.solution.status {
+        SolverStatus::Solved | SolverStatus::AlmostSolved | SolverStatus::MaxIterations => {
+            let dx: Vec<f64> = (0..n).map(|i| solver.solution.x[i] * scale[i]).collect();
+            dx.iter().all(|v| v.is_finite()).then_some(dx)
+        }
+        _ => None,
+    };
+    QpOutcome {
+        dx,
+        status,
+        iterations,
+        setup_seconds,
     }
 }
 
@@ -463,6 +603,7 @@ pub fn solve<P: Problem>(
     );
     let mut eval_s = 0.0;
     let mut qp_s = 0.0;
+    let qp_setup_s = std::cell::Cell::new(0.0);
     let timed = |x: &P::Point, jac: bool, acc: &mut f64| {
         let t = Instant::now();
         let e = problem.evaluate(x, jac);
@@ -478,18 +619,15 @@ pub fn solve<P: Problem>(
     let mut reason = "iteration limit".to_string();
     for iter in 0..settings.max_iter {
         let t = Instant::now();
-        let qp = |ev: &Evaluation, rho: f64, radius: f64| {
-            subproblem(
-                ev,
-                &scale,
-                radius,
-                rho,
-                settings.proximal,
-                settings.l2_trust_region,
-                &settings.linear_solver,
-            )
+        let (it_solves, it_iters) = (std::cell::Cell::new(0), std::cell::Cell::new(0));
+        let qp = |ev: &Evaluation, rho: f64, radius: f64, correction: bool| {
+            let o = subproblem(ev, &scale, radius, rho, settings, correction);
+            it_solves.set(it_solves.get() + 1);
+            it_iters.set(it_iters.get() + o.iterations);
+            qp_setup_s.set(qp_setup_s.get() + o.setup_seconds);
+            (o.dx, o.status)
         };
-        let (mut dx, mut status) = qp(&ev, rho, radius);
+        let (mut dx, mut status) = qp(&ev, rho, radius, false);
         // Steering: when the step does not even halve the linearized violation, the
         // penalty is too small for the constraints' multipliers; raise it and re-solve.
         let v0 = ev.violation_l1();
@@ -499,7 +637,7 @@ pub fn solve<P: Problem>(
                 && linearized_violation(&ev, d) > 0.5 * v0
             {
                 rho = (10.0 * rho).min(settings.max_penalty);
-                (dx, status) = qp(&ev, rho, radius);
+                (dx, status) = qp(&ev, rho, radius, false);
             }
         }
         let qp_time = t.elapsed().as_secs_f64();
@@ -515,6 +653,8 @@ pub fn solve<P: Problem>(
             accepted: false,
             qp_status: status.clone(),
             qp_seconds: qp_time,
+            qp_solves: it_solves.get(),
+            qp_iterations: it_iters.get(),
         };
         let Some(dx) = dx else {
             radius *= 0.25;
@@ -566,7 +706,7 @@ pub fn solve<P: Problem>(
         let mut ev_new = timed(&x_new, false, &mut eval_s);
         let mut phi_new = ev_new.cost() + rho * ev_new.violation_l1();
         let mut ratio = (phi - phi_new) / pred;
-        if ratio.is_nan() || ratio < 0.75 {
+        if ratio.is_nan() || ratio < settings.correction_below_ratio {
             // Second-order correction (against the Maratos effect): the least-norm step,
             // with the Jacobians at x, that removes the constraint values at x + dx.
             let t = Instant::now();
@@ -587,7 +727,7 @@ pub fn solve<P: Problem>(
             for (i, s) in scale.iter().enumerate() {
                 fix.residual_jac.push(i, i, 1.0 / s);
             }
-            let (dc, _) = qp(&fix, rho, radius);
+            let (dc, _) = qp(&fix, rho, radius, true);
             qp_s += t.elapsed().as_secs_f64();
             if let Some(dc) = dc {
                 let x_c = problem.retract(&x_new, &dc);
@@ -604,6 +744,8 @@ pub fn solve<P: Problem>(
         }
         let _ = (&ev_new, phi_new);
         entry.ratio = ratio;
+        entry.qp_solves = it_solves.get();
+        entry.qp_iterations = it_iters.get();
         if ratio.is_finite() && ratio >= settings.accept_ratio {
             x = x_new;
             ev = timed(&x, true, &mut eval_s);
@@ -645,6 +787,9 @@ pub fn solve<P: Problem>(
         seconds: start.elapsed().as_secs_f64(),
         eval_seconds: eval_s,
         qp_seconds: qp_s,
+        qp_setup_seconds: qp_setup_s.get(),
+        qp_solves: log.iter().map(|l| l.qp_solves).sum(),
+        qp_iterations: log.iter().map(|l| l.qp_iterations).sum(),
         log,
     };
     (x, report)
@@ -708,20 +853,52 @@ mod tests {
                 e.cones.push(disc(x, 2.0));
             },
         };
-        let settings = SqpSettings {
-            tol_cost_stall: 0.0,
-            ..SqpSettings::default()
-        };
-        let (x, rep) = solve(&circle, [-1.5, -0.5], &settings, |_| {});
-        assert!(rep.converged, "{rep:?}");
-        let s = 5f64.sqrt();
         // Linear convergence along the circle (the Gauss-Newton Hessian lacks the
-        // constraint's curvature): 1e-4 here, while the constraint holds to 1e-7.
+        // constraint's curvature): 1e-4 here with the legacy subproblem tolerances, 3e-4
+        // with the current ones (the model's predicted reduction, which stops the SQP, is
+        // only as exact as clarabel's gap), while the constraint holds to 1e-7.
+        for (base, tol) in [
+            (SqpSettings::legacy(), 1e-4),
+            (SqpSettings::default(), 3e-4),
+        ] {
+            let settings = SqpSettings {
+                tol_cost_stall: 0.0,
+                ..base
+            };
+            let (x, rep) = solve(&circle, [-1.5, -0.5], &settings, |_| {});
+            assert!(rep.converged, "{rep:?}");
+            let s = 5f64.sqrt();
+            assert!(
+                (x[0] - 2.0 / s).abs() < tol && (x[1] - 1.0 / s).abs() < tol,
+                "{x:?}"
+            );
+            assert!(rep.violation < 1e-7);
+        }
+    }
+
+    /// The legacy subproblem settings and the current ones reach the same point.
+    #[test]
+    fn legacy_and_current_settings_agree() {
+        let in_cone = Plane {
+            target: [3.0, 4.0],
+            rows: |x, e| {
+                e.eq.push(x[0] - 2.0 * x[1] + 1.0);
+                e.eq_jac.push(0, 0, 1.0);
+                e.eq_jac.push(0, 1, -2.0);
+                e.cones.push(disc(x, 2.0));
+            },
+        };
+        let (a, ra) = solve(&in_cone, [0.0, 0.0], &SqpSettings::legacy(), |_| {});
+        let (b, rb) = solve(&in_cone, [0.0, 0.0], &SqpSettings::default(), |_| {});
+        assert!(ra.converged && rb.converged, "{ra:?} {rb:?}");
         assert!(
-            (x[0] - 2.0 / s).abs() < 1e-4 && (x[1] - 1.0 / s).abs() < 1e-4,
-            "{x:?}"
+            rb.qp_solves > 0 && rb.qp_iterations >= rb.qp_solves,
+            "{rb:?}"
         );
-        assert!(rep.violation < 1e-7);
+        assert!(
+            (a[0] - b[0]).abs() < 1e-6 && (a[1] - b[1]).abs() < 1e-6,
+            "{a:?} {b:?}"
+        );
     }
 
     /// An active exact cone: min (x-3)^2 + (y-4)^2 with ||(x, y)|| <= 1 gives (0.6, 0.8).

@@ -1576,6 +1576,9 @@ pub fn solve_half_stride(
         rep.seconds += rep_k.seconds;
         rep.eval_seconds += rep_k.eval_seconds;
         rep.qp_seconds += rep_k.qp_seconds;
+        rep.qp_setup_seconds += rep_k.qp_setup_seconds;
+        rep.qp_solves += rep_k.qp_solves;
+        rep.qp_iterations += rep_k.qp_iterations;
         rep.reason = format!(
             "kinematic stage: {} in {} it; dynamic: {}",
             rep_k.reason, rep_k.iterations, rep.reason
