@@ -1,10 +1,17 @@
-//! `chase bench ...`: throughput of training and of the simulator.
-use anyhow::Result;
+//! `chase bench ...`: throughput of training and of the simulator, and retargeting solve
+//! times (the legacy solver settings against the current ones, in one run).
+use anyhow::{Context, Result};
 use chase_env::bench::{sim_bench, SimBenchConfig};
 use chase_env::config::{resolve, RobotConfig};
 use chase_env::provenance::{write_atomic, RunRecord};
+use chase_retarget::library::{
+    gait_file, load_solved, optimize_gait, optimized_report, SolvedGait,
+};
+use chase_retarget::sqp::SqpSettings;
+use chase_retarget::trajopt::TrajOptConfig;
 use clap::Subcommand;
 use std::path::PathBuf;
+use std::time::Instant;
 
 /// Benchmarks.
 #[derive(clap::Args)]
@@ -48,6 +55,33 @@ enum Command {
         #[arg(long, default_value = "runs/bench-sim")]
         out: PathBuf,
     },
+    /// Half-stride solves with the legacy SQP settings and the current ones, interleaved
+    /// in one run: time, SQP and clarabel iterations, and the independent check.
+    Retarget {
+        /// Work folder of a solved library (its `gait-<speed>.json` files).
+        #[arg(long, default_value = "cache/retarget/dynamic")]
+        library: PathBuf,
+        /// Warm-started cases FROM:TO (TO's target from FROM's trajectory).
+        #[arg(long, value_delimiter = ',', default_value = "3.60:3.40")]
+        warm: Vec<String>,
+        /// Speeds also solved from scratch (the kinematic homotopy first, as the
+        /// library's first gait), on their stored targets.
+        #[arg(long, value_delimiter = ',')]
+        cold: Vec<f64>,
+        /// JSON merged into the current settings (SqpSettings fields), e.g.
+        /// '{"qp":{"tol_feas":1e-8}}'.
+        #[arg(long)]
+        new: Option<String>,
+        /// JSON merged into the legacy settings.
+        #[arg(long)]
+        old: Option<String>,
+        /// Solve with the current settings only.
+        #[arg(long)]
+        new_only: bool,
+        /// Output folder for the JSON report.
+        #[arg(long, default_value = "runs/bench-retarget")]
+        out: PathBuf,
+    },
 }
 
 /// Runs `chase bench train` or `chase bench sim`.
@@ -66,7 +100,201 @@ pub fn run(args: Args) -> Result<()> {
             reps,
             out,
         } => sim(robot, envs, decimation, seconds, reps, out),
+        Command::Retarget {
+            library,
+            warm,
+            cold,
+            new,
+            old,
+            new_only,
+            out,
+        } => retarget(library, warm, cold, new, old, new_only, out),
     }
+}
+
+/// `value` with `patch`'s keys written over it, recursively.
+fn merge(value: &mut serde_json::Value, patch: &serde_json::Value) {
+    match (value, patch) {
+        (serde_json::Value::Object(v), serde_json::Value::Object(p)) => {
+            for (k, x) in p {
+                merge(v.entry(k.clone()).or_insert(serde_json::Value::Null), x);
+            }
+        }
+        (v, p) => *v = p.clone(),
+    }
+}
+
+/// `base` with the JSON `patch` merged in.
+fn patched(base: SqpSettings, patch: Option<&str>) -> Result<SqpSettings> {
+    let Some(patch) = patch else {
+        return Ok(base);
+    };
+    let mut v = serde_json::to_value(base)?;
+    merge(
+        &mut v,
+        &serde_json::from_str(patch).context("settings JSON")?,
+    );
+    serde_json::from_value(v).context("settings JSON")
+}
+
+/// One solve of the retargeting bench.
+#[derive(serde::Serialize)]
+struct RetargetRow {
+    case: String,
+    settings: &'static str,
+    seconds: f64,
+    converged: bool,
+    reason: String,
+    sqp_iterations: usize,
+    qp_solves: usize,
+    qp_iterations: usize,
+    qp_seconds: f64,
+    qp_setup_seconds: f64,
+    eval_seconds: f64,
+    equality_scaled: f64,
+    inequality: f64,
+    rms_joint: f64,
+    /// The SQP's per-iteration log.
+    log: Vec<chase_retarget::sqp::IterationLog>,
+}
+
+fn retarget(
+    library: PathBuf,
+    warm: Vec<String>,
+    cold: Vec<f64>,
+    new: Option<String>,
+    old: Option<String>,
+    new_only: bool,
+    out: PathBuf,
+) -> Result<()> {
+    let robot = chase_env::Robot::load_default()?;
+    let library = resolve(&library);
+    let load = |speed: f64| -> Result<SolvedGait> {
+        let path = gait_file(&library, speed);
+        load_solved(&path).with_context(|| format!("{}: no solved gait", path.display()))
+    };
+    // (case name, target gait, warm-start gait)
+    let mut cases: Vec<(String, SolvedGait, Option<SolvedGait>)> = vec![];
+    for w in &warm {
+        let (from, to) = w
+            .split_once(':')
+            .with_context(|| format!("--warm {w}: expected FROM:TO"))?;
+        let (from, to): (f64, f64) = (from.parse()?, to.parse()?);
+        cases.push((
+            format!("{to:.2} m/s from {from:.2}"),
+            load(to)?,
+            Some(load(from)?),
+        ));
+    }
+    for &v in &cold {
+        cases.push((format!("{v:.2} m/s from scratch"), load(v)?, None));
+    }
+    anyhow::ensure!(!cases.is_empty(), "nothing to solve: give --warm or --cold");
+    let mut variants = vec![];
+    if !new_only {
+        variants.push(("old", patched(SqpSettings::legacy(), old.as_deref())?));
+    }
+    variants.push(("new", patched(SqpSettings::default(), new.as_deref())?));
+    let mut rows = vec![];
+    println!(
+        "{:<22} {:<4} {:>8} {:>5} {:>6} {:>6} {:>8} {:>8} {:>8} {:>9} {:>9} {:>8}",
+        "case",
+        "set",
+        "time [s]",
+        "SQP",
+        "QPs",
+        "IPM",
+        "QP [s]",
+        "setup",
+        "eval",
+        "eq",
+        "ineq",
+        "rms"
+    );
+    for (case, target, from) in &cases {
+        let stored = optimized_report(&target.gait)
+            .with_context(|| format!("{case}: the target gait has no optimizer report"))?;
+        for (name, sqp) in &variants {
+            let config = TrajOptConfig {
+                sqp: SqpSettings {
+                    max_iter: stored.config.sqp.max_iter,
+                    ..sqp.clone()
+                },
+                ..stored.config.clone()
+            };
+            let t = Instant::now();
+            let (solved, rep) = optimize_gait(
+                &robot,
+                &config,
+                stored.formulation,
+                target.target.clone(),
+                from.as_ref().map(|g| (&g.trajectory, g.target.speed)),
+                serde_json::Value::Null,
+                6,
+                |_| {},
+            );
+            let seconds = t.elapsed().as_secs_f64();
+            let r = optimized_report(&solved.gait).context("the solved gait's report")?;
+            let row = RetargetRow {
+                case: case.clone(),
+                settings: name,
+                seconds,
+                converged: rep.converged,
+                reason: rep.reason.clone(),
+                sqp_iterations: rep.iterations,
+                qp_solves: rep.qp_solves,
+                qp_iterations: rep.qp_iterations,
+                qp_seconds: rep.qp_seconds,
+                qp_setup_seconds: rep.qp_setup_seconds,
+                eval_seconds: rep.eval_seconds,
+                equality_scaled: r.violations.max_equality_scaled(),
+                inequality: r.violations.max_inequality(),
+                rms_joint: r.rms_joint_vs_human,
+                log: rep.log.clone(),
+            };
+            println!(
+                "{:<22} {:<4} {:>8.1} {:>5} {:>6} {:>6} {:>8.1} {:>8.2} {:>8.1} {:>9.1e} {:>9.1e} {:>8.4}{}",
+                row.case,
+                row.settings,
+                row.seconds,
+                row.sqp_iterations,
+                row.qp_solves,
+                row.qp_iterations,
+                row.qp_seconds,
+                row.qp_setup_seconds,
+                row.eval_seconds,
+                row.equality_scaled,
+                row.inequality,
+                row.rms_joint,
+                if row.converged { "" } else { "  (not converged)" }
+            );
+            rows.push(row);
+        }
+        if let [.., o, n] = &rows[..] {
+            if o.case == n.case && o.settings == "old" {
+                println!(
+                    "{:<22} old/new: time {:.2}x, QP time {:.2}x, SQP iterations {:.2}x, IPM iterations {:.2}x",
+                    case,
+                    o.seconds / n.seconds,
+                    o.qp_seconds / n.qp_seconds,
+                    o.sqp_iterations as f64 / n.sqp_iterations as f64,
+                    o.qp_iterations as f64 / n.qp_iterations as f64
+                );
+            }
+        }
+    }
+    std::fs::create_dir_all(&out)?;
+    let settings: Vec<_> = variants
+        .iter()
+        .map(|(n, s)| serde_json::json!({"name": n, "sqp": s}))
+        .collect();
+    write_atomic(
+        &out.join("bench_retarget.json"),
+        serde_json::to_string_pretty(&serde_json::json!({"settings": settings, "rows": rows}))?
+            .as_bytes(),
+    )?;
+    println!("wrote {}/bench_retarget.json", out.display());
+    Ok(())
 }
 
 fn train(config: PathBuf, iterations: usize, out: PathBuf) -> Result<()> {

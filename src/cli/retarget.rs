@@ -167,6 +167,10 @@ enum Command {
         /// Box (infinity-norm) trust region instead of the 2-norm one.
         #[arg(long)]
         box_trust_region: bool,
+        /// The SQP's settings from before issue 12's speed-ups (SqpSettings::legacy), to
+        /// reproduce older libraries and timings.
+        #[arg(long)]
+        legacy_solver: bool,
         /// Multiplier on the G1's torque limits (an ablation knob; 1 = the robot's).
         #[arg(long, default_value_t = 1.0)]
         effort_scale: f64,
@@ -326,6 +330,7 @@ pub fn run(args: Args) -> Result<()> {
             double_support,
             max_iter,
             box_trust_region,
+            legacy_solver,
             effort_scale,
             degree,
             out,
@@ -402,7 +407,11 @@ pub fn run(args: Args) -> Result<()> {
                 sqp: chase_retarget::sqp::SqpSettings {
                     max_iter,
                     l2_trust_region: !box_trust_region,
-                    ..TrajOptConfig::default().sqp
+                    ..if legacy_solver {
+                        chase_retarget::sqp::SqpSettings::legacy()
+                    } else {
+                        TrajOptConfig::default().sqp
+                    }
                 },
                 ..TrajOptConfig::default()
             };
