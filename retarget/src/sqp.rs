@@ -186,13 +186,14 @@ pub struct SqpSettings {
     pub qp: QpSettings,
 }
 
-/// clarabel's settings for the subproblem, and how the subproblem is posed (defaults in
-/// brackets, the legacy values of [`QpSettings::legacy`] in parentheses).
+/// clarabel's settings for the subproblem, and how the subproblem is posed (the values of
+/// [`QpSettings::loose`] in brackets, the legacy defaults in parentheses).
 ///
 /// Measured on the 3.4 m/s gait warm-started from 3.6 m/s (`chase bench retarget`, issue
 /// 12): clarabel's LDL factorization (qdldl) is 81 % of the time and its setup 1.5 %, so
 /// what counts is the number of interior-point iterations. The legacy tolerances took 31
-/// per subproblem; these 26, with the same SQP iterations and the same certified gait.
+/// per subproblem; the loose ones 26, with the same SQP iterations and the same certified
+/// gait, but from scratch at 3.6 m/s they did not converge in 150 iterations.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct QpSettings {
@@ -222,21 +223,28 @@ pub struct QpSettings {
 }
 
 impl Default for QpSettings {
+    /// The legacy values: the looser ones of [`QpSettings::loose`] cut the interior-point
+    /// iterations 1.20x on warm-started gaits but left the 3.6 m/s gait from scratch
+    /// unconverged (161 SQP iterations, violation 2.3e-7), so they are not the default.
     fn default() -> Self {
-        QpSettings {
-            tol_gap_abs: 1e-7,
-            tol_gap_rel: 1e-7,
-            tol_feas: 1e-8,
-            max_iter: 200,
-            equilibrate: true,
-            correction_tol: Some(1e-6),
-            correction_max_iter: 200,
-            slack_active_only: false,
-        }
+        QpSettings::legacy()
     }
 }
 
 impl QpSettings {
+    /// Looser tolerances (gap 1e-7, feasibility 1e-8, the correction at 1e-6): 1.20x fewer
+    /// interior-point iterations on the 3.4 m/s gait warm-started from 3.6, same gait; not
+    /// safe from scratch (see [`Default`]).
+    pub fn loose() -> QpSettings {
+        QpSettings {
+            tol_gap_abs: 1e-7,
+            tol_gap_rel: 1e-7,
+            tol_feas: 1e-8,
+            correction_tol: Some(1e-6),
+            ..QpSettings::legacy()
+        }
+    }
+
     /// The subproblem as it was solved before issue 12.
     pub fn legacy() -> QpSettings {
         QpSettings {
@@ -889,7 +897,11 @@ mod tests {
             },
         };
         let (a, ra) = solve(&in_cone, [0.0, 0.0], &SqpSettings::legacy(), |_| {});
-        let (b, rb) = solve(&in_cone, [0.0, 0.0], &SqpSettings::default(), |_| {});
+        let loose = SqpSettings {
+            qp: QpSettings::loose(),
+            ..SqpSettings::default()
+        };
+        let (b, rb) = solve(&in_cone, [0.0, 0.0], &loose, |_| {});
         assert!(ra.converged && rb.converged, "{ra:?} {rb:?}");
         assert!(
             rb.qp_solves > 0 && rb.qp_iterations >= rb.qp_solves,
