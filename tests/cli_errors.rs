@@ -305,3 +305,92 @@ fn a_robot_config_with_a_joint_in_two_groups_or_a_default_outside_its_range_is_r
     assert!(ok, "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Runs `chase args` in `dir`; returns (success, stderr).
+fn chase_in(dir: &std::path::Path, args: &[&str]) -> (bool, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_chase"))
+        .args(args)
+        .current_dir(dir)
+        .env_remove("RUST_BACKTRACE")
+        .env_remove("CHASE_ROOT")
+        .output()
+        .expect("the chase binary runs");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn relative_paths_resolve_against_the_working_directory() {
+    let dir = temp("cwd");
+    // A config given relative to the working directory is the one read: its unknown key
+    // is reported with its path there.
+    std::fs::write(dir.join("tiny.toml"), "no_such_key = 1\n").unwrap();
+    let (ok, err) = chase_in(&dir, &["train", "tiny.toml", "--out", "run"]);
+    assert!(!ok, "a config with an unknown key trained");
+    assert!(
+        err.contains(&format!("{}", dir.join("tiny.toml").display()))
+            && err.contains("no_such_key"),
+        "{err}"
+    );
+    // A missing one is named as typed, against the working directory (not the build's
+    // repository root).
+    let (ok, err) = chase_in(&dir, &["train", "missing.toml"]);
+    assert!(!ok);
+    assert!(
+        err.contains(&format!("{}", dir.join("missing.toml").display())),
+        "{err}"
+    );
+    assert!(
+        !err.contains(&format!("{}", root().join("missing.toml").display())),
+        "{err}"
+    );
+    // Also when the repository root has a file of that name: a typed path never falls back.
+    let (ok, err) = chase_in(&dir, &["robot", "--robot", "Cargo.toml"]);
+    assert!(!ok);
+    assert!(
+        err.contains(&format!("{}", dir.join("Cargo.toml").display())),
+        "{err}"
+    );
+    assert!(!dir.join("run").exists(), "a refused run left a folder");
+}
+
+#[test]
+fn default_inputs_fall_back_to_the_repository_root_and_outputs_stay_here() {
+    let dir = temp("cwd-default");
+    // No configs/robot/g1.toml here: the default robot config is the repository's; the
+    // scene goes where it was asked, under the working directory.
+    let (ok, err) = chase_in(&dir, &["robot", "--xml", "scene/g1.xml"]);
+    assert!(ok, "{err}");
+    assert!(dir.join("scene/g1.xml").is_file());
+    assert!(!root().join("scene/g1.xml").exists());
+    // A working directory with its own configs/robot/g1.toml: that one is read.
+    std::fs::create_dir_all(dir.join("configs/robot")).unwrap();
+    std::fs::write(dir.join("configs/robot/g1.toml"), "bogus_key = 1\n").unwrap();
+    let (ok, err) = chase_in(&dir, &["robot", "--xml", "scene/g1.xml"]);
+    assert!(!ok, "the working directory's robot config was not read");
+    assert!(
+        err.contains(&format!("{}", dir.join("configs/robot/g1.toml").display())),
+        "{err}"
+    );
+}
+
+#[test]
+fn paths_inside_a_config_are_named_against_the_working_directory_when_missing() {
+    let dir = temp("cwd-config");
+    let committed =
+        std::fs::read_to_string(root().join("configs/train/running_kinematic.toml")).unwrap();
+    let mut cfg: toml::Table = committed.parse().unwrap();
+    cfg.insert("library".into(), "lib/none.json".into());
+    std::fs::write(dir.join("mine.toml"), toml::to_string(&cfg).unwrap()).unwrap();
+    let (ok, err) = chase_in(&dir, &["train", "mine.toml", "--out", "run"]);
+    assert!(!ok, "trained without a library");
+    assert!(
+        err.contains(&format!("{}", dir.join("lib/none.json").display())),
+        "{err}"
+    );
+    // The committed config's own robot (configs/robot/g1.toml, relative) was found from
+    // here: the run got as far as the library.
+    assert!(!err.contains("g1.toml"), "{err}");
+}

@@ -107,13 +107,53 @@ pub fn repo_root() -> PathBuf {
         .to_path_buf()
 }
 
-/// Resolves a config path: absolute as is, relative against the repository root.
+/// Resolves a path written inside a config file or a run record (`library = ...`,
+/// `robot = ...`, `model_file = ...`): absolute as is; relative, the working directory's
+/// file when it has one, else the repository root's, so the committed configs and
+/// checkpoints work from any working directory and a library written by `chase retarget`
+/// in the working directory is found. When neither has the file the path is named against
+/// the working directory. (A robot config's `base = ...` overlay is relative to the file
+/// that names it, not resolved here.)
 pub fn resolve(path: &Path) -> PathBuf {
     if path.is_absolute() {
-        path.to_path_buf()
-    } else {
-        repo_root().join(path)
+        return path.to_path_buf();
     }
+    let here = in_working_dir(path);
+    if here.exists() {
+        return here;
+    }
+    let root = repo_root().join(path);
+    if root.exists() {
+        root
+    } else {
+        here
+    }
+}
+
+/// The one rule for every path given on the command line (a config, library, robot
+/// config, course, policy or run folder). Absolute as is; relative, against the working
+/// directory, as a shell user expects, and made absolute so an error names the file that
+/// was looked for. `default` is the flag's default value: when `given` is that default
+/// (left out, or typed as is) and the working directory has no such file, the repository
+/// root's is taken instead, so `chase train` with no arguments works from any folder. Any
+/// other path never falls back.
+pub fn cli_path(given: &Path, default: Option<&str>) -> PathBuf {
+    if given.is_absolute() {
+        return given.to_path_buf();
+    }
+    let here = in_working_dir(given);
+    if default.is_some_and(|d| Path::new(d) == given) && !here.exists() {
+        let root = repo_root().join(given);
+        if root.exists() {
+            return root;
+        }
+    }
+    here
+}
+
+/// `path` against the working directory (unchanged if the working directory is unknown).
+fn in_working_dir(path: &Path) -> PathBuf {
+    std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf())
 }
 
 /// The robot: which file, which joints, PD, pose, collision set and simulator options.

@@ -1,7 +1,7 @@
 //! `chase bench ...`: throughput of training and of the simulator.
 use anyhow::Result;
 use chase_env::bench::{sim_bench, SimBenchConfig};
-use chase_env::config::{resolve, RobotConfig};
+use chase_env::config::RobotConfig;
 use chase_env::provenance::{write_atomic, RunRecord};
 use clap::Subcommand;
 use std::path::PathBuf;
@@ -18,7 +18,9 @@ enum Command {
     /// End-to-end PPO throughput on the running task (collection, learning; 1 and 2 threads).
     Train {
         /// Training config (network sizes, envs, steps).
-        #[arg(default_value = "configs/train/running_kinematic.toml")]
+        /// Relative to the working directory; the default falls back to the repository
+        /// root's file when the working directory has none.
+        #[arg(default_value = crate::cli::TRAIN_CONFIG)]
         config: PathBuf,
         /// Measured iterations per thread count (after one warm-up).
         #[arg(long, default_value_t = 5)]
@@ -30,7 +32,9 @@ enum Command {
     /// Raw mj_step vs the batched environment (1 and 2 threads), chosen vs full collision.
     Sim {
         /// Robot config.
-        #[arg(long, default_value_os_t = RobotConfig::default_path())]
+        /// Relative to the working directory; the default falls back to the repository
+        /// root's file when the working directory has none.
+        #[arg(long, default_value = crate::cli::ROBOT)]
         robot: PathBuf,
         /// Environments in the batch.
         #[arg(long, default_value_t = 64)]
@@ -70,7 +74,10 @@ pub fn run(args: Args) -> Result<()> {
 }
 
 fn train(config: PathBuf, iterations: usize, out: PathBuf) -> Result<()> {
-    let cfg = chase_agents::train::TrainConfig::load(&resolve(&config))?;
+    let cfg = chase_agents::train::TrainConfig::load(&crate::cli::input_or_default(
+        &config,
+        crate::cli::TRAIN_CONFIG,
+    ))?;
     let rows = chase_agents::bench::bench_train(&cfg, &[1, 2], iterations)?;
     println!(
         "{:>7} {:>6} {:>15} {:>22} {:>14} {:>12} {:>12} {:>16}",
@@ -128,6 +135,7 @@ fn sim(
         reps >= 1 && envs >= 1 && decimation >= 1,
         "--reps, --envs and --decimation must be >= 1"
     );
+    let robot_path = crate::cli::input_or_default(&robot_path, crate::cli::ROBOT);
     let mut cfg = RobotConfig::load(&robot_path)?;
     cfg.sim.timestep = 0.02 / decimation as f64;
     cfg.validate(&robot_path)?;

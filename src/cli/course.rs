@@ -5,7 +5,6 @@ use chase_autonomy::bench::{course_bench, follow_path, sor_error, zigzag_path};
 use chase_autonomy::course::{Course, CourseKind};
 use chase_autonomy::report;
 use chase_autonomy::runner::{run_course_video, StackConfig};
-use chase_env::config::resolve;
 use chase_env::provenance::{write_atomic, RunRecord};
 use chase_env::video::VideoConfig;
 use clap::{Subcommand, ValueEnum};
@@ -49,7 +48,8 @@ impl From<Kind> for CourseKind {
 enum Command {
     /// Run one course; write a JSON summary and SVG plots.
     Run {
-        /// A course file (TOML); else one is generated from --kind and --seed.
+        /// A course file (TOML, relative to the working directory); else one is generated
+        /// from --kind and --seed.
         #[arg(long)]
         course: Option<PathBuf>,
         /// Kind of generated course.
@@ -65,7 +65,9 @@ enum Command {
         #[arg(long)]
         no_safety: bool,
         /// Stack config.
-        #[arg(long, default_value = "configs/autonomy/stack.toml")]
+        /// Relative to the working directory; the default falls back to the repository
+        /// root's file when the working directory has none.
+        #[arg(long, default_value = crate::cli::STACK)]
         config: PathBuf,
         /// Output folder.
         #[arg(long, default_value = "runs/course")]
@@ -88,7 +90,9 @@ enum Command {
         #[arg(long, value_enum, default_value = "mixed")]
         kind: Kind,
         /// Stack config.
-        #[arg(long, default_value = "configs/autonomy/stack.toml")]
+        /// Relative to the working directory; the default falls back to the repository
+        /// root's file when the working directory has none.
+        #[arg(long, default_value = crate::cli::STACK)]
         config: PathBuf,
         /// Output folder.
         #[arg(long, default_value = "runs/course-bench")]
@@ -119,7 +123,10 @@ fn course_video_config() -> VideoConfig {
 }
 
 fn load_stack(path: &Path) -> Result<StackConfig> {
-    Ok(StackConfig::load(&resolve(path))?)
+    Ok(StackConfig::load(&crate::cli::input_or_default(
+        path,
+        crate::cli::STACK,
+    ))?)
 }
 
 fn one_core<R: Send>(f: impl FnOnce() -> R + Send) -> R {
@@ -160,7 +167,7 @@ pub fn run(args: Args) -> Result<()> {
             );
             let stack = load_stack(&config)?;
             let c = match course {
-                Some(p) => Course::load(&p)?,
+                Some(p) => Course::load(&crate::cli::input(&p))?,
                 None => Course::generate(kind.into(), seed),
             };
             let video_cfg = course_video_config();

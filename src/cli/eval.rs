@@ -1,7 +1,7 @@
 //! `chase eval ...`: the evaluation protocols of an exported policy.
+use crate::cli::{input, input_or_default};
 use anyhow::Result;
 use chase_agents::{eval, sim2sim};
-use chase_env::config::resolve;
 use chase_env::provenance::RunRecord;
 use clap::Subcommand;
 use std::path::PathBuf;
@@ -19,10 +19,12 @@ enum Command {
     /// one forward speed commanded for a whole episode; mean episode length, and the
     /// forward speed of the robots still up over the last 5 s.
     Target {
-        /// Exported policy (.pt).
+        /// Exported policy (.pt), relative to the working directory.
         policy: PathBuf,
         /// Gait library the policy tracks.
-        #[arg(long, default_value = "cache/retarget/dynamic.json")]
+        /// Relative to the working directory; the default falls back to the repository
+        /// root's file when the working directory has none.
+        #[arg(long, default_value = crate::cli::LIBRARY)]
         library: PathBuf,
         /// Commanded forward speed (m/s).
         #[arg(long, default_value_t = 3.6)]
@@ -40,7 +42,9 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Robot config (a sim-to-sim variant: `configs/robot/sim2sim/*.toml`).
-        #[arg(long, default_value = "configs/robot/g1.toml")]
+        /// Relative to the working directory; the default falls back to the repository
+        /// root's file when the working directory has none.
+        #[arg(long, default_value = crate::cli::ROBOT)]
         robot: PathBuf,
         /// Output folder.
         #[arg(long, default_value = "runs/eval-target")]
@@ -53,7 +57,9 @@ enum Command {
         /// Exported policy (.pt, metadata format 2).
         policy: PathBuf,
         /// Robot config (the training physics or a sim-to-sim variant).
-        #[arg(long, default_value = "configs/robot/g1.toml")]
+        /// Relative to the working directory; the default falls back to the repository
+        /// root's file when the working directory has none.
+        #[arg(long, default_value = crate::cli::ROBOT)]
         robot: PathBuf,
         /// Commanded forward speed (m/s).
         #[arg(long, default_value_t = 3.6)]
@@ -78,13 +84,17 @@ enum Command {
     /// Sim-to-sim: the learning-target protocol on the training robot and on each variant
     /// in a folder (finer timestep, RK4, elliptic cones, CG, capsule feet), one table.
     Sim2sim {
-        /// Exported policy (.pt).
+        /// Exported policy (.pt), relative to the working directory.
         policy: PathBuf,
         /// Gait library the policy tracks.
-        #[arg(long, default_value = "cache/retarget/dynamic.json")]
+        /// Relative to the working directory; the default falls back to the repository
+        /// root's file when the working directory has none.
+        #[arg(long, default_value = crate::cli::LIBRARY)]
         library: PathBuf,
         /// Folder of robot-config variants.
-        #[arg(long, default_value = "configs/robot/sim2sim")]
+        /// Relative to the working directory; the default falls back to the repository
+        /// root's file when the working directory has none.
+        #[arg(long, default_value = crate::cli::SIM2SIM)]
         variants: PathBuf,
         /// Commanded forward speed (m/s).
         #[arg(long, default_value_t = 3.6)]
@@ -109,10 +119,12 @@ enum Command {
     /// randomization, a few seconds at the training speed; mean time-averaged squared
     /// output error and failures.
     Tracking {
-        /// Exported policy (.pt).
+        /// Exported policy (.pt), relative to the working directory.
         policy: PathBuf,
         /// Gait library the policy tracks.
-        #[arg(long, default_value = "cache/retarget/dynamic.json")]
+        /// Relative to the working directory; the default falls back to the repository
+        /// root's file when the working directory has none.
+        #[arg(long, default_value = crate::cli::LIBRARY)]
         library: PathBuf,
         /// Forward speed (m/s).
         #[arg(long, default_value_t = 3.6)]
@@ -133,10 +145,12 @@ enum Command {
     /// The paper's Table I velocity-tracking protocol in MuJoCo (ramp, lateral and yaw-rate
     /// steps, randomized torso and damping); e_vx, e_vy, e_yaw-rate and failures per speed.
     Velocity {
-        /// Exported policy (.pt).
+        /// Exported policy (.pt), relative to the working directory.
         policy: PathBuf,
         /// Gait library for the phase clock (the one the policy trained with).
-        #[arg(long, default_value = "cache/retarget/dynamic.json")]
+        /// Relative to the working directory; the default falls back to the repository
+        /// root's file when the working directory has none.
+        #[arg(long, default_value = crate::cli::LIBRARY)]
         library: PathBuf,
         /// Target speeds (m/s).
         #[arg(long, default_value = "1.4,2.0,2.6,3.2", value_delimiter = ',')]
@@ -169,8 +183,10 @@ pub fn run(args: Args) -> Result<()> {
             seed,
             video,
         } => {
-            let robot = std::sync::Arc::new(chase_env::Robot::from_config_file(&resolve(&robot))?);
-            let p = chase_agents::export::Policy::load(&resolve(&policy), &robot)?;
+            let robot = std::sync::Arc::new(chase_env::Robot::from_config_file(
+                &input_or_default(&robot, crate::cli::ROBOT),
+            )?);
+            let p = chase_agents::export::Policy::load(&input(&policy), &robot)?;
             let dr = eval::table1_randomization(&robot);
             let video_cfg = chase_env::video::VideoConfig::default();
             let started = std::time::Instant::now();
@@ -216,9 +232,9 @@ pub fn run(args: Args) -> Result<()> {
             out,
         } => {
             let r = eval::running_target(
-                &policy,
-                &resolve(&library),
-                &resolve(&robot),
+                &input(&policy),
+                &input_or_default(&library, crate::cli::LIBRARY),
+                &input_or_default(&robot, crate::cli::ROBOT),
                 speed,
                 envs,
                 seconds,
@@ -260,7 +276,7 @@ pub fn run(args: Args) -> Result<()> {
             seed,
             out,
         } => {
-            let configs = sim2sim::variants(&resolve(&variants))?;
+            let configs = sim2sim::variants(&input_or_default(&variants, crate::cli::SIM2SIM))?;
             println!(
                 "{:<22} {:>9} {:>13} {:>6} {:>22} {:>10} {:>11}",
                 "physics",
@@ -272,8 +288,8 @@ pub fn run(args: Args) -> Result<()> {
                 "clear [mm]"
             );
             let rows = sim2sim::sim2sim(
-                &policy,
-                &resolve(&library),
+                &input(&policy),
+                &input_or_default(&library, crate::cli::LIBRARY),
                 &configs,
                 speed,
                 envs,
@@ -314,8 +330,8 @@ pub fn run(args: Args) -> Result<()> {
             seed,
         } => {
             let r = eval::reference_tracking(
-                &policy,
-                &resolve(&library),
+                &input(&policy),
+                &input_or_default(&library, crate::cli::LIBRARY),
                 speed,
                 envs,
                 seconds,
@@ -340,8 +356,8 @@ pub fn run(args: Args) -> Result<()> {
         } => {
             anyhow::ensure!(trials > 0, "--trials must be >= 1");
             let res = eval::velocity_tracking(
-                &policy,
-                &resolve(&library),
+                &input(&policy),
+                &input_or_default(&library, crate::cli::LIBRARY),
                 &speeds,
                 trials,
                 threads,

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 /// Export a training run's checkpoint as self-describing TorchScript.
 #[derive(clap::Args)]
 pub struct Args {
-    /// The run folder (holds run.json and model.ot).
+    /// The run folder (holds run.json and model.ot), relative to the working directory.
     run: PathBuf,
     /// Output file (default RUN/policy.pt).
     #[arg(long)]
@@ -22,7 +22,7 @@ pub struct Args {
 /// before the file is moved into place.
 pub fn run(args: Args) -> Result<()> {
     let out = args.out.unwrap_or_else(|| args.run.join("policy.pt"));
-    let (meta, agreement) = export_run(&args.run, &out)?;
+    let (meta, agreement) = export_run(&crate::cli::input(&args.run), &out)?;
     println!(
         "wrote {} ({} joints, {} observations, config {}); reloaded, its actions on {} \
          running-task observations differ from the training actor mean by at most {:.1e}",

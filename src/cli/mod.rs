@@ -1,5 +1,30 @@
 //! One module per verb of `chase`: each owns its clap `Args` and a `run` that turns the
 //! flags into calls of the crates and prints what they return.
+use std::path::Path;
+
+/// Default training config (`chase train`, `chase bench train`).
+pub const TRAIN_CONFIG: &str = "configs/train/running_kinematic.toml";
+/// Default gait library (`chase play`, `chase eval`).
+pub const LIBRARY: &str = "cache/retarget/dynamic.json";
+/// Default robot config.
+pub const ROBOT: &str = "configs/robot/g1.toml";
+/// Default autonomy stack config (`chase course`).
+pub const STACK: &str = "configs/autonomy/stack.toml";
+/// Default folder of sim-to-sim robot variants (`chase eval sim2sim`).
+pub const SIM2SIM: &str = "configs/robot/sim2sim";
+
+/// An input path typed on the command line, against the working directory
+/// ([`chase_env::config::cli_path`]).
+pub fn input(path: &Path) -> std::path::PathBuf {
+    chase_env::config::cli_path(path, None)
+}
+
+/// An input flag with a default: against the working directory, the default falling back
+/// to the repository root's file ([`chase_env::config::cli_path`]).
+pub fn input_or_default(path: &Path, default: &str) -> std::path::PathBuf {
+    chase_env::config::cli_path(path, Some(default))
+}
+
 pub mod bench;
 pub mod course;
 pub mod eval;

@@ -9,10 +9,12 @@ use std::path::PathBuf;
 /// Run an exported policy on the G1 in MuJoCo; plot commanded vs achieved velocity.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Exported policy (.pt).
+    /// Exported policy (.pt), relative to the working directory.
     policy: PathBuf,
     /// Gait library for the phase clock.
-    #[arg(long, default_value = "cache/retarget/dynamic.json")]
+    /// Relative to the working directory; the default falls back to the repository root's
+    /// file when the working directory has none.
+    #[arg(long, default_value = crate::cli::LIBRARY)]
     library: PathBuf,
     /// Forward speed after the ramp (m/s).
     #[arg(long, default_value_t = 3.0)]
@@ -47,8 +49,8 @@ pub fn run(args: Args) -> Result<()> {
     } = args;
     let video_cfg = VideoConfig::default();
     let run = play(
-        &policy,
-        &chase_env::config::resolve(&library),
+        &crate::cli::input(&policy),
+        &crate::cli::input_or_default(&library, crate::cli::LIBRARY),
         speed,
         seconds,
         ramp,

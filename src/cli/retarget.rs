@@ -263,7 +263,8 @@ fn print_steps(steps: &[&StepCandidate], kind: GaitKind) {
 }
 
 fn clip_folder(clips: Option<&std::path::Path>) -> Result<std::path::PathBuf> {
-    clip_dir(clips).with_context(|| {
+    let clips = clips.map(crate::cli::input);
+    clip_dir(clips.as_deref()).with_context(|| {
         "no LAFAN-G1 clip folder: pass --clips DIR or set CHASE_LAFAN_DIR \
          (the clips come from the LAFAN1_Retargeting_Dataset, folder g1/)"
     })
@@ -500,7 +501,10 @@ pub fn run(args: Args) -> Result<()> {
             let robot = Robot::load_default()?;
             let mut parts = vec![];
             for path in &libraries {
-                parts.push((path.display().to_string(), GaitLibrary::load(path, &robot)?));
+                parts.push((
+                    path.display().to_string(),
+                    GaitLibrary::load(&crate::cli::input(path), &robot)?,
+                ));
             }
             let lib = GaitLibrary::merge(parts)?;
             lib.save(&out)?;
@@ -535,7 +539,7 @@ pub fn run(args: Args) -> Result<()> {
                 "--cycles {cycles}: must be in 1..=100"
             );
             let robot = Robot::load_default()?;
-            let lib = GaitLibrary::load(&library, &robot)?;
+            let lib = GaitLibrary::load(&crate::cli::input(&library), &robot)?;
             let g = lib.nearest(speed);
             let cfg = chase_env::video::VideoConfig::default();
             let mut rec = chase_env::video::RobotVideo::new(&robot, &video, &cfg)?;
@@ -566,7 +570,7 @@ pub fn run(args: Args) -> Result<()> {
         }
         Command::Check { library } => {
             let robot = Robot::load_default()?;
-            let lib = GaitLibrary::load(&library, &robot)?;
+            let lib = GaitLibrary::load(&crate::cli::input(&library), &robot)?;
             println!(
                 "{}: format {}, {:?}, {} gaits",
                 library.display(),

@@ -1,6 +1,5 @@
 //! `chase robot`: the joint table and the assembled scene.
 use anyhow::Result;
-use chase_env::config::RobotConfig;
 use chase_env::provenance::write_atomic;
 use chase_env::Robot;
 use std::path::PathBuf;
@@ -9,7 +8,9 @@ use std::path::PathBuf;
 #[derive(clap::Args)]
 pub struct Args {
     /// Robot config.
-    #[arg(long, default_value_os_t = RobotConfig::default_path())]
+    /// Relative to the working directory; the default falls back to the repository root's
+    /// file when the working directory has none.
+    #[arg(long, default_value = crate::cli::ROBOT)]
     robot: PathBuf,
     /// Where to write the scene XML.
     #[arg(long, default_value = "runs/robot/g1_scene.xml")]
@@ -17,7 +18,10 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let robot = Robot::from_config_file(&args.robot)?;
+    let robot = Robot::from_config_file(&crate::cli::input_or_default(
+        &args.robot,
+        crate::cli::ROBOT,
+    ))?;
     println!(
         "{:>3} {:<28} {:>8} {:>8} {:>8} {:>7} {:>7} {:>6}",
         "#", "joint", "default", "K", "D", "effort", "scale", "mirror"

@@ -9,7 +9,9 @@ use std::path::PathBuf;
 #[derive(clap::Args)]
 pub struct Args {
     /// Robot config.
-    #[arg(long, default_value_os_t = RobotConfig::default_path())]
+    /// Relative to the working directory; the default falls back to the repository root's
+    /// file when the working directory has none.
+    #[arg(long, default_value = crate::cli::ROBOT)]
     robot: PathBuf,
     /// Simulated seconds.
     #[arg(long, default_value_t = 5.0)]
@@ -30,6 +32,7 @@ pub fn run(args: Args) -> Result<()> {
         gain_scale,
         out,
     } = args;
+    let robot_path = crate::cli::input_or_default(&robot_path, crate::cli::ROBOT);
     let mut cfg = RobotConfig::load(&robot_path)?;
     anyhow::ensure!(
         seconds.is_finite() && seconds > 0.0 && seconds <= 3600.0,

@@ -7,7 +7,9 @@ use std::path::PathBuf;
 #[derive(clap::Args)]
 pub struct Args {
     /// Training config.
-    #[arg(default_value = "configs/train/running_kinematic.toml")]
+    /// Relative to the working directory; the default falls back to the repository root's
+    /// file when the working directory has none.
+    #[arg(default_value = crate::cli::TRAIN_CONFIG)]
     config: PathBuf,
     /// Override the number of iterations.
     #[arg(long)]
@@ -15,7 +17,8 @@ pub struct Args {
     /// Output folder (default runs/train-<unix time>).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Continue the run in this folder from its last checkpoint (its own config).
+    /// Continue the run in this folder from its last checkpoint (its own config; relative
+    /// to the working directory).
     #[arg(long, conflicts_with = "out")]
     resume: Option<PathBuf>,
     /// Start afresh in an --out folder that holds a run: the old run is moved aside to
@@ -27,9 +30,15 @@ pub struct Args {
 /// Trains (or resumes) a run and prints where it went.
 pub fn run(args: Args) -> Result<()> {
     let (mut cfg, out, resuming) = match args.resume {
-        Some(run) => (run_config(&run)?, run, true),
+        Some(run) => {
+            let cfg = run_config(&crate::cli::input(&run))?;
+            (cfg, run, true)
+        }
         None => {
-            let cfg = TrainConfig::load(&chase_env::config::resolve(&args.config))?;
+            let cfg = TrainConfig::load(&crate::cli::input_or_default(
+                &args.config,
+                crate::cli::TRAIN_CONFIG,
+            ))?;
             let out = args.out.unwrap_or_else(|| {
                 let t = std::time::SystemTime::now()
                     .duration_since(std::time::UNIX_EPOCH)
