@@ -102,7 +102,45 @@ pub fn check_version() -> Result<()> {
             library,
         });
     }
+    route_log_to_stderr();
     Ok(())
+}
+
+static LOG_HANDLERS: std::sync::Once = std::sync::Once::new();
+
+/// Sends MuJoCo's log to stderr instead of `MUJOCO_LOG.TXT` in the working directory
+/// (which MuJoCo appends to on every unstable step by default, dirtying the checkout the
+/// provenance records). Warnings go through our handler, printed as `MuJoCo warning: ...`;
+/// errors keep MuJoCo's default handler, which must not return to MuJoCo (it prints the
+/// message and exits), with its file output turned off. Done once per process, on the first
+/// [`check_version`] (every model load and parse calls it) so before any simulation runs.
+pub fn route_log_to_stderr() {
+    LOG_HANDLERS.call_once(|| {
+        // SAFETY: mju_getLogConfig/mju_setLogConfig copy a plain struct by value. The
+        // handler pointer is a global that MuJoCo only reads; it is written once, here,
+        // before any model exists (Once), so no MuJoCo call races with the write. The
+        // handler has the declared C signature and never unwinds.
+        unsafe {
+            let mut config = ffi::mju_getLogConfig();
+            config.logto_file = false;
+            config.logto_console = true;
+            ffi::mju_setLogConfig(config);
+            ffi::mju_user_warning = Some(warning_to_stderr);
+        }
+    });
+}
+
+/// MuJoCo's warning handler: the message to stderr. Never panics (a write error is
+/// ignored) and never calls back into MuJoCo.
+extern "C" fn warning_to_stderr(message: *const std::os::raw::c_char) {
+    use std::io::Write;
+    let text = if message.is_null() {
+        std::borrow::Cow::Borrowed("(no message)")
+    } else {
+        // SAFETY: MuJoCo passes a NUL-terminated buffer that lives for the call.
+        unsafe { CStr::from_ptr(message) }.to_string_lossy()
+    };
+    let _ = writeln!(std::io::stderr().lock(), "MuJoCo warning: {text}");
 }
 
 /// The loaded library's version string, e.g. `"3.17.0"`.
