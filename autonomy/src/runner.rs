@@ -479,6 +479,16 @@ impl StackConfig {
             path: origin.to_string(),
             message: e.to_string().trim_end().to_string(),
         })?;
+        // The text parsed as a config, so it parses as a table.
+        if let Ok(table) = toml::from_str::<toml::Table>(text) {
+            if let Some((key, v)) = chase_env::config::first_non_finite(&table) {
+                return Err(StackConfigError::Invalid {
+                    path: origin.to_string(),
+                    key,
+                    message: format!("{v} is not a finite number"),
+                });
+            }
+        }
         c.validate(origin)?;
         Ok(c)
     }

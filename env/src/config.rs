@@ -57,6 +57,48 @@ pub fn parse_toml<T: for<'de> Deserialize<'de>>(
     })
 }
 
+/// The dotted key (`contact.corner_xy[0][0]`) and value of the first NaN or infinite number
+/// in a TOML document, if any. TOML writes `nan` and `inf` as floats, and no config value of
+/// chase may be one, so every config loader refuses them here, whatever the key.
+pub fn first_non_finite(table: &toml::Table) -> Option<(String, f64)> {
+    fn walk(v: &toml::Value, key: &mut String) -> Option<(String, f64)> {
+        match v {
+            toml::Value::Float(x) if !x.is_finite() => Some((key.clone(), *x)),
+            toml::Value::Table(t) => t.iter().find_map(|(k, v)| {
+                let n = key.len();
+                if !key.is_empty() {
+                    key.push('.');
+                }
+                key.push_str(k);
+                let r = walk(v, key);
+                key.truncate(n);
+                r
+            }),
+            toml::Value::Array(a) => a.iter().enumerate().find_map(|(i, v)| {
+                let n = key.len();
+                key.push_str(&format!("[{i}]"));
+                let r = walk(v, key);
+                key.truncate(n);
+                r
+            }),
+            _ => None,
+        }
+    }
+    walk(&toml::Value::Table(table.clone()), &mut String::new())
+}
+
+/// [`first_non_finite`] as a [`ConfigError::Invalid`] naming the file and key.
+fn check_finite(table: &toml::Table, path: &Path) -> Result<(), ConfigError> {
+    match first_non_finite(table) {
+        Some((key, v)) => Err(ConfigError::Invalid {
+            path: path.to_path_buf(),
+            key,
+            message: format!("{v} is not a finite number"),
+        }),
+        None => Ok(()),
+    }
+}
+
 /// A TOML file as a table with its `base` chain merged in (at most 8 deep).
 fn load_overlay(path: &Path, depth: usize) -> Result<toml::Table, ConfigError> {
     let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
@@ -331,6 +373,7 @@ impl RobotConfig {
     /// changes.
     pub fn load(path: &Path) -> Result<RobotConfig, ConfigError> {
         let table = load_overlay(path, 0)?;
+        check_finite(&table, path)?;
         let cfg = RobotConfig::deserialize(toml::Value::Table(table)).map_err(|e| {
             ConfigError::Parse {
                 path: path.to_path_buf(),
@@ -345,6 +388,7 @@ impl RobotConfig {
     pub fn from_toml_str(text: &str) -> Result<RobotConfig, ConfigError> {
         let origin = Path::new("<memory>");
         let cfg: RobotConfig = parse_toml(text, origin)?;
+        check_finite(&parse_toml(text, origin)?, origin)?;
         cfg.validate(origin)?;
         Ok(cfg)
     }
@@ -413,6 +457,12 @@ impl RobotConfig {
                 return Err(bad(
                     &format!("default_pose.{name}"),
                     format!("not finite: {v}"),
+                ));
+            }
+            if !self.pd.groups.iter().any(|g| g.joints.contains(name)) {
+                return Err(bad(
+                    &format!("default_pose.{name}"),
+                    "not a joint of any pd.groups (a typo?)".into(),
                 ));
             }
         }
