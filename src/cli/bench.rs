@@ -2,7 +2,7 @@
 //! times (the legacy solver settings against the current ones, in one run).
 use anyhow::{Context, Result};
 use chase_env::bench::{sim_bench, SimBenchConfig};
-use chase_env::config::{resolve, RobotConfig};
+use chase_env::config::RobotConfig;
 use chase_env::provenance::{write_atomic, RunRecord};
 use chase_retarget::library::{
     gait_file, load_solved, optimize_gait, optimized_report, SolvedGait,
@@ -25,7 +25,9 @@ enum Command {
     /// End-to-end PPO throughput on the running task (collection, learning; 1 and 2 threads).
     Train {
         /// Training config (network sizes, envs, steps).
-        #[arg(default_value = "configs/train/running_kinematic.toml")]
+        /// Relative to the working directory; the default falls back to the repository
+        /// root's file when the working directory has none.
+        #[arg(default_value = crate::cli::TRAIN_CONFIG)]
         config: PathBuf,
         /// Measured iterations per thread count (after one warm-up).
         #[arg(long, default_value_t = 5)]
@@ -37,7 +39,9 @@ enum Command {
     /// Raw mj_step vs the batched environment (1 and 2 threads), chosen vs full collision.
     Sim {
         /// Robot config.
-        #[arg(long, default_value_os_t = RobotConfig::default_path())]
+        /// Relative to the working directory; the default falls back to the repository
+        /// root's file when the working directory has none.
+        #[arg(long, default_value = crate::cli::ROBOT)]
         robot: PathBuf,
         /// Environments in the batch.
         #[arg(long, default_value_t = 64)]
@@ -58,7 +62,9 @@ enum Command {
     /// Half-stride solves with the legacy SQP settings and the current ones, interleaved
     /// in one run: time, SQP and clarabel iterations, and the independent check.
     Retarget {
-        /// Work folder of a solved library (its `gait-<speed>.json` files).
+        /// Work folder of a solved library (its `gait-<speed>.json` files). Relative to the
+        /// working directory; the default falls back to the repository root's folder when
+        /// the working directory has none.
         #[arg(long, default_value = "cache/retarget/dynamic")]
         library: PathBuf,
         /// Warm-started cases FROM:TO (TO's target from FROM's trajectory).
@@ -168,7 +174,7 @@ fn retarget(
     out: PathBuf,
 ) -> Result<()> {
     let robot = chase_env::Robot::load_default()?;
-    let library = resolve(&library);
+    let library = crate::cli::input_or_default(&library, "cache/retarget/dynamic");
     let load = |speed: f64| -> Result<SolvedGait> {
         let path = gait_file(&library, speed);
         load_solved(&path).with_context(|| format!("{}: no solved gait", path.display()))
@@ -298,7 +304,10 @@ fn retarget(
 }
 
 fn train(config: PathBuf, iterations: usize, out: PathBuf) -> Result<()> {
-    let cfg = chase_agents::train::TrainConfig::load(&resolve(&config))?;
+    let cfg = chase_agents::train::TrainConfig::load(&crate::cli::input_or_default(
+        &config,
+        crate::cli::TRAIN_CONFIG,
+    ))?;
     let rows = chase_agents::bench::bench_train(&cfg, &[1, 2], iterations)?;
     println!(
         "{:>7} {:>6} {:>15} {:>22} {:>14} {:>12} {:>12} {:>16}",
@@ -356,6 +365,7 @@ fn sim(
         reps >= 1 && envs >= 1 && decimation >= 1,
         "--reps, --envs and --decimation must be >= 1"
     );
+    let robot_path = crate::cli::input_or_default(&robot_path, crate::cli::ROBOT);
     let mut cfg = RobotConfig::load(&robot_path)?;
     cfg.sim.timestep = 0.02 / decimation as f64;
     cfg.validate(&robot_path)?;

@@ -1,7 +1,7 @@
 //! `chase eval ...`: the evaluation protocols of an exported policy.
+use crate::cli::{input, input_or_default};
 use anyhow::Result;
 use chase_agents::{eval, sim2sim};
-use chase_env::config::resolve;
 use chase_env::provenance::RunRecord;
 use clap::Subcommand;
 use std::path::PathBuf;
@@ -19,10 +19,12 @@ enum Command {
     /// one forward speed commanded for a whole episode; mean episode length, and the
     /// forward speed of the robots still up over the last 5 s.
     Target {
-        /// Exported policy (.pt).
+        /// Exported policy (.pt), relative to the working directory.
         policy: PathBuf,
         /// Gait library the policy tracks.
-        #[arg(long, default_value = "cache/retarget/dynamic.json")]
+        /// Relative to the working directory; the default falls back to the repository
+        /// root's file when the working directory has none.
+        #[arg(long, default_value = crate::cli::LIBRARY)]
         library: PathBuf,
         /// Commanded forward speed (m/s).
         #[arg(long, default_value_t = 3.6)]
@@ -40,7 +42,9 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Robot config (a sim-to-sim variant: `configs/robot/sim2sim/*.toml`).
-        #[arg(long, default_value = "configs/robot/g1.toml")]
+        /// Relative to the working directory; the default falls back to the repository
+        /// root's file when the working directory has none.
+        #[arg(long, default_value = crate::cli::ROBOT)]
         robot: PathBuf,
         /// Output folder.
         #[arg(long, default_value = "runs/eval-target")]
@@ -54,7 +58,9 @@ enum Command {
         /// policies.toml: the policy whose range holds --speed runs).
         policy: PathBuf,
         /// Robot config (the training physics or a sim-to-sim variant).
-        #[arg(long, default_value = "configs/robot/g1.toml")]
+        /// Relative to the working directory; the default falls back to the repository
+        /// root's file when the working directory has none.
+        #[arg(long, default_value = crate::cli::ROBOT)]
         robot: PathBuf,
         /// Commanded forward speed (m/s).
         #[arg(long, default_value_t = 3.6)]
@@ -87,8 +93,10 @@ enum Command {
         /// Commands as VX:SECONDS,... (m/s, s).
         #[arg(long, default_value = chase_agents::startstop::DEFAULT_SCHEDULE)]
         schedule: String,
-        /// Robot config (the training physics or a sim-to-sim variant).
-        #[arg(long, default_value = "configs/robot/g1.toml")]
+        /// Robot config (the training physics or a sim-to-sim variant). Relative to the
+        /// working directory; the default falls back to the repository root's file when the
+        /// working directory has none.
+        #[arg(long, default_value = crate::cli::ROBOT)]
         robot: PathBuf,
         /// Robots (Table I randomization).
         #[arg(long, default_value_t = 8)]
@@ -106,13 +114,17 @@ enum Command {
     /// Sim-to-sim: the learning-target protocol on the training robot and on each variant
     /// in a folder (finer timestep, RK4, elliptic cones, CG, capsule feet), one table.
     Sim2sim {
-        /// Exported policy (.pt).
+        /// Exported policy (.pt), relative to the working directory.
         policy: PathBuf,
         /// Gait library the policy tracks.
-        #[arg(long, default_value = "cache/retarget/dynamic.json")]
+        /// Relative to the working directory; the default falls back to the repository
+        /// root's file when the working directory has none.
+        #[arg(long, default_value = crate::cli::LIBRARY)]
         library: PathBuf,
         /// Folder of robot-config variants.
-        #[arg(long, default_value = "configs/robot/sim2sim")]
+        /// Relative to the working directory; the default falls back to the repository
+        /// root's file when the working directory has none.
+        #[arg(long, default_value = crate::cli::SIM2SIM)]
         variants: PathBuf,
         /// Commanded forward speed (m/s).
         #[arg(long, default_value_t = 3.6)]
@@ -137,10 +149,12 @@ enum Command {
     /// randomization, a few seconds at the training speed; mean time-averaged squared
     /// output error and failures.
     Tracking {
-        /// Exported policy (.pt).
+        /// Exported policy (.pt), relative to the working directory.
         policy: PathBuf,
         /// Gait library the policy tracks.
-        #[arg(long, default_value = "cache/retarget/dynamic.json")]
+        /// Relative to the working directory; the default falls back to the repository
+        /// root's file when the working directory has none.
+        #[arg(long, default_value = crate::cli::LIBRARY)]
         library: PathBuf,
         /// Forward speed (m/s).
         #[arg(long, default_value_t = 3.6)]
@@ -161,10 +175,12 @@ enum Command {
     /// The paper's Table I velocity-tracking protocol in MuJoCo (ramp, lateral and yaw-rate
     /// steps, randomized torso and damping); e_vx, e_vy, e_yaw-rate and failures per speed.
     Velocity {
-        /// Exported policy (.pt).
+        /// Exported policy (.pt), relative to the working directory.
         policy: PathBuf,
         /// Gait library for the phase clock (the one the policy trained with).
-        #[arg(long, default_value = "cache/retarget/dynamic.json")]
+        /// Relative to the working directory; the default falls back to the repository
+        /// root's file when the working directory has none.
+        #[arg(long, default_value = crate::cli::LIBRARY)]
         library: PathBuf,
         /// Target speeds (m/s).
         #[arg(long, default_value = "1.4,2.0,2.6,3.2", value_delimiter = ',')]
@@ -197,8 +213,10 @@ pub fn run(args: Args) -> Result<()> {
             out,
         } => {
             let segments = chase_agents::startstop::parse_schedule(&schedule)?;
-            let robot = std::sync::Arc::new(chase_env::Robot::from_config_file(&resolve(&robot))?);
-            let set = chase_agents::policy_set::PolicySet::load(&resolve(&policy), &robot)?;
+            let robot = std::sync::Arc::new(chase_env::Robot::from_config_file(
+                &input_or_default(&robot, crate::cli::ROBOT),
+            )?);
+            let set = chase_agents::policy_set::PolicySet::load(&input(&policy), &robot)?;
             let dr = eval::table1_randomization(&robot);
             let r = chase_agents::startstop::run_startstop(
                 &set,
@@ -281,9 +299,11 @@ pub fn run(args: Args) -> Result<()> {
             seed,
             video,
         } => {
-            let robot = std::sync::Arc::new(chase_env::Robot::from_config_file(&resolve(&robot))?);
+            let robot = std::sync::Arc::new(chase_env::Robot::from_config_file(
+                &input_or_default(&robot, crate::cli::ROBOT),
+            )?);
             // One exported policy, or a policy set: its policy for the commanded speed.
-            let mut set = chase_agents::policy_set::PolicySet::load(&resolve(&policy), &robot)?;
+            let mut set = chase_agents::policy_set::PolicySet::load(&input(&policy), &robot)?;
             let p = set.policies.swap_remove(set.initial(speed));
             let dr = eval::table1_randomization(&robot);
             let video_cfg = chase_env::video::VideoConfig::default();
@@ -330,9 +350,9 @@ pub fn run(args: Args) -> Result<()> {
             out,
         } => {
             let r = eval::running_target(
-                &policy,
-                &resolve(&library),
-                &resolve(&robot),
+                &input(&policy),
+                &input_or_default(&library, crate::cli::LIBRARY),
+                &input_or_default(&robot, crate::cli::ROBOT),
                 speed,
                 envs,
                 seconds,
@@ -374,7 +394,7 @@ pub fn run(args: Args) -> Result<()> {
             seed,
             out,
         } => {
-            let configs = sim2sim::variants(&resolve(&variants))?;
+            let configs = sim2sim::variants(&input_or_default(&variants, crate::cli::SIM2SIM))?;
             println!(
                 "{:<22} {:>9} {:>13} {:>6} {:>22} {:>10} {:>11}",
                 "physics",
@@ -386,8 +406,8 @@ pub fn run(args: Args) -> Result<()> {
                 "clear [mm]"
             );
             let rows = sim2sim::sim2sim(
-                &policy,
-                &resolve(&library),
+                &input(&policy),
+                &input_or_default(&library, crate::cli::LIBRARY),
                 &configs,
                 speed,
                 envs,
@@ -428,8 +448,8 @@ pub fn run(args: Args) -> Result<()> {
             seed,
         } => {
             let r = eval::reference_tracking(
-                &policy,
-                &resolve(&library),
+                &input(&policy),
+                &input_or_default(&library, crate::cli::LIBRARY),
                 speed,
                 envs,
                 seconds,
@@ -454,8 +474,8 @@ pub fn run(args: Args) -> Result<()> {
         } => {
             anyhow::ensure!(trials > 0, "--trials must be >= 1");
             let res = eval::velocity_tracking(
-                &policy,
-                &resolve(&library),
+                &input(&policy),
+                &input_or_default(&library, crate::cli::LIBRARY),
                 &speeds,
                 trials,
                 threads,
