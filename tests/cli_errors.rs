@@ -394,3 +394,30 @@ fn paths_inside_a_config_are_named_against_the_working_directory_when_missing() 
     // here: the run got as far as the library.
     assert!(!err.contains("g1.toml"), "{err}");
 }
+
+/// A training config whose gait library is missing is refused before anything is written:
+/// no run folder is left behind.
+#[test]
+fn a_missing_library_leaves_no_run_folder() {
+    let dir = temp("missing-library");
+    let cfg = dir.join("train.toml");
+    let text = std::fs::read_to_string(root().join("configs/train/running_36_honest.toml"))
+        .unwrap()
+        .replace(
+            "library = \"cache/retarget/dynamic.json\"",
+            "library = \"no/such/library.json\"",
+        );
+    assert!(text.contains("no/such/library.json"));
+    std::fs::write(&cfg, text).unwrap();
+    let out = dir.join("run");
+    refused(
+        &[
+            "train",
+            cfg.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        "library.json",
+    );
+    assert!(!out.exists(), "a run folder was written");
+}

@@ -409,7 +409,9 @@ proptest! {
         std::fs::write(&file, &text).unwrap();
         match GaitLibrary::load(&file, robot()) {
             Ok(lib) => {
-                // A library tolerates unknown keys (its format is versioned by `format`).
+                // Unknown keys are refused in the library's own records, but its
+                // provenance and each gait's report are free-form JSON records, where a
+                // new key is accepted: the property allows an accepted unknown key.
                 prop_assert!(
                     !truncated && (!always_invalid(m) || matches!(m, Mutation::UnknownKey)),
                     "{m:?} accepted"

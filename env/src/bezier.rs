@@ -36,6 +36,7 @@ pub fn bernstein_into(m: usize, tau: f64, out: &mut [f64]) {
 
 /// A scalar Bezier curve.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Bezier {
     /// Control points a_0..a_M.
     pub coeffs: Vec<f64>,

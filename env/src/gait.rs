@@ -45,6 +45,7 @@ pub enum ReferenceType {
 
 /// The curves of one output frame.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct FrameCurves {
     /// Position x, y, z.
     pub pos: Vec<Bezier>,
@@ -58,6 +59,7 @@ pub struct FrameCurves {
 
 /// One domain of a step.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Domain {
     /// "single_support" or "flight".
     pub name: String,
@@ -73,6 +75,7 @@ pub struct Domain {
 
 /// The raw nodes a gait was fitted to.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
 pub struct Nodes {
     /// Times from the step's start (s).
     pub t: Vec<f64>,
@@ -90,6 +93,7 @@ pub struct Nodes {
 
 /// One gait of the library.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Gait {
     /// Forward speed (m/s): step length / step duration.
     pub speed: f64,
@@ -109,6 +113,7 @@ pub struct Gait {
 
 /// A library of gaits of one reference type, sorted by speed.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct GaitLibrary {
     /// Format version.
     pub format: u32,

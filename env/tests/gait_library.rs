@@ -52,3 +52,29 @@ fn libraries_merge_into_one_lookup() {
         "{err}"
     );
 }
+
+/// A key the format does not have (a typo, or a file from other code) is refused by name,
+/// in the library's records; the free-form provenance still takes any key.
+#[test]
+fn unknown_keys_are_refused() {
+    let robot = Robot::load_default().unwrap();
+    let lib = synthetic_library(&robot, &[3.0]);
+    let dir = std::env::temp_dir().join(format!("chase-lib-keys-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("lib.json");
+    let mut v = serde_json::to_value(&lib).unwrap();
+    v["gaits"][0]["domains"][0]["durations"] = serde_json::json!(0.1);
+    std::fs::write(&path, v.to_string()).unwrap();
+    let err = chase_env::gait::GaitLibrary::load(&path, &robot)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("durations") && err.contains("lib.json"),
+        "{err}"
+    );
+    let mut v = serde_json::to_value(&lib).unwrap();
+    v["provenance"]["anything"] = serde_json::json!(1);
+    std::fs::write(&path, v.to_string()).unwrap();
+    chase_env::gait::GaitLibrary::load(&path, &robot).unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -164,6 +164,24 @@ pub fn train(
             out.display()
         )));
     }
+    // A fresh run reads its inputs (robot config, gait library, init_from networks)
+    // before it writes anything, so a missing input leaves no run folder behind.
+    let fresh_inputs = if resume {
+        None
+    } else {
+        let robot = Robot::from_config_file(&chase_env::config::resolve(&cfg.robot))?;
+        let library = GaitLibrary::load(&chase_env::config::resolve(&cfg.library), &robot)?;
+        if let Some(from) = &cfg.init_from {
+            let model = chase_env::config::resolve(from).join("model.ot");
+            if !model.is_file() {
+                return Err(TrainError::Refused(format!(
+                    "init_from: {} is not a file (a run folder with model.ot)",
+                    model.display()
+                )));
+            }
+        }
+        Some((robot, library))
+    };
     std::fs::create_dir_all(out).map_err(TrainError::io(out))?;
     let info: Option<CheckpointInfo> = if resume {
         Some(crate::checkpoint::recover(out)?)
@@ -176,19 +194,21 @@ pub fn train(
         None
     };
     let start = info.as_ref().map_or(0, |i| i.iteration);
-    let robot = Arc::new(if info.is_some() {
-        run_robot(out, cfg)?
-    } else {
-        Robot::from_config_file(&chase_env::config::resolve(&cfg.robot))?
-    });
-    if info.is_none() {
-        let path = out.join(ROBOT_FILE);
-        let text =
-            serde_json::to_string_pretty(&robot.config).map_err(TrainError::format(&path))?;
-        write_atomic(&path, text.as_bytes()).map_err(TrainError::io(&path))?;
-    }
-    let lib_path = chase_env::config::resolve(&cfg.library);
-    let library = GaitLibrary::load(&lib_path, &robot)?;
+    let (robot, library) = match fresh_inputs {
+        Some((robot, library)) => {
+            let path = out.join(ROBOT_FILE);
+            let text =
+                serde_json::to_string_pretty(&robot.config).map_err(TrainError::format(&path))?;
+            write_atomic(&path, text.as_bytes()).map_err(TrainError::io(&path))?;
+            (robot, library)
+        }
+        None => {
+            let robot = run_robot(out, cfg)?;
+            let library = GaitLibrary::load(&chase_env::config::resolve(&cfg.library), &robot)?;
+            (robot, library)
+        }
+    };
+    let robot = Arc::new(robot);
     let dr = cfg.randomize.then(DomainRandomization::default);
     let env_seed = cfg.seed ^ (start as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
     let (mut env, mut ppo) = task_and_learner(cfg, robot, library, cfg.threads, env_seed, dr);
