@@ -137,6 +137,58 @@ impl DeployStart {
     }
 }
 
+/// The buffers of one policy step of a batch of deployed robots: observations, the last
+/// actions (the next observation reads them) and the PD targets.
+pub struct PolicyStep {
+    obs: Vec<f32>,
+    actions: Vec<f64>,
+    targets: Vec<f64>,
+    no_rng: rand_pcg::Pcg64Mcg,
+}
+
+impl PolicyStep {
+    /// Zeroed buffers for `envs` robots with `joints` actuated joints.
+    pub fn new(envs: usize, joints: usize) -> PolicyStep {
+        PolicyStep {
+            obs: vec![0.0; envs * ACTOR_OBS],
+            actions: vec![0.0; envs * joints],
+            targets: vec![0.0; envs * joints],
+            no_rng: rand_pcg::Pcg64Mcg::new(0),
+        }
+    }
+
+    /// One policy step of every robot of `sim`: the actor observation (no noise) with
+    /// `command` and phase `phi`, `policy`'s actions, the PD targets `q_default + scale a`,
+    /// and the physics steps of one policy step.
+    pub fn step(
+        &mut self,
+        policy: &Policy,
+        robot: &Robot,
+        sim: &mut BatchedSim,
+        command: [f64; 3],
+        phi: f64,
+    ) {
+        let nj = robot.num_joints();
+        for i in 0..sim.num_envs() {
+            let a = &self.actions[i * nj..(i + 1) * nj];
+            let inputs = ObsInputs::actor(robot, sim.data(i), command, a, phi);
+            let row = &mut self.obs[i * ACTOR_OBS..(i + 1) * ACTOR_OBS];
+            write_observation(ACTOR_TERMS, &inputs, &[0.0; 4], &mut self.no_rng, row);
+        }
+        let out = policy.act(&self.obs);
+        for i in 0..sim.num_envs() {
+            for j in 0..nj {
+                self.actions[i * nj + j] = out[i * nj + j] as f64;
+            }
+            robot.action_to_targets(
+                &self.actions[i * nj..(i + 1) * nj],
+                &mut self.targets[i * nj..(i + 1) * nj],
+            );
+        }
+        sim.step(&self.targets);
+    }
+}
+
 /// Runs `policy` on `envs` copies of `robot` (randomized by `dr`, seeded by `seed`) from
 /// its running start on the gait nearest `speed`, commanded `(speed, 0, 0)` for `seconds`.
 #[allow(clippy::too_many_arguments)]
@@ -196,30 +248,12 @@ pub fn run_deployed_video(
     let steps = (seconds / dt).round() as usize;
     let window = (5.0 / dt).round() as usize;
     let mut clearance = ClearanceMeter::new(&robot);
-    let (mut obs, mut actions) = (vec![0.0f32; envs * ACTOR_OBS], vec![0.0f64; envs * nj]);
-    let mut targets = vec![0.0; envs * nj];
+    let mut buffers = PolicyStep::new(envs, nj);
     let (mut fell, mut final_sum) = (vec![false; envs], vec![0.0; envs]);
-    let mut no_rng = rand_pcg::Pcg64Mcg::new(0);
     let command = [speed, 0.0, 0.0];
     for k in 0..steps {
         let phi = ((k as f64 * dt + start.phase * gait.period) / gait.period).rem_euclid(1.0);
-        for i in 0..envs {
-            let a = &actions[i * nj..(i + 1) * nj];
-            let inputs = ObsInputs::actor(&robot, sim.data(i), command, a, phi);
-            let row = &mut obs[i * ACTOR_OBS..(i + 1) * ACTOR_OBS];
-            write_observation(ACTOR_TERMS, &inputs, &[0.0; 4], &mut no_rng, row);
-        }
-        let out = policy.act(&obs);
-        for i in 0..envs {
-            for j in 0..nj {
-                actions[i * nj + j] = out[i * nj + j] as f64;
-            }
-            robot.action_to_targets(
-                &actions[i * nj..(i + 1) * nj],
-                &mut targets[i * nj..(i + 1) * nj],
-            );
-        }
-        sim.step(&targets);
+        buffers.step(policy, &robot, &mut sim, command, phi);
         for i in 0..envs {
             if fell[i] {
                 continue;

@@ -8,14 +8,12 @@
 //! is carried over (+0.5 when the two gaits' phase-0 feet differ) and then advances at the
 //! new gait's rate `dt / T` (the training task's rule). Per segment, each robot's mean
 //! forward speed over the segment's second half is compared with the command.
-use crate::deploy::{DeployStart, FALL_HEIGHT_M};
+use crate::deploy::{DeployStart, PolicyStep, FALL_HEIGHT_M};
 use crate::error::TrainError;
 use crate::eval::{mean_std, ClearanceMeter, ClearanceStats, MeanStd};
 use crate::export::TrainedGait;
 use crate::policy_set::PolicySet;
 use chase_env::spatial::{heading_velocity, yaw_of};
-use chase_env::task::observations::{write_observation, ObsInputs};
-use chase_env::task::{ACTOR_OBS, ACTOR_TERMS};
 use chase_env::{DomainRandomization, Robot};
 use serde::Serialize;
 use std::sync::Arc;
@@ -172,10 +170,8 @@ pub fn run_startstop(
     let mut phi = start.phase;
     let nj = robot.num_joints();
     let mut clearance = ClearanceMeter::new(&robot);
-    let (mut obs, mut actions) = (vec![0.0f32; envs * ACTOR_OBS], vec![0.0f64; envs * nj]);
-    let mut targets = vec![0.0; envs * nj];
+    let mut buffers = PolicyStep::new(envs, nj);
     let mut fell = vec![false; envs];
-    let mut no_rng = rand_pcg::Pcg64Mcg::new(0);
     let (mut switches, mut trace, mut segments) = (0, vec![], vec![]);
     let mut t = 0.0;
     for seg in schedule {
@@ -204,23 +200,7 @@ pub fn run_startstop(
                 gait = g;
             }
             let cmd = [command, 0.0, 0.0];
-            for i in 0..envs {
-                let a = &actions[i * nj..(i + 1) * nj];
-                let inputs = ObsInputs::actor(&robot, sim.data(i), cmd, a, phi);
-                let row = &mut obs[i * ACTOR_OBS..(i + 1) * ACTOR_OBS];
-                write_observation(ACTOR_TERMS, &inputs, &[0.0; 4], &mut no_rng, row);
-            }
-            let out = set.policies[active].act(&obs);
-            for i in 0..envs {
-                for j in 0..nj {
-                    actions[i * nj + j] = out[i * nj + j] as f64;
-                }
-                robot.action_to_targets(
-                    &actions[i * nj..(i + 1) * nj],
-                    &mut targets[i * nj..(i + 1) * nj],
-                );
-            }
-            sim.step(&targets);
+            buffers.step(&set.policies[active], &robot, &mut sim, cmd, phi);
             phi = (phi + dt / gait.period).rem_euclid(1.0);
             t += dt;
             let (mut up_speed, mut up) = (0.0, 0usize);
