@@ -623,9 +623,7 @@ pub fn run(args: Args) -> Result<()> {
                 min_speed > 0.0 && min_speed.is_finite(),
                 "--min-speed must be > 0, got {min_speed}"
             );
-            let dir = clip_folder(clips.as_deref())?;
-            let robot = Robot::load_default()?;
-            let c = Clip::load(&dir.join(&clip), &robot)?;
+            // Flags first: a bad flag is named before any clip is looked for.
             let base = ContactConfig::for_kind(kind);
             let cfg = ContactConfig {
                 threshold: threshold.unwrap_or(base.threshold),
@@ -642,6 +640,9 @@ pub fn run(args: Args) -> Result<()> {
                 "--max-foot-speed {}: must be > 0 m/s",
                 cfg.max_foot_speed
             );
+            let dir = clip_folder(clips.as_deref())?;
+            let robot = Robot::load_default()?;
+            let c = Clip::load(&dir.join(&clip), &robot)?;
             let contacts = detect_contacts(&robot, &c, cfg);
             println!(
                 "{}: {} frames at {} fps, ground at {:.3} m, contact below +{} m and {} m/s",
