@@ -163,3 +163,91 @@ fn killed_runs_resume_bit_for_bit() {
     assert_eq!(a, b, "the killed-and-resumed run logged other numbers");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// SIGINT (Ctrl-C) stops a run at the end of its iteration with a checkpoint of that
+/// iteration (none is due by the config) and the curve; `--resume` then ends with the same
+/// numbers as a run never interrupted.
+#[test]
+fn an_interrupted_run_checkpoints_and_resumes_bit_for_bit() {
+    let dir = std::env::temp_dir().join(format!("chase-sigint-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let iterations = 60;
+    let cfg = setup(&dir, iterations);
+    // No checkpoint is due before the end: the one after the interrupt is the interrupt's.
+    let text = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("checkpoint_every = 1", "checkpoint_every = 1000");
+    assert!(text.contains("checkpoint_every = 1000"));
+    std::fs::write(&cfg, text).unwrap();
+    let straight = dir.join("straight");
+    let ok = chase()
+        .args(["train", cfg.to_str().unwrap(), "--out"])
+        .arg(&straight)
+        .output()
+        .unwrap();
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+
+    let run = dir.join("run");
+    let child = chase()
+        .args(["train", cfg.to_str().unwrap(), "--out"])
+        .arg(&run)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Interrupt once a few iterations are logged.
+    let t0 = Instant::now();
+    loop {
+        let rows = std::fs::read_to_string(run.join("metrics.csv"))
+            .map(|t| t.lines().count())
+            .unwrap_or(0);
+        if rows > 4 {
+            break;
+        }
+        assert!(t0.elapsed().as_secs() < 120, "the run logged nothing");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let sent = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success(),
+        "an interrupted run exits non-zero: {err}"
+    );
+    assert!(
+        err.contains("interrupted: checkpoint of iteration"),
+        "{err}"
+    );
+    let at = iteration(&run).expect("a checkpoint after the interrupt");
+    assert!(
+        at < iterations,
+        "the run finished before the interrupt ({at})"
+    );
+    assert_eq!(
+        numbers(&run).len(),
+        at + 1,
+        "the curve ends at the checkpoint"
+    );
+    assert!(run.join("learning_curve.svg").is_file());
+    let ok = chase()
+        .args(["train", "--resume"])
+        .arg(&run)
+        .output()
+        .unwrap();
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    assert_eq!(numbers(&run), numbers(&straight), "interrupted at {at}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -80,6 +80,15 @@ pub enum TrainError {
         /// The iteration of the checkpoint left in place.
         kept: Option<usize>,
     },
+    /// Stopped on request (SIGINT): the curve and a checkpoint of the last iteration are
+    /// written, and `--resume` continues from it bit for bit.
+    #[error("interrupted: checkpoint of iteration {iteration} written; `chase train --resume {run}` continues from it")]
+    Interrupted {
+        /// The iteration checkpointed.
+        iteration: usize,
+        /// The run folder.
+        run: String,
+    },
     /// A video of a run (`--video`).
     #[error(transparent)]
     Video(#[from] chase_env::video::VideoError),

@@ -68,6 +68,18 @@ pub fn run(args: Args) -> Result<()> {
         anyhow::ensure!(n >= 1, "--iterations must be >= 1, got {n}");
         cfg.iterations = n;
     }
+    // SIGINT (Ctrl-C) stops at the end of the current iteration with a checkpoint and the
+    // curve; a second one exits at once (the last checkpoint stays intact).
+    ctrlc::set_handler(|| {
+        if chase_agents::train::request_stop() {
+            eprintln!("second interrupt: exiting without a final checkpoint");
+            std::process::exit(130);
+        }
+        eprintln!(
+            "interrupt: stopping after this iteration with a checkpoint (again to exit at once)"
+        );
+    })
+    .map_err(|e| anyhow::anyhow!("cannot install the SIGINT handler: {e}"))?;
     let stats = train(&cfg, &out, resuming, |line| eprintln!("{line}"))?;
     let last = stats.last().map(|s| s.mean_reward).unwrap_or(f64::NAN);
     println!(

@@ -282,6 +282,7 @@ pub fn train(
     let mut all = vec![];
     for it in start..cfg.iterations {
         let s = runner.iterate(&mut env, &mut ppo);
+        let stopping = stop_requested();
         if let Some(what) = non_finite(&s, &ppo) {
             // The curve of what was logged; a run that diverged at once has none.
             let _ = learning_curve(out);
@@ -309,7 +310,7 @@ pub fn train(
             eta
         ));
         all.push(s);
-        if (it + 1) % cfg.checkpoint_every.max(1) == 0 || it + 1 == cfg.iterations {
+        if (it + 1) % cfg.checkpoint_every.max(1) == 0 || it + 1 == cfg.iterations || stopping {
             // Staged files, then checkpoint.json with their hashes (the commit point), then
             // the renames: a kill anywhere leaves the old checkpoint or the new one.
             use crate::checkpoint::staged;
@@ -339,9 +340,31 @@ pub fn train(
                 },
             )?;
         }
+        if stopping {
+            learning_curve(out)?;
+            return Err(TrainError::Interrupted {
+                iteration: it + 1,
+                run: out.display().to_string(),
+            });
+        }
     }
     learning_curve(out)?;
     Ok(all)
+}
+
+/// Set by [`request_stop`]; read once per iteration.
+static STOP: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Asks a running [`train`] to stop at the end of its current iteration, after writing a
+/// checkpoint of it and the curve (the CLI calls this on SIGINT). Returns whether a stop
+/// had been asked for already.
+pub fn request_stop() -> bool {
+    STOP.swap(true, std::sync::atomic::Ordering::SeqCst)
+}
+
+/// Whether a stop has been asked for.
+pub fn stop_requested() -> bool {
+    STOP.load(std::sync::atomic::Ordering::SeqCst)
 }
 
 /// The running task of `cfg` on `robot` and `library` (`threads` workers, environments
