@@ -721,16 +721,16 @@ fn check_degree(degree: usize) -> Result<()> {
 
 /// Speeds finite and in (0, 10] m/s ([0, 10] for walking: 0 is stepping in place).
 fn check_speeds(speeds: &[f64], walking: bool) -> Result<()> {
+    let (lo, range) = if walking {
+        (0.0, "[0, 10]")
+    } else {
+        (f64::MIN_POSITIVE, "(0, 10]")
+    };
     for &v in speeds {
-        let ok = v.is_finite() && v <= 10.0 && (v > 0.0 || walking && v == 0.0);
-        if walking {
-            anyhow::ensure!(
-                ok,
-                "--speeds {v}: each walking speed must be in [0, 10] m/s"
-            );
-        } else {
-            anyhow::ensure!(ok, "--speeds {v}: each speed must be in (0, 10] m/s");
-        }
+        anyhow::ensure!(
+            v.is_finite() && v >= lo && v <= 10.0,
+            "--speeds {v}: each speed must be in {range} m/s"
+        );
     }
     Ok(())
 }

@@ -45,6 +45,15 @@ pub struct DeployResult {
     pub leg_clearance: crate::eval::ClearanceStats,
 }
 
+/// The index of the item of `items` whose `speed` is nearest `speed` (None if empty).
+pub fn nearest_by_speed<T>(items: &[T], speed: f64, key: impl Fn(&T) -> f64) -> Option<usize> {
+    (0..items.len()).min_by(|&a, &b| {
+        (key(&items[a]) - speed)
+            .abs()
+            .total_cmp(&(key(&items[b]) - speed).abs())
+    })
+}
+
 /// Where a deployed run starts: the policy's trained gait nearest the commanded speed, its
 /// running start nearest it (a state and its phase), and the physics steps per policy
 /// step, each checked against the robot.
@@ -72,16 +81,11 @@ impl DeployStart {
                 meta.format
             ))
         })?;
-        let nearest = |v: f64| (v - speed).abs();
-        let gait = dep
-            .gaits
-            .iter()
-            .min_by(|a, b| nearest(a.speed).total_cmp(&nearest(b.speed)))
+        let gait = nearest_by_speed(&dep.gaits, speed, |g| g.speed)
+            .map(|i| &dep.gaits[i])
             .ok_or_else(|| TrainError::Refused("the policy lists no trained gait".into()))?;
-        let start = dep
-            .running_starts
-            .iter()
-            .min_by(|a, b| nearest(a.speed).total_cmp(&nearest(b.speed)))
+        let start = nearest_by_speed(&dep.running_starts, speed, |s| s.speed)
+            .map(|i| &dep.running_starts[i])
             .ok_or_else(|| TrainError::Refused("the policy lists no running start".into()))?;
         let physics_dt = robot.model.timestep();
         let ratio = meta.policy_dt / physics_dt;

@@ -8,7 +8,7 @@
 //! is carried over (+0.5 when the two gaits' phase-0 feet differ) and then advances at the
 //! new gait's rate `dt / T` (the training task's rule). Per segment, each robot's mean
 //! forward speed over the segment's second half is compared with the command.
-use crate::deploy::{DeployStart, PolicyStep, FALL_HEIGHT_M};
+use crate::deploy::{nearest_by_speed, DeployStart, PolicyStep, FALL_HEIGHT_M};
 use crate::error::TrainError;
 use crate::eval::{mean_std, ClearanceMeter, ClearanceStats, MeanStd};
 use crate::export::TrainedGait;
@@ -100,13 +100,6 @@ pub struct StartStopResult {
     pub trace: Vec<(f64, f64, f64, usize)>,
 }
 
-/// The trained gait of `gaits` nearest `speed`.
-fn nearest_gait(gaits: &[TrainedGait], speed: f64) -> Option<&TrainedGait> {
-    gaits
-        .iter()
-        .min_by(|a, b| (a.speed - speed).abs().total_cmp(&(b.speed - speed).abs()))
-}
-
 /// Runs `set` on `envs` copies of `robot` (randomized by `dr`) through `schedule`, from the
 /// first policy's running start nearest the first command.
 #[allow(clippy::too_many_arguments)]
@@ -165,8 +158,25 @@ pub fn run_startstop(
             p.metadata.policy_dt
         )));
     }
+    // Every policy's trained gaits, checked once (a set's later policies too).
+    let mut gaits: Vec<&[TrainedGait]> = vec![];
+    for (e, p) in set.entries.iter().zip(&set.policies) {
+        match p.metadata.deployment.as_ref().map(|d| &d.gaits[..]) {
+            Some(g) if !g.is_empty() => gaits.push(g),
+            _ => {
+                return Err(TrainError::Refused(format!(
+                    "{}: policy {} lists no trained gait (no deployment record): export it again",
+                    set.origin.display(),
+                    e.name
+                )))
+            }
+        }
+    }
+    let nearest = |policy: usize, command: f64| {
+        nearest_by_speed(gaits[policy], command, |g| g.speed).expect("checked non-empty")
+    };
     let mut sim = start.sim(robot.clone(), envs, threads, seed, dr);
-    let mut gait = start.gait.clone();
+    let mut gait = nearest(active, set.command_for(active, first.vx));
     let mut phi = start.phase;
     let nj = robot.num_joints();
     let mut clearance = ClearanceMeter::new(&robot);
@@ -182,17 +192,10 @@ pub fn run_startstop(
         for k in 0..steps {
             let next = set.select(active, seg.vx);
             let command = set.command_for(next, seg.vx);
-            let gaits = &set.policies[next]
-                .metadata
-                .deployment
-                .as_ref()
-                .expect("DeployStart checked the deployment record")
-                .gaits;
-            let g = nearest_gait(gaits, command)
-                .ok_or_else(|| TrainError::Refused("a policy lists no trained gait".into()))?
-                .clone();
+            let g = nearest(next, command);
             if next != active || g != gait {
-                if g.phase_zero_touchdown != gait.phase_zero_touchdown {
+                let (old, new) = (&gaits[active][gait], &gaits[next][g]);
+                if new.phase_zero_touchdown != old.phase_zero_touchdown {
                     phi = (phi + 0.5).rem_euclid(1.0);
                 }
                 switches += usize::from(next != active);
@@ -201,7 +204,7 @@ pub fn run_startstop(
             }
             let cmd = [command, 0.0, 0.0];
             buffers.step(&set.policies[active], &robot, &mut sim, cmd, phi);
-            phi = (phi + dt / gait.period).rem_euclid(1.0);
+            phi = (phi + dt / gaits[active][gait].period).rem_euclid(1.0);
             t += dt;
             let (mut up_speed, mut up) = (0.0, 0usize);
             for i in 0..envs {
