@@ -92,6 +92,9 @@ pub enum TrainError {
     /// A video of a run (`--video`).
     #[error(transparent)]
     Video(#[from] chase_env::video::VideoError),
+    /// A MuJoCo call (a scene lookup).
+    #[error(transparent)]
+    Mujoco(#[from] mujoco_sys::Error),
     /// A request the protocol refuses (with why).
     #[error("{0}")]
     Refused(String),

@@ -16,8 +16,8 @@ pub mod error;
 pub mod learner;
 
 pub use apps::{
-    bench, checkpoint, deploy, eval, export, metrics, play, policy_set, sim2sim, startstop, train,
-    validate,
+    bench, checkpoint, course_g1, deploy, eval, export, metrics, play, policy_set, set_driver,
+    sim2sim, startstop, train, validate,
 };
 pub use error::TrainError;
 pub use learner::{adam, model, ppo, runner, storage};

@@ -35,13 +35,23 @@ pub struct SpeedSummary {
     pub ms_per_tick: [f64; 2],
     /// Simulated seconds per second of compute of the whole stack (one core).
     pub real_time_factor: f64,
+    /// Simulated seconds per second of compute of the stack and the robot's simulation
+    /// together (one core; for the G1, physics and policy inference included).
+    pub real_time_factor_with_robot: f64,
+    /// Compute per 100 Hz tick of the robot's simulation (ms).
+    pub robot_ms_per_tick: f64,
+    /// Runs that ended in a fall.
+    pub falls: usize,
+    /// Smallest leg clearance over all runs (m); `None` for the stand-in.
+    pub min_leg_clearance: Option<f64>,
     /// Largest SOR sweep count and final RMS update of any solve.
     pub sor: (usize, f64),
     /// Runs that failed, by course name.
     pub failures: Vec<String>,
 }
 
-/// Runs `seeds` mixed courses at each speed on the calling thread's rayon pool.
+/// Runs `seeds` courses of `kind` at each speed with the kinematic stand-in, on the
+/// calling thread's rayon pool.
 pub fn course_bench(
     stack: &StackConfig,
     speeds: &[f64],
@@ -49,20 +59,44 @@ pub fn course_bench(
     kind: CourseKind,
     progress: impl Fn(&str),
 ) -> Result<Vec<SpeedSummary>, mujoco_sys::Error> {
+    course_bench_with(
+        stack,
+        speeds,
+        seeds,
+        kind,
+        progress,
+        |course, speed, safety, seed| run_course(course, stack, speed, safety, seed, false),
+    )
+}
+
+/// [`course_bench`] with any robot: `run(course, speed, safety, seed)` runs one course
+/// (the same seeded courses, with the safety layer on and off).
+pub fn course_bench_with<E>(
+    stack: &StackConfig,
+    speeds: &[f64],
+    seeds: u64,
+    kind: CourseKind,
+    progress: impl Fn(&str),
+    run: impl Fn(&Course, f64, bool, u64) -> Result<RunResult, E>,
+) -> Result<Vec<SpeedSummary>, E> {
     let mut out = vec![];
     for &speed in speeds {
         let mut runs: Vec<RunResult> = vec![];
         let mut off_collisions = 0;
         for seed in 0..seeds {
             let course = Course::generate(kind, seed);
-            let r = run_course(&course, stack, speed, true, seed, false)?;
-            let off = run_course(&course, stack, speed, false, seed, false)?;
+            let r = run(&course, speed, true, seed)?;
+            let off = run(&course, speed, false, seed)?;
             if off.collision_ticks > 0 {
                 off_collisions += 1;
             }
             progress(&format!(
-                "{speed:.1} m/s seed {seed}: success {} clearance {:.3} (unfiltered collides: {})",
+                "{speed:.1} m/s seed {seed}: success {}{} clearance {:.3} (unfiltered collides: {})",
                 r.success,
+                r.failure
+                    .as_deref()
+                    .map(|f| format!(" ({f})"))
+                    .unwrap_or_default(),
                 r.min_clearance,
                 off.collision_ticks > 0
             ));
@@ -105,6 +139,11 @@ pub fn course_bench(
                 1e3 * sum(&|r| r.stage_seconds.filter) / ticks,
             ],
             real_time_factor: sum(&|r| r.sim_time) / compute.max(1e-12),
+            real_time_factor_with_robot: sum(&|r| r.sim_time)
+                / (compute + sum(&|r| r.stage_seconds.robot)).max(1e-12),
+            robot_ms_per_tick: 1e3 * sum(&|r| r.stage_seconds.robot) / ticks,
+            falls: runs.iter().filter(|r| r.fell).count(),
+            min_leg_clearance: runs.iter().filter_map(|r| r.leg_clearance).reduce(f64::min),
             sor: (
                 runs.iter().map(|r| r.sor_max_sweeps).max().unwrap_or(0),
                 runs.iter().map(|r| r.sor_final_update).fold(0.0, f64::max),

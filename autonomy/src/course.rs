@@ -1,8 +1,11 @@
 //! Obstacle courses: a versioned TOML format, seeded generation, and the MuJoCo scene with
 //! the kinematic stand-in robot.
 use crate::command::VelocityDriven;
+use crate::course_robot::CourseRobot;
 use crate::geometry::{BodyCommand, Pose2};
-use mujoco_sys::{Data, Model, ObjType};
+use crate::lidar::Lidar;
+use chase_env::video::{Recorder, VideoConfig, VideoError, VideoSummary};
+use mujoco_sys::{Data, Marker, Model, ObjType};
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 use std::path::Path as FsPath;
@@ -463,6 +466,7 @@ pub struct KinematicRobot {
     /// Obstacle geom ids.
     pub obstacle_geoms: Vec<usize>,
     cmd: BodyCommand,
+    video: Option<Recorder>,
 }
 
 impl KinematicRobot {
@@ -482,11 +486,12 @@ impl KinematicRobot {
             model,
             data,
             cmd: BodyCommand::default(),
+            video: None,
         })
     }
 
     /// Number of MuJoCo contacts between the robot and an obstacle.
-    pub fn obstacle_contacts(&self) -> usize {
+    fn count_obstacle_contacts(&self) -> usize {
         self.data
             .contacts()
             .iter()
@@ -500,7 +505,7 @@ impl KinematicRobot {
 
     /// Smallest true distance between the robot body and any obstacle (m), searched up to
     /// `within`.
-    pub fn clearance(&mut self, within: f64) -> f64 {
+    fn obstacle_distance(&mut self, within: f64) -> f64 {
         let mut best = within;
         for &g in &self.obstacle_geoms {
             best = best.min(self.data.geom_distance(&self.model, self.geom, g, within));
@@ -514,6 +519,39 @@ impl KinematicRobot {
         let p = &self.data.site_xpos()[3 * s..3 * s + 3];
         let r = &self.data.site_xmat()[9 * s..9 * s + 9];
         ([p[0], p[1], p[2]], r.try_into().unwrap())
+    }
+}
+
+impl CourseRobot for KinematicRobot {
+    fn scan(&mut self, lidar: &mut Lidar, rng: &mut rand_pcg::Pcg64Mcg, out: &mut Vec<[f64; 3]>) {
+        let (origin, rot) = self.lidar_frame();
+        let body = self.body as i32;
+        lidar.scan(&self.model, &mut self.data, origin, rot, body, rng, out);
+    }
+
+    fn obstacle_contacts(&self) -> usize {
+        self.count_obstacle_contacts()
+    }
+
+    fn clearance(&mut self, within: f64) -> f64 {
+        self.obstacle_distance(within)
+    }
+
+    fn start_video(&mut self, path: &FsPath, cfg: &VideoConfig) -> Result<(), VideoError> {
+        self.video = Some(Recorder::new(&self.model, self.body, path, cfg)?);
+        Ok(())
+    }
+
+    fn capture(&mut self, markers: &[Marker]) -> Result<(), VideoError> {
+        let t = self.data.time();
+        if let Some(r) = self.video.as_mut().filter(|r| r.due(t)) {
+            r.capture(&self.model, &mut self.data, t, markers)?;
+        }
+        Ok(())
+    }
+
+    fn finish_video(&mut self) -> Result<Option<VideoSummary>, VideoError> {
+        self.video.take().map(Recorder::finish).transpose()
     }
 }
 

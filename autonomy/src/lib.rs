@@ -11,13 +11,15 @@
 //! - [`control`]: heading and lateral-position P control on noisy, delayed odometry;
 //! - [`command`]: the velocity-command interface every robot implements;
 //! - [`course`]: obstacle courses (file format, generation, MuJoCo scene, the kinematic
-//!   stand-in robot), and [`runner`]: a full run with its metrics.
+//!   stand-in robot); [`course_robot`]: what a run needs from a robot (the stand-in and
+//!   the policy-driven G1 implement it); [`runner`]: a full run with its metrics.
 #![warn(missing_docs)]
 
 pub mod bench;
 pub mod command;
 pub mod control;
 pub mod course;
+pub mod course_robot;
 pub mod geometry;
 pub mod lidar;
 pub mod map;

@@ -107,6 +107,23 @@ impl Lidar {
         rng: &mut impl Rng,
         out: &mut Vec<[f64; 3]>,
     ) {
+        self.scan_groups(model, data, origin, rot, None, exclude_body, rng, out);
+    }
+
+    /// [`Lidar::scan`] seeing only the geoms of the visual groups `groups` flags (all when
+    /// `None`): a robot of many bodies keeps its own geoms out of the scan by group.
+    #[allow(clippy::too_many_arguments)]
+    pub fn scan_groups(
+        &mut self,
+        model: &Model,
+        data: &mut Data,
+        origin: [f64; 3],
+        rot: [f64; 9],
+        groups: Option<[u8; 6]>,
+        exclude_body: i32,
+        rng: &mut impl Rng,
+        out: &mut Vec<[f64; 3]>,
+    ) {
         for (k, d) in self.dirs_local.iter().enumerate() {
             for r in 0..3 {
                 self.dirs_world[3 * k + r] =
@@ -117,7 +134,7 @@ impl Lidar {
             model,
             origin,
             &self.dirs_world,
-            None,
+            groups,
             true,
             exclude_body,
             &mut self.geom,

@@ -1,15 +1,15 @@
 //! Runs a course end to end: odometry + layered control -> (lidar -> map -> Poisson at
 //! 10 Hz) -> CBF-MPC + real-time filter at 100 Hz -> the robot, with per-stage timing and
 //! the safety metrics.
-use crate::command::VelocityDriven;
 use crate::control::{Detour, DetourConfig, LayeredConfig, LayeredController, Path};
 use crate::course::{Course, KinematicRobot};
+use crate::course_robot::CourseRobot;
 use crate::geometry::{BodyCommand, Pose2};
 use crate::lidar::{Lidar, LidarConfig};
 use crate::map::{MapConfig, OccupancyMap};
 use crate::mpc::{realtime_filter, CbfMpc, MpcConfig};
 use crate::poisson::{Forcing, PoissonConfig, PoissonSafety};
-use chase_env::video::{Recorder, VideoConfig, VideoError, VideoSummary};
+use chase_env::video::{VideoConfig, VideoError, VideoSummary};
 use mujoco_sys::{Marker, MarkerShape};
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
@@ -90,6 +90,8 @@ pub struct StageTimes {
     pub mpc: f64,
     /// Real-time filter and command shaping.
     pub filter: f64,
+    /// The robot's own simulation (for the G1: physics and policy inference).
+    pub robot: f64,
 }
 
 /// One sample of the run, for plots.
@@ -122,9 +124,14 @@ pub struct RunResult {
     pub success: bool,
     /// Goal region (within `goal_radius` of the goal) reached in time.
     pub reached_goal: bool,
+    /// The robot fell (the run ended there).
+    pub fell: bool,
+    /// Smallest signed distance between the two legs over the run (m); `None` for the
+    /// stand-in.
+    pub leg_clearance: Option<f64>,
     /// Why the run failed: "goal unreachable" (no free way for the body into the goal
-    /// region), "timeout" (the goal region not reached in time) or "collision"; `None` on
-    /// success.
+    /// region), "fall", "timeout" (the goal region not reached in time) or "collision";
+    /// `None` on success.
     pub failure: Option<String>,
     /// Control ticks with at least one robot-obstacle contact.
     pub collision_ticks: usize,
@@ -219,19 +226,29 @@ pub fn run_course_video(
     video: Option<(&std::path::Path, &VideoConfig)>,
 ) -> Result<(RunResult, Option<VideoSummary>), CourseRunError> {
     let mut robot = KinematicRobot::new(course)?;
-    let mut recorder = match video {
-        Some((path, cfg)) => {
-            let mut r = Recorder::new(&robot.model, robot.body, path, cfg)?;
-            r.capture(
-                &robot.model,
-                &mut robot.data,
-                0.0,
-                &course_markers(course, &[]),
-            )?;
-            Some(r)
-        }
-        None => None,
-    };
+    run_course_on(
+        &mut robot, course, stack, speed, safety, seed, record, video,
+    )
+}
+
+/// Runs `robot` (standing at the course's start) through `course` at nominal `speed`:
+/// the stack of [`run_course`] with any [`CourseRobot`]. The run ends at the goal, on a
+/// fall, or at the time limit `2 length / speed + 10 s`.
+#[allow(clippy::too_many_arguments)]
+pub fn run_course_on<R: CourseRobot>(
+    robot: &mut R,
+    course: &Course,
+    stack: &StackConfig,
+    speed: f64,
+    safety: bool,
+    seed: u64,
+    record: bool,
+    video: Option<(&std::path::Path, &VideoConfig)>,
+) -> Result<(RunResult, Option<VideoSummary>), CourseRunError> {
+    if let Some((path, cfg)) = video {
+        robot.start_video(path, cfg)?;
+        robot.capture(&course_markers(course, &[]))?;
+    }
     let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed);
     let mut ctrl = LayeredController::new(stack.control.clone(), Path::straight(course.length));
     let mut lidar = Lidar::new(stack.lidar.clone());
@@ -252,23 +269,14 @@ pub fn run_course_video(
     let mut sent = BodyCommand::default();
     let mut have_map = false;
     let mut trace = vec![];
-    let mut reached = false;
+    let (mut reached, mut fell) = (false, false);
     let mut k = 0usize;
     while robot.time() < time_limit {
         let truth = robot.pose();
         ctrl.observe(robot.time(), truth, &mut rng);
         if safety && k.is_multiple_of(frame_every) {
             let t0 = Instant::now();
-            let (origin, rot) = robot.lidar_frame();
-            lidar.scan(
-                &robot.model,
-                &mut robot.data,
-                origin,
-                rot,
-                robot.body as i32,
-                &mut rng,
-                &mut points,
-            );
+            robot.scan(&mut lidar, &mut rng, &mut points);
             let t1 = Instant::now();
             map.recentre(truth.x, truth.y);
             map.update(&points, 1.0 / stack.lidar.rate_hz);
@@ -347,8 +355,10 @@ pub fn run_course_video(
             + (cmd.wz - nominal.wz).powi(2))
         .sqrt();
         ticks += 1;
+        let t0 = Instant::now();
         robot.command(cmd);
         robot.advance(dt);
+        times.robot += t0.elapsed().as_secs_f64();
         if robot.obstacle_contacts() > 0 {
             collision_ticks += 1;
         }
@@ -369,12 +379,12 @@ pub fn run_course_video(
             });
         }
         k += 1;
-        if let Some(r) = recorder.as_mut() {
-            if r.due(robot.time()) {
-                let markers = course_markers(course, &points);
-                let t = robot.time();
-                r.capture(&robot.model, &mut robot.data, t, &markers)?;
-            }
+        if video.is_some() {
+            robot.capture(&course_markers(course, &points))?;
+        }
+        if robot.fallen() {
+            fell = true;
+            break;
         }
         let p = robot.pose();
         if (p.x - course.length).hypot(p.y) <= course.goal_radius {
@@ -387,6 +397,8 @@ pub fn run_course_video(
     // through an obstacle.
     let failure = if !course.goal_reachable() {
         Some("goal unreachable")
+    } else if fell {
+        Some("fall")
     } else if !reached {
         Some("timeout")
     } else if collision_ticks > 0 {
@@ -394,13 +406,15 @@ pub fn run_course_video(
     } else {
         None
     };
-    let video = recorder.map(Recorder::finish).transpose()?;
+    let video = robot.finish_video()?;
     let result = RunResult {
         course: course.name.clone(),
         speed,
         safety,
         success: failure.is_none(),
         reached_goal: reached,
+        fell,
+        leg_clearance: robot.leg_clearance(),
         failure: failure.map(str::to_string),
         collision_ticks,
         min_clearance: min_clear,

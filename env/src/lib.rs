@@ -21,7 +21,7 @@ pub use batch::{BatchConfig, BatchError, BatchedSim, EnvState};
 pub use config::{ConfigError, RobotConfig, SelfCollision, SimOptions};
 pub use mirror::Mirror;
 pub use randomize::{DomainRandomization, RandomizationSample};
-pub use robot::{Robot, RobotError};
+pub use robot::{Robot, RobotError, SceneExtras};
 pub mod agreement;
 pub mod bench;
 pub mod bezier;

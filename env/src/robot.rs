@@ -92,6 +92,50 @@ pub struct Robot {
     pub floor_geom: usize,
     /// The assembled scene as MJCF, for inspection and for clients in other languages.
     pub xml: String,
+    /// What the scene adds to the robot and its floor (obstacles, sensor sites); a render
+    /// copy is built with the same.
+    pub scene: SceneExtras,
+}
+
+/// What a scene adds to the robot and its floor: static world geoms (obstacles) and sites
+/// on the robot's bodies (sensor mounts).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SceneExtras {
+    /// Geoms on the world body.
+    pub world_geoms: Vec<GeomDef>,
+    /// Sites: (body, name, position in the body frame).
+    pub sites: Vec<(String, String, [f64; 3])>,
+}
+
+impl SceneExtras {
+    /// A static obstacle geom the robot collides with: every robot geom that touches the
+    /// floor touches it (the floor's contact bits, condim 3, friction 1), visual group 0.
+    pub fn obstacle(
+        name: &str,
+        kind: GeomKind,
+        size: [f64; 3],
+        pos: [f64; 3],
+        yaw: f64,
+    ) -> GeomDef {
+        let (s, c) = (yaw / 2.0).sin_cos();
+        GeomDef {
+            name: name.to_string(),
+            kind,
+            size,
+            pos,
+            quat: [c, 0.0, 0.0, s],
+            contact: GeomContact {
+                contype: WORLD_CONTACT_BIT,
+                conaffinity: 0,
+                condim: 3,
+                priority: 0,
+                friction: [1.0, 0.005, 0.0001],
+            },
+            group: 0,
+            rgba: [0.8, 0.3, 0.2, 1.0],
+            mass: 0.0,
+        }
+    }
 }
 
 fn is_foot_capsule(name: &str) -> bool {
@@ -120,6 +164,11 @@ impl Robot {
     /// Builds the robot: parse the upstream MJCF, weld, strip, add floor, feet, actuators
     /// and options, compile, and derive the joint tables.
     pub fn build(config: RobotConfig) -> Result<Robot, RobotError> {
+        Robot::build_in_scene(config, SceneExtras::default())
+    }
+
+    /// [`Robot::build`] with `scene`'s world geoms and robot sites added before compiling.
+    pub fn build_in_scene(config: RobotConfig, scene: SceneExtras) -> Result<Robot, RobotError> {
         let mut spec = Spec::from_file(config.model_path())?;
         let source_joint_names: Vec<String> = spec
             .joint_names()
@@ -135,10 +184,18 @@ impl Robot {
         }
         Self::assemble_contacts(&mut spec, &config)?;
         Self::add_actuators(&mut spec, &config)?;
+        for g in &scene.world_geoms {
+            spec.add_geom("world", g)?;
+        }
+        for (body, name, pos) in &scene.sites {
+            spec.add_site(body, name, *pos)?;
+        }
         apply_sim_options(spec.option_mut(), &config.sim);
         let model = spec.compile()?;
         let xml = spec.to_xml_string()?;
-        Self::from_model(config, model, source_joint_names, xml)
+        let mut robot = Self::from_model(config, model, source_joint_names, xml)?;
+        robot.scene = scene;
+        Ok(robot)
     }
 
     fn assemble_contacts(spec: &mut Spec, config: &RobotConfig) -> Result<(), RobotError> {
@@ -420,6 +477,7 @@ impl Robot {
             torso_body,
             floor_geom,
             xml,
+            scene: SceneExtras::default(),
         })
     }
 

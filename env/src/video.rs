@@ -602,7 +602,7 @@ impl RobotVideo {
         prepare_output(path)?;
         let mut config = sim.config.clone();
         config.strip_visual_meshes = false;
-        let render = Robot::build(config)?;
+        let render = Robot::build_in_scene(config, sim.scene.clone())?;
         check_same_joints(&sim.model, &render.model)?;
         let mut data = Data::new(&render.model);
         data.qpos_mut().copy_from_slice(&sim.default_qpos);
@@ -623,6 +623,16 @@ impl RobotVideo {
     /// If a frame is due at `t`, poses the render copy at `qpos` (the simulation's, of
     /// length nq) and renders it; returns the frames written.
     pub fn capture(&mut self, qpos: &[f64], t: f64) -> Result<usize, VideoError> {
+        self.capture_with(qpos, t, &[])
+    }
+
+    /// [`RobotVideo::capture`] with `markers` drawn (lidar hits, a goal).
+    pub fn capture_with(
+        &mut self,
+        qpos: &[f64],
+        t: f64,
+        markers: &[Marker],
+    ) -> Result<usize, VideoError> {
         if !self.recorder.due(t) {
             return Ok(0);
         }
@@ -636,12 +646,17 @@ impl RobotVideo {
         }
         self.data.qpos_mut().copy_from_slice(qpos);
         self.data.forward(m);
-        self.recorder.capture(m, &mut self.data, t, &[])
+        self.recorder.capture(m, &mut self.data, t, markers)
     }
 
     /// Frames written so far.
     pub fn frames(&self) -> usize {
         self.recorder.frames()
+    }
+
+    /// Whether a frame is due at `t`.
+    pub fn due(&self, t: f64) -> bool {
+        self.recorder.due(t)
     }
 
     /// Closes the video and writes the filmstrip.

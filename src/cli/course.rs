@@ -1,16 +1,19 @@
 //! `chase course ...`: obstacle courses with the autonomy stack (the work lives in
 //! chase-autonomy).
 use anyhow::{Context, Result};
-use chase_autonomy::bench::{course_bench, follow_path, sor_error, zigzag_path};
+use chase_agents::course_g1::G1CourseRobot;
+use chase_agents::policy_set::PolicySet;
+use chase_autonomy::bench::{course_bench, course_bench_with, follow_path, sor_error, zigzag_path};
 use chase_autonomy::course::{Course, CourseKind};
 use chase_autonomy::report;
-use chase_autonomy::runner::{run_course_video, StackConfig};
+use chase_autonomy::runner::{run_course_on, run_course_video, RunResult, StackConfig};
 use chase_env::provenance::{write_atomic, RunRecord};
 use chase_env::video::VideoConfig;
 use clap::{Subcommand, ValueEnum};
 use std::path::{Path, PathBuf};
 
-/// Obstacle courses with the autonomy stack (kinematic stand-in robot).
+/// Obstacle courses with the autonomy stack: the kinematic stand-in, or with `--policy` the
+/// G1 driven by an exported policy or policy set.
 #[derive(clap::Args)]
 pub struct Args {
     #[command(subcommand)]
@@ -64,11 +67,22 @@ enum Command {
         /// Send the layered command unfiltered (no lidar, map, Poisson, MPC).
         #[arg(long)]
         no_safety: bool,
-        /// Stack config.
+        /// Run the G1 driven by this exported policy (.pt) or policy set (a folder with
+        /// policies.toml) instead of the kinematic stand-in. Relative to the working
+        /// directory.
+        #[arg(long)]
+        policy: Option<PathBuf>,
+        /// Robot config of the G1 (with --policy).
         /// Relative to the working directory; the default falls back to the repository
         /// root's file when the working directory has none.
-        #[arg(long, default_value = crate::cli::STACK)]
-        config: PathBuf,
+        #[arg(long, default_value = crate::cli::ROBOT)]
+        robot: PathBuf,
+        /// Stack config [default: configs/autonomy/stack.toml, with --policy
+        /// configs/autonomy/g1.toml].
+        /// Relative to the working directory; the default falls back to the repository
+        /// root's file when the working directory has none.
+        #[arg(long)]
+        config: Option<PathBuf>,
         /// Output folder.
         #[arg(long, default_value = "runs/course")]
         out: PathBuf,
@@ -89,11 +103,22 @@ enum Command {
         /// Kind of generated course.
         #[arg(long, value_enum, default_value = "mixed")]
         kind: Kind,
-        /// Stack config.
+        /// Run the G1 driven by this exported policy (.pt) or policy set (a folder with
+        /// policies.toml) instead of the kinematic stand-in. Relative to the working
+        /// directory.
+        #[arg(long)]
+        policy: Option<PathBuf>,
+        /// Robot config of the G1 (with --policy).
         /// Relative to the working directory; the default falls back to the repository
         /// root's file when the working directory has none.
-        #[arg(long, default_value = crate::cli::STACK)]
-        config: PathBuf,
+        #[arg(long, default_value = crate::cli::ROBOT)]
+        robot: PathBuf,
+        /// Stack config [default: configs/autonomy/stack.toml, with --policy
+        /// configs/autonomy/g1.toml].
+        /// Relative to the working directory; the default falls back to the repository
+        /// root's file when the working directory has none.
+        #[arg(long)]
+        config: Option<PathBuf>,
         /// Output folder.
         #[arg(long, default_value = "runs/course-bench")]
         out: PathBuf,
@@ -122,11 +147,74 @@ fn course_video_config() -> VideoConfig {
     }
 }
 
-fn load_stack(path: &Path) -> Result<StackConfig> {
+/// The stack config: `--config`, else the stand-in's or (with a policy) the G1's default.
+fn load_stack(path: Option<&Path>, g1: bool) -> Result<StackConfig> {
+    let default = if g1 {
+        crate::cli::G1_STACK
+    } else {
+        crate::cli::STACK
+    };
+    let path = path.unwrap_or(Path::new(default));
     Ok(StackConfig::load(&crate::cli::input_or_default(
-        path,
-        crate::cli::STACK,
+        path, default,
     ))?)
+}
+
+/// The G1 of a course run: its robot config and the policy set that drives it.
+struct G1Driver {
+    config: chase_env::RobotConfig,
+    set: PolicySet,
+}
+
+impl G1Driver {
+    fn load(policy: &Path, robot: &Path) -> Result<G1Driver> {
+        let path = crate::cli::input_or_default(robot, crate::cli::ROBOT);
+        let config = chase_env::RobotConfig::load(&path)?;
+        let plain = chase_env::Robot::from_config_file(&path)?;
+        let set = PolicySet::load(&crate::cli::input(policy), &plain)?;
+        Ok(G1Driver { config, set })
+    }
+
+    /// Runs `course` with the G1 (no randomization: the nominal robot).
+    #[allow(clippy::too_many_arguments)]
+    fn run(
+        &self,
+        course: &Course,
+        stack: &StackConfig,
+        speed: f64,
+        safety: bool,
+        seed: u64,
+        record: bool,
+        video: Option<(&Path, &VideoConfig)>,
+    ) -> Result<(RunResult, Option<chase_env::video::VideoSummary>)> {
+        let mut robot =
+            G1CourseRobot::new(&self.set, self.config.clone(), course, speed, None, seed)?;
+        Ok(run_course_on(
+            &mut robot, course, stack, speed, safety, seed, record, video,
+        )?)
+    }
+}
+
+/// The run record: the stack config; with the G1, `{stack, policy, policies, robot}`.
+fn run_record(
+    seed: u64,
+    stack: &StackConfig,
+    policy: Option<&Path>,
+    g1: Option<&G1Driver>,
+) -> Result<RunRecord> {
+    let mut config = serde_json::to_value(stack)?;
+    if let (Some(p), Some(g1)) = (policy, g1) {
+        config = serde_json::json!({ "stack": config });
+        config["policy"] = serde_json::json!(p.display().to_string());
+        config["policies"] = serde_json::json!(g1
+            .set
+            .entries
+            .iter()
+            .map(|e| e.path.display().to_string())
+            .collect::<Vec<_>>());
+        config["robot"] = serde_json::to_value(&g1.config)?;
+    }
+    Ok(RunRecord::new(seed, config))
 }
 
 fn one_core<R: Send>(f: impl FnOnce() -> R + Send) -> R {
@@ -157,6 +245,8 @@ pub fn run(args: Args) -> Result<()> {
             seed,
             speed,
             no_safety,
+            policy,
+            robot,
             config,
             out,
             video,
@@ -165,23 +255,23 @@ pub fn run(args: Args) -> Result<()> {
                 speed > 0.0 && speed.is_finite(),
                 "--speed must be > 0, got {speed}"
             );
-            let stack = load_stack(&config)?;
+            let stack = load_stack(config.as_deref(), policy.is_some())?;
+            let g1 = policy
+                .as_deref()
+                .map(|p| G1Driver::load(p, &robot))
+                .transpose()?;
             let c = match course {
                 Some(p) => Course::load(&crate::cli::input(&p))?,
                 None => Course::generate(kind.into(), seed),
             };
             let video_cfg = course_video_config();
             let started = std::time::Instant::now();
-            let (r, video) = one_core(|| {
-                run_course_video(
-                    &c,
-                    &stack,
-                    speed,
-                    !no_safety,
-                    seed,
-                    true,
-                    video.as_deref().map(|p| (p, &video_cfg)),
-                )
+            let video_arg = video.as_deref().map(|p| (p, &video_cfg));
+            let (r, video) = one_core(|| match &g1 {
+                Some(g1) => g1.run(&c, &stack, speed, !no_safety, seed, true, video_arg),
+                None => Ok(run_course_video(
+                    &c, &stack, speed, !no_safety, seed, true, video_arg,
+                )?),
             })?;
             let wall = started.elapsed().as_secs_f64();
             let s = &r.stage_seconds;
@@ -191,6 +281,15 @@ pub fn run(args: Args) -> Result<()> {
                 "{}: success {}{} (goal {}, collision ticks {}), min clearance {:.3} m, min h {:.3}, mean speed {:.2} m/s, mean deviation {:.3}, {:.1} s",
                 c.name, r.success, r.failure.as_deref().map(|f| format!(": {f}")).unwrap_or_default(), r.reached_goal, r.collision_ticks, r.min_clearance, r.min_h, r.mean_speed, r.mean_deviation, r.time
             );
+            if let Some(leg) = r.leg_clearance {
+                println!(
+                    "G1: fell {}, leg clearance min {:.1} mm; its simulation {:.2} ms/tick, {:.1}x real time with the stack",
+                    r.fell,
+                    1e3 * leg,
+                    1e3 * s.robot / ticks,
+                    r.sim_time / (s.lidar + s.map + s.poisson + s.mpc + s.filter + s.robot).max(1e-12)
+                );
+            }
             let compute = s.lidar + s.map + s.poisson + s.mpc + s.filter;
             println!(
                 "compute on one core: lidar {:.2} map {:.2} Poisson {:.2} ms/frame; MPC {:.3} filter {:.4} ms/tick; {:.0}x real time; SOR <= {} sweeps, final RMS update {:.1e}",
@@ -209,7 +308,12 @@ pub fn run(args: Args) -> Result<()> {
                         - 1e-3 * v.render_ms_per_frame * v.frames as f64
                         - 1e-3 * v.encode_ms_per_frame * v.frames as f64)
                     / ticks;
-                crate::cli::play::print_video(v, ticks_ms, "control tick (stack + stand-in)");
+                let what = if g1.is_some() {
+                    "control tick (stack + G1)"
+                } else {
+                    "control tick (stack + stand-in)"
+                };
+                crate::cli::play::print_video(v, ticks_ms, what);
                 println!(
                     "wall time {wall:.1} s for {:.1} s of course ({:.2}x its duration)",
                     r.sim_time,
@@ -231,7 +335,7 @@ pub fn run(args: Args) -> Result<()> {
                 )?
                 .as_bytes(),
             )?;
-            RunRecord::new(seed, serde_json::to_value(&stack)?).write(&out)?;
+            run_record(seed, &stack, policy.as_deref(), g1.as_ref())?.write(&out)?;
             println!(
                 "wrote {}/top_view.svg, commands.svg, course.toml, summary.json, run.json",
                 out.display()
@@ -242,23 +346,41 @@ pub fn run(args: Args) -> Result<()> {
             seeds,
             speeds,
             kind,
+            policy,
+            robot,
             config,
             out,
         } => {
-            let stack = load_stack(&config)?;
+            let stack = load_stack(config.as_deref(), policy.is_some())?;
+            let g1 = policy
+                .as_deref()
+                .map(|p| G1Driver::load(p, &robot))
+                .transpose()?;
             let kind = CourseKind::from(kind);
             let started = std::time::Instant::now();
             let total = seeds as usize * speeds.len();
             let done = std::sync::atomic::AtomicUsize::new(0);
-            let summary = one_core(|| {
-                course_bench(&stack, &speeds, seeds, kind, |line| {
-                    let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-                    let el = started.elapsed().as_secs_f64();
-                    eprintln!(
-                        "[{d}/{total}, ETA {:.0} s] {line}",
-                        el / d as f64 * (total - d) as f64
-                    );
-                })
+            let progress = |line: &str| {
+                let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                let el = started.elapsed().as_secs_f64();
+                eprintln!(
+                    "[{d}/{total}, ETA {:.0} s] {line}",
+                    el / d as f64 * (total - d) as f64
+                );
+            };
+            let summary = one_core(|| match &g1 {
+                Some(g1) => course_bench_with(
+                    &stack,
+                    &speeds,
+                    seeds,
+                    kind,
+                    progress,
+                    |c, speed, safety, seed| {
+                        g1.run(c, &stack, speed, safety, seed, false, None)
+                            .map(|(r, _)| r)
+                    },
+                ),
+                None => Ok(course_bench(&stack, &speeds, seeds, kind, progress)?),
             })?;
             let path_result = one_core(|| follow_path(&stack, zigzag_path(7), 3.0, 7))?;
             println!(
@@ -295,6 +417,15 @@ pub fn run(args: Args) -> Result<()> {
                     s.ms_per_tick[1],
                     s.real_time_factor
                 );
+                if let Some(leg) = s.min_leg_clearance {
+                    println!(
+                        "      G1: {} falls, leg clearance min {:.1} mm, its simulation {:.2} ms/tick, {:.1}x real time with the stack",
+                        s.falls,
+                        1e3 * leg,
+                        s.robot_ms_per_tick,
+                        s.real_time_factor_with_robot
+                    );
+                }
                 if !s.failures.is_empty() {
                     println!("      failed: {}", s.failures.join(", "));
                 }
@@ -308,7 +439,7 @@ pub fn run(args: Args) -> Result<()> {
                 &out.join("course_bench.json"),
                 serde_json::to_string_pretty(&serde_json::json!({"kind": kind, "seeds": seeds, "speeds": summary, "path_following": path_result}))?.as_bytes(),
             )?;
-            RunRecord::new(0, serde_json::to_value(&stack)?).write(&out)?;
+            run_record(0, &stack, policy.as_deref(), g1.as_ref())?.write(&out)?;
             println!("wrote {}/course_bench.json", out.display());
             Ok(())
         }

@@ -8,8 +8,10 @@ pub const TRAIN_CONFIG: &str = "configs/train/running_kinematic.toml";
 pub const LIBRARY: &str = "cache/retarget/dynamic.json";
 /// Default robot config.
 pub const ROBOT: &str = "configs/robot/g1.toml";
-/// Default autonomy stack config (`chase course`).
+/// Default autonomy stack config (`chase course`, the kinematic stand-in).
 pub const STACK: &str = "configs/autonomy/stack.toml";
+/// Default autonomy stack config of the G1 (`chase course --policy`).
+pub const G1_STACK: &str = "configs/autonomy/g1.toml";
 /// Default folder of sim-to-sim robot variants (`chase eval sim2sim`).
 pub const SIM2SIM: &str = "configs/robot/sim2sim";
 

@@ -5,12 +5,14 @@
 //! learning-target protocol across physics setups) and [`bench`](mod@bench) (`chase bench train`).
 pub mod bench;
 pub mod checkpoint;
+pub mod course_g1;
 pub mod deploy;
 pub mod eval;
 pub mod export;
 pub mod metrics;
 pub mod play;
 pub mod policy_set;
+pub mod set_driver;
 pub mod sim2sim;
 pub mod startstop;
 pub mod train;

@@ -8,11 +8,11 @@
 //! is carried over (+0.5 when the two gaits' phase-0 feet differ) and then advances at the
 //! new gait's rate `dt / T` (the training task's rule). Per segment, each robot's mean
 //! forward speed over the segment's second half is compared with the command.
-use crate::deploy::{nearest_by_speed, DeployStart, PolicyStep, FALL_HEIGHT_M};
+use crate::deploy::FALL_HEIGHT_M;
 use crate::error::TrainError;
 use crate::eval::{mean_std, ClearanceMeter, ClearanceStats, MeanStd};
-use crate::export::TrainedGait;
 use crate::policy_set::PolicySet;
+use crate::set_driver::SetDriver;
 use chase_env::spatial::{heading_velocity, yaw_of};
 use chase_env::{DomainRandomization, Robot};
 use serde::Serialize;
@@ -128,61 +128,14 @@ pub fn run_startstop(
             set.origin.display()
         )));
     }
-    let layout = &set.policies[0].metadata.observation;
-    if let Some(p) = set
-        .policies
-        .iter()
-        .find(|p| &p.metadata.observation != layout)
-    {
-        return Err(TrainError::Refused(format!(
-            "{}: the policies observe different layouts (config {} vs {})",
-            set.origin.display(),
-            set.policies[0].metadata.config_hash,
-            p.metadata.config_hash
-        )));
-    }
     let total: f64 = schedule.iter().map(|s| s.seconds).sum();
     crate::eval::check_run_size(envs, total, threads)?;
-    let mut active = set.initial(first.vx);
-    let start = DeployStart::new(
-        &set.policies[active],
-        &robot,
-        set.command_for(active, first.vx),
-    )?;
-    let dt = set.policies[active].metadata.policy_dt;
-    if let Some(p) = set.policies.iter().find(|p| p.metadata.policy_dt != dt) {
-        return Err(TrainError::Refused(format!(
-            "{}: the policies run at different rates ({} s vs {} s)",
-            set.origin.display(),
-            dt,
-            p.metadata.policy_dt
-        )));
-    }
-    // Every policy's trained gaits, checked once (a set's later policies too).
-    let mut gaits: Vec<&[TrainedGait]> = vec![];
-    for (e, p) in set.entries.iter().zip(&set.policies) {
-        match p.metadata.deployment.as_ref().map(|d| &d.gaits[..]) {
-            Some(g) if !g.is_empty() => gaits.push(g),
-            _ => {
-                return Err(TrainError::Refused(format!(
-                    "{}: policy {} lists no trained gait (no deployment record): export it again",
-                    set.origin.display(),
-                    e.name
-                )))
-            }
-        }
-    }
-    let nearest = |policy: usize, command: f64| {
-        nearest_by_speed(gaits[policy], command, |g| g.speed).expect("checked non-empty")
-    };
+    let (mut driver, start) = SetDriver::new(set, &robot, first.vx, envs)?;
+    let dt = driver.dt();
     let mut sim = start.sim(robot.clone(), envs, threads, seed, dr);
-    let mut gait = nearest(active, set.command_for(active, first.vx));
-    let mut phi = start.phase;
-    let nj = robot.num_joints();
     let mut clearance = ClearanceMeter::new(&robot);
-    let mut buffers = PolicyStep::new(envs, nj);
     let mut fell = vec![false; envs];
-    let (mut switches, mut trace, mut segments) = (0, vec![], vec![]);
+    let (mut trace, mut segments) = (vec![], vec![]);
     let mut t = 0.0;
     for seg in schedule {
         let steps = (seg.seconds / dt).round() as usize;
@@ -190,21 +143,7 @@ pub fn run_startstop(
         let mut sums = vec![0.0; envs];
         let falls_before = fell.iter().filter(|&&f| f).count();
         for k in 0..steps {
-            let next = set.select(active, seg.vx);
-            let command = set.command_for(next, seg.vx);
-            let g = nearest(next, command);
-            if next != active || g != gait {
-                let (old, new) = (&gaits[active][gait], &gaits[next][g]);
-                if new.phase_zero_touchdown != old.phase_zero_touchdown {
-                    phi = (phi + 0.5).rem_euclid(1.0);
-                }
-                switches += usize::from(next != active);
-                active = next;
-                gait = g;
-            }
-            let cmd = [command, 0.0, 0.0];
-            buffers.step(&set.policies[active], &robot, &mut sim, cmd, phi);
-            phi = (phi + dt / gaits[active][gait].period).rem_euclid(1.0);
+            driver.step(&robot, &mut sim, [seg.vx, 0.0, 0.0]);
             t += dt;
             let (mut up_speed, mut up) = (0.0, 0usize);
             for i in 0..envs {
@@ -224,14 +163,14 @@ pub fn run_startstop(
                 up_speed += v;
                 up += 1;
             }
-            trace.push((t, seg.vx, up_speed / up.max(1) as f64, active));
+            trace.push((t, seg.vx, up_speed / up.max(1) as f64, driver.active));
         }
         let finals: Vec<f64> = (0..envs).filter(|&i| !fell[i]).map(|i| sums[i]).collect();
         let mean_error =
             finals.iter().map(|v| (v - seg.vx).abs()).sum::<f64>() / finals.len().max(1) as f64;
         segments.push(SegmentResult {
             segment: *seg,
-            policy: set.entries[active].name.clone(),
+            policy: set.entries[driver.active].name.clone(),
             speed: mean_std(&finals),
             mean_error: if finals.is_empty() {
                 f64::NAN
@@ -246,7 +185,7 @@ pub fn run_startstop(
         envs,
         segments,
         falls: fell.iter().filter(|&&f| f).count(),
-        switches,
+        switches: driver.switches,
         leg_clearance: clearance.stats(),
         trace,
     })

@@ -5,7 +5,7 @@ use crate::runner::{IterationStats, Runner};
 use crate::{ActorCriticConfig, Ppo, PpoConfig};
 use chase_env::gait::GaitLibrary;
 use chase_env::provenance::{write_atomic, RunRecord};
-use chase_env::task::{reward_term_names, RunningTask, TaskConfig};
+use chase_env::task::{episode_end_names, reward_term_names, RunningTask, TaskConfig};
 use chase_env::vec_env::VecEnv;
 use chase_env::{DomainRandomization, Robot};
 use serde::{Deserialize, Serialize};
@@ -219,7 +219,9 @@ pub fn train(
     }
     let mut runner = Runner::new(&mut env, cfg.steps_per_env);
     runner.seed = cfg.seed;
-    let reward_columns = reward_term_names();
+    // The reward terms, then the share of the iteration's ended episodes by each cause.
+    let mut reward_columns = reward_term_names();
+    reward_columns.extend(episode_end_names());
     let metrics_path = out.join("metrics.csv");
     let mut csv = if let Some(info) = &info {
         let model = out.join("model.ot");
@@ -292,7 +294,9 @@ pub fn train(
                 kept: info_iteration(out),
             });
         }
-        csv.append(&s, dt, &env.reward_terms())?;
+        let mut row = env.reward_terms();
+        row.extend(env.take_episode_ends().shares());
+        csv.append(&s, dt, &row)?;
         let el = started.elapsed().as_secs_f64();
         let done_here = (it + 1 - start) as f64;
         let eta = el / done_here * (cfg.iterations - it - 1) as f64;
@@ -481,6 +485,23 @@ pub fn learning_curve(run: &Path) -> Result<(), TrainError> {
             "samples",
             "w_k f_k (per second)",
             &terms,
+        )?;
+    }
+    let ends: Vec<Series> = episode_end_names()
+        .into_iter()
+        .map(|name| Series {
+            label: name,
+            points: table.series("samples", name),
+        })
+        .filter(|s| s.points.iter().any(|p| p.1 != 0.0))
+        .collect();
+    if !ends.is_empty() {
+        line_chart(
+            &run.join("episode_ends.svg"),
+            "running task: how the episodes of each iteration ended",
+            "samples",
+            "share of the ended episodes",
+            &ends,
         )?;
     }
     Ok(())

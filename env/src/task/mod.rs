@@ -38,6 +38,7 @@ pub use observations::{ACTOR_OBS, ACTOR_TERMS, CRITIC_OBS, CRITIC_TERMS};
 pub use outputs::{adjust_reference, clf_p, clf_weights, mimic_errors, NUM_JOINTS, NUM_OUTPUTS};
 pub use rewards::{reward_term_names, REWARD_TERMS};
 pub use state::TaskSnapshot;
+pub use terminations::{episode_end_names, EpisodeEnds, TERMINATION_TERMS};
 
 use outputs::{actual_outputs, desired_outputs, eta, reference_at, Clf};
 use state::{EnvTask, Outputs};
@@ -64,6 +65,8 @@ pub struct RunningTask {
     clf: Clf,
     tasks: Vec<EnvTask>,
     non_foot_geoms: Vec<bool>,
+    /// How the episodes ended since the last [`RunningTask::take_episode_ends`].
+    ends: terminations::EpisodeEnds,
 }
 
 impl RunningTask {
@@ -115,6 +118,7 @@ impl RunningTask {
             frame_ids,
             frame_partners,
             non_foot_geoms,
+            ends: terminations::EpisodeEnds::new(),
         };
         t.reset_all();
         t
@@ -169,6 +173,12 @@ impl RunningTask {
         }
         let n = self.tasks.len().max(1) as f64;
         s.into_iter().map(|x| x / n).collect()
+    }
+
+    /// How the episodes ended since the last call (by failure term, then the time limit),
+    /// and a fresh count.
+    pub fn take_episode_ends(&mut self) -> terminations::EpisodeEnds {
+        std::mem::replace(&mut self.ends, terminations::EpisodeEnds::new())
     }
 
     /// Squared output tracking error `sum_i (y_i - y_d,i)^2` over the 51 outputs (box-minus
@@ -257,8 +267,8 @@ impl RunningTask {
     }
 
     /// The rewards and terminations of environment `t` after a physics step: returns
-    /// (reward, failed, timed out) and leaves the outputs in the cache.
-    fn evaluate_env(&self, i: usize, t: &mut EnvTask) -> (f64, bool, bool) {
+    /// (reward, the failure term that fired, timed out) and leaves the outputs in the cache.
+    fn evaluate_env(&self, i: usize, t: &mut EnvTask) -> (f64, Option<usize>, bool) {
         let (robot, cfg, dt) = (self.sim.robot(), &self.config, self.dt());
         t.steps += 1;
         let d = self.sim.data(i);
@@ -300,11 +310,10 @@ impl RunningTask {
             config: cfg,
             qpos: q,
             lag: t.lag,
-        })
-        .is_some();
+        });
         let timeout = terminations::timed_out(cfg, t.steps, dt);
         t.cache = Some((r, ya, dya));
-        (total, failed, timeout && !failed)
+        (total, failed, timeout && failed.is_none())
     }
 
     /// Between steps of a running episode: the command resample when due, the lateral P(D)
@@ -398,7 +407,7 @@ impl VecEnv for RunningTask {
         self.sim.step(&targets);
         let mut tasks = std::mem::take(&mut self.tasks);
         let this = &*self;
-        let results: Vec<(f64, bool, bool)> = this.sim.pool().install(|| {
+        let results: Vec<(f64, Option<usize>, bool)> = this.sim.pool().install(|| {
             tasks
                 .par_iter_mut()
                 .enumerate()
@@ -413,8 +422,13 @@ impl VecEnv for RunningTask {
         };
         for (i, (r, failed, timeout)) in results.into_iter().enumerate() {
             out.rewards[i] = r as f32;
-            out.dones[i] = failed || timeout;
+            out.dones[i] = failed.is_some() || timeout;
             out.timeouts[i] = timeout;
+            match failed {
+                Some(k) => self.ends.failures[k] += 1,
+                None if timeout => self.ends.timeouts += 1,
+                None => {}
+            }
             if out.dones[i] {
                 self.reset_env(i);
             } else {

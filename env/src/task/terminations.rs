@@ -41,12 +41,59 @@ pub const TERMINATION_TERMS: &[TerminationTerm] = &[
     },
 ];
 
-/// The first failure condition that fires, if any.
-pub fn failure(inputs: &TerminationInputs) -> Option<&'static str> {
-    TERMINATION_TERMS
-        .iter()
-        .find(|t| (t.fires)(inputs))
-        .map(|t| t.name)
+/// The index in [`TERMINATION_TERMS`] of the first failure condition that fires, if any.
+pub fn failure(inputs: &TerminationInputs) -> Option<usize> {
+    TERMINATION_TERMS.iter().position(|t| (t.fires)(inputs))
+}
+
+/// How the episodes ended: one count per [`TERMINATION_TERMS`] entry, then the time
+/// limit.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct EpisodeEnds {
+    /// Episodes ended by each failure term, in [`TERMINATION_TERMS`] order.
+    pub failures: Vec<u64>,
+    /// Episodes ended by the time limit.
+    pub timeouts: u64,
+}
+
+impl EpisodeEnds {
+    /// No episode ended yet.
+    pub fn new() -> EpisodeEnds {
+        EpisodeEnds {
+            failures: vec![0; TERMINATION_TERMS.len()],
+            timeouts: 0,
+        }
+    }
+
+    /// Every episode counted.
+    pub fn total(&self) -> u64 {
+        self.failures.iter().sum::<u64>() + self.timeouts
+    }
+
+    /// The share of the ended episodes that each cause ended ([`episode_end_names`]
+    /// order); all zero when none ended.
+    pub fn shares(&self) -> Vec<f64> {
+        let n = self.total().max(1) as f64;
+        self.failures
+            .iter()
+            .chain(std::iter::once(&self.timeouts))
+            .map(|&c| c as f64 / n)
+            .collect()
+    }
+}
+
+/// The `metrics.csv` column of each episode end: `end_<term>` per failure term, then
+/// `end_time_limit`.
+pub fn episode_end_names() -> Vec<&'static str> {
+    const NAMES: &[&str] = &[
+        "end_pelvis_below_min_height",
+        "end_non_finite_state",
+        "end_fell_behind_command",
+        "end_ran_ahead_of_command",
+        "end_time_limit",
+    ];
+    debug_assert_eq!(NAMES.len(), TERMINATION_TERMS.len() + 1);
+    NAMES.to_vec()
 }
 
 /// The lag integral after a step: `lag + (vx_cmd - vx) dt`. Without a lead termination
@@ -65,4 +112,31 @@ pub fn update_lag(config: &TaskConfig, lag: f64, commanded_vx: f64, vx: f64, dt:
 /// The time limit: `steps dt >= episode_s`.
 pub fn timed_out(config: &TaskConfig, steps: u64, dt: f64) -> bool {
     steps as f64 * dt >= config.episode_s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn episode_end_columns_name_the_terms_in_order() {
+        let names = episode_end_names();
+        assert_eq!(names.len(), TERMINATION_TERMS.len() + 1);
+        for (name, term) in names.iter().zip(TERMINATION_TERMS) {
+            assert_eq!(*name, format!("end_{}", term.name));
+        }
+        assert_eq!(names.last(), Some(&"end_time_limit"));
+    }
+
+    #[test]
+    fn shares_divide_by_every_ended_episode() {
+        let mut ends = EpisodeEnds::new();
+        assert!(ends.shares().iter().all(|&s| s == 0.0));
+        ends.failures[0] = 3;
+        ends.timeouts = 1;
+        let s = ends.shares();
+        assert_eq!(s[0], 0.75);
+        assert_eq!(*s.last().unwrap(), 0.25);
+        assert_eq!(ends.total(), 4);
+    }
 }
