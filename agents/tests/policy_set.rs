@@ -85,6 +85,11 @@ fn a_set_switches_at_its_thresholds() {
     set_file(&d, 1.1);
     let set = PolicySet::load(&d, &robot).unwrap();
     assert_eq!(set.entries.len(), 2);
+    // Each entry's file is found beside policies.toml; one file is a set of itself.
+    assert_eq!(set.policy_path(1), d.join("running.pt"));
+    assert_eq!(set.policy_path(set.initial(0.5)), d.join("walking.pt"));
+    let single = PolicySet::load(&d.join("running.pt"), &robot).unwrap();
+    assert_eq!(single.policy_path(0), d.join("running.pt"));
     // 0.5 (walking) -> 1.15 (between walking's top and the switch up: still walking)
     // -> 2.0 (running) -> 1.05 (above the switch down: still running) -> 0.5 (walking).
     let schedule = parse_schedule("0.5:2.2,1.15:2.2,2.0:2.2,1.05:2.2,0.5:2.2").unwrap();

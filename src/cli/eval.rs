@@ -4,7 +4,7 @@ use anyhow::Result;
 use chase_agents::{eval, sim2sim};
 use chase_env::provenance::RunRecord;
 use clap::Subcommand;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Evaluation protocols of an exported policy.
 #[derive(clap::Args)]
@@ -19,7 +19,8 @@ enum Command {
     /// one forward speed commanded for a whole episode; mean episode length, and the
     /// forward speed of the robots still up over the last 5 s.
     Target {
-        /// Exported policy (.pt), relative to the working directory.
+        /// Exported policy (.pt), or a policy set (a folder with policies.toml: the policy
+        /// whose range holds the speed runs), relative to the working directory.
         policy: PathBuf,
         /// Gait library the policy tracks.
         /// Relative to the working directory; the default falls back to the repository
@@ -114,7 +115,8 @@ enum Command {
     /// Sim-to-sim: the learning-target protocol on the training robot and on each variant
     /// in a folder (finer timestep, RK4, elliptic cones, CG, capsule feet), one table.
     Sim2sim {
-        /// Exported policy (.pt), relative to the working directory.
+        /// Exported policy (.pt), or a policy set (a folder with policies.toml: the policy
+        /// whose range holds the speed runs), relative to the working directory.
         policy: PathBuf,
         /// Gait library the policy tracks.
         /// Relative to the working directory; the default falls back to the repository
@@ -149,7 +151,8 @@ enum Command {
     /// randomization, a few seconds at the training speed; mean time-averaged squared
     /// output error and failures.
     Tracking {
-        /// Exported policy (.pt), relative to the working directory.
+        /// Exported policy (.pt), or a policy set (a folder with policies.toml: the policy
+        /// whose range holds the speed runs), relative to the working directory.
         policy: PathBuf,
         /// Gait library the policy tracks.
         /// Relative to the working directory; the default falls back to the repository
@@ -175,7 +178,8 @@ enum Command {
     /// The paper's Table I velocity-tracking protocol in MuJoCo (ramp, lateral and yaw-rate
     /// steps, randomized torso and damping); e_vx, e_vy, e_yaw-rate and failures per speed.
     Velocity {
-        /// Exported policy (.pt), relative to the working directory.
+        /// Exported policy (.pt), or a policy set (a folder with policies.toml: the policy
+        /// whose range holds the speed runs), relative to the working directory.
         policy: PathBuf,
         /// Gait library for the phase clock (the one the policy trained with).
         /// Relative to the working directory; the default falls back to the repository
@@ -198,6 +202,14 @@ enum Command {
         #[arg(long, default_value = "runs/eval-velocity")]
         out: PathBuf,
     },
+}
+
+/// The exported policy that runs `speed` for `policy`, one file or a policy set (its
+/// policy whose range holds the speed, else the nearest range's).
+pub fn policy_for(policy: &Path, speed: f64) -> Result<PathBuf> {
+    let robot = chase_env::Robot::load_default()?;
+    let set = chase_agents::policy_set::PolicySet::load(&input(policy), &robot)?;
+    Ok(set.policy_path(set.initial(speed)))
 }
 
 /// Runs one protocol, prints its table and writes its report.
@@ -350,7 +362,7 @@ pub fn run(args: Args) -> Result<()> {
             out,
         } => {
             let r = eval::running_target(
-                &input(&policy),
+                &policy_for(&policy, speed)?,
                 &input_or_default(&library, crate::cli::LIBRARY),
                 &input_or_default(&robot, crate::cli::ROBOT),
                 speed,
@@ -406,7 +418,7 @@ pub fn run(args: Args) -> Result<()> {
                 "clear [mm]"
             );
             let rows = sim2sim::sim2sim(
-                &input(&policy),
+                &policy_for(&policy, speed)?,
                 &input_or_default(&library, crate::cli::LIBRARY),
                 &configs,
                 speed,
@@ -448,7 +460,7 @@ pub fn run(args: Args) -> Result<()> {
             seed,
         } => {
             let r = eval::reference_tracking(
-                &input(&policy),
+                &policy_for(&policy, speed)?,
                 &input_or_default(&library, crate::cli::LIBRARY),
                 speed,
                 envs,
@@ -473,14 +485,18 @@ pub fn run(args: Args) -> Result<()> {
             out,
         } => {
             anyhow::ensure!(trials > 0, "--trials must be >= 1");
-            let res = eval::velocity_tracking(
-                &input(&policy),
-                &input_or_default(&library, crate::cli::LIBRARY),
-                &speeds,
-                trials,
-                threads,
-                seed,
-            )?;
+            // Each speed on the policy of the set that runs it (one file: that policy).
+            let mut res = vec![];
+            for &v in &speeds {
+                res.extend(eval::velocity_tracking(
+                    &policy_for(&policy, v)?,
+                    &input_or_default(&library, crate::cli::LIBRARY),
+                    &[v],
+                    trials,
+                    threads,
+                    seed,
+                )?);
+            }
             println!(
                 "{:>6} {:>16} {:>16} {:>16} {:>9} {:>10} {:>14}",
                 "speed",

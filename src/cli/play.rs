@@ -9,7 +9,8 @@ use std::path::PathBuf;
 /// Run an exported policy on the G1 in MuJoCo; plot commanded vs achieved velocity.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Exported policy (.pt), relative to the working directory.
+    /// Exported policy (.pt), or a policy set (a folder with policies.toml: the policy
+    /// whose range holds --speed plays), relative to the working directory.
     policy: PathBuf,
     /// Gait library for the phase clock.
     /// Relative to the working directory; the default falls back to the repository root's
@@ -49,7 +50,7 @@ pub fn run(args: Args) -> Result<()> {
     } = args;
     let video_cfg = VideoConfig::default();
     let run = play(
-        &crate::cli::input(&policy),
+        &crate::cli::eval::policy_for(&policy, speed)?,
         &crate::cli::input_or_default(&library, crate::cli::LIBRARY),
         speed,
         seconds,

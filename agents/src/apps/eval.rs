@@ -100,8 +100,7 @@ pub fn velocity_tracking(
     check_run_size(trials, 14.0, threads)?;
     let robot = Arc::new(Robot::load_default()?);
     let (policy, lib) = policy_and_library(policy_path, library, &robot, speeds)?;
-    let v0 = lib.gaits.first().map(|g| g.speed).unwrap_or(1.0);
-    check_speeds(&policy, policy_path, &lib, library, &[v0])?;
+    let v0 = start_gait_speed(&policy, policy_path, &lib, library)?;
     let dr = table1_randomization(&robot);
     let mut out = vec![];
     for &v in speeds {
@@ -111,6 +110,7 @@ pub fn velocity_tracking(
         let cfg = TaskConfig {
             vx: [v0, v0 + 1e-6],
             slowest_reset_share: 1.0,
+            reset_gait_speed: Some(v0),
             episode_s: DURATION_S + 1.0,
             ..TaskConfig::default()
         };
@@ -254,6 +254,30 @@ pub(crate) fn policy_and_library(
     let lib = GaitLibrary::load(library, robot)?;
     check_speeds(&policy, policy_path, &lib, library, speeds)?;
     Ok((policy, lib))
+}
+
+/// Where the Table I protocol starts: the slowest gait of `lib` that `policy` trained on
+/// within its forward command range (the slowest running gait for a running policy on a
+/// merged walking + running library; the library's slowest gait for a policy over all of
+/// it).
+pub fn start_gait_speed(
+    policy: &Policy,
+    policy_path: &Path,
+    lib: &GaitLibrary,
+    library: &Path,
+) -> Result<f64, TrainError> {
+    lib.gaits
+        .iter()
+        .map(|g| g.speed)
+        .find(|&v| check_speeds(policy, policy_path, lib, library, &[v]).is_ok())
+        .ok_or_else(|| {
+            TrainError::Refused(format!(
+                "{}: no gait of {} is one {} trained on",
+                library.display(),
+                library.display(),
+                policy_path.display()
+            ))
+        })
 }
 
 /// Checks that every speed in `speeds` picks a gait of `lib` that `policy` trained on.

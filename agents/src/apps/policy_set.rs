@@ -220,6 +220,15 @@ impl PolicySet {
         })
     }
 
+    /// The exported file of policy `i`.
+    pub fn policy_path(&self, i: usize) -> PathBuf {
+        let is_toml = self.origin.extension().is_some_and(|e| e == "toml");
+        match self.origin.parent() {
+            Some(folder) if is_toml => folder.join(&self.entries[i].path),
+            _ => self.entries[i].path.clone(),
+        }
+    }
+
     /// The policy for a first command `vx`: the first whose range holds it (else the
     /// nearest range's).
     pub fn initial(&self, vx: f64) -> usize {

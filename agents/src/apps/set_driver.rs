@@ -74,11 +74,13 @@ impl<'a> SetDriver<'a> {
                     gaits.push(&d.gaits[..]);
                     ranges.push(d.command_ranges);
                 }
-                _ => return Err(TrainError::Refused(format!(
+                _ => {
+                    return Err(TrainError::Refused(format!(
                     "{}: policy {} lists no trained gait (no deployment record): export it again",
                     set.origin.display(),
                     e.name
-                ))),
+                )))
+                }
             }
         }
         let active = set.initial(first_vx);
