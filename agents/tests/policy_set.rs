@@ -6,7 +6,7 @@ use chase_agents::export::{
     export, Deployment, PolicyMetadata, RunningStart, TrainedGait, PD_LAW, PHASE_CONVENTION,
 };
 use chase_agents::policy_set::PolicySet;
-use chase_agents::startstop::{parse_schedule, run_startstop};
+use chase_agents::startstop::{parse_schedule, run_startstop, Start};
 use chase_agents::{ActorCriticConfig, Ppo, PpoConfig};
 use chase_env::Robot;
 use std::path::{Path, PathBuf};
@@ -93,7 +93,17 @@ fn a_set_switches_at_its_thresholds() {
     // 0.5 (walking) -> 1.15 (between walking's top and the switch up: still walking)
     // -> 2.0 (running) -> 1.05 (above the switch down: still running) -> 0.5 (walking).
     let schedule = parse_schedule("0.5:2.2,1.15:2.2,2.0:2.2,1.05:2.2,0.5:2.2").unwrap();
-    let r = run_startstop(&set, Arc::new(robot), &schedule, 2, None, 1, 0).unwrap();
+    let r = run_startstop(
+        &set,
+        Arc::new(robot),
+        &schedule,
+        Start::Running,
+        2,
+        None,
+        1,
+        0,
+    )
+    .unwrap();
     let names: Vec<&str> = r.segments.iter().map(|s| s.policy.as_str()).collect();
     assert_eq!(
         names,
@@ -108,7 +118,7 @@ fn a_set_switches_at_its_thresholds() {
     // A schedule outside the set's range is refused by segment.
     let far = parse_schedule("0.5:3,5.0:3").unwrap();
     let robot = Robot::load_default().unwrap();
-    let err = run_startstop(&set, Arc::new(robot), &far, 2, None, 1, 0)
+    let err = run_startstop(&set, Arc::new(robot), &far, Start::Running, 2, None, 1, 0)
         .unwrap_err()
         .to_string();
     assert!(err.contains("segment 1"), "{err}");
@@ -118,13 +128,55 @@ fn a_set_switches_at_its_thresholds() {
 #[test]
 fn bad_schedules_are_named() {
     for (text, needle) in [
-        ("1.0", "expected VX:SECONDS"),
+        ("1.0", "expected [~]VX:SECONDS"),
         ("a:3", "not a number"),
         ("-1:3", "[0, 10]"),
-        ("1:1", "(2, 600]"),
+        ("1:0.5", "[1, 600]"),
         ("nan:3", "[0, 10]"),
+        ("~nan:3", "[0, 10]"),
     ] {
         let e = parse_schedule(text).unwrap_err().to_string();
         assert!(e.contains(needle), "{text}: {e}");
     }
+    // `~` marks a ramp; the default schedule is the headline issue's protocol.
+    let s = parse_schedule(chase_agents::startstop::DEFAULT_SCHEDULE).unwrap();
+    let ramps: Vec<bool> = s.iter().map(|g| g.ramp).collect();
+    assert_eq!(ramps, [false, true, false, true, false]);
+    assert_eq!((s[1].vx, s[1].seconds), (3.2, 4.0));
+}
+
+#[test]
+fn a_standing_start_ramps_and_reports_the_targets() {
+    let robot = Robot::load_default().unwrap();
+    let d = dir().join("standing");
+    std::fs::create_dir_all(&d).unwrap();
+    policy(&robot, &d.join("walking.pt"), [0.0, 1.1], 0.5, 1.5, "left");
+    let set = PolicySet::load(&d.join("walking.pt"), &robot).unwrap();
+    let schedule = parse_schedule("0:1.5,~1.0:2,1.0:2").unwrap();
+    let r = run_startstop(
+        &set,
+        Arc::new(robot),
+        &schedule,
+        Start::Standing,
+        2,
+        None,
+        1,
+        0,
+    )
+    .unwrap();
+    assert_eq!(r.start, Start::Standing);
+    // The ramp climbs linearly from 0 to 1 m/s in the trace, then holds.
+    let ramp: Vec<f64> = r.trace.iter().map(|p| p.1).collect();
+    let steps = ramp.len();
+    assert_eq!(steps, 275, "1.5 + 2 + 2 s at 50 Hz");
+    assert!(ramp[..75].iter().all(|&v| v == 0.0));
+    assert!((ramp[75 + 49] - 0.5).abs() < 1e-9, "{}", ramp[124]);
+    assert!(ramp[175..].iter().all(|&v| v == 1.0));
+    // An untrained network cannot walk: it misses the targets, and says so.
+    assert!(!r.meets_targets);
+    assert!(
+        r.segments[1].settled_error_max.is_none(),
+        "a ramp has no settled error"
+    );
+    let _ = std::fs::remove_dir_all(&d);
 }

@@ -308,3 +308,47 @@ fn a_gait_switch_carries_the_phase_over() {
         0.02 / t_fast
     );
 }
+
+#[test]
+fn standing_resets_start_at_rest_near_the_default_pose() {
+    let mut t = task_with(
+        6,
+        TaskConfig {
+            slowest_reset_share: 0.0,
+            standing_reset_share: 1.0,
+            ..TaskConfig::default()
+        },
+    );
+    let robot = t.sim().robot().clone();
+    for i in 0..t.num_envs() {
+        let d = t.sim().data(i);
+        assert!(d.qvel().iter().all(|&v| v == 0.0), "env {i} not at rest");
+        let q = d.qpos();
+        assert_eq!(
+            q[..7],
+            robot.default_qpos[..7],
+            "env {i}: base off the default"
+        );
+        for &a in &robot.qpos_adr {
+            let off = (q[a] - robot.default_qpos[a]).abs();
+            assert!(
+                off <= chase_env::task::resets::STANDING_JOINT_NOISE,
+                "joint offset {off}"
+            );
+        }
+    }
+    // Some joints are offset: the noise is drawn.
+    let d = t.sim().data(0);
+    assert!(robot
+        .qpos_adr
+        .iter()
+        .any(|&a| d.qpos()[a] != robot.default_qpos[a]));
+    // And a share outside [0, 1] is refused by key, not a panic.
+    let bad = TaskConfig {
+        standing_reset_share: 1.5,
+        ..TaskConfig::default()
+    };
+    let (key, _) = bad.validate().unwrap_err();
+    assert_eq!(key, "task.standing_reset_share");
+    let _ = t.step(&vec![0.0; t.num_envs() * 21]);
+}

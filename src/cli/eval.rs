@@ -91,16 +91,23 @@ enum Command {
     Startstop {
         /// Policy set folder (policies.toml), policies.toml itself, or one exported policy.
         policy: PathBuf,
-        /// Commands as VX:SECONDS,... (m/s, s).
+        /// Commands as [~]VX:SECONDS,... (m/s, s; `~`: a linear ramp to VX over SECONDS
+        /// from the previous segment's speed, else VX held). The default is the headline
+        /// protocol: 0 for 2 s, a ramp to 3.2 m/s over 4 s, 4 s held, a ramp to 0 over 4 s,
+        /// 4 s held.
         #[arg(long, default_value = chase_agents::startstop::DEFAULT_SCHEDULE)]
         schedule: String,
+        /// Start from the default standing pose at rest, or on the first policy's running
+        /// start.
+        #[arg(long, value_enum, default_value = "standing")]
+        start: StartFlag,
         /// Robot config (the training physics or a sim-to-sim variant). Relative to the
         /// working directory; the default falls back to the repository root's file when the
         /// working directory has none.
         #[arg(long, default_value = crate::cli::ROBOT)]
         robot: PathBuf,
         /// Robots (Table I randomization).
-        #[arg(long, default_value_t = 8)]
+        #[arg(long, default_value_t = 50)]
         envs: usize,
         /// Threads.
         #[arg(long, default_value_t = 2)]
@@ -204,6 +211,24 @@ enum Command {
     },
 }
 
+/// `--start` of `chase eval startstop`.
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum StartFlag {
+    /// The default standing pose at rest.
+    Standing,
+    /// The first policy's running start.
+    Running,
+}
+
+impl From<StartFlag> for chase_agents::startstop::Start {
+    fn from(s: StartFlag) -> Self {
+        match s {
+            StartFlag::Standing => chase_agents::startstop::Start::Standing,
+            StartFlag::Running => chase_agents::startstop::Start::Running,
+        }
+    }
+}
+
 /// The exported policy that runs `speed` for `policy`, one file or a policy set (its
 /// policy whose range holds the speed, else the nearest range's).
 pub fn policy_for(policy: &Path, speed: f64) -> Result<PathBuf> {
@@ -218,6 +243,7 @@ pub fn run(args: Args) -> Result<()> {
         Command::Startstop {
             policy,
             schedule,
+            start,
             robot,
             envs,
             threads,
@@ -234,34 +260,49 @@ pub fn run(args: Args) -> Result<()> {
                 &set,
                 robot,
                 &segments,
+                start.into(),
                 envs,
                 Some(dr),
                 threads,
                 seed,
             )?;
             println!(
-                "{:>7} {:>6} {:>10} {:>15} {:>9} {:>6}",
-                "vx", "s", "policy", "speed", "|error|", "falls"
+                "{:>8} {:>6} {:>10} {:>15} {:>9} {:>14} {:>6}",
+                "vx", "s", "policy", "speed 2nd half", "|error|", "settled max", "falls"
             );
             for s in &r.segments {
+                let vx = if s.segment.ramp {
+                    format!("~{:.2}", s.segment.vx)
+                } else {
+                    format!("{:.2}", s.segment.vx)
+                };
                 println!(
-                    "{:>7.2} {:>6.1} {:>10} {:>7.3} +- {:<5.3} {:>9.3} {:>6}",
-                    s.segment.vx,
+                    "{:>8} {:>6.1} {:>10} {:>7.3} +- {:<5.3} {:>9.3} {:>14} {:>6}",
+                    vx,
                     s.segment.seconds,
                     s.policy,
                     s.speed.mean,
                     s.speed.std,
                     s.mean_error,
+                    match (s.settled_error_max, s.segment.ramp) {
+                        (Some(e), _) => format!("{e:.3}"),
+                        (None, true) => "ramp".into(),
+                        (None, false) => "none up".into(),
+                    },
                     s.falls
                 );
             }
             println!(
-                "{} robots, {} fell, {} policy switches; leg clearance min {:.1} mm, {:.1} % of robot-steps below -5 mm",
+                "{} robots from {:?}, {} fell, {} policy switches; final {:.0} s planar speed max {:.3} m/s; leg clearance min {:.1} mm, {:.1} % of robot-steps below -5 mm; targets (no fall, settled <= 0.2, final < 0.1): {}",
                 r.envs,
+                r.start,
                 r.falls,
                 r.switches,
+                chase_agents::startstop::FINAL_S,
+                r.final_speed_max,
                 1e3 * r.leg_clearance.min_m,
-                100.0 * r.leg_clearance.share_below_5mm
+                100.0 * r.leg_clearance.share_below_5mm,
+                if r.meets_targets { "met" } else { "missed" }
             );
             std::fs::create_dir_all(&out)?;
             let json = out.join("startstop.json");
@@ -270,7 +311,7 @@ pub fn run(args: Args) -> Result<()> {
                 serde_json::to_string_pretty(&serde_json::json!({
                     "result": r,
                     "run": RunRecord::new(seed, serde_json::json!({
-                        "policy": policy, "schedule": schedule, "envs": envs,
+                        "policy": policy, "schedule": schedule, "start": r.start, "envs": envs,
                     })),
                 }))?
                 .as_bytes(),

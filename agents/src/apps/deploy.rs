@@ -114,6 +114,16 @@ impl DeployStart {
         })
     }
 
+    /// The same gait and rate from the default standing pose at rest, at phase 0.
+    pub fn standing(&self, robot: &Robot) -> DeployStart {
+        DeployStart {
+            phase: 0.0,
+            qpos: robot.default_qpos.clone(),
+            qvel: vec![0.0; robot.model.nv()],
+            ..self.clone()
+        }
+    }
+
     /// `envs` copies of `robot` (randomized by `dr`, seeded by `seed`), each at the start
     /// state.
     pub fn sim(

@@ -1,6 +1,13 @@
 //! The start / stop protocol (`chase eval startstop`): a policy set, run from its files
-//! alone as in [`crate::deploy`], through a schedule of forward-speed commands (say
-//! 0 -> 0.5 -> 1 -> 2 -> 3 -> 1 -> 0 m/s), switching policies with the set's hysteresis.
+//! alone as in [`crate::deploy`], through a schedule of forward-speed commands, switching
+//! policies with the set's hysteresis. The default schedule is the headline issue's: from
+//! the default standing pose, 0 for 2 s, a ramp to 3.2 m/s over 4 s, 3.2 held for 4 s, a
+//! ramp to 0 over 4 s, 0 held for 4 s.
+//!
+//! Targets it reports: no fall; on every held segment, from [`SETTLE_S`] after it starts,
+//! the [`MOVING_AVERAGE`]-step moving average of each robot's forward speed within 0.2 m/s
+//! of the command ([`SegmentResult::settled_error_max`]); each robot's mean planar speed
+//! over the last second below 0.1 m/s ([`StartStopResult::final_speed_max`]).
 //!
 //! Per policy step: the commanded `vx(t)` of the schedule; the set's active policy for it
 //! ([`PolicySet::select`]) and that policy's command `clip(vx, its range)`; the trained gait
@@ -21,24 +28,49 @@ use std::sync::Arc;
 /// One segment of a command schedule.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Segment {
-    /// Commanded forward speed (m/s).
+    /// Commanded forward speed (m/s): held, or reached at the end of a ramp.
     pub vx: f64,
     /// Duration (s).
     pub seconds: f64,
+    /// A linear ramp from the previous segment's speed (0 before the first) to `vx`.
+    pub ramp: bool,
 }
 
-/// The default schedule: stepping in place, walking, running, back to a walk and a stop.
-pub const DEFAULT_SCHEDULE: &str = "0:4,0.5:5,1:5,2:6,3:6,1:6,0:6";
+/// The default schedule (the headline issue's): 0 for 2 s, a ramp to 3.2 m/s over 4 s,
+/// 3.2 for 4 s, a ramp to 0 over 4 s, 0 for 4 s. `~` marks a ramp.
+pub const DEFAULT_SCHEDULE: &str = "0:2,~3.2:4,3.2:4,~0:4,0:4";
 
-/// Parses `VX:SECONDS,VX:SECONDS,...`; every speed finite and >= 0, every duration in
-/// (2, 600] s (a segment's speed is measured over its second half), at most 100 segments.
+/// From this long after a held segment starts its speed is held to the command (s).
+pub const SETTLE_S: f64 = 1.0;
+/// Policy steps of the moving average of the forward speed.
+pub const MOVING_AVERAGE: usize = 30;
+/// The last stretch of the schedule whose mean planar speed is reported (s).
+pub const FINAL_S: f64 = 1.0;
+
+/// How a run starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Start {
+    /// The default standing pose at rest, at phase 0 of the first policy's gait.
+    Standing,
+    /// The first policy's running start nearest the first command.
+    Running,
+}
+
+/// Parses `[~]VX:SECONDS,...` (`~`: a ramp to VX over SECONDS, else VX held); every speed
+/// finite in [0, 10] m/s, every duration in [1, 600] s, at most 100 segments.
 pub fn parse_schedule(text: &str) -> Result<Vec<Segment>, TrainError> {
     let bad = |m: String| TrainError::Refused(format!("--schedule {text:?}: {m}"));
     let mut out = vec![];
     for (i, part) in text.split(',').enumerate() {
+        let part = part.trim();
+        let (ramp, part) = match part.strip_prefix('~') {
+            Some(rest) => (true, rest),
+            None => (false, part),
+        };
         let (v, s) = part
             .split_once(':')
-            .ok_or_else(|| bad(format!("segment {i} ({part:?}): expected VX:SECONDS")))?;
+            .ok_or_else(|| bad(format!("segment {i} ({part:?}): expected [~]VX:SECONDS")))?;
         let vx: f64 = v
             .trim()
             .parse()
@@ -52,12 +84,12 @@ pub fn parse_schedule(text: &str) -> Result<Vec<Segment>, TrainError> {
                 "segment {i}: speed {vx} must be in [0, 10] m/s"
             )));
         }
-        if !(seconds.is_finite() && seconds > 2.0 && seconds <= 600.0) {
+        if !(seconds.is_finite() && (1.0..=600.0).contains(&seconds)) {
             return Err(bad(format!(
-                "segment {i}: duration {seconds} must be in (2, 600] s"
+                "segment {i}: duration {seconds} must be in [1, 600] s"
             )));
         }
-        out.push(Segment { vx, seconds });
+        out.push(Segment { vx, seconds, ramp });
     }
     if out.len() > 100 {
         return Err(bad(format!("{} segments: at most 100", out.len())));
@@ -76,6 +108,9 @@ pub struct SegmentResult {
     pub speed: MeanStd,
     /// Mean |speed - command| over those robots (m/s).
     pub mean_error: f64,
+    /// A held segment: the largest |moving average of the forward speed - command| over
+    /// the robots up, from [`SETTLE_S`] after its start to its end (m/s); `None` on a ramp.
+    pub settled_error_max: Option<f64>,
     /// Robots that fell during the segment.
     pub falls: usize,
 }
@@ -89,8 +124,15 @@ pub struct StartStopResult {
     pub envs: usize,
     /// Per segment.
     pub segments: Vec<SegmentResult>,
+    /// How the run started.
+    pub start: Start,
     /// Robots that fell in all.
     pub falls: usize,
+    /// Largest mean planar speed of a robot up over the last [`FINAL_S`] (m/s).
+    pub final_speed_max: f64,
+    /// Every target met: no fall, every held segment settled within 0.2 m/s, the final
+    /// speed below 0.1 m/s.
+    pub meets_targets: bool,
     /// Policy switches.
     pub switches: usize,
     /// Leg clearance while up.
@@ -100,13 +142,14 @@ pub struct StartStopResult {
     pub trace: Vec<(f64, f64, f64, usize)>,
 }
 
-/// Runs `set` on `envs` copies of `robot` (randomized by `dr`) through `schedule`, from the
-/// first policy's running start nearest the first command.
+/// Runs `set` on `envs` copies of `robot` (randomized by `dr`) through `schedule` from
+/// `start`.
 #[allow(clippy::too_many_arguments)]
 pub fn run_startstop(
     set: &PolicySet,
     robot: Arc<Robot>,
     schedule: &[Segment],
+    start: Start,
     envs: usize,
     dr: Option<DomainRandomization>,
     threads: usize,
@@ -130,9 +173,25 @@ pub fn run_startstop(
     }
     let total: f64 = schedule.iter().map(|s| s.seconds).sum();
     crate::eval::check_run_size(envs, total, threads)?;
-    let (mut driver, start) = SetDriver::new(set, &robot, first.vx, envs)?;
+    let (mut driver, deploy) = SetDriver::new(set, &robot, first.vx, envs)?;
+    let deploy = match start {
+        Start::Standing => {
+            driver.phi = 0.0;
+            deploy.standing(&robot)
+        }
+        Start::Running => deploy,
+    };
     let dt = driver.dt();
-    let mut sim = start.sim(robot.clone(), envs, threads, seed, dr);
+    let mut sim = deploy.sim(robot.clone(), envs, threads, seed, dr);
+    let mut history: Vec<std::collections::VecDeque<f64>> = vec![Default::default(); envs];
+    let total_steps: usize = schedule
+        .iter()
+        .map(|s| (s.seconds / dt).round() as usize)
+        .sum();
+    let final_steps = ((FINAL_S / dt).round() as usize).max(1);
+    let mut final_sum = vec![0.0; envs];
+    let mut step_index = 0usize;
+    let mut previous_vx = 0.0;
     let mut clearance = ClearanceMeter::new(&robot);
     let mut fell = vec![false; envs];
     let (mut trace, mut segments) = (vec![], vec![]);
@@ -140,11 +199,19 @@ pub fn run_startstop(
     for seg in schedule {
         let steps = (seg.seconds / dt).round() as usize;
         let half = steps / 2;
+        let settle = (SETTLE_S / dt).round() as usize;
         let mut sums = vec![0.0; envs];
+        let mut settled: Option<f64> = (!seg.ramp).then_some(0.0);
         let falls_before = fell.iter().filter(|&&f| f).count();
         for k in 0..steps {
-            driver.step(&robot, &mut sim, [seg.vx, 0.0, 0.0]);
+            let vx = if seg.ramp {
+                previous_vx + (seg.vx - previous_vx) * (k + 1) as f64 / steps as f64
+            } else {
+                seg.vx
+            };
+            driver.step(&robot, &mut sim, [vx, 0.0, 0.0]);
             t += dt;
+            step_index += 1;
             let (mut up_speed, mut up) = (0.0, 0usize);
             for i in 0..envs {
                 if fell[i] {
@@ -156,15 +223,29 @@ pub fn run_startstop(
                     continue;
                 }
                 clearance.add(clearance.pairs().measure(model, data));
-                let v = heading_velocity(yaw_of(&data.qpos()[3..7]), data.qvel())[0];
+                let h = heading_velocity(yaw_of(&data.qpos()[3..7]), data.qvel());
+                let v = h[0];
                 if k >= half {
                     sums[i] += v / (steps - half) as f64;
+                }
+                let hist = &mut history[i];
+                hist.push_back(v);
+                if hist.len() > MOVING_AVERAGE {
+                    hist.pop_front();
+                }
+                if let Some(worst) = settled.as_mut().filter(|_| k >= settle) {
+                    let avg = hist.iter().sum::<f64>() / hist.len() as f64;
+                    *worst = worst.max((avg - vx).abs());
+                }
+                if step_index + final_steps > total_steps {
+                    final_sum[i] += h[0].hypot(h[1]) / final_steps as f64;
                 }
                 up_speed += v;
                 up += 1;
             }
-            trace.push((t, seg.vx, up_speed / up.max(1) as f64, driver.active));
+            trace.push((t, vx, up_speed / up.max(1) as f64, driver.active));
         }
+        previous_vx = seg.vx;
         let finals: Vec<f64> = (0..envs).filter(|&i| !fell[i]).map(|i| sums[i]).collect();
         let mean_error =
             finals.iter().map(|v| (v - seg.vx).abs()).sum::<f64>() / finals.len().max(1) as f64;
@@ -177,14 +258,28 @@ pub fn run_startstop(
             } else {
                 mean_error
             },
+            settled_error_max: if finals.is_empty() { None } else { settled },
             falls: fell.iter().filter(|&&f| f).count() - falls_before,
         });
     }
+    let falls = fell.iter().filter(|&&f| f).count();
+    let final_speed_max = (0..envs)
+        .filter(|&i| !fell[i])
+        .map(|i| final_sum[i])
+        .fold(f64::NAN, f64::max);
+    let meets_targets = falls == 0
+        && segments
+            .iter()
+            .all(|s| s.settled_error_max.is_none_or(|e| e <= 0.2))
+        && final_speed_max < 0.1;
     Ok(StartStopResult {
         policy_set: set.origin.display().to_string(),
         envs,
         segments,
-        falls: fell.iter().filter(|&&f| f).count(),
+        start,
+        falls,
+        final_speed_max,
+        meets_targets,
         switches: driver.switches,
         leg_clearance: clearance.stats(),
         trace,

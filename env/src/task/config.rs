@@ -123,6 +123,12 @@ pub struct TaskConfig {
     /// resets). None: the slowest gait (default).
     #[serde(default)]
     pub reset_gait_speed: Option<f64>,
+    /// Share of resets that start standing: the default pose (each actuated joint offset by
+    /// U(-0.1, 0.1) rad), at rest, at phase 0 of the command's gait, so that a policy
+    /// learns to start from a stand (the authors' off-reference resets). Drawn only when
+    /// above 0, so configs without it draw what they drew before [0].
+    #[serde(default)]
+    pub standing_reset_share: f64,
     /// Observation noise amplitudes: angular velocity, gravity, joint position, joint velocity.
     pub noise: [f64; 4],
     /// Rewards.
@@ -162,6 +168,7 @@ impl Default for TaskConfig {
             lateral_target: [-0.5, 0.5],
             slowest_reset_share: 0.4,
             reset_gait_speed: None,
+            standing_reset_share: 0.0,
             noise: [0.2, 0.05, 0.01, 0.5],
             rewards: RewardConfig::default(),
             adjust_reference: false,
@@ -180,6 +187,14 @@ impl TaskConfig {
                     "task.reset_gait_speed".into(),
                     format!("must be finite and >= 0, got {v}"),
                 ));
+            }
+        }
+        for (key, share) in [
+            ("task.slowest_reset_share", self.slowest_reset_share),
+            ("task.standing_reset_share", self.standing_reset_share),
+        ] {
+            if !(0.0..=1.0).contains(&share) {
+                return Err((key.into(), format!("must be in [0, 1], got {share}")));
             }
         }
         for (key, value) in [

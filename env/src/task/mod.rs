@@ -28,7 +28,7 @@ pub mod commands;
 pub mod config;
 pub mod observations;
 pub mod outputs;
-mod resets;
+pub mod resets;
 pub mod rewards;
 pub mod state;
 pub mod terminations;

@@ -3,11 +3,15 @@
 //! An episode starts on a random node of its gait's two-step cycle (mirrored for the
 //! second step), 3 cm above the node's height, with the phase clock set to the node's
 //! time; the stance-foot frame of the outputs is latched at the reset and again whenever
-//! the reference enters a new single support.
+//! the reference enters a new single support. A share of resets (`standing_reset_share`)
+//! starts from the default standing pose at rest instead, at phase 0 of the command's gait.
 use super::state::EnvTask;
 use super::{commands, RunningTask, REWARD_TERMS};
 use crate::spatial::yaw_of;
 use rand::Rng;
+
+/// Largest offset of each actuated joint from the default pose in a standing reset (rad).
+pub const STANDING_JOINT_NOISE: f64 = 0.1;
 
 impl RunningTask {
     /// Starts a new episode in environment `i`: a command, a gait (the slowest with
@@ -25,21 +29,37 @@ impl RunningTask {
             (true, None) => 0,
             (false, _) => self.gait_index(draw.command[0]),
         };
+        let share = self.config.standing_reset_share;
+        let standing = share > 0.0 && rng.random_bool(share);
+        let gi = if standing {
+            self.gait_index(draw.command[0])
+        } else {
+            gi
+        };
         let g = &self.library.gaits[gi.min(n_gaits - 1)];
-        let nodes = g.nodes.q.len() - 1;
-        let k = rng.random_range(0..2 * nodes);
-        let (mirrored, node) = (k >= nodes, k % nodes);
-        let mut q = g.nodes.q[node].clone();
-        let mut v = g.nodes.v[node].clone();
-        if mirrored {
-            let (q0, v0) = (q.clone(), v.clone());
-            robot.mirror.qpos(&q0, &mut q);
-            robot.mirror.qvel(&v0, &mut v);
-        }
-        q[0] = 0.0;
-        q[1] = 0.0;
-        q[2] += 0.03;
-        let t0 = g.nodes.t[node] + if mirrored { g.step_duration() } else { 0.0 };
+        let (q, v, t0) = if standing {
+            let mut q = robot.default_qpos.clone();
+            for &a in &robot.qpos_adr {
+                q[a] += rng.random_range(-STANDING_JOINT_NOISE..STANDING_JOINT_NOISE);
+            }
+            (q, vec![0.0; robot.model.nv()], 0.0)
+        } else {
+            let nodes = g.nodes.q.len() - 1;
+            let k = rng.random_range(0..2 * nodes);
+            let (mirrored, node) = (k >= nodes, k % nodes);
+            let mut q = g.nodes.q[node].clone();
+            let mut v = g.nodes.v[node].clone();
+            if mirrored {
+                let (q0, v0) = (q.clone(), v.clone());
+                robot.mirror.qpos(&q0, &mut q);
+                robot.mirror.qvel(&v0, &mut v);
+            }
+            q[0] = 0.0;
+            q[1] = 0.0;
+            q[2] += 0.03;
+            let t0 = g.nodes.t[node] + if mirrored { g.step_duration() } else { 0.0 };
+            (q, v, t0)
+        };
         self.sim.reset(i, &q, &v);
         let mut command = draw.command;
         if draw.heading_control {
