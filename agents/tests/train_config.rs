@@ -53,3 +53,21 @@ fn every_committed_training_config_loads() {
         }
     }
 }
+
+#[test]
+fn devices_are_parsed_and_a_missing_cuda_device_is_refused() {
+    use chase_agents::train::parse_device;
+    assert_eq!(parse_device("cpu").unwrap(), tch::Device::Cpu);
+    for bad in ["gpu", "cuda:x", "cuda:-1", ""] {
+        let e = parse_device(bad).unwrap_err();
+        assert!(e.contains("expected cpu, cuda or cuda:N"), "{bad}: {e}");
+    }
+    let count = tch::Cuda::device_count();
+    match parse_device("cuda") {
+        Ok(d) => assert!(count > 0 && d == tch::Device::Cuda(0)),
+        Err(e) => assert!(count == 0 && e.contains("sees 0 CUDA device"), "{e}"),
+    }
+    // One past the last device is refused whatever the machine.
+    let past = format!("cuda:{count}");
+    assert!(parse_device(&past).unwrap_err().contains("CUDA device"));
+}

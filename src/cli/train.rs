@@ -21,6 +21,10 @@ pub struct Args {
     /// to the working directory).
     #[arg(long, conflicts_with = "out")]
     resume: Option<PathBuf>,
+    /// Where the networks learn: cpu, cuda or cuda:N (overrides the config's `device`; the
+    /// environments step on the CPU either way).
+    #[arg(long)]
+    device: Option<String>,
     /// Start afresh in an --out folder that holds a run: the old run is moved aside to
     /// `<out>.replaced-<unix time>` first (never deleted).
     #[arg(long, conflicts_with = "resume")]
@@ -64,6 +68,9 @@ pub fn run(args: Args) -> Result<()> {
             (cfg, out, false)
         }
     };
+    if let Some(d) = args.device {
+        cfg.device = d;
+    }
     if let Some(n) = args.iterations {
         anyhow::ensure!(n >= 1, "--iterations must be >= 1, got {n}");
         cfg.iterations = n;

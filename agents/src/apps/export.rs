@@ -330,6 +330,10 @@ pub fn export(
         message: crate::error::first_line(&m),
     };
     let example = Tensor::zeros([1, model.obs_dim], (Kind::Float, tch::Device::Cpu));
+    // An exported policy is CPU TorchScript whatever device the networks learn on: they
+    // move to the CPU for the trace and back after it.
+    let device = vs.device();
+    vs.set_device(tch::Device::Cpu);
     // Freeze while tracing and saving (a traced module saved unfrozen fails to load).
     vs.freeze();
     let traced = CModule::create_by_tracing("policy", "forward", &[example], &mut |x| {
@@ -338,6 +342,7 @@ pub fn export(
     let tmp = path.with_extension("pt.tmp");
     let saved = traced.and_then(|m| m.save(&tmp));
     vs.unfreeze();
+    vs.set_device(device);
     saved.map_err(|e| err(e.to_string()))?;
     // Add the metadata record to the archive, next to the archive's other records.
     let json = serde_json::to_string_pretty(meta).map_err(|e| err(e.to_string()))?;

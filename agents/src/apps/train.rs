@@ -37,6 +37,11 @@ pub struct TrainConfig {
     pub checkpoint_every: usize,
     /// Worker threads for the environments.
     pub threads: usize,
+    /// Where the networks live and learn: `cpu` (default), `cuda` or `cuda:N` (tch; the
+    /// environments always step on the CPU's cores, and exported policies are CPU
+    /// TorchScript either way). `chase train --device` overrides it.
+    #[serde(default = "default_device")]
+    pub device: String,
     /// Seed.
     pub seed: u64,
     /// Domain randomization on.
@@ -51,6 +56,31 @@ pub struct TrainConfig {
 
 fn default_robot() -> PathBuf {
     "configs/robot/g1.toml".into()
+}
+
+fn default_device() -> String {
+    "cpu".into()
+}
+
+/// The tch device of `--device` / `device`: `cpu`, `cuda` (device 0) or `cuda:N`, refused
+/// with the reason when libtorch sees no such CUDA device.
+pub fn parse_device(text: &str) -> Result<tch::Device, String> {
+    let device = match text.trim() {
+        "cpu" => return Ok(tch::Device::Cpu),
+        "cuda" => 0,
+        t => match t.strip_prefix("cuda:").map(str::parse::<usize>) {
+            Some(Ok(n)) => n,
+            _ => return Err(format!("{text:?}: expected cpu, cuda or cuda:N")),
+        },
+    };
+    let count = tch::Cuda::device_count().max(0) as usize;
+    if device >= count {
+        return Err(format!(
+            "{text:?}: libtorch sees {count} CUDA device(s) (a CPU-only libtorch, such as the PyPI \
+             CPU wheel, sees none); train with --device cpu"
+        ));
+    }
+    Ok(tch::Device::Cuda(device))
 }
 
 /// The robot of a run: `robot.json` in its folder when present (the model it trained on),
@@ -83,6 +113,7 @@ impl Default for TrainConfig {
             iterations: 1000,
             checkpoint_every: 50,
             threads: 2,
+            device: default_device(),
             seed: 1,
             randomize: true,
             task: TaskConfig::default(),
@@ -211,13 +242,18 @@ pub fn train(
     let robot = Arc::new(robot);
     let dr = cfg.randomize.then(DomainRandomization::default);
     let env_seed = cfg.seed ^ (start as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    let device = parse_device(&cfg.device).map_err(|message| TrainError::Config {
+        path: out.join("run.json").display().to_string(),
+        message: format!("key `device`: {message}"),
+    })?;
     let (mut env, mut ppo) = task_and_learner(cfg, robot, library, cfg.threads, env_seed, dr);
+    ppo.to_device(device);
     if let (None, Some(from)) = (&info, &cfg.init_from) {
         let model = chase_env::config::resolve(from).join("model.ot");
         ppo.vs.load(&model).map_err(TrainError::torch(&model))?;
         progress(&format!("networks from {}", model.display()));
     }
-    let mut runner = Runner::new(&mut env, cfg.steps_per_env);
+    let mut runner = Runner::with_device(&mut env, cfg.steps_per_env, device);
     runner.seed = cfg.seed;
     // The reward terms, then the share of the iteration's ended episodes by each cause.
     let mut reward_columns = reward_term_names();

@@ -43,6 +43,14 @@ impl Adam {
         }
     }
 
+    /// Moves the moments to `device`, after the parameters have moved there (the
+    /// parameter tensors are the VarStore's, moved in place).
+    pub fn to_device(&mut self, device: tch::Device) {
+        for t in self.m.iter_mut().chain(self.v.iter_mut()) {
+            *t = t.to_device(device);
+        }
+    }
+
     /// Zeroes the gradients.
     pub fn zero_grad(&mut self) {
         for p in &mut self.params {

@@ -102,6 +102,8 @@ pub struct Ppo {
     pub learning_rate: f64,
     /// Observation and action mirrors as (index, sign) tensors, for the symmetry loss.
     symmetry: Option<[Tensor; 4]>,
+    /// Where the networks, the optimizer state and the update's tensors live.
+    pub device: tch::Device,
 }
 
 impl Ppo {
@@ -130,12 +132,29 @@ impl Ppo {
         let optimizer = Adam::new(&vs);
         Ppo {
             symmetry: None,
+            device: tch::Device::Cpu,
             learning_rate: config.learning_rate,
             config,
             vs,
             model,
             optimizer,
         }
+    }
+
+    /// Moves the networks, the optimizer's moments and the mirrors to `device` (they are
+    /// created on the CPU with the same initialization whatever the device).
+    pub fn to_device(&mut self, device: tch::Device) {
+        if device == self.device {
+            return;
+        }
+        self.vs.set_device(device);
+        self.optimizer.to_device(device);
+        if let Some(sym) = self.symmetry.as_mut() {
+            for t in sym.iter_mut() {
+                *t = t.to_device(device);
+            }
+        }
+        self.device = device;
     }
 
     /// Sets the mirrors the symmetry loss uses: `out[i] = sign[i] * x[perm[i]]` for the
@@ -149,11 +168,12 @@ impl Ppo {
     ) {
         let idx =
             |p: &[usize]| Tensor::from_slice(&p.iter().map(|&i| i as i64).collect::<Vec<_>>());
+        let d = self.device;
         self.symmetry = Some([
-            idx(obs_perm),
-            Tensor::from_slice(obs_sign),
-            idx(act_perm),
-            Tensor::from_slice(act_sign),
+            idx(obs_perm).to_device(d),
+            Tensor::from_slice(obs_sign).to_device(d),
+            idx(act_perm).to_device(d),
+            Tensor::from_slice(act_sign).to_device(d),
         ]);
     }
 
@@ -181,7 +201,7 @@ impl Ppo {
         for _ in 0..c.epochs {
             let mut order: Vec<i64> = (0..batch).collect();
             order.shuffle(rng);
-            let perm = Tensor::from_slice(&order);
+            let perm = Tensor::from_slice(&order).to_device(self.device);
             for m in 0..c.minibatches as i64 {
                 let idx = perm.narrow(0, m * mb, mb.min(batch - m * mb));
                 let (o, co, a) = (

@@ -79,18 +79,25 @@ fn tensor(data: &[f32], rows: usize, cols: usize) -> Tensor {
 }
 
 impl Runner {
-    /// A runner for `env`.
+    /// A runner for `env` whose learner is on the CPU.
     pub fn new(env: &mut dyn VecEnv, steps: usize) -> Runner {
+        Runner::with_device(env, steps, tch::Device::Cpu)
+    }
+
+    /// A runner for `env` whose learner (and so the rollout storage) is on `device`: each
+    /// step's observations go there for inference and the actions come back.
+    pub fn with_device(env: &mut dyn VecEnv, steps: usize, device: tch::Device) -> Runner {
         let n = env.num_envs();
         env.reset_all();
         Runner {
             steps,
-            storage: RolloutStorage::new(
+            storage: RolloutStorage::on(
                 steps as i64,
                 n as i64,
                 env.obs_dim() as i64,
                 env.critic_obs_dim() as i64,
                 env.act_dim() as i64,
+                device,
             ),
             obs: vec![0.0; n * env.obs_dim()],
             critic_obs: vec![0.0; n * env.critic_obs_dim()],
@@ -117,30 +124,43 @@ impl Runner {
         let (mut reward_sum, mut ended_return, mut ended_len, mut ended) = (0.0, 0.0, 0.0, 0usize);
         let mut actions = vec![0.0f32; n * ad];
         let mut rng = iteration_rng(self.seed, self.iteration);
+        let dev = ppo.device;
+        assert_eq!(
+            self.storage.rewards.device(),
+            dev,
+            "the runner's storage and the learner are on different devices"
+        );
         for _ in 0..self.steps {
             env.observe(&mut self.obs, &mut self.critic_obs);
-            let (o, co) = (tensor(&self.obs, n, od), tensor(&self.critic_obs, n, cd));
-            let noise = tensor(&standard_normals(&mut rng, n * ad), n, ad);
+            let (o, co) = (
+                tensor(&self.obs, n, od).to_device(dev),
+                tensor(&self.critic_obs, n, cd).to_device(dev),
+            );
+            let noise = tensor(&standard_normals(&mut rng, n * ad), n, ad).to_device(dev);
             let (a, lp, mu, v) = tch::no_grad(|| {
                 let (a, lp, mu) = ppo.model.act(&o, &noise);
                 let v = ppo.model.value(&co);
                 (a, lp, mu, v)
             });
-            a.to_kind(Kind::Float).copy_data(&mut actions, n * ad);
+            a.to_kind(Kind::Float)
+                .to_device(tch::Device::Cpu)
+                .copy_data(&mut actions, n * ad);
             let out = env.step(&actions);
-            let r = Tensor::from_slice(&out.rewards);
+            let r = Tensor::from_slice(&out.rewards).to_device(dev);
             let d = Tensor::from_slice(
                 &out.dones
                     .iter()
                     .map(|&b| b as u8 as f32)
                     .collect::<Vec<_>>(),
-            );
+            )
+            .to_device(dev);
             let to = Tensor::from_slice(
                 &out.timeouts
                     .iter()
                     .map(|&b| b as u8 as f32)
                     .collect::<Vec<_>>(),
-            );
+            )
+            .to_device(dev);
             self.storage.push(&o, &co, &a, &lp, &mu, &v, &r, &d, &to);
             for i in 0..n {
                 reward_sum += out.rewards[i] as f64;
@@ -156,7 +176,10 @@ impl Runner {
             }
         }
         env.observe(&mut self.obs, &mut self.critic_obs);
-        let last_v = tch::no_grad(|| ppo.model.value(&tensor(&self.critic_obs, n, cd)));
+        let last_v = tch::no_grad(|| {
+            ppo.model
+                .value(&tensor(&self.critic_obs, n, cd).to_device(dev))
+        });
         self.storage
             .compute_returns(&last_v, ppo.config.gamma, ppo.config.lambda);
         let collect = t0.elapsed().as_secs_f64();

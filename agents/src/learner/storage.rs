@@ -30,9 +30,21 @@ pub struct RolloutStorage {
 }
 
 impl RolloutStorage {
-    /// Empty storage.
+    /// Empty storage on the CPU.
     pub fn new(steps: i64, envs: i64, obs: i64, critic_obs: i64, act: i64) -> RolloutStorage {
-        let z = |s: &[i64]| Tensor::zeros(s, (Kind::Float, tch::Device::Cpu));
+        RolloutStorage::on(steps, envs, obs, critic_obs, act, tch::Device::Cpu)
+    }
+
+    /// Empty storage on `device`.
+    pub fn on(
+        steps: i64,
+        envs: i64,
+        obs: i64,
+        critic_obs: i64,
+        act: i64,
+        device: tch::Device,
+    ) -> RolloutStorage {
+        let z = |s: &[i64]| Tensor::zeros(s, (Kind::Float, device));
         RolloutStorage {
             obs: z(&[steps, envs, obs]),
             critic_obs: z(&[steps, envs, critic_obs]),
