@@ -205,6 +205,12 @@ enum Command {
         /// Seed of the randomization.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Robot config (the training physics or a sim-to-sim variant such as
+        /// configs/robot/sim2sim/mjlab-full-collision.toml). Relative to the working
+        /// directory; the default falls back to the repository root's file when the working
+        /// directory has none.
+        #[arg(long, default_value = crate::cli::ROBOT)]
+        robot: PathBuf,
         /// Output folder.
         #[arg(long, default_value = "runs/eval-velocity")]
         out: PathBuf,
@@ -519,6 +525,7 @@ pub fn run(args: Args) -> Result<()> {
         Command::Velocity {
             policy,
             library,
+            robot,
             speeds,
             trials,
             threads,
@@ -532,6 +539,7 @@ pub fn run(args: Args) -> Result<()> {
                 res.extend(eval::velocity_tracking(
                     &policy_for(&policy, v)?,
                     &input_or_default(&library, crate::cli::LIBRARY),
+                    &input_or_default(&robot, crate::cli::ROBOT),
                     &[v],
                     trials,
                     threads,
@@ -557,7 +565,7 @@ pub fn run(args: Args) -> Result<()> {
             }
             let record = RunRecord::new(
                 seed,
-                serde_json::json!({"policy": policy, "library": library, "speeds": speeds, "trials": trials}),
+                serde_json::json!({"policy": policy, "library": library, "robot": robot, "speeds": speeds, "trials": trials}),
             );
             eval::write_velocity_tracking(&res, &record, &out)?;
             println!("wrote {}", out.join("velocity_tracking.json").display());

@@ -89,17 +89,20 @@ pub struct SpeedResult {
 }
 
 /// Runs the protocol for each speed of `speeds`.
+#[allow(clippy::too_many_arguments)]
 pub fn velocity_tracking(
     policy_path: &Path,
     library: &Path,
+    robot_config: &Path,
     speeds: &[f64],
     trials: usize,
     threads: usize,
     seed: u64,
 ) -> Result<Vec<SpeedResult>, TrainError> {
     check_run_size(trials, 14.0, threads)?;
-    let robot = Arc::new(Robot::load_default()?);
+    let robot = Arc::new(Robot::from_config_file(robot_config)?);
     let (policy, lib) = policy_and_library(policy_path, library, &robot, speeds)?;
+    let decimation = policy_decimation(&policy, &robot, robot_config)?;
     let v0 = start_gait_speed(&policy, policy_path, &lib, library)?;
     let dr = table1_randomization(&robot);
     let mut out = vec![];
@@ -112,6 +115,7 @@ pub fn velocity_tracking(
             slowest_reset_share: 1.0,
             reset_gait_speed: Some(v0),
             episode_s: DURATION_S + 1.0,
+            decimation,
             ..TaskConfig::default()
         };
         let mut env = RunningTask::new(
@@ -374,6 +378,26 @@ pub fn check_speed(
     Ok(())
 }
 
+/// Physics steps per policy step on `robot` (its timestep keeps the policy at its rate),
+/// refused when the timestep does not divide the policy's.
+fn policy_decimation(
+    policy: &Policy,
+    robot: &Robot,
+    robot_config: &Path,
+) -> Result<usize, TrainError> {
+    let physics_dt = robot.model.timestep();
+    let ratio = policy.metadata.policy_dt / physics_dt;
+    let decimation = ratio.round() as usize;
+    if decimation == 0 || (ratio - decimation as f64).abs() > 1e-6 {
+        return Err(TrainError::Refused(format!(
+            "{}: physics timestep {physics_dt} s does not divide the policy's {} s",
+            robot_config.display(),
+            policy.metadata.policy_dt
+        )));
+    }
+    Ok(decimation)
+}
+
 /// The task the fixed-speed protocols run: the robot of `robot_config` (its timestep sets
 /// the decimation, so the policy keeps its rate), the policy checked against it and against
 /// the library's gait for `speed`, `envs` robots with the training randomization reset on
@@ -392,16 +416,7 @@ fn fixed_speed_task(
     check_run_size(envs, seconds, threads)?;
     let robot = Arc::new(Robot::from_config_file(robot_config)?);
     let (policy, lib) = policy_and_library(policy_path, library, &robot, &[speed])?;
-    let physics_dt = robot.model.timestep();
-    let ratio = policy.metadata.policy_dt / physics_dt;
-    let decimation = ratio.round() as usize;
-    if decimation == 0 || (ratio - decimation as f64).abs() > 1e-6 {
-        return Err(TrainError::Refused(format!(
-            "{}: physics timestep {physics_dt} s does not divide the policy's {} s",
-            robot_config.display(),
-            policy.metadata.policy_dt
-        )));
-    }
+    let decimation = policy_decimation(&policy, &robot, robot_config)?;
     let cfg = TaskConfig {
         vx: [speed, speed + 1e-6],
         slowest_reset_share: 0.0,
