@@ -178,5 +178,26 @@ fn a_standing_start_ramps_and_reports_the_targets() {
         r.segments[1].settled_error_max.is_none(),
         "a ramp has no settled error"
     );
+    // A leading ramp starts from 0 m/s; a hold no longer than the settling time measures
+    // nothing (it does not pass untested).
+    let robot = Robot::load_default().unwrap();
+    let schedule = parse_schedule("~1.0:2,1.0:1").unwrap();
+    let r = run_startstop(
+        &set,
+        Arc::new(robot),
+        &schedule,
+        Start::Standing,
+        2,
+        None,
+        1,
+        0,
+    )
+    .unwrap();
+    assert!(
+        r.trace[0].1 > 0.0 && r.trace[0].1 < 0.02,
+        "{}",
+        r.trace[0].1
+    );
+    assert!(r.segments[1].settled_error_max.is_none());
     let _ = std::fs::remove_dir_all(&d);
 }

@@ -280,6 +280,17 @@ impl BatchedSim {
     /// One policy step for every environment: `targets` holds `num_joints` joint targets
     /// per environment, back to back.
     pub fn step(&mut self, targets: &[f64]) {
+        self.step_observed(targets, &|_, _, _| {});
+    }
+
+    /// [`BatchedSim::step`], calling `after_substep(env, model, data)` after every physics
+    /// step of every environment (on the pool's threads): what only a substep shows, such as
+    /// a brief contact, is seen.
+    pub fn step_observed(
+        &mut self,
+        targets: &[f64],
+        after_substep: &(dyn Fn(usize, &Model, &Data) + Sync),
+    ) {
         let nj = self.robot.num_joints();
         assert_eq!(
             targets.len(),
@@ -288,11 +299,12 @@ impl BatchedSim {
         );
         let decimation = self.cfg.decimation;
         let dr = self.dr.as_ref();
-        let step_one = |slot: &mut EnvSlot, t: &[f64]| {
+        let step_one = |i: usize, slot: &mut EnvSlot, t: &[f64]| {
             let EnvSlot { model, state: env } = slot;
             env.data.ctrl_mut().copy_from_slice(t);
             for _ in 0..decimation {
                 env.data.step(model);
+                after_substep(i, model, &env.data);
             }
             // mj_step leaves poses of the state before its last integration; tasks read
             // the current ones.
@@ -311,8 +323,8 @@ impl BatchedSim {
         };
         if self.cfg.threads == 1 {
             // One thread: step on the caller's thread, no hand-off to a worker.
-            for (slot, t) in self.envs.iter_mut().zip(targets.chunks(nj)) {
-                step_one(slot, t);
+            for (i, (slot, t)) in self.envs.iter_mut().zip(targets.chunks(nj)).enumerate() {
+                step_one(i, slot, t);
             }
             return;
         }
@@ -320,7 +332,8 @@ impl BatchedSim {
         self.pool.install(|| {
             envs.par_iter_mut()
                 .zip(targets.par_chunks(nj))
-                .for_each(|(slot, t)| step_one(slot, t));
+                .enumerate()
+                .for_each(|(i, (slot, t))| step_one(i, slot, t));
         });
     }
 

@@ -324,11 +324,12 @@ fn standing_resets_start_at_rest_near_the_default_pose() {
         let d = t.sim().data(i);
         assert!(d.qvel().iter().all(|&v| v == 0.0), "env {i} not at rest");
         let q = d.qpos();
-        assert_eq!(
-            q[..7],
-            robot.default_qpos[..7],
-            "env {i}: base off the default"
+        assert_eq!(q[..2], robot.default_qpos[..2], "env {i}: base moved");
+        assert!(
+            (q[2] - robot.default_qpos[2] - 0.03).abs() < 1e-12,
+            "3 cm up"
         );
+        assert_eq!(q[3..7], robot.default_qpos[3..7], "env {i}: base turned");
         for &a in &robot.qpos_adr {
             let off = (q[a] - robot.default_qpos[a]).abs();
             assert!(

@@ -175,6 +175,19 @@ impl G1Driver {
         Ok(G1Driver { config, set })
     }
 
+    /// Says on stderr when the stack may command forward speeds the set cannot run: they
+    /// reach the policy clipped to its range (a stop below a running policy's slowest speed
+    /// is not a stop).
+    fn warn_limits(&self, stack: &StackConfig) {
+        let [lo, hi] = self.set.range();
+        let [vmin, vmax] = stack.mpc.limits.vx;
+        if vmin < lo || vmax > hi {
+            eprintln!(
+                "warning: the stack commands vx in [{vmin}, {vmax}] m/s, the policy set runs [{lo}, {hi}]: commands outside reach the policy clipped"
+            );
+        }
+    }
+
     /// Runs `course` with the G1 (no randomization: the nominal robot).
     #[allow(clippy::too_many_arguments)]
     fn run(
@@ -260,6 +273,9 @@ pub fn run(args: Args) -> Result<()> {
                 .as_deref()
                 .map(|p| G1Driver::load(p, &robot))
                 .transpose()?;
+            if let Some(g1) = &g1 {
+                g1.warn_limits(&stack);
+            }
             let c = match course {
                 Some(p) => Course::load(&crate::cli::input(&p))?,
                 None => Course::generate(kind.into(), seed),
@@ -351,11 +367,17 @@ pub fn run(args: Args) -> Result<()> {
             config,
             out,
         } => {
+            for &v in &speeds {
+                anyhow::ensure!(v > 0.0 && v.is_finite(), "--speeds: {v} must be > 0");
+            }
             let stack = load_stack(config.as_deref(), policy.is_some())?;
             let g1 = policy
                 .as_deref()
                 .map(|p| G1Driver::load(p, &robot))
                 .transpose()?;
+            if let Some(g1) = &g1 {
+                g1.warn_limits(&stack);
+            }
             let kind = CourseKind::from(kind);
             let started = std::time::Instant::now();
             let total = seeds as usize * speeds.len();

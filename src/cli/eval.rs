@@ -237,9 +237,17 @@ impl From<StartFlag> for chase_agents::startstop::Start {
 
 /// The exported policy that runs `speed` for `policy`, one file or a policy set (its
 /// policy whose range holds the speed, else the nearest range's).
-pub fn policy_for(policy: &Path, speed: f64) -> Result<PathBuf> {
-    let robot = chase_env::Robot::load_default()?;
-    let set = chase_agents::policy_set::PolicySet::load(&input(policy), &robot)?;
+///
+/// One file passes through unread (the protocol loads and checks it, format-1 metadata
+/// included); a set is loaded for the robot of `robot` (a protocol's `--robot`).
+pub fn policy_for(policy: &Path, speed: f64, robot: &Path) -> Result<PathBuf> {
+    let path = input(policy);
+    let is_set = path.is_dir() || path.extension().is_some_and(|e| e == "toml");
+    if !is_set {
+        return Ok(path);
+    }
+    let robot = chase_env::Robot::from_config_file(robot)?;
+    let set = chase_agents::policy_set::PolicySet::load(&path, &robot)?;
     Ok(set.policy_path(set.initial(speed)))
 }
 
@@ -299,12 +307,13 @@ pub fn run(args: Args) -> Result<()> {
                 );
             }
             println!(
-                "{} robots from {:?}, {} fell, {} policy switches; final {:.0} s planar speed max {:.3} m/s; leg clearance min {:.1} mm, {:.1} % of robot-steps below -5 mm; targets (no fall, settled <= 0.2, final < 0.1): {}",
+                "{} robots from {:?}, {} fell, {} policy switches; last {:.0} s: net speed max {:.3} m/s (mean speed max {:.3}); leg clearance min {:.1} mm, {:.1} % of robot-steps below -5 mm; targets (no fall, settled <= 0.2, final net < 0.1): {}",
                 r.envs,
                 r.start,
                 r.falls,
                 r.switches,
                 chase_agents::startstop::FINAL_S,
+                r.final_net_speed_max,
                 r.final_speed_max,
                 1e3 * r.leg_clearance.min_m,
                 100.0 * r.leg_clearance.share_below_5mm,
@@ -409,7 +418,7 @@ pub fn run(args: Args) -> Result<()> {
             out,
         } => {
             let r = eval::running_target(
-                &policy_for(&policy, speed)?,
+                &policy_for(&policy, speed, &input_or_default(&robot, crate::cli::ROBOT))?,
                 &input_or_default(&library, crate::cli::LIBRARY),
                 &input_or_default(&robot, crate::cli::ROBOT),
                 speed,
@@ -465,7 +474,7 @@ pub fn run(args: Args) -> Result<()> {
                 "clear [mm]"
             );
             let rows = sim2sim::sim2sim(
-                &policy_for(&policy, speed)?,
+                &policy_for(&policy, speed, &chase_env::RobotConfig::default_path())?,
                 &input_or_default(&library, crate::cli::LIBRARY),
                 &configs,
                 speed,
@@ -507,7 +516,7 @@ pub fn run(args: Args) -> Result<()> {
             seed,
         } => {
             let r = eval::reference_tracking(
-                &policy_for(&policy, speed)?,
+                &policy_for(&policy, speed, &chase_env::RobotConfig::default_path())?,
                 &input_or_default(&library, crate::cli::LIBRARY),
                 speed,
                 envs,
@@ -537,7 +546,7 @@ pub fn run(args: Args) -> Result<()> {
             let mut res = vec![];
             for &v in &speeds {
                 res.extend(eval::velocity_tracking(
-                    &policy_for(&policy, v)?,
+                    &policy_for(&policy, v, &input_or_default(&robot, crate::cli::ROBOT))?,
                     &input_or_default(&library, crate::cli::LIBRARY),
                     &input_or_default(&robot, crate::cli::ROBOT),
                     &[v],

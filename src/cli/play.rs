@@ -50,7 +50,7 @@ pub fn run(args: Args) -> Result<()> {
     } = args;
     let video_cfg = VideoConfig::default();
     let run = play(
-        &crate::cli::eval::policy_for(&policy, speed)?,
+        &crate::cli::eval::policy_for(&policy, speed, &chase_env::RobotConfig::default_path())?,
         &crate::cli::input_or_default(&library, crate::cli::LIBRARY),
         speed,
         seconds,

@@ -31,10 +31,9 @@ use chase_env::{DomainRandomization, Robot, RobotConfig, SceneExtras};
 use mujoco_sys::{GeomKind, Marker, ObjType};
 use std::sync::Arc;
 
-/// Body that carries the lidar.
-pub const LIDAR_BODY: &str = "torso_link";
 /// Lidar position in the torso frame (m): at the head, where the G1's Mid-360 sits (the
-/// head's collision sphere is centred at z = 0.43).
+/// head's collision sphere is centred at z = 0.43 in `torso_link`, the robot config's
+/// `torso_body`).
 pub const LIDAR_SITE_POS: [f64; 3] = [0.0, 0.0, 0.43];
 /// The visual groups the lidar sees: group 0 (floor, obstacles) only.
 pub const LIDAR_GROUPS: [u8; 6] = [1, 0, 0, 0, 0, 0];
@@ -43,8 +42,8 @@ pub const LIDAR_GROUPS: [u8; 6] = [1, 0, 0, 0, 0, 0];
 pub const BODY_REACH_M: f64 = 1.0;
 
 /// The course's obstacles as static geoms of the robot's scene (named `obstacle{i}`, the
-/// stand-in scene's names) and the lidar site.
-pub fn course_scene(course: &Course) -> SceneExtras {
+/// stand-in scene's names) and the lidar site on `torso_body`.
+pub fn course_scene(course: &Course, torso_body: &str) -> SceneExtras {
     let h = course.obstacle_height;
     let world_geoms = course
         .obstacles
@@ -81,7 +80,7 @@ pub fn course_scene(course: &Course) -> SceneExtras {
         .collect();
     SceneExtras {
         world_geoms,
-        sites: vec![(LIDAR_BODY.into(), "lidar".into(), LIDAR_SITE_POS)],
+        sites: vec![(torso_body.into(), "lidar".into(), LIDAR_SITE_POS)],
     }
 }
 
@@ -94,6 +93,13 @@ pub struct G1CourseRobot<'a> {
     /// The command the active policy saw at its last step (clipped to its ranges).
     pub seen: [f64; 3],
     time: f64,
+    /// Policy steps run.
+    policy_steps: u64,
+    /// The simulation left the schedule of policy steps (MuJoCo reset it after a
+    /// divergence): counted as a fall.
+    diverged: bool,
+    /// Physics steps of the last control tick with a robot-obstacle contact.
+    contact_substeps: usize,
     obstacles: Vec<Obstacle>,
     obstacle_geoms: Vec<usize>,
     robot_geoms: Vec<usize>,
@@ -115,7 +121,15 @@ impl<'a> G1CourseRobot<'a> {
         dr: Option<DomainRandomization>,
         seed: u64,
     ) -> Result<G1CourseRobot<'a>, TrainError> {
-        let robot = Arc::new(Robot::build_in_scene(config, course_scene(course))?);
+        if !config.collision.fall_contacts {
+            return Err(TrainError::Refused(
+                "the robot config has collision.fall_contacts = false: only the feet would \
+                 collide, so a body hitting an obstacle would go unseen"
+                    .into(),
+            ));
+        }
+        let scene = course_scene(course, &config.torso_body);
+        let robot = Arc::new(Robot::build_in_scene(config, scene)?);
         let (driver, start) = SetDriver::new(set, &robot, speed, 1)?;
         let mut sim = start.sim(robot.clone(), 1, 1, seed, dr);
         let mut qpos = start.qpos.clone();
@@ -130,11 +144,20 @@ impl<'a> G1CourseRobot<'a> {
         for &g in &obstacle_geoms {
             is_obstacle[g] = true;
         }
-        let robot_geoms = (0..m.ngeom())
+        let robot_geoms: Vec<usize> = (0..m.ngeom())
             .filter(|&g| {
                 m.geom_bodyid()[g] != 0 && (m.geom_contype()[g] | m.geom_conaffinity()[g]) != 0
             })
             .collect();
+        if let Some(&g) = robot_geoms
+            .iter()
+            .find(|&&g| LIDAR_GROUPS.get(m.geom_group()[g].max(0) as usize) == Some(&1))
+        {
+            return Err(TrainError::Refused(format!(
+                "robot geom {} is in visual group 0, the group the lidar sees: the scan would hit the robot",
+                m.name(ObjType::Geom, g).unwrap_or("?")
+            )));
+        }
         let lidar_site = m.require_id(ObjType::Site, "lidar")?;
         Ok(G1CourseRobot {
             clearance: ClearanceMeter::new(&robot),
@@ -144,6 +167,9 @@ impl<'a> G1CourseRobot<'a> {
             cmd: BodyCommand::default(),
             seen: [0.0; 3],
             time: 0.0,
+            policy_steps: 0,
+            diverged: false,
+            contact_substeps: 0,
             obstacles: course.obstacles.clone(),
             obstacle_geoms,
             robot_geoms,
@@ -169,6 +195,18 @@ impl<'a> G1CourseRobot<'a> {
     }
 }
 
+/// MuJoCo contacts between a robot geom (any body but the world) and an obstacle geom.
+fn obstacle_contacts(m: &mujoco_sys::Model, d: &mujoco_sys::Data, is_obstacle: &[bool]) -> usize {
+    d.contacts()
+        .iter()
+        .filter(|c| {
+            let (a, b) = (c.geom[0] as usize, c.geom[1] as usize);
+            let robot = |g: usize| m.geom_bodyid()[g] != 0;
+            (is_obstacle[a] && robot(b)) || (is_obstacle[b] && robot(a))
+        })
+        .count()
+}
+
 impl VelocityDriven for G1CourseRobot<'_> {
     fn command(&mut self, cmd: BodyCommand) {
         self.cmd = cmd;
@@ -177,14 +215,34 @@ impl VelocityDriven for G1CourseRobot<'_> {
     fn advance(&mut self, dt: f64) {
         let target = self.time + dt;
         let step = self.driver.dt();
-        // The policy steps due by `target`: a step starts while the simulation is behind.
-        while self.sim.data(0).time() + 0.5 * step <= target {
+        self.contact_substeps = 0;
+        // The policy steps due by `target`, by count (a step starts while the simulation
+        // is behind the tick by more than half a step).
+        while (self.policy_steps as f64 + 0.5) * step <= target {
             if self.fallen() {
                 break;
             }
             let c = [self.cmd.vx, self.cmd.vy, self.cmd.wz];
-            self.seen = self.driver.step(&self.robot, &mut self.sim, c);
+            let touching = std::sync::atomic::AtomicUsize::new(0);
+            let is_obstacle = &self.is_obstacle;
+            let hook = |_: usize, m: &mujoco_sys::Model, d: &mujoco_sys::Data| {
+                if obstacle_contacts(m, d, is_obstacle) > 0 {
+                    touching.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                }
+            };
+            self.seen = self
+                .driver
+                .step_observed(&self.robot, &mut self.sim, c, &hook);
+            self.contact_substeps += touching.into_inner();
+            self.policy_steps += 1;
             let (model, data) = self.sim.model_data_mut(0);
+            // MuJoCo resets a diverged simulation to its initial state (time 0): the
+            // clock leaving the schedule is how that shows.
+            let expected = self.policy_steps as f64 * step;
+            if (data.time() - expected).abs() > 1e-6 * expected.max(1.0) {
+                self.diverged = true;
+                break;
+            }
             let c = self.clearance.pairs().measure(model, data);
             self.clearance.add(c);
         }
@@ -232,18 +290,14 @@ impl CourseRobot for G1CourseRobot<'_> {
         lidar.scan_groups(model, data, origin, rot, Some(LIDAR_GROUPS), -1, rng, out);
     }
 
+    /// The physics steps of the last control tick that had a robot-obstacle contact, or
+    /// the contacts now (before the first tick).
     fn obstacle_contacts(&self) -> usize {
-        let m = &self.robot.model;
-        self.sim
-            .data(0)
-            .contacts()
-            .iter()
-            .filter(|c| {
-                let (a, b) = (c.geom[0] as usize, c.geom[1] as usize);
-                let robot = |g: usize| m.geom_bodyid()[g] != 0;
-                (self.is_obstacle[a] && robot(b)) || (self.is_obstacle[b] && robot(a))
-            })
-            .count()
+        self.contact_substeps.max(obstacle_contacts(
+            &self.robot.model,
+            self.sim.data(0),
+            &self.is_obstacle,
+        ))
     }
 
     fn clearance(&mut self, within: f64) -> f64 {
@@ -263,7 +317,7 @@ impl CourseRobot for G1CourseRobot<'_> {
 
     fn fallen(&self) -> bool {
         let q = self.sim.data(0).qpos();
-        q[2] < FALL_HEIGHT_M || !q.iter().all(|x| x.is_finite())
+        self.diverged || q[2] < FALL_HEIGHT_M || !q.iter().all(|x| x.is_finite())
     }
 
     fn leg_clearance(&self) -> Option<f64> {

@@ -182,6 +182,20 @@ impl PolicyStep {
         command: [f64; 3],
         phi: f64,
     ) {
+        self.step_observed(policy, robot, sim, command, phi, &|_, _, _| {});
+    }
+
+    /// [`PolicyStep::step`] with `after_substep` called after every physics step
+    /// ([`BatchedSim::step_observed`]).
+    pub fn step_observed(
+        &mut self,
+        policy: &Policy,
+        robot: &Robot,
+        sim: &mut BatchedSim,
+        command: [f64; 3],
+        phi: f64,
+        after_substep: &(dyn Fn(usize, &mujoco_sys::Model, &mujoco_sys::Data) + Sync),
+    ) {
         let nj = robot.num_joints();
         for i in 0..sim.num_envs() {
             let a = &self.actions[i * nj..(i + 1) * nj];
@@ -199,7 +213,7 @@ impl PolicyStep {
                 &mut self.targets[i * nj..(i + 1) * nj],
             );
         }
-        sim.step(&self.targets);
+        sim.step_observed(&self.targets, after_substep);
     }
 }
 

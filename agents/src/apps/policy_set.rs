@@ -261,7 +261,7 @@ impl PolicySet {
     /// The forward command the policy `i` sees for `vx`: clipped to its range.
     pub fn command_for(&self, i: usize, vx: f64) -> f64 {
         let [lo, hi] = self.entries[i].vx;
-        vx.clamp(lo, hi)
+        vx.max(lo).min(hi)
     }
 
     /// The forward range the whole set runs.

@@ -123,16 +123,28 @@ impl<'a> SetDriver<'a> {
     /// clipped to the range it trained on (the forward one to its entry's range).
     pub fn command_for(&self, policy: usize, command: [f64; 3]) -> [f64; 3] {
         let r = &self.ranges[policy];
+        // max/min, not clamp: a hand-edited range with lo > hi must not panic.
         [
             self.set.command_for(policy, command[0]),
-            command[1].clamp(r[1][0], r[1][1]),
-            command[2].clamp(r[2][0], r[2][1]),
+            command[1].max(r[1][0]).min(r[1][1]),
+            command[2].max(r[2][0]).min(r[2][1]),
         ]
     }
 
     /// One policy step of every robot of `sim` with the set-level `command`; returns the
     /// command the active policy saw.
     pub fn step(&mut self, robot: &Robot, sim: &mut BatchedSim, command: [f64; 3]) -> [f64; 3] {
+        self.step_observed(robot, sim, command, &|_, _, _| {})
+    }
+
+    /// [`SetDriver::step`] with `after_substep` called after every physics step.
+    pub fn step_observed(
+        &mut self,
+        robot: &Robot,
+        sim: &mut BatchedSim,
+        command: [f64; 3],
+        after_substep: &(dyn Fn(usize, &mujoco_sys::Model, &mujoco_sys::Data) + Sync),
+    ) -> [f64; 3] {
         let next = self.set.select(self.active, command[0]);
         let seen = self.command_for(next, command);
         let g = self.nearest(next, seen[0]);
@@ -145,8 +157,14 @@ impl<'a> SetDriver<'a> {
             self.active = next;
             self.gait = g;
         }
-        self.buffers
-            .step(&self.set.policies[self.active], robot, sim, seen, self.phi);
+        self.buffers.step_observed(
+            &self.set.policies[self.active],
+            robot,
+            sim,
+            seen,
+            self.phi,
+            after_substep,
+        );
         self.phi = (self.phi + self.dt / self.active_gait().period).rem_euclid(1.0);
         seen
     }

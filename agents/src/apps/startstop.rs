@@ -6,8 +6,10 @@
 //!
 //! Targets it reports: no fall; on every held segment, from [`SETTLE_S`] after it starts,
 //! the [`MOVING_AVERAGE`]-step moving average of each robot's forward speed within 0.2 m/s
-//! of the command ([`SegmentResult::settled_error_max`]); each robot's mean planar speed
-//! over the last second below 0.1 m/s ([`StartStopResult::final_speed_max`]).
+//! of the command ([`SegmentResult::settled_error_max`]); each robot's net planar speed
+//! over the last second (displacement / 1 s) below 0.1 m/s
+//! ([`StartStopResult::final_net_speed_max`]; the mean instantaneous speed, sway
+//! included, is reported beside it).
 //!
 //! Per policy step: the commanded `vx(t)` of the schedule; the set's active policy for it
 //! ([`PolicySet::select`]) and that policy's command `clip(vx, its range)`; the trained gait
@@ -128,10 +130,14 @@ pub struct StartStopResult {
     pub start: Start,
     /// Robots that fell in all.
     pub falls: usize,
-    /// Largest mean planar speed of a robot up over the last [`FINAL_S`] (m/s).
+    /// Largest mean instantaneous planar speed of a robot up over the last [`FINAL_S`]
+    /// (m/s; sway and stepping in place count).
     pub final_speed_max: f64,
+    /// Largest net planar speed of a robot up over the last [`FINAL_S`]: its displacement
+    /// over that time, divided by it (m/s; what "stopped" is judged on).
+    pub final_net_speed_max: f64,
     /// Every target met: no fall, every held segment settled within 0.2 m/s, the final
-    /// speed below 0.1 m/s.
+    /// net speed below 0.1 m/s.
     pub meets_targets: bool,
     /// Policy switches.
     pub switches: usize,
@@ -158,8 +164,16 @@ pub fn run_startstop(
     let first = schedule
         .first()
         .ok_or_else(|| TrainError::Refused("--schedule: no segments".into()))?;
+    // A leading ramp starts from 0: the first command is 0, not the ramp's end.
+    let first_vx = if first.ramp { 0.0 } else { first.vx };
     let [lo, hi] = set.range();
     let slack = crate::eval::MAX_GAIT_DISTANCE;
+    if first_vx < lo - slack {
+        return Err(TrainError::Refused(format!(
+            "--schedule segment 0: a ramp starts at 0 m/s, outside the [{lo}, {hi}] m/s that {} runs",
+            set.origin.display()
+        )));
+    }
     if let Some((i, s)) = schedule
         .iter()
         .enumerate()
@@ -173,7 +187,7 @@ pub fn run_startstop(
     }
     let total: f64 = schedule.iter().map(|s| s.seconds).sum();
     crate::eval::check_run_size(envs, total, threads)?;
-    let (mut driver, deploy) = SetDriver::new(set, &robot, first.vx, envs)?;
+    let (mut driver, deploy) = SetDriver::new(set, &robot, first_vx, envs)?;
     let deploy = match start {
         Start::Standing => {
             driver.phi = 0.0;
@@ -190,6 +204,8 @@ pub fn run_startstop(
         .sum();
     let final_steps = ((FINAL_S / dt).round() as usize).max(1);
     let mut final_sum = vec![0.0; envs];
+    // Each robot's planar position when the final stretch starts, for its net speed.
+    let mut final_from: Vec<Option<[f64; 2]>> = vec![None; envs];
     let mut step_index = 0usize;
     let mut previous_vx = 0.0;
     let mut clearance = ClearanceMeter::new(&robot);
@@ -201,7 +217,8 @@ pub fn run_startstop(
         let half = steps / 2;
         let settle = (SETTLE_S / dt).round() as usize;
         let mut sums = vec![0.0; envs];
-        let mut settled: Option<f64> = (!seg.ramp).then_some(0.0);
+        // A held segment too short to settle reports nothing (it is not a pass).
+        let mut settled: Option<f64> = (!seg.ramp && steps > settle).then_some(0.0);
         let falls_before = fell.iter().filter(|&&f| f).count();
         for k in 0..steps {
             let vx = if seg.ramp {
@@ -237,6 +254,9 @@ pub fn run_startstop(
                     let avg = hist.iter().sum::<f64>() / hist.len() as f64;
                     *worst = worst.max((avg - vx).abs());
                 }
+                if step_index + final_steps == total_steps {
+                    final_from[i] = Some([data.qpos()[0], data.qpos()[1]]);
+                }
                 if step_index + final_steps > total_steps {
                     final_sum[i] += h[0].hypot(h[1]) / final_steps as f64;
                 }
@@ -267,11 +287,19 @@ pub fn run_startstop(
         .filter(|&i| !fell[i])
         .map(|i| final_sum[i])
         .fold(f64::NAN, f64::max);
+    let final_net_speed_max = (0..envs)
+        .filter(|&i| !fell[i])
+        .filter_map(|i| {
+            let from = final_from[i]?;
+            let q = sim.data(i).qpos();
+            Some((q[0] - from[0]).hypot(q[1] - from[1]) / (final_steps as f64 * dt))
+        })
+        .fold(f64::NAN, f64::max);
     let meets_targets = falls == 0
         && segments
             .iter()
             .all(|s| s.settled_error_max.is_none_or(|e| e <= 0.2))
-        && final_speed_max < 0.1;
+        && final_net_speed_max < 0.1;
     Ok(StartStopResult {
         policy_set: set.origin.display().to_string(),
         envs,
@@ -279,6 +307,7 @@ pub fn run_startstop(
         start,
         falls,
         final_speed_max,
+        final_net_speed_max,
         meets_targets,
         switches: driver.switches,
         leg_clearance: clearance.stats(),

@@ -263,7 +263,8 @@ pub fn train(
         let model = out.join("model.ot");
         ppo.vs.load(&model).map_err(TrainError::torch(&model))?;
         let adam = out.join("adam.ot");
-        let state = Tensor::load_multi(&adam).map_err(TrainError::torch(&adam))?;
+        let state =
+            Tensor::load_multi_with_device(&adam, device).map_err(TrainError::torch(&adam))?;
         ppo.optimizer
             .load_state(&state)
             .map_err(TrainError::format(&adam))?;
@@ -525,6 +526,7 @@ pub fn learning_curve(run: &Path) -> Result<(), TrainError> {
     }
     let ends: Vec<Series> = episode_end_names()
         .into_iter()
+        .filter(|name| name.starts_with("end_"))
         .map(|name| Series {
             label: name,
             points: table.series("samples", name),

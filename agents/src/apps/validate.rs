@@ -50,6 +50,7 @@ pub fn validate(c: &TrainConfig) -> Result<(), Invalid> {
     count(c.iterations, 1, 10_000_000, "iterations")?;
     count(c.checkpoint_every, 1, 10_000_000, "checkpoint_every")?;
     count(c.threads, 1, 256, "threads")?;
+    crate::train::parse_device(&c.device).map_err(|m| ("device".to_string(), m))?;
     c.task.validate()?;
     let t = &c.task;
     positive(t.episode_s, 3600.0, "task.episode_s")?;

@@ -4,7 +4,8 @@
 //! second step), 3 cm above the node's height, with the phase clock set to the node's
 //! time; the stance-foot frame of the outputs is latched at the reset and again whenever
 //! the reference enters a new single support. A share of resets (`standing_reset_share`)
-//! starts from the default standing pose at rest instead, at phase 0 of the command's gait.
+//! starts from the default standing pose at rest instead (3 cm up, joints offset by up to
+//! [`STANDING_JOINT_NOISE`]), at phase 0 of the command's gait.
 use super::state::EnvTask;
 use super::{commands, RunningTask, REWARD_TERMS};
 use crate::spatial::yaw_of;
@@ -42,6 +43,9 @@ impl RunningTask {
             for &a in &robot.qpos_adr {
                 q[a] += rng.random_range(-STANDING_JOINT_NOISE..STANDING_JOINT_NOISE);
             }
+            // 3 cm up, as the resets on the reference: a noisy ankle keeps its foot out of
+            // the floor.
+            q[2] += 0.03;
             (q, vec![0.0; robot.model.nv()], 0.0)
         } else {
             let nodes = g.nodes.q.len() - 1;

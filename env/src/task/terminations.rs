@@ -70,29 +70,33 @@ impl EpisodeEnds {
         self.failures.iter().sum::<u64>() + self.timeouts
     }
 
-    /// The share of the ended episodes that each cause ended ([`episode_end_names`]
-    /// order); all zero when none ended.
+    /// The number of ended episodes, then the share of them that each cause ended
+    /// ([`episode_end_names`] order); shares all zero when none ended.
     pub fn shares(&self) -> Vec<f64> {
         let n = self.total().max(1) as f64;
-        self.failures
-            .iter()
-            .chain(std::iter::once(&self.timeouts))
-            .map(|&c| c as f64 / n)
+        std::iter::once(self.total() as f64)
+            .chain(
+                self.failures
+                    .iter()
+                    .chain(std::iter::once(&self.timeouts))
+                    .map(|&c| c as f64 / n),
+            )
             .collect()
     }
 }
 
-/// The `metrics.csv` column of each episode end: `end_<term>` per failure term, then
-/// `end_time_limit`.
+/// The `metrics.csv` columns of the episode ends: `episodes_ended` (how many ended in the
+/// iteration), then the share `end_<term>` per failure term and `end_time_limit`.
 pub fn episode_end_names() -> Vec<&'static str> {
     const NAMES: &[&str] = &[
+        "episodes_ended",
         "end_pelvis_below_min_height",
         "end_non_finite_state",
         "end_fell_behind_command",
         "end_ran_ahead_of_command",
         "end_time_limit",
     ];
-    debug_assert_eq!(NAMES.len(), TERMINATION_TERMS.len() + 1);
+    debug_assert_eq!(NAMES.len(), TERMINATION_TERMS.len() + 2);
     NAMES.to_vec()
 }
 
@@ -121,8 +125,9 @@ mod tests {
     #[test]
     fn episode_end_columns_name_the_terms_in_order() {
         let names = episode_end_names();
-        assert_eq!(names.len(), TERMINATION_TERMS.len() + 1);
-        for (name, term) in names.iter().zip(TERMINATION_TERMS) {
+        assert_eq!(names.len(), TERMINATION_TERMS.len() + 2);
+        assert_eq!(names[0], "episodes_ended");
+        for (name, term) in names[1..].iter().zip(TERMINATION_TERMS) {
             assert_eq!(*name, format!("end_{}", term.name));
         }
         assert_eq!(names.last(), Some(&"end_time_limit"));
@@ -135,7 +140,8 @@ mod tests {
         ends.failures[0] = 3;
         ends.timeouts = 1;
         let s = ends.shares();
-        assert_eq!(s[0], 0.75);
+        assert_eq!(s[0], 4.0, "the count first");
+        assert_eq!(s[1], 0.75);
         assert_eq!(*s.last().unwrap(), 0.25);
         assert_eq!(ends.total(), 4);
     }
