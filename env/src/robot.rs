@@ -97,6 +97,18 @@ pub struct Robot {
     pub scene: SceneExtras,
 }
 
+/// The contact of the world's geoms (the floor, obstacles): every robot geom with the world
+/// bit in its affinity touches them; condim 3, friction 1.
+fn world_contact() -> GeomContact {
+    GeomContact {
+        contype: WORLD_CONTACT_BIT,
+        conaffinity: 0,
+        condim: 3,
+        priority: 0,
+        friction: [1.0, 0.005, 0.0001],
+    }
+}
+
 /// What a scene adds to the robot and its floor: static world geoms (obstacles) and sites
 /// on the robot's bodies (sensor mounts).
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -124,13 +136,7 @@ impl SceneExtras {
             size,
             pos,
             quat: [c, 0.0, 0.0, s],
-            contact: GeomContact {
-                contype: WORLD_CONTACT_BIT,
-                conaffinity: 0,
-                condim: 3,
-                priority: 0,
-                friction: [1.0, 0.005, 0.0001],
-            },
+            contact: world_contact(),
             group: 0,
             rgba: [0.8, 0.3, 0.2, 1.0],
             mass: 0.0,
@@ -287,13 +293,7 @@ impl Robot {
                 size: [0.0, 0.0, 0.05],
                 pos: [0.0; 3],
                 quat: [1.0, 0.0, 0.0, 0.0],
-                contact: GeomContact {
-                    contype: WORLD_CONTACT_BIT,
-                    conaffinity: 0,
-                    condim: 3,
-                    priority: 0,
-                    friction: [1.0, 0.005, 0.0001],
-                },
+                contact: world_contact(),
                 group: 0,
                 rgba: [0.5, 0.55, 0.6, 1.0],
                 mass: 0.0,

@@ -47,6 +47,44 @@ impl From<Kind> for CourseKind {
     }
 }
 
+/// The robot of a course run: the stand-in, or the G1 under a policy; and the stack.
+#[derive(clap::Args)]
+struct RobotArgs {
+    /// Run the G1 driven by this exported policy (.pt) or policy set (a folder with
+    /// policies.toml) instead of the kinematic stand-in. Relative to the working
+    /// directory.
+    #[arg(long)]
+    policy: Option<PathBuf>,
+    /// Robot config of the G1 (with --policy).
+    /// Relative to the working directory; the default falls back to the repository
+    /// root's file when the working directory has none.
+    #[arg(long, default_value = crate::cli::ROBOT)]
+    robot: PathBuf,
+    /// Stack config [default: configs/autonomy/stack.toml, with --policy
+    /// configs/autonomy/g1.toml].
+    /// Relative to the working directory; the default falls back to the repository
+    /// root's file when the working directory has none.
+    #[arg(long)]
+    config: Option<PathBuf>,
+}
+
+impl RobotArgs {
+    /// The stack config and, with --policy, the G1 (warning when the stack commands
+    /// speeds the set cannot run).
+    fn load(&self) -> Result<(StackConfig, Option<G1Driver>)> {
+        let stack = load_stack(self.config.as_deref(), self.policy.is_some())?;
+        let g1 = self
+            .policy
+            .as_deref()
+            .map(|p| G1Driver::load(p, &self.robot))
+            .transpose()?;
+        if let Some(g1) = &g1 {
+            g1.warn_limits(&stack);
+        }
+        Ok((stack, g1))
+    }
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Run one course; write a JSON summary and SVG plots.
@@ -67,22 +105,8 @@ enum Command {
         /// Send the layered command unfiltered (no lidar, map, Poisson, MPC).
         #[arg(long)]
         no_safety: bool,
-        /// Run the G1 driven by this exported policy (.pt) or policy set (a folder with
-        /// policies.toml) instead of the kinematic stand-in. Relative to the working
-        /// directory.
-        #[arg(long)]
-        policy: Option<PathBuf>,
-        /// Robot config of the G1 (with --policy).
-        /// Relative to the working directory; the default falls back to the repository
-        /// root's file when the working directory has none.
-        #[arg(long, default_value = crate::cli::ROBOT)]
-        robot: PathBuf,
-        /// Stack config [default: configs/autonomy/stack.toml, with --policy
-        /// configs/autonomy/g1.toml].
-        /// Relative to the working directory; the default falls back to the repository
-        /// root's file when the working directory has none.
-        #[arg(long)]
-        config: Option<PathBuf>,
+        #[command(flatten)]
+        robot: RobotArgs,
         /// Output folder.
         #[arg(long, default_value = "runs/course")]
         out: PathBuf,
@@ -103,22 +127,8 @@ enum Command {
         /// Kind of generated course.
         #[arg(long, value_enum, default_value = "mixed")]
         kind: Kind,
-        /// Run the G1 driven by this exported policy (.pt) or policy set (a folder with
-        /// policies.toml) instead of the kinematic stand-in. Relative to the working
-        /// directory.
-        #[arg(long)]
-        policy: Option<PathBuf>,
-        /// Robot config of the G1 (with --policy).
-        /// Relative to the working directory; the default falls back to the repository
-        /// root's file when the working directory has none.
-        #[arg(long, default_value = crate::cli::ROBOT)]
-        robot: PathBuf,
-        /// Stack config [default: configs/autonomy/stack.toml, with --policy
-        /// configs/autonomy/g1.toml].
-        /// Relative to the working directory; the default falls back to the repository
-        /// root's file when the working directory has none.
-        #[arg(long)]
-        config: Option<PathBuf>,
+        #[command(flatten)]
+        robot: RobotArgs,
         /// Output folder.
         #[arg(long, default_value = "runs/course-bench")]
         out: PathBuf,
@@ -258,9 +268,7 @@ pub fn run(args: Args) -> Result<()> {
             seed,
             speed,
             no_safety,
-            policy,
             robot,
-            config,
             out,
             video,
         } => {
@@ -268,14 +276,7 @@ pub fn run(args: Args) -> Result<()> {
                 speed > 0.0 && speed.is_finite(),
                 "--speed must be > 0, got {speed}"
             );
-            let stack = load_stack(config.as_deref(), policy.is_some())?;
-            let g1 = policy
-                .as_deref()
-                .map(|p| G1Driver::load(p, &robot))
-                .transpose()?;
-            if let Some(g1) = &g1 {
-                g1.warn_limits(&stack);
-            }
+            let (stack, g1) = robot.load()?;
             let c = match course {
                 Some(p) => Course::load(&crate::cli::input(&p))?,
                 None => Course::generate(kind.into(), seed),
@@ -351,7 +352,7 @@ pub fn run(args: Args) -> Result<()> {
                 )?
                 .as_bytes(),
             )?;
-            run_record(seed, &stack, policy.as_deref(), g1.as_ref())?.write(&out)?;
+            run_record(seed, &stack, robot.policy.as_deref(), g1.as_ref())?.write(&out)?;
             println!(
                 "wrote {}/top_view.svg, commands.svg, course.toml, summary.json, run.json",
                 out.display()
@@ -362,22 +363,13 @@ pub fn run(args: Args) -> Result<()> {
             seeds,
             speeds,
             kind,
-            policy,
             robot,
-            config,
             out,
         } => {
             for &v in &speeds {
                 anyhow::ensure!(v > 0.0 && v.is_finite(), "--speeds: {v} must be > 0");
             }
-            let stack = load_stack(config.as_deref(), policy.is_some())?;
-            let g1 = policy
-                .as_deref()
-                .map(|p| G1Driver::load(p, &robot))
-                .transpose()?;
-            if let Some(g1) = &g1 {
-                g1.warn_limits(&stack);
-            }
+            let (stack, g1) = robot.load()?;
             let kind = CourseKind::from(kind);
             let started = std::time::Instant::now();
             let total = seeds as usize * speeds.len();
@@ -461,7 +453,7 @@ pub fn run(args: Args) -> Result<()> {
                 &out.join("course_bench.json"),
                 serde_json::to_string_pretty(&serde_json::json!({"kind": kind, "seeds": seeds, "speeds": summary, "path_following": path_result}))?.as_bytes(),
             )?;
-            run_record(0, &stack, policy.as_deref(), g1.as_ref())?.write(&out)?;
+            run_record(0, &stack, robot.policy.as_deref(), g1.as_ref())?.write(&out)?;
             println!("wrote {}/course_bench.json", out.display());
             Ok(())
         }
