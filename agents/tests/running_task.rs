@@ -75,6 +75,14 @@ fn a_short_training_run_writes_metrics_and_a_checkpoint() {
     assert_eq!(dep.running_starts[0].qpos.len(), robot.model.nq());
     assert_eq!(dep.qpos_joint_names.len() + 7, robot.model.nq());
     assert_eq!(dep.effort_limit, robot.effort);
+    // And a training record: the checkpoint it is and the commits.
+    let tr = meta.training.as_ref().expect("a training record");
+    let ck: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("checkpoint.json")).unwrap())
+            .unwrap();
+    assert_eq!(tr.iteration as u64, ck["iteration"].as_u64().unwrap());
+    assert_eq!(tr.samples, ck["samples"].as_u64().unwrap());
+    assert!(tr.iteration > 0 && !tr.trained_at_commit.is_empty());
     let policy = chase_agents::export::Policy::load(&policy_path, &robot).unwrap();
     assert_eq!(policy.metadata, meta);
     let r = chase_agents::deploy::run_deployed(

@@ -44,6 +44,30 @@ pub struct PolicyMetadata {
     /// What a client outside chase needs to run the policy (format 2; absent in format 1).
     #[serde(default)]
     pub deployment: Option<Deployment>,
+    /// Where the networks came from: the run, its checkpoint and the commits (absent in
+    /// exports before it was recorded).
+    #[serde(default)]
+    pub training: Option<TrainingRecord>,
+}
+
+/// The training checkpoint an exported policy is, and how to make it again.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainingRecord {
+    /// The run folder's name.
+    pub run: String,
+    /// PPO iterations the networks trained for.
+    pub iteration: usize,
+    /// Environment samples they trained on.
+    pub samples: u64,
+    /// The run's seed.
+    pub seed: u64,
+    /// The command that started the run (its `run.json`).
+    pub command: Vec<String>,
+    /// The commit the run started at (`run.json`'s `git_commit`).
+    pub trained_at_commit: String,
+    /// The commit of the chase that exported it.
+    pub exported_at_commit: String,
 }
 
 /// The policy's contract with a simulator or a robot: the actuators and their PD law, the
@@ -226,6 +250,7 @@ impl PolicyMetadata {
             policy_dt,
             config_hash: fnv_hash(config_json),
             deployment: None,
+            training: None,
         }
     }
 

@@ -119,6 +119,7 @@ fn export_checked(
     meta.config_hash = fnv_hash(&config_json);
     meta.format = 2;
     meta.deployment = Some(deployment(&robot, &lib, &trained, &cfg)?);
+    meta.training = Some(training_record(run_dir, &record, &cfg)?);
     export(&mut ppo.vs, &ppo.model, &meta, staged)?;
     let policy = Policy::load(staged, &robot)?;
     let (envs, steps) = (16, 8);
@@ -154,8 +155,46 @@ fn export_checked(
     Ok((meta, agreement))
 }
 
+/// The training record of the run in `run_dir` (its `run.json` as `record`, its
+/// `checkpoint.json` for the iteration and samples).
+fn training_record(
+    run_dir: &Path,
+    record: &serde_json::Value,
+    cfg: &TrainConfig,
+) -> Result<crate::export::TrainingRecord, TrainError> {
+    let path = run_dir.join("checkpoint.json");
+    let text = std::fs::read_to_string(&path).map_err(TrainError::io(&path))?;
+    let ck: serde_json::Value = serde_json::from_str(&text).map_err(TrainError::format(&path))?;
+    let here = chase_env::provenance::RunRecord::new(0, serde_json::Value::Null);
+    let name = run_dir
+        .canonicalize()
+        .ok()
+        .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+        .unwrap_or_else(|| run_dir.display().to_string());
+    Ok(crate::export::TrainingRecord {
+        run: name,
+        iteration: ck["iteration"].as_u64().unwrap_or(0) as usize,
+        samples: ck["samples"].as_u64().unwrap_or(0),
+        seed: cfg.seed,
+        command: record["command"]
+            .as_array()
+            .map(|a| {
+                a.iter()
+                    .filter_map(|x| x.as_str().map(String::from))
+                    .collect()
+            })
+            .unwrap_or_default(),
+        trained_at_commit: record["git_commit"]
+            .as_str()
+            .unwrap_or("unknown")
+            .to_string(),
+        exported_at_commit: here.git_commit,
+    })
+}
+
 /// The gaits of `lib` a run with `task` trained on: the nearest gait of every forward
-/// command in the task's range, and the slowest gait when resets start there.
+/// command in the task's range, and the gait its transition resets start on (the slowest,
+/// or the one nearest `reset_gait_speed`) when it has them.
 pub fn trained_gaits(lib: &GaitLibrary, task: &chase_env::task::TaskConfig) -> Vec<usize> {
     let mut used = std::collections::BTreeSet::new();
     let n = 1000;
@@ -167,7 +206,17 @@ pub fn trained_gaits(lib: &GaitLibrary, task: &chase_env::task::TaskConfig) -> V
         }
     }
     if task.slowest_reset_share > 0.0 && !lib.gaits.is_empty() {
-        used.insert(0);
+        let reset = match task.reset_gait_speed {
+            Some(v) => {
+                let g = lib.nearest(v);
+                lib.gaits
+                    .iter()
+                    .position(|x| std::ptr::eq(x, g))
+                    .unwrap_or(0)
+            }
+            None => 0,
+        };
+        used.insert(reset);
     }
     used.into_iter().collect()
 }
