@@ -13,8 +13,8 @@
 //!   group 0 (floor and obstacles): the robot's geoms are in groups 2 and 3.
 //! - **Collision**: any MuJoCo contact between a robot geom and an obstacle geom. Every
 //!   robot geom that touches the floor touches the obstacles (the floor's contact bits).
-//! - **Fall**: pelvis below [`FALL_HEIGHT_M`] (the training termination).
-use crate::deploy::FALL_HEIGHT_M;
+//! - **Fall**: pelvis below [`FALL_HEIGHT_M`](crate::deploy::FALL_HEIGHT_M) (the training
+//!   termination).
 use crate::error::TrainError;
 use crate::eval::ClearanceMeter;
 use crate::policy_set::PolicySet;
@@ -316,8 +316,7 @@ impl CourseRobot for G1CourseRobot<'_> {
     }
 
     fn fallen(&self) -> bool {
-        let q = self.sim.data(0).qpos();
-        self.diverged || q[2] < FALL_HEIGHT_M || !q.iter().all(|x| x.is_finite())
+        self.diverged || crate::deploy::fallen(self.sim.data(0).qpos())
     }
 
     fn leg_clearance(&self) -> Option<f64> {

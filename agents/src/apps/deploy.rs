@@ -22,6 +22,11 @@ use std::sync::Arc;
 /// Pelvis height below which a deployed robot counts as fallen (the training termination).
 pub const FALL_HEIGHT_M: f64 = 0.25;
 
+/// Whether a robot at `qpos` is down: pelvis below [`FALL_HEIGHT_M`] or a non-finite state.
+pub fn fallen(qpos: &[f64]) -> bool {
+    qpos[2] < FALL_HEIGHT_M || !qpos.iter().all(|x| x.is_finite())
+}
+
 /// What a deployed run measured.
 #[derive(Debug, Clone, Serialize)]
 pub struct DeployResult {
@@ -287,7 +292,7 @@ pub fn run_deployed_video(
                 continue;
             }
             let (model, data) = sim.model_data_mut(i);
-            if data.qpos()[2] < FALL_HEIGHT_M || !data.qpos().iter().all(|x| x.is_finite()) {
+            if fallen(data.qpos()) {
                 fell[i] = true;
                 continue;
             }

@@ -17,7 +17,7 @@
 //! is carried over (+0.5 when the two gaits' phase-0 feet differ) and then advances at the
 //! new gait's rate `dt / T` (the training task's rule). Per segment, each robot's mean
 //! forward speed over the segment's second half is compared with the command.
-use crate::deploy::FALL_HEIGHT_M;
+use crate::deploy::fallen;
 use crate::error::TrainError;
 use crate::eval::{mean_std, ClearanceMeter, ClearanceStats, MeanStd};
 use crate::policy_set::PolicySet;
@@ -235,7 +235,7 @@ pub fn run_startstop(
                     continue;
                 }
                 let (model, data) = sim.model_data_mut(i);
-                if data.qpos()[2] < FALL_HEIGHT_M || !data.qpos().iter().all(|x| x.is_finite()) {
+                if fallen(data.qpos()) {
                     fell[i] = true;
                     continue;
                 }
