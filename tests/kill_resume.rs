@@ -92,8 +92,21 @@ fn killed_runs_resume_bit_for_bit() {
 
     let killed = dir.join("killed");
     let mut rng: u64 = 0x9E37_79B9_7F4A_7C15;
+    let mut next = move || {
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        rng
+    };
+    // Each kill waits for the checkpoint to pass a random iteration ahead of the last
+    // one, then a random few milliseconds more, so it lands inside an iteration. Waiting
+    // on the run's own progress, not on the clock of the straight run, keeps the kills
+    // spread over the run on a loaded machine too (CI runs this beside other tests: a
+    // clock-timed first kill once landed at iteration 163 of 200 and the resume ended
+    // the run before the second).
+    let per_kill = (iterations / kills).max(1) as u64;
     let mut done = false;
-    let mut at = vec![];
+    let mut at: Vec<usize> = vec![];
     for k in 0..kills {
         let mut c = chase();
         if k == 0 {
@@ -111,15 +124,29 @@ fn killed_runs_resume_bit_for_bit() {
             .stderr(std::process::Stdio::null())
             .spawn()
             .unwrap();
-        rng ^= rng << 13;
-        rng ^= rng >> 7;
-        rng ^= rng << 17;
-        let wait = full.mul_f64((0.4 + 0.8 * (rng % 1000) as f64 / 1000.0) / kills as f64);
-        std::thread::sleep(wait);
-        if child.try_wait().unwrap().is_some() {
+        let last = at.last().copied().unwrap_or(0);
+        let target = last + 1 + (next() % per_kill) as usize;
+        let started = Instant::now();
+        let mut exited = false;
+        loop {
+            if child.try_wait().unwrap().is_some() {
+                exited = true;
+                break;
+            }
+            if iteration(&killed).is_some_and(|it| it >= target) {
+                break;
+            }
+            assert!(
+                started.elapsed() < full * 10 + std::time::Duration::from_secs(60),
+                "the run made no progress to iteration {target}"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(2));
+        }
+        if exited {
             done = true;
             break;
         }
+        std::thread::sleep(std::time::Duration::from_millis(next() % 20));
         child.kill().unwrap(); // SIGKILL
         child.wait().unwrap();
         if let Some(it) = iteration(&killed) {
