@@ -270,3 +270,71 @@ fn symmetry_augmentation_teaches_the_mirrored_half() {
         "the unseen half learned without the mirror: {without}"
     );
 }
+
+/// A pure entropy bonus grows the action noise without end; `std_bounds` holds it inside
+/// its bounds through the updates, and `bound_std` pulls a loaded noise into them.
+#[test]
+fn std_bounds_hold_the_action_noise() {
+    let net = ActorCriticConfig {
+        actor_hidden: vec![8],
+        critic_hidden: vec![8],
+        init_std: 1.0,
+        actor_output_scale: 1.0,
+    };
+    let run = |bounds: Option<[f64; 2]>| {
+        tch::manual_seed(3);
+        let mut ppo = Ppo::new(
+            2,
+            2,
+            2,
+            &net,
+            PpoConfig {
+                entropy_coef: 10.0,
+                learning_rate: 0.05,
+                adaptive_lr: false,
+                std_bounds: bounds,
+                ..PpoConfig::default()
+            },
+        );
+        let mut rng = <rand_pcg::Pcg64Mcg as rand::SeedableRng>::seed_from_u64(1);
+        let (envs, steps) = (16, 4);
+        for _ in 0..10 {
+            let mut s = RolloutStorage::new(steps, envs, 2, 2, 2);
+            for _ in 0..steps {
+                let x = Tensor::randn([envs, 2], (Kind::Float, tch::Device::Cpu));
+                let (a, lp, mu, v) = tch::no_grad(|| {
+                    let (a, lp, mu) = ppo.model.act(&x, &x.randn_like());
+                    (a, lp, mu, ppo.model.value(&x))
+                });
+                let r = Tensor::zeros([envs], (Kind::Float, tch::Device::Cpu));
+                let zero = Tensor::zeros([envs], (Kind::Float, tch::Device::Cpu));
+                s.push(&x, &x, &a, &lp, &mu, &v, &r, &zero, &zero);
+            }
+            s.compute_returns(
+                &Tensor::zeros([envs], (Kind::Float, tch::Device::Cpu)),
+                0.99,
+                0.95,
+            );
+            ppo.update(&s, &mut rng);
+        }
+        let std: Vec<f64> = Vec::<f32>::try_from(ppo.model.log_std.exp())
+            .unwrap()
+            .into_iter()
+            .map(f64::from)
+            .collect();
+        (ppo, std)
+    };
+    let (_, free) = run(None);
+    assert!(free.iter().all(|&s| s > 1.5), "unbounded noise {free:?}");
+    let (mut ppo, held) = run(Some([0.3, 1.2]));
+    assert!(
+        held.iter().all(|&s| (s - 1.2).abs() < 1e-5),
+        "bounded noise {held:?}"
+    );
+    tch::no_grad(|| {
+        let _ = ppo.model.log_std.fill_(3.0f64.ln());
+    });
+    ppo.bound_std();
+    let loaded = ppo.model.log_std.exp().double_value(&[0]);
+    assert!((loaded - 1.2).abs() < 1e-5, "loaded noise {loaded}");
+}

@@ -251,6 +251,7 @@ pub fn train(
     if let (None, Some(from)) = (&info, &cfg.init_from) {
         let model = chase_env::config::resolve(from).join("model.ot");
         ppo.vs.load(&model).map_err(TrainError::torch(&model))?;
+        ppo.bound_std();
         progress(&format!("networks from {}", model.display()));
     }
     let mut runner = Runner::with_device(&mut env, cfg.steps_per_env, device);

@@ -122,5 +122,15 @@ pub fn validate(c: &TrainConfig) -> Result<(), Invalid> {
     positive(p.desired_kl, 10.0, "ppo.desired_kl")?;
     positive(p.max_grad_norm, 1e6, "ppo.max_grad_norm")?;
     within(p.symmetry_coef, 0.0, 1e3, "ppo.symmetry_coef")?;
+    if let Some([lo, hi]) = p.std_bounds {
+        positive(lo, 100.0, "ppo.std_bounds[0]")?;
+        positive(hi, 100.0, "ppo.std_bounds[1]")?;
+        check(
+            lo <= hi,
+            "ppo.std_bounds",
+            "[min, max] with min <= max",
+            format!("[{lo}, {hi}]"),
+        )?;
+    }
     Ok(())
 }

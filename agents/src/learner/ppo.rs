@@ -46,6 +46,15 @@ pub struct PpoConfig {
     /// trains on the samples as collected. Needs [`Ppo::set_symmetry`].
     #[serde(default)]
     pub symmetry_augmentation: bool,
+    /// Bounds `[min, max]` on the action noise's standard deviation, applied to the
+    /// learned `log_std` after every optimizer step and when networks are loaded:
+    /// `sigma_j <- clamp(sigma_j, min, max)`. None (the authors' setting) leaves it free.
+    /// With 6 k samples per iteration (the authors collect 98 k) the entropy bonus's
+    /// constant gradient outweighs the surrogate's noisy one on `log_std`, and the noise
+    /// grows all run long (measured: sigma 0.66 -> 1.1 over 4000 walking iterations); a
+    /// bound keeps the training policy near the policy that is deployed (its mean).
+    #[serde(default)]
+    pub std_bounds: Option<[f64; 2]>,
 }
 
 impl Default for PpoConfig {
@@ -65,6 +74,7 @@ impl Default for PpoConfig {
             symmetry_coef: 0.0,
             symmetry_augmentation: false,
             max_grad_norm: 1.0,
+            std_bounds: None,
         }
     }
 }
@@ -177,6 +187,17 @@ impl Ppo {
         ]);
     }
 
+    /// Clamps the action noise's standard deviation into [`PpoConfig::std_bounds`] (no-op
+    /// when unbounded). Call after loading networks; [`Ppo::update`] calls it after every
+    /// optimizer step.
+    pub fn bound_std(&mut self) {
+        if let Some([lo, hi]) = self.config.std_bounds {
+            tch::no_grad(|| {
+                let _ = self.model.log_std.clamp_(lo.ln(), hi.ln());
+            });
+        }
+    }
+
     /// One PPO update on a filled rollout whose returns are computed; the minibatch
     /// permutations come from `rng`.
     pub fn update(&mut self, s: &RolloutStorage, rng: &mut impl rand::Rng) -> UpdateStats {
@@ -277,6 +298,7 @@ impl Ppo {
                 }
                 self.optimizer
                     .backward_step(&loss, self.learning_rate, c.max_grad_norm);
+                self.bound_std();
                 let clipped = tch::no_grad(|| {
                     (&ratio - 1.0)
                         .abs()
