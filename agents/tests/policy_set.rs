@@ -21,6 +21,13 @@ fn dir() -> PathBuf {
 /// An untrained policy that claims to have trained on forward commands `vx` with one gait
 /// at `speed` (period `period`, phase 0 on `foot`).
 fn policy(robot: &Robot, path: &Path, vx: [f64; 2], speed: f64, period: f64, foot: &str) {
+    policy_on(robot, path, vx, &[(speed, period)], foot);
+}
+
+/// An untrained policy that claims to have trained on forward commands `vx` with the gaits
+/// `gaits` (speed, period; phase 0 on `foot`).
+fn policy_on(robot: &Robot, path: &Path, vx: [f64; 2], gaits: &[(f64, f64)], foot: &str) {
+    let (speed, _) = gaits[0];
     let net = ActorCriticConfig {
         actor_hidden: vec![16],
         critic_hidden: vec![16],
@@ -28,7 +35,7 @@ fn policy(robot: &Robot, path: &Path, vx: [f64; 2], speed: f64, period: f64, foo
         actor_output_scale: 0.01,
     };
     let mut ppo = Ppo::new(74, 10, 21, &net, PpoConfig::default());
-    let mut meta = PolicyMetadata::for_robot(robot, 0.02, vec![(speed, period)], "{}");
+    let mut meta = PolicyMetadata::for_robot(robot, 0.02, gaits.to_vec(), "{}");
     let nj = robot.num_joints();
     meta.deployment = Some(Deployment {
         effort_limit: robot.effort.clone(),
@@ -36,11 +43,14 @@ fn policy(robot: &Robot, path: &Path, vx: [f64; 2], speed: f64, period: f64, foo
         velocity_limit: robot.velocity_limit.clone(),
         pd_law: PD_LAW.into(),
         phase_convention: PHASE_CONVENTION.into(),
-        gaits: vec![TrainedGait {
-            speed,
-            period,
-            phase_zero_touchdown: foot.into(),
-        }],
+        gaits: gaits
+            .iter()
+            .map(|&(speed, period)| TrainedGait {
+                speed,
+                period,
+                phase_zero_touchdown: foot.into(),
+            })
+            .collect(),
         command_ranges: [vx, [0.0, 0.0], [0.0, 0.0]],
         robot_config: serde_json::json!({}),
         library: "test".into(),
@@ -199,5 +209,29 @@ fn a_standing_start_ramps_and_reports_the_targets() {
         r.trace[0].1
     );
     assert!(r.segments[1].settled_error_max.is_none());
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// Table I starts a policy on the slowest gait inside its forward command range: a running
+/// policy (1.1-3.7 m/s) that also trained resets on the 1.0 m/s walking gait starts on the
+/// 1.2 m/s gait, not on the walking one (where a 1.0 m/s command is outside what it saw);
+/// a policy over the whole range starts on the walking gait.
+#[test]
+fn table_one_starts_inside_the_command_range() {
+    let robot = Robot::load_default().unwrap();
+    let d = dir().join("start-gait");
+    std::fs::create_dir_all(&d).unwrap();
+    let lib = chase_env::synthetic_gait::synthetic_library(&robot, &[1.0, 1.2, 2.0]);
+    let lib_path = d.join("lib.json");
+    lib.save(&lib_path).unwrap();
+    let gaits: Vec<(f64, f64)> = lib.gaits.iter().map(|g| (g.speed, g.period())).collect();
+    let start = |vx: [f64; 2]| {
+        let path = d.join(format!("p-{}.pt", vx[0]));
+        policy_on(&robot, &path, vx, &gaits, "right");
+        let p = chase_agents::export::Policy::load(&path, &robot).unwrap();
+        chase_agents::eval::start_gait_speed(&p, &path, &lib, &lib_path).unwrap()
+    };
+    assert!((start([1.1, 3.7]) - 1.2).abs() < 1e-9);
+    assert!((start([0.0, 3.7]) - 1.0).abs() < 1e-9);
     let _ = std::fs::remove_dir_all(&d);
 }

@@ -556,22 +556,28 @@ pub fn run(args: Args) -> Result<()> {
                 )?);
             }
             println!(
-                "{:>6} {:>16} {:>16} {:>16} {:>9} {:>10} {:>14}",
+                "{:>6} {:>16} {:>16} {:>16} {:>9} {:>10} {:>14} {:>15}",
                 "speed",
                 "e_vx [m/s]",
                 "e_vy [m/s]",
                 "e_wz [rad/s]",
                 "failures",
                 "vx 4-6 s",
-                "clearance [mm]"
+                "clearance [mm]",
+                "fell in r/s/l/y"
             );
             for r in &res {
                 println!(
-                    "{:>6.2} {:>7.3} +- {:<6.3} {:>7.3} +- {:<6.3} {:>7.3} +- {:<6.3} {:>5}/{:<3} {:>10.2} {:>14.1}",
+                    "{:>6.2} {:>7.3} +- {:<6.3} {:>7.3} +- {:<6.3} {:>7.3} +- {:<6.3} {:>5}/{:<3} {:>10.2} {:>14.1} {:>15}",
                     r.speed, r.e_vx.mean, r.e_vx.std, r.e_vy.mean, r.e_vy.std, r.e_wz.mean,
-                    r.e_wz.std, r.failures, r.trials, r.vx_4_6s, r.leg_clearance.min_m * 1e3
+                    r.e_wz.std, r.failures, r.trials, r.vx_4_6s, r.leg_clearance.min_m * 1e3,
+                    {
+                        let f = r.failures_by_segment;
+                        format!("{}/{}/{}/{}", f.ramp, f.straight, f.lateral, f.yaw)
+                    }
                 );
             }
+            println!("fell in: ramp 0-3 s / straight 3-6 s / lateral 6-10 s / yaw 10-14 s");
             let record = RunRecord::new(
                 seed,
                 serde_json::json!({"policy": policy, "library": library, "robot": robot, "speeds": speeds, "trials": trials}),

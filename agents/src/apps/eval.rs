@@ -86,6 +86,33 @@ pub struct SpeedResult {
     pub vx_4_6s: f64,
     /// Leg clearance of the trials while up.
     pub leg_clearance: ClearanceStats,
+    /// Failures by the protocol segment they fell in (see [`FailureSegments`]).
+    pub failures_by_segment: FailureSegments,
+}
+
+/// Failures of the Table I protocol by the segment of [`command_at`] they fell in.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct FailureSegments {
+    /// 0-3 s: the ramp from the start gait's speed to the target.
+    pub ramp: usize,
+    /// 3-6 s: the target speed held straight.
+    pub straight: usize,
+    /// 6-10 s: lateral commands, -0.75 then +0.75 m/s.
+    pub lateral: usize,
+    /// 10-14 s: yaw-rate commands, -0.75 then +0.75 rad/s.
+    pub yaw: usize,
+}
+
+impl FailureSegments {
+    /// Counts a failure at protocol time `t` (s).
+    pub fn count(&mut self, t: f64) {
+        match t {
+            t if t < 3.0 => self.ramp += 1,
+            t if t < 6.0 => self.straight += 1,
+            t if t < 10.0 => self.lateral += 1,
+            _ => self.yaw += 1,
+        }
+    }
 }
 
 /// Runs the protocol for each speed of `speeds`.
@@ -137,6 +164,7 @@ pub fn velocity_tracking(
         let mut clearance = ClearanceMeter::new(env.sim().robot());
         let mut hist: Vec<Vec<[f64; 3]>> = vec![vec![]; trials];
         let (mut ex, mut ey, mut ew, mut vx46) = (vec![], vec![], vec![], vec![]);
+        let mut segments = FailureSegments::default();
         for k in 0..steps {
             let t = k as f64 * dt;
             let cmd = command_at(t, v0, v);
@@ -153,6 +181,7 @@ pub fn velocity_tracking(
                 }
                 if res.dones[i] && !res.timeouts[i] {
                     alive[i] = false;
+                    segments.count(t);
                     continue;
                 }
                 hist[i].push(env.base_velocity(i));
@@ -180,6 +209,7 @@ pub fn velocity_tracking(
             e_wz: mean_std(&ew),
             vx_4_6s: mean_std(&vx46).mean,
             leg_clearance: clearance.stats(),
+            failures_by_segment: segments,
         });
     }
     Ok(out)
@@ -273,7 +303,10 @@ pub fn start_gait_speed(
     lib.gaits
         .iter()
         .map(|g| g.speed)
-        .find(|&v| check_speeds(policy, policy_path, lib, library, &[v]).is_ok())
+        .find(|&v| {
+            within_command_range(policy, v)
+                && check_speeds(policy, policy_path, lib, library, &[v]).is_ok()
+        })
         .ok_or_else(|| {
             TrainError::Refused(format!(
                 "{}: no gait of {} is one {} trained on",
@@ -282,6 +315,19 @@ pub fn start_gait_speed(
                 policy_path.display()
             ))
         })
+}
+
+/// Whether forward speed `v` lies inside the forward command range `policy` trained on,
+/// without [`check_speed_range`]'s tolerance (true for a format 1 file, which records no
+/// range). A start speed must: the running policy of a merged walking + running library
+/// trains its walking resets (the 1.0 m/s gait) with running commands (>= 1.1 m/s), so a
+/// 1.0 m/s command on the walking gait's clock is a state it never saw (all 20 of 20
+/// trials fell within 3 s when Table I started there).
+pub fn within_command_range(policy: &Policy, v: f64) -> bool {
+    policy.metadata.deployment.as_ref().is_none_or(|dep| {
+        let [lo, hi] = dep.command_ranges[0];
+        (lo - 1e-9..=hi + 1e-9).contains(&v)
+    })
 }
 
 /// Checks that every speed in `speeds` picks a gait of `lib` that `policy` trained on.
