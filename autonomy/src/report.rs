@@ -173,3 +173,54 @@ pub fn commands(path: &Path, run: &RunResult) -> Result<(), PlotError> {
         ],
     )
 }
+
+/// The recorded run as CSV text, one row per trace sample: time, true pose, the nominal
+/// and sent body commands, the robot's achieved body velocity, the safety function and
+/// the true clearance. The achieved velocity is the finite difference of the true pose to
+/// the next sample, rotated into the body frame at the sample:
+/// `v_body = R(-yaw_k) (p_{k+1} - p_k) / (t_{k+1} - t_k)`, `wz = wrap(yaw_{k+1} - yaw_k) / dt`
+/// (empty in the last row).
+pub fn trace_csv(run: &RunResult) -> String {
+    let mut s = String::from(
+        "t,x,y,yaw,nominal_vx,nominal_vy,nominal_wz,sent_vx,sent_vy,sent_wz,\
+         achieved_vx,achieved_vy,achieved_wz,h,clearance\n",
+    );
+    let tr = &run.trace;
+    for (k, p) in tr.iter().enumerate() {
+        let achieved = tr.get(k + 1).and_then(|q| {
+            let dt = q.t - p.t;
+            (dt > 0.0).then(|| {
+                let (dx, dy) = (q.pose.x - p.pose.x, q.pose.y - p.pose.y);
+                let (sn, cs) = p.pose.yaw.sin_cos();
+                let dyaw = (q.pose.yaw - p.pose.yaw + std::f64::consts::PI)
+                    .rem_euclid(2.0 * std::f64::consts::PI)
+                    - std::f64::consts::PI;
+                [
+                    (cs * dx + sn * dy) / dt,
+                    (-sn * dx + cs * dy) / dt,
+                    dyaw / dt,
+                ]
+            })
+        });
+        let a = achieved.map_or_else(
+            || ",,".to_string(),
+            |a| format!("{:.4},{:.4},{:.4}", a[0], a[1], a[2]),
+        );
+        s.push_str(&format!(
+            "{:.3},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{a},{:.4},{:.4}\n",
+            p.t,
+            p.pose.x,
+            p.pose.y,
+            p.pose.yaw,
+            p.nominal.vx,
+            p.nominal.vy,
+            p.nominal.wz,
+            p.sent.vx,
+            p.sent.vy,
+            p.sent.wz,
+            p.h,
+            p.clearance
+        ));
+    }
+    s
+}

@@ -344,6 +344,7 @@ pub fn run(args: Args) -> Result<()> {
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
             report::top_view(&out.join("top_view.svg"), &c, &r).map_err(anyhow::Error::msg)?;
             report::commands(&out.join("commands.svg"), &r).map_err(anyhow::Error::msg)?;
+            write_atomic(&out.join("trace.csv"), report::trace_csv(&r).as_bytes())?;
             write_atomic(&out.join("course.toml"), c.to_toml().as_bytes())?;
             write_atomic(
                 &out.join("summary.json"),
@@ -354,7 +355,7 @@ pub fn run(args: Args) -> Result<()> {
             )?;
             run_record(seed, &stack, robot.policy.as_deref(), g1.as_ref())?.write(&out)?;
             println!(
-                "wrote {}/top_view.svg, commands.svg, course.toml, summary.json, run.json",
+                "wrote {}/top_view.svg, commands.svg, trace.csv, course.toml, summary.json, run.json",
                 out.display()
             );
             Ok(())
