@@ -578,6 +578,12 @@ pub fn run(args: Args) -> Result<()> {
                 );
             }
             println!("fell in: ramp 0-3 s / straight 3-6 s / lateral 6-10 s / yaw 10-14 s");
+            for r in &res {
+                println!(
+                    "{:.2} m/s: the lateral steps followed at {:.2} of the command, the yaw-rate steps at {:.2}",
+                    r.speed, r.step_gains.vy, r.step_gains.wz
+                );
+            }
             let record = RunRecord::new(
                 seed,
                 serde_json::json!({"policy": policy, "library": library, "robot": robot, "speeds": speeds, "trials": trials}),

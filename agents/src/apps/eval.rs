@@ -88,6 +88,20 @@ pub struct SpeedResult {
     pub leg_clearance: ClearanceStats,
     /// Failures by the protocol segment they fell in (see [`FailureSegments`]).
     pub failures_by_segment: FailureSegments,
+    /// The response to the lateral and yaw-rate steps: in each step's window (6-10 s for
+    /// vy, 10-14 s for the yaw rate), the moving average of the achieved velocity times
+    /// the sign of the command, over the command's magnitude: 1 follows the command, 0
+    /// ignores it, below 0 moves the other way (means over the trials' samples).
+    pub step_gains: StepGains,
+}
+
+/// How much of the lateral and yaw-rate steps of [`command_at`] a policy follows.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct StepGains {
+    /// Lateral: mean of `avg(vy) sign(vy_cmd) / |vy_cmd|` over 6-10 s.
+    pub vy: f64,
+    /// Yaw rate: mean of `avg(wz) sign(wz_cmd) / |wz_cmd|` over 10-14 s.
+    pub wz: f64,
 }
 
 /// Failures of the Table I protocol by the segment of [`command_at`] they fell in.
@@ -165,6 +179,7 @@ pub fn velocity_tracking(
         let mut hist: Vec<Vec<[f64; 3]>> = vec![vec![]; trials];
         let (mut ex, mut ey, mut ew, mut vx46) = (vec![], vec![], vec![], vec![]);
         let mut segments = FailureSegments::default();
+        let (mut gain_vy, mut gain_wz) = (vec![], vec![]);
         for k in 0..steps {
             let t = k as f64 * dt;
             let cmd = command_at(t, v0, v);
@@ -194,6 +209,12 @@ pub fn velocity_tracking(
                     ex.push((avg(0) - c[0]).abs());
                     ey.push((avg(1) - c[1]).abs());
                     ew.push((avg(2) - c[2]).abs());
+                    if c[1] != 0.0 {
+                        gain_vy.push(avg(1) / c[1]);
+                    }
+                    if c[2] != 0.0 {
+                        gain_wz.push(avg(2) / c[2]);
+                    }
                     if (4.0..6.0).contains(&t_after) {
                         vx46.push(h[h.len() - 1][0]);
                     }
@@ -210,6 +231,10 @@ pub fn velocity_tracking(
             vx_4_6s: mean_std(&vx46).mean,
             leg_clearance: clearance.stats(),
             failures_by_segment: segments,
+            step_gains: StepGains {
+                vy: mean_std(&gain_vy).mean,
+                wz: mean_std(&gain_wz).mean,
+            },
         });
     }
     Ok(out)
