@@ -186,7 +186,7 @@ impl<'a> G1CourseRobot<'a> {
 
     /// Policy switches so far.
     pub fn switches(&self) -> usize {
-        self.driver.switches
+        self.driver.max_switches()
     }
 
     /// The simulation's `qpos`.

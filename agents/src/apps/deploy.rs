@@ -220,6 +220,47 @@ impl PolicyStep {
         }
         sim.step_observed(&self.targets, after_substep);
     }
+
+    /// [`PolicyStep::step_observed`] with a policy, command and phase per robot: robot `i`
+    /// runs `policies[which[i]]` on `commands[i]` at phase `phis[i]` (each policy that some
+    /// robot runs acts on the whole batch once; its rows go to its robots).
+    #[allow(clippy::too_many_arguments)]
+    pub fn step_each(
+        &mut self,
+        policies: &[Policy],
+        which: &[usize],
+        robot: &Robot,
+        sim: &mut BatchedSim,
+        commands: &[[f64; 3]],
+        phis: &[f64],
+        after_substep: &(dyn Fn(usize, &mujoco_sys::Model, &mujoco_sys::Data) + Sync),
+    ) {
+        let nj = robot.num_joints();
+        for i in 0..sim.num_envs() {
+            let a = &self.actions[i * nj..(i + 1) * nj];
+            let inputs = ObsInputs::actor(robot, sim.data(i), commands[i], a, phis[i]);
+            let row = &mut self.obs[i * ACTOR_OBS..(i + 1) * ACTOR_OBS];
+            write_observation(ACTOR_TERMS, &inputs, &[0.0; 4], &mut self.no_rng, row);
+        }
+        for (p, policy) in policies.iter().enumerate() {
+            if !which.contains(&p) {
+                continue;
+            }
+            let out = policy.act(&self.obs);
+            for i in (0..sim.num_envs()).filter(|&i| which[i] == p) {
+                for j in 0..nj {
+                    self.actions[i * nj + j] = out[i * nj + j] as f64;
+                }
+            }
+        }
+        for i in 0..sim.num_envs() {
+            robot.action_to_targets(
+                &self.actions[i * nj..(i + 1) * nj],
+                &mut self.targets[i * nj..(i + 1) * nj],
+            );
+        }
+        sim.step_observed(&self.targets, after_substep);
+    }
 }
 
 /// Runs `policy` on `envs` copies of `robot` (randomized by `dr`, seeded by `seed`) from

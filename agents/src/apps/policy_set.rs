@@ -18,7 +18,15 @@
 //! [switch]
 //! up = [1.2]     # policy i -> i + 1 once the commanded vx rises above up[i]
 //! down = [1.0]   # policy i + 1 -> i once it falls below down[i]
+//! down_speed = [1.5]  # optional: ... and the robot's forward speed is at most 1.5 m/s
+//! up_speed = [0.5]    # optional: i -> i + 1 only once it is at least 0.5 m/s
 //! ```
+//!
+//! The speed gates make each handover happen in a state the receiving policy trained on:
+//! a running policy commanded down keeps running at its slowest command until the robot
+//! has slowed to `down_speed`, so the walking policy (trained from running resets on the
+//! slowest running gait) takes over a robot near that gait's speed rather than one still
+//! running at 2-3 m/s. They are judged per robot on its measured forward speed.
 //!
 //! Policies are listed by increasing speed; `down[i] < up[i]`, and both lie strictly
 //! between `vx[i].min` and `vx[i + 1].max`. The active policy sees the command clipped to
@@ -53,6 +61,14 @@ pub struct SwitchThresholds {
     pub up: Vec<f64>,
     /// Policy i + 1 -> i below `down[i]`.
     pub down: Vec<f64>,
+    /// Optional gate on the down switch: policy i + 1 -> i only while the robot's measured
+    /// forward speed is at most `down_speed[i]` (m/s); empty: no gate.
+    #[serde(default)]
+    pub down_speed: Vec<f64>,
+    /// Optional gate on the up switch: policy i -> i + 1 only while the robot's measured
+    /// forward speed is at least `up_speed[i]` (m/s); empty: no gate.
+    #[serde(default)]
+    pub up_speed: Vec<f64>,
 }
 
 /// `policies.toml`.
@@ -101,6 +117,24 @@ impl PolicySetFile {
                 ),
             ));
         }
+        for (key, gate) in [
+            ("switch.down_speed", &self.switch.down_speed),
+            ("switch.up_speed", &self.switch.up_speed),
+        ] {
+            if !gate.is_empty() && gate.len() != n - 1 {
+                return Err((
+                    key.into(),
+                    format!(
+                        "{n} policies need no gate or {} of them, got {}",
+                        n - 1,
+                        gate.len()
+                    ),
+                ));
+            }
+            if let Some(g) = gate.iter().find(|g| !(g.is_finite() && **g >= 0.0)) {
+                return Err((key.into(), format!("must be finite and >= 0 m/s, got {g}")));
+            }
+        }
         for i in 0..n - 1 {
             let (lo, hi) = (self.policy[i].vx[0], self.policy[i + 1].vx[1]);
             let (u, d) = (up[i], down[i]);
@@ -116,6 +150,25 @@ impl PolicySetFile {
         }
         Ok(())
     }
+}
+
+/// The switch rule of [`PolicySet::select_gated`] over `n` policies.
+fn select_in(n: usize, sw: &SwitchThresholds, active: usize, vx: f64, speed: Option<f64>) -> usize {
+    // Whether `speed` passes gate `i` of `g` (no speed, or no gate: it passes).
+    let passes = |g: &[f64], i: usize, up: bool| {
+        speed.is_none_or(|u| {
+            g.get(i)
+                .is_none_or(|&limit| if up { u >= limit } else { u <= limit })
+        })
+    };
+    let mut a = active.min(n - 1);
+    while a + 1 < n && vx > sw.up[a] && passes(&sw.up_speed, a, true) {
+        a += 1;
+    }
+    while a > 0 && vx < sw.down[a - 1] && passes(&sw.down_speed, a - 1, false) {
+        a -= 1;
+    }
+    a
 }
 
 /// A loaded policy set.
@@ -248,14 +301,14 @@ impl PolicySet {
     /// The policy after `active` for the command `vx`, with hysteresis: up while `vx`
     /// exceeds the next `up` threshold, down while it is below the previous `down`.
     pub fn select(&self, active: usize, vx: f64) -> usize {
-        let mut a = active.min(self.entries.len() - 1);
-        while a + 1 < self.entries.len() && vx > self.switch.up[a] {
-            a += 1;
-        }
-        while a > 0 && vx < self.switch.down[a - 1] {
-            a -= 1;
-        }
-        a
+        self.select_gated(active, vx, None)
+    }
+
+    /// [`PolicySet::select`] for a robot moving forward at `speed` (m/s): with the set's
+    /// speed gates, a switch down also needs `speed <= down_speed`, a switch up
+    /// `speed >= up_speed` (`None`, or a set without gates: the command alone decides).
+    pub fn select_gated(&self, active: usize, vx: f64, speed: Option<f64>) -> usize {
+        select_in(self.entries.len(), &self.switch, active, vx, speed)
     }
 
     /// The forward command the policy `i` sees for `vx`: clipped to its range.
@@ -326,6 +379,36 @@ mod tests {
             "[[policy]]\nname='a'\npath='a'\nvx=[0,1]\nspeed=2"
         )
         .is_err());
+        let mut bad = two();
+        bad.switch.down_speed = vec![1.5, 1.6];
+        assert_eq!(bad.validate().unwrap_err().0, "switch.down_speed");
+        let mut bad = two();
+        bad.switch.up_speed = vec![f64::NAN];
+        assert_eq!(bad.validate().unwrap_err().0, "switch.up_speed");
+    }
+
+    #[test]
+    fn speed_gates_hold_a_switch_until_the_robot_has_slowed_or_sped_up() {
+        let mut f = two();
+        let sw = |f: &PolicySetFile, a, vx, u| select_in(2, &f.switch, a, vx, u);
+        // Without gates the command alone decides, with hysteresis.
+        assert_eq!(sw(&f, 1, 0.5, Some(2.5)), 0);
+        assert_eq!(sw(&f, 1, 1.1, Some(2.5)), 1);
+        assert_eq!(sw(&f, 0, 1.3, Some(0.0)), 1);
+        f.switch.down_speed = vec![1.5];
+        f.switch.up_speed = vec![0.6];
+        f.validate().unwrap();
+        // Down: the running policy stays while the robot runs faster than 1.5 m/s.
+        assert_eq!(sw(&f, 1, 0.5, Some(2.5)), 1);
+        assert_eq!(sw(&f, 1, 0.5, Some(1.4)), 0);
+        // Up: the walking policy stays until the robot walks at 0.6 m/s.
+        assert_eq!(sw(&f, 0, 1.3, Some(0.3)), 0);
+        assert_eq!(sw(&f, 0, 1.3, Some(0.7)), 1);
+        // No measured speed: the command alone.
+        assert_eq!(sw(&f, 1, 0.5, None), 0);
+        // The gates never switch on their own.
+        assert_eq!(sw(&f, 1, 1.1, Some(0.0)), 1);
+        assert_eq!(sw(&f, 0, 1.1, Some(3.0)), 0);
     }
 
     /// Between the thresholds the active policy is kept (hysteresis); the command is

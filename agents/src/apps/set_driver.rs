@@ -1,10 +1,12 @@
-//! Driving robots with a policy set from its files alone: the active policy chosen by the
-//! set's hysteresis on the forward command, each policy's command clipped to the range it
-//! trained on, and the phase clock of the trained gait nearest that command, carried
-//! across policy and gait switches. The start / stop protocol and the G1 on a course use it.
+//! Driving robots with a policy set from its files alone: each robot's active policy chosen
+//! by the set's hysteresis on the forward command (and its speed gates on the robot's
+//! measured forward speed), each policy's command clipped to the range it trained on, and
+//! the phase clock of the trained gait nearest that command, carried across policy and
+//! gait switches. The start / stop protocol and the G1 on a course use it.
 //!
-//! Per policy step with the command `(vx, vy, wz)`:
-//! - `a = select(a, vx)` ([`PolicySet::select`]); the policy sees
+//! Per policy step with the command `(vx, vy, wz)`, for each robot:
+//! - `a = select_gated(a, vx, u)` ([`PolicySet::select_gated`], `u` the robot's forward
+//!   speed in its heading frame); the policy sees
 //!   `(clip(vx, vx range of a), clip(vy, its vy range), clip(wz, its wz range))`;
 //! - the gait `g` of policy `a` nearest its clipped `vx`; when `a` or `g` changes, the phase
 //!   is kept, plus 0.5 when the two gaits' phase-0 touchdown feet differ;
@@ -15,6 +17,7 @@ use crate::error::TrainError;
 use crate::export::TrainedGait;
 use crate::policy_set::PolicySet;
 use chase_env::batch::BatchedSim;
+use chase_env::spatial::{heading_velocity, yaw_of};
 use chase_env::Robot;
 
 /// The state of a policy set driving a batch of robots.
@@ -22,14 +25,14 @@ pub struct SetDriver<'a> {
     set: &'a PolicySet,
     gaits: Vec<&'a [TrainedGait]>,
     ranges: Vec<[[f64; 2]; 3]>,
-    /// The active policy (entry index).
-    pub active: usize,
-    /// The active policy's gait (index into its trained gaits).
-    pub gait: usize,
-    /// Phase of the active gait, in [0, 1).
-    pub phi: f64,
-    /// Policy switches so far.
-    pub switches: usize,
+    /// Each robot's active policy (entry index).
+    pub active: Vec<usize>,
+    /// Each robot's gait of its active policy (index into its trained gaits).
+    pub gait: Vec<usize>,
+    /// Each robot's phase of its active gait, in [0, 1).
+    pub phi: Vec<f64>,
+    /// Each robot's policy switches so far.
+    pub switches: Vec<usize>,
     dt: f64,
     buffers: PolicyStep,
 }
@@ -93,14 +96,15 @@ impl<'a> SetDriver<'a> {
             set,
             gaits,
             ranges,
-            active,
-            gait: 0,
-            phi: start.phase,
-            switches: 0,
+            active: vec![active; envs],
+            gait: vec![0; envs],
+            phi: vec![start.phase; envs],
+            switches: vec![0; envs],
             dt,
             buffers: PolicyStep::new(envs, robot.num_joints()),
         };
-        driver.gait = driver.nearest(active, set.command_for(active, first_vx));
+        let g = driver.nearest(active, set.command_for(active, first_vx));
+        driver.gait = vec![g; envs];
         Ok((driver, start))
     }
 
@@ -114,9 +118,25 @@ impl<'a> SetDriver<'a> {
         nearest_by_speed(self.gaits[policy], vx, |g| g.speed).expect("checked non-empty")
     }
 
-    /// The active gait.
-    pub fn active_gait(&self) -> &TrainedGait {
-        &self.gaits[self.active][self.gait]
+    /// Robot `i`'s active gait.
+    pub fn active_gait(&self, i: usize) -> &TrainedGait {
+        &self.gaits[self.active[i]][self.gait[i]]
+    }
+
+    /// The policy most robots run (the lower on a tie).
+    pub fn most_active(&self) -> usize {
+        let mut count = vec![0usize; self.set.entries.len()];
+        for &a in &self.active {
+            count[a] += 1;
+        }
+        (0..count.len())
+            .max_by_key(|&p| (count[p], usize::MAX - p))
+            .unwrap_or(0)
+    }
+
+    /// The most policy switches of any robot.
+    pub fn max_switches(&self) -> usize {
+        self.switches.iter().copied().max().unwrap_or(0)
     }
 
     /// The command the policy `policy` sees for the set-level `command`: each component
@@ -132,7 +152,7 @@ impl<'a> SetDriver<'a> {
     }
 
     /// One policy step of every robot of `sim` with the set-level `command`; returns the
-    /// command the active policy saw.
+    /// command the first robot's active policy saw.
     pub fn step(&mut self, robot: &Robot, sim: &mut BatchedSim, command: [f64; 3]) -> [f64; 3] {
         self.step_observed(robot, sim, command, &|_, _, _| {})
     }
@@ -145,27 +165,40 @@ impl<'a> SetDriver<'a> {
         command: [f64; 3],
         after_substep: &(dyn Fn(usize, &mujoco_sys::Model, &mujoco_sys::Data) + Sync),
     ) -> [f64; 3] {
-        let next = self.set.select(self.active, command[0]);
-        let seen = self.command_for(next, command);
-        let g = self.nearest(next, seen[0]);
-        if next != self.active || g != self.gait {
-            let (old, new) = (self.active_gait(), &self.gaits[next][g]);
-            if new.phase_zero_touchdown != old.phase_zero_touchdown {
-                self.phi = (self.phi + 0.5).rem_euclid(1.0);
+        let envs = sim.num_envs();
+        let mut seen = Vec::with_capacity(envs);
+        for i in 0..envs {
+            let d = sim.data(i);
+            let forward = heading_velocity(yaw_of(&d.qpos()[3..7]), d.qvel())[0];
+            let next = self
+                .set
+                .select_gated(self.active[i], command[0], Some(forward));
+            let c = self.command_for(next, command);
+            let g = self.nearest(next, c[0]);
+            if next != self.active[i] || g != self.gait[i] {
+                let (old, new) = (self.active_gait(i), &self.gaits[next][g]);
+                if new.phase_zero_touchdown != old.phase_zero_touchdown {
+                    self.phi[i] = (self.phi[i] + 0.5).rem_euclid(1.0);
+                }
+                self.switches[i] += usize::from(next != self.active[i]);
+                self.active[i] = next;
+                self.gait[i] = g;
             }
-            self.switches += usize::from(next != self.active);
-            self.active = next;
-            self.gait = g;
+            seen.push(c);
         }
-        self.buffers.step_observed(
-            &self.set.policies[self.active],
+        self.buffers.step_each(
+            &self.set.policies,
+            &self.active,
             robot,
             sim,
-            seen,
-            self.phi,
+            &seen,
+            &self.phi,
             after_substep,
         );
-        self.phi = (self.phi + self.dt / self.active_gait().period).rem_euclid(1.0);
-        seen
+        for i in 0..envs {
+            let period = self.active_gait(i).period;
+            self.phi[i] = (self.phi[i] + self.dt / period).rem_euclid(1.0);
+        }
+        seen[0]
     }
 }

@@ -139,7 +139,7 @@ pub struct StartStopResult {
     /// Every target met: no fall, every held segment settled within 0.2 m/s, the final
     /// net speed below 0.1 m/s.
     pub meets_targets: bool,
-    /// Policy switches.
+    /// Policy switches (the most of any robot).
     pub switches: usize,
     /// Leg clearance while up.
     pub leg_clearance: ClearanceStats,
@@ -190,7 +190,7 @@ pub fn run_startstop(
     let (mut driver, deploy) = SetDriver::new(set, &robot, first_vx, envs)?;
     let deploy = match start {
         Start::Standing => {
-            driver.phi = 0.0;
+            driver.phi.iter_mut().for_each(|p| *p = 0.0);
             deploy.standing(&robot)
         }
         Start::Running => deploy,
@@ -263,7 +263,7 @@ pub fn run_startstop(
                 up_speed += v;
                 up += 1;
             }
-            trace.push((t, vx, up_speed / up.max(1) as f64, driver.active));
+            trace.push((t, vx, up_speed / up.max(1) as f64, driver.most_active()));
         }
         previous_vx = seg.vx;
         let finals: Vec<f64> = (0..envs).filter(|&i| !fell[i]).map(|i| sums[i]).collect();
@@ -271,7 +271,7 @@ pub fn run_startstop(
             finals.iter().map(|v| (v - seg.vx).abs()).sum::<f64>() / finals.len().max(1) as f64;
         segments.push(SegmentResult {
             segment: *seg,
-            policy: set.entries[driver.active].name.clone(),
+            policy: set.entries[driver.most_active()].name.clone(),
             speed: mean_std(&finals),
             mean_error: if finals.is_empty() {
                 f64::NAN
@@ -309,7 +309,7 @@ pub fn run_startstop(
         final_speed_max,
         final_net_speed_max,
         meets_targets,
-        switches: driver.switches,
+        switches: driver.max_switches(),
         leg_clearance: clearance.stats(),
         trace,
     })
