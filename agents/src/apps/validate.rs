@@ -87,6 +87,7 @@ pub fn validate(c: &TrainConfig) -> Result<(), Invalid> {
         positive(s, 1e9, &format!("task.rewards.{key}"))?;
     }
     within(r.clf_alpha, 0.0, 1e3, "task.rewards.clf_alpha")?;
+    within(r.goal_filter_s, 0.0, 60.0, "task.rewards.goal_filter_s")?;
     for (k, &s) in r.mimic_sigma.iter().enumerate() {
         positive(s, 1e9, &format!("task.rewards.mimic_sigma[{k}]"))?;
     }

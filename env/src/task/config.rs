@@ -51,6 +51,17 @@ pub struct RewardConfig {
     /// and elbows), all in the yaw-aligned stance-foot frame.
     #[serde(default = "default_mimic_sigma")]
     pub mimic_sigma: [f64; 10],
+    /// Time constant (s) of the low-pass filter on the velocities the goal terms compare
+    /// with the command: `u_bar <- u_bar + (dt / tau) (u - u_bar)` per policy step on
+    /// (vx, vy in the heading frame, yaw rate), started at the first step's velocity after
+    /// each reset. 0 (the default, the authors' form) compares the instantaneous ones. A
+    /// running G1 sways its yaw rate by +-1 rad/s and its lateral speed by +-0.4 m/s within
+    /// every stride; against a kernel of width 0.5 the instantaneous terms barely see the
+    /// mean the command asks for (the campaign's running policies followed Table I's
+    /// yaw-rate steps at -0.04 of the command). A filter of 0.5 s leaves a fifth of a
+    /// 0.6 s stride's sway, 1 / sqrt(1 + (2 pi tau / 0.6)^2), and rewards the mean.
+    #[serde(default)]
+    pub goal_filter_s: f64,
 }
 
 fn default_mimic_sigma() -> [f64; 10] {
@@ -71,6 +82,7 @@ impl Default for RewardConfig {
             goal_velocity: 1.0,
             goal_yaw_rate: 1.0,
             goal_sigma: 0.75,
+            goal_filter_s: 0.0,
             contact_position: 4.0,
             contact_pos_sigma: 0.05,
             contact_velocity: 2.0,

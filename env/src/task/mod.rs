@@ -286,6 +286,13 @@ impl RunningTask {
         let q = d.qpos();
         let yaw = yaw_of(&q[3..7]);
         let hv = heading_velocity(yaw, d.qvel());
+        let measured = rewards::goal_filter(
+            t.goal_filtered,
+            [hv[0], hv[1], d.qvel()[5]],
+            dt,
+            cfg.rewards.goal_filter_s,
+        );
+        t.goal_filtered = Some(measured);
         let inputs = rewards::RewardInputs {
             robot,
             data: d,
@@ -295,6 +302,7 @@ impl RunningTask {
             v,
             dv,
             heading_velocity: hv,
+            goal_measured: measured,
             command: t.command,
             yaw_rate_command: commands::yaw_rate_command(cfg, t.heading_control, yaw, t.command[2]),
             action: &t.action,

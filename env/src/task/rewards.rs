@@ -38,6 +38,9 @@ pub struct RewardInputs<'a> {
     pub dv: f64,
     /// Base planar velocity in the heading frame.
     pub heading_velocity: [f64; 2],
+    /// What the goal terms compare with the command: (vx, vy) in the heading frame and the
+    /// yaw rate, low-passed by `goal_filter_s` (instantaneous when it is 0).
+    pub goal_measured: [f64; 3],
     /// Command (vx, vy, yaw rate).
     pub command: [f64; 3],
     /// The yaw rate the goal term tracks (the command, or the heading P control's).
@@ -71,11 +74,27 @@ fn clf_decay(i: &RewardInputs) -> f64 {
     ((i.dv + c.clf_alpha * i.v) / c.clf_decay_scale).clamp(0.0, 1.0)
 }
 fn goal_velocity(i: &RewardInputs) -> f64 {
-    let [vx, vy] = i.heading_velocity;
+    let [vx, vy, _] = i.goal_measured;
     (-((vx - i.command[0]).powi(2) + (vy - i.command[1]).powi(2)) / i.config.goal_sigma).exp()
 }
 fn goal_yaw_rate(i: &RewardInputs) -> f64 {
-    (-(i.data.qvel()[5] - i.yaw_rate_command).powi(2) / i.config.goal_sigma).exp()
+    (-(i.goal_measured[2] - i.yaw_rate_command).powi(2) / i.config.goal_sigma).exp()
+}
+
+/// One step of the goal terms' low-pass filter: `prev + (dt / tau) (u - prev)`, or `u`
+/// itself when `tau` is 0 or there is no previous value (the first step of an episode).
+pub fn goal_filter(prev: Option<[f64; 3]>, u: [f64; 3], dt: f64, tau: f64) -> [f64; 3] {
+    match prev {
+        Some(p) if tau > 0.0 => {
+            let k = (dt / tau).min(1.0);
+            [
+                p[0] + k * (u[0] - p[0]),
+                p[1] + k * (u[1] - p[1]),
+                p[2] + k * (u[2] - p[2]),
+            ]
+        }
+        _ => u,
+    }
 }
 fn contact_position(i: &RewardInputs) -> f64 {
     if !i.reference.stance_down {
@@ -236,4 +255,38 @@ pub fn evaluate(inputs: &RewardInputs, terms: &mut Vec<f64>) -> f64 {
         terms.push(if w == 0.0 { 0.0 } else { w * (t.value)(inputs) });
     }
     terms.iter().sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::goal_filter;
+
+    #[test]
+    fn the_goal_filter_passes_the_mean_of_a_sway_and_starts_on_the_first_value() {
+        // Off, or on the first step: the value itself.
+        assert_eq!(
+            goal_filter(Some([1.0; 3]), [2.0, 3.0, 4.0], 0.02, 0.0),
+            [2.0, 3.0, 4.0]
+        );
+        assert_eq!(
+            goal_filter(None, [2.0, 3.0, 4.0], 0.02, 0.3),
+            [2.0, 3.0, 4.0]
+        );
+        // A yaw rate of 0.5 +- 1.0 rad/s swaying at a 0.6 s stride, 50 Hz, tau 0.5 s: after
+        // 3 s the filtered value stays within 0.25 of the mean 0.5 (a first-order low pass
+        // leaves 1 / sqrt(1 + (w tau)^2) = 0.19 of the sway) while the raw one swings to
+        // -0.5 and 1.5.
+        let (dt, mut f) = (0.02, None);
+        let mut worst: f64 = 0.0;
+        for k in 0..300 {
+            let t = k as f64 * dt;
+            let u = 0.5 + (2.0 * std::f64::consts::PI * t / 0.6).sin();
+            let y = goal_filter(f, [0.0, 0.0, u], dt, 0.5);
+            f = Some(y);
+            if t > 3.0 - 0.6 {
+                worst = worst.max((y[2] - 0.5).abs());
+            }
+        }
+        assert!(worst < 0.25 && worst > 0.1, "filtered sway {worst}");
+    }
 }

@@ -97,6 +97,10 @@ pub(crate) struct EnvTask {
     /// overwrites).
     #[serde(default)]
     pub reward_terms: Vec<f64>,
+    /// The low-passed (vx, vy, yaw rate) of the goal terms (`rewards.goal_filter_s`); None
+    /// until the first step after a reset.
+    #[serde(default)]
+    pub goal_filtered: Option<[f64; 3]>,
     /// Reference and actual outputs at the current state, computed by `step` for its
     /// rewards and reused by the next `observe` (None after a reset, a latch or a new
     /// command).
