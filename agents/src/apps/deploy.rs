@@ -22,9 +22,19 @@ use std::sync::Arc;
 /// Pelvis height below which a deployed robot counts as fallen (the training termination).
 pub const FALL_HEIGHT_M: f64 = 0.25;
 
-/// Whether a robot at `qpos` is down: pelvis below [`FALL_HEIGHT_M`] or a non-finite state.
+/// Smallest upright component of the pelvis's z axis (its world z, `cos` of the tilt) of
+/// a robot that is up: below it (a tilt over 60 degrees) the robot counts as fallen.
+pub const FALL_UPRIGHT_MIN: f64 = 0.5;
+
+/// Whether a robot at `qpos` is down: pelvis below [`FALL_HEIGHT_M`], tilted by more than
+/// 60 degrees ([`FALL_UPRIGHT_MIN`]), or a non-finite state. For a unit quaternion
+/// `(w, x, y, z)` the pelvis z axis's world z is `1 - 2 (x^2 + y^2)`. The tilt catches a
+/// robot on its hands and knees, whose pelvis can stay above 0.25 m: a course run at
+/// 3 m/s once ended as a 36 s "timeout" with the G1 on all fours from 5 s on.
 pub fn fallen(qpos: &[f64]) -> bool {
-    qpos[2] < FALL_HEIGHT_M || !qpos.iter().all(|x| x.is_finite())
+    let (x, y) = (qpos[4], qpos[5]);
+    let upright = 1.0 - 2.0 * (x * x + y * y);
+    qpos[2] < FALL_HEIGHT_M || upright < FALL_UPRIGHT_MIN || !qpos.iter().all(|x| x.is_finite())
 }
 
 /// What a deployed run measured.
@@ -365,4 +375,26 @@ pub fn run_deployed_video(
         leg_clearance: clearance.stats(),
     };
     Ok((result, video))
+}
+
+#[cfg(test)]
+mod fall_tests {
+    use super::fallen;
+
+    /// A free-joint qpos: pelvis at height `z`, tilted by `angle` about x.
+    fn pose(z: f64, angle: f64) -> Vec<f64> {
+        let (s, c) = (0.5 * angle).sin_cos();
+        vec![0.0, 0.0, z, c, s, 0.0, 0.0]
+    }
+
+    #[test]
+    fn a_robot_is_down_when_low_tilted_or_diverged() {
+        assert!(!fallen(&pose(0.75, 0.0)));
+        // Running lean: 25 degrees.
+        assert!(!fallen(&pose(0.7, 25f64.to_radians())));
+        assert!(fallen(&pose(0.2, 0.0)));
+        // On all fours: pelvis at 0.4 m, torso pitched 80 degrees.
+        assert!(fallen(&pose(0.4, 80f64.to_radians())));
+        assert!(fallen(&[0.0, 0.0, f64::NAN, 1.0, 0.0, 0.0, 0.0]));
+    }
 }
