@@ -211,27 +211,19 @@ impl PolicyStep {
         phi: f64,
         after_substep: &(dyn Fn(usize, &mujoco_sys::Model, &mujoco_sys::Data) + Sync),
     ) {
-        let nj = robot.num_joints();
-        for i in 0..sim.num_envs() {
-            let a = &self.actions[i * nj..(i + 1) * nj];
-            let inputs = ObsInputs::actor(robot, sim.data(i), command, a, phi);
-            let row = &mut self.obs[i * ACTOR_OBS..(i + 1) * ACTOR_OBS];
-            write_observation(ACTOR_TERMS, &inputs, &[0.0; 4], &mut self.no_rng, row);
-        }
-        let out = policy.act(&self.obs);
-        for i in 0..sim.num_envs() {
-            for j in 0..nj {
-                self.actions[i * nj + j] = out[i * nj + j] as f64;
-            }
-            robot.action_to_targets(
-                &self.actions[i * nj..(i + 1) * nj],
-                &mut self.targets[i * nj..(i + 1) * nj],
-            );
-        }
-        sim.step_observed(&self.targets, after_substep);
+        let n = sim.num_envs();
+        self.step_each(
+            std::slice::from_ref(policy),
+            &vec![0; n],
+            robot,
+            sim,
+            &vec![command; n],
+            &vec![phi; n],
+            after_substep,
+        );
     }
 
-    /// [`PolicyStep::step_observed`] with a policy, command and phase per robot: robot `i`
+    /// One policy step with a policy, command and phase per robot: robot `i`
     /// runs `policies[which[i]]` on `commands[i]` at phase `phis[i]` (each policy that some
     /// robot runs acts on the whole batch once; its rows go to its robots).
     #[allow(clippy::too_many_arguments)]

@@ -51,7 +51,7 @@ pub struct PpoConfig {
     /// `sigma_j <- clamp(sigma_j, min, max)`. None (the authors' setting) leaves it free.
     /// With 6 k samples per iteration (the authors collect 98 k) the entropy bonus's
     /// constant gradient outweighs the surrogate's noisy one on `log_std`, and the noise
-    /// grows all run long (measured: sigma 0.66 -> 1.1 over 4000 walking iterations); a
+    /// grows all run long (measured: sigma 1.0 -> 1.8 over 4000 walking iterations); a
     /// bound keeps the training policy near the policy that is deployed (its mean).
     #[serde(default)]
     pub std_bounds: Option<[f64; 2]>,

@@ -301,7 +301,6 @@ impl RunningTask {
             eta: &e,
             v,
             dv,
-            heading_velocity: hv,
             goal_measured: measured,
             command: t.command,
             yaw_rate_command: commands::yaw_rate_command(cfg, t.heading_control, yaw, t.command[2]),

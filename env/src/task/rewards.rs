@@ -36,8 +36,6 @@ pub struct RewardInputs<'a> {
     pub v: f64,
     /// `V - V_prev` over the step (0 on the first step).
     pub dv: f64,
-    /// Base planar velocity in the heading frame.
-    pub heading_velocity: [f64; 2],
     /// What the goal terms compare with the command: (vx, vy) in the heading frame and the
     /// yaw rate, low-passed by `goal_filter_s` (instantaneous when it is 0).
     pub goal_measured: [f64; 3],
