@@ -353,3 +353,55 @@ fn standing_resets_start_at_rest_near_the_default_pose() {
     assert_eq!(key, "task.standing_reset_share");
     let _ = t.step(&vec![0.0; t.num_envs() * 21]);
 }
+
+/// With `vx_rate_limit` the observed forward command moves by at most `rate dt` per policy
+/// step, and a transition reset starts it at the reset gait's speed; without the limit
+/// the resampled commands step.
+#[test]
+fn a_rate_limited_forward_command_ramps() {
+    use chase_env::task::observations::{find_term, COMMAND_SCALE};
+    let (offset, _) = find_term(chase_env::task::ACTOR_TERMS, "command_vx_vy_yaw_rate").unwrap();
+    let largest_change = |rate: Option<f64>| -> (f64, Vec<f64>) {
+        let cfg = TaskConfig {
+            slowest_reset_share: 1.0,
+            resample_s: [0.1, 0.2],
+            vx_rate_limit: rate,
+            ..TaskConfig::default()
+        };
+        let n = 4;
+        let mut t = task_with(n, cfg);
+        let (mut obs, mut cobs) = (vec![0.0f32; n * ACTOR_OBS], vec![0.0f32; n * CRITIC_OBS]);
+        let zero = vec![0.0f32; n * 21];
+        t.observe(&mut obs, &mut cobs);
+        let vx = |obs: &[f32], i: usize| obs[i * ACTOR_OBS + offset] as f64 / COMMAND_SCALE;
+        let first: Vec<f64> = (0..n).map(|i| vx(&obs, i)).collect();
+        let mut prev = first.clone();
+        let mut largest = 0.0f64;
+        for _ in 0..25 {
+            let out = t.step(&zero);
+            t.observe(&mut obs, &mut cobs);
+            for (i, p) in prev.iter_mut().enumerate() {
+                let now = vx(&obs, i);
+                if !out.dones[i] {
+                    largest = largest.max((now - *p).abs());
+                }
+                *p = now;
+            }
+        }
+        (largest, first)
+    };
+    let dt = 0.02;
+    let (limited, first) = largest_change(Some(1.0));
+    let (stepped, _) = largest_change(None);
+    println!("largest change per step: {limited} limited, {stepped} stepped");
+    assert!(limited <= 1.0 * dt + 1e-4, "{limited}");
+    assert!(limited > 0.5 * dt, "the command never ramped: {limited}");
+    assert!(stepped > 0.1, "{stepped}");
+    for v in first {
+        assert!(
+            (v - SPEEDS[0]).abs() < 1e-4,
+            "reset command {v}, slowest gait {}",
+            SPEEDS[0]
+        );
+    }
+}

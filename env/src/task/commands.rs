@@ -6,6 +6,9 @@
 //! - heading P control: the goal's yaw rate is `clip(-yaw, wz range)` (heading 0 held);
 //! - heading plus lateral-position P(D) control: also `vy = clip(kp (y* - y) - kd dy)` toward
 //!   a target line `y*`, with `kp`, `kd`, `y*` drawn per episode.
+//!
+//! With `vx_rate_limit` the forward speed is slewed toward each new draw at that rate
+//! ([`slew`]) instead of stepped.
 use crate::task::config::TaskConfig;
 use rand::Rng;
 
@@ -47,6 +50,12 @@ pub fn draw(cfg: &TaskConfig, rng: &mut impl Rng) -> CommandDraw {
         heading_control,
         lateral,
     }
+}
+
+/// One step of a slew-rate limited command: `x + clip(target - x, -max_step, max_step)`
+/// (exactly `target` once within reach).
+pub fn slew(x: f64, target: f64, max_step: f64) -> f64 {
+    x + (target - x).clamp(-max_step, max_step)
 }
 
 /// Seconds until the next resample, uniform in `resample_s`.

@@ -162,6 +162,14 @@ pub struct TaskConfig {
     /// `[-max_lead_m, max_lag_m]` of the commanded one over every command segment.
     #[serde(default)]
     pub max_lead_m: f64,
+    /// Slew-rate limit of the forward command (m/s^2). A resampled forward speed is
+    /// approached at this rate instead of stepped to, as a deployed stack ramps its
+    /// commands (the start/stop protocol ramps at 0.8 m/s^2), and a reset on the
+    /// transition gait (`slowest_reset_share`) starts its command at that gait's speed
+    /// (clipped into `vx`) and ramps to the drawn one. The gait follows the slewed
+    /// command, with the phase carried over. None: commands step (default).
+    #[serde(default)]
+    pub vx_rate_limit: Option<f64>,
 }
 
 impl Default for TaskConfig {
@@ -186,6 +194,7 @@ impl Default for TaskConfig {
             adjust_reference: false,
             max_lag_m: 0.0,
             max_lead_m: 0.0,
+            vx_rate_limit: None,
         }
     }
 }
@@ -215,6 +224,14 @@ impl TaskConfig {
         ] {
             if !value.is_finite() || value < 0.0 {
                 return Err((key.into(), format!("must be finite and >= 0, got {value}")));
+            }
+        }
+        if let Some(rate) = self.vx_rate_limit {
+            if !(rate.is_finite() && rate > 0.0) {
+                return Err((
+                    "task.vx_rate_limit".into(),
+                    format!("must be finite and > 0 (m/s^2), got {rate}"),
+                ));
             }
         }
         let sum: f64 = self.command_shares.iter().sum();

@@ -225,6 +225,7 @@ impl RunningTask {
     pub fn set_command(&mut self, i: usize, command: [f64; 3]) {
         let t = &mut self.tasks[i];
         t.command = command;
+        t.vx_target = None;
         t.heading_control = false;
         t.lateral = None;
         t.next_resample = f64::INFINITY;
@@ -332,11 +333,26 @@ impl RunningTask {
             let cmd = commands::draw_velocity(&self.config, &mut rng);
             let next = t_now + commands::resample_delay(&self.config, &mut rng);
             let t = &mut self.tasks[i];
-            t.command = cmd;
+            match self.config.vx_rate_limit {
+                Some(_) => {
+                    t.command[1..].copy_from_slice(&cmd[1..]);
+                    t.vx_target = Some(cmd[0]);
+                }
+                None => t.command = cmd,
+            }
             t.next_resample = next;
             // Another command may pick another gait: the cached reference is stale, and
             // the phase clock carries over into the new gait.
             t.cache = None;
+            self.sync_gait(i);
+        }
+        if let (Some(rate), Some(target)) = (self.config.vx_rate_limit, self.tasks[i].vx_target) {
+            let max_step = rate * self.dt();
+            let t = &mut self.tasks[i];
+            t.command[0] = commands::slew(t.command[0], target, max_step);
+            if t.command[0] == target {
+                t.vx_target = None;
+            }
             self.sync_gait(i);
         }
         if let Some(lateral) = self.tasks[i].lateral {

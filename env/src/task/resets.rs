@@ -66,6 +66,16 @@ impl RunningTask {
         };
         self.sim.reset(i, &q, &v);
         let mut command = draw.command;
+        // A transition reset with a rate limit starts its command at the reset gait's
+        // speed and ramps to the drawn one.
+        let vx_target = match self.config.vx_rate_limit {
+            Some(_) if slowest && !standing => {
+                let [lo, hi] = self.config.vx;
+                command[0] = g.speed.clamp(lo, hi);
+                Some(draw.command[0])
+            }
+            _ => None,
+        };
         if draw.heading_control {
             command[2] = commands::yaw_rate_command(&self.config, true, yaw_of(&q[3..7]), 0.0);
         }
@@ -80,6 +90,7 @@ impl RunningTask {
             latch_key: (usize::MAX, false),
             reward_terms: vec![0.0; REWARD_TERMS.len()],
             gait: Some(gi.min(n_gaits - 1)),
+            vx_target,
             ..EnvTask::default()
         };
         // The clock starts on the reset gait and carries over into the command's.

@@ -101,6 +101,10 @@ pub(crate) struct EnvTask {
     /// until the first step after a reset.
     #[serde(default)]
     pub goal_filtered: Option<[f64; 3]>,
+    /// The forward speed the slewed command is ramping to (`task.vx_rate_limit`); None
+    /// once reached, and always without a rate limit.
+    #[serde(default)]
+    pub vx_target: Option<f64>,
     /// Reference and actual outputs at the current state, computed by `step` for its
     /// rewards and reused by the next `observe` (None after a reset, a latch or a new
     /// command).
