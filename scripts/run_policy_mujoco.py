@@ -119,10 +119,18 @@ def main():
     if abs(decimation * args.timestep - meta["policy_dt"]) > 1e-9:
         sys.exit(f"--timestep {args.timestep} does not divide the policy step {meta['policy_dt']}")
 
-    gait = min(dep["gaits"], key=lambda g: abs(g["speed"] - args.speed))
+    # The command picks the nearest gait (and start) inside the policy's forward range,
+    # the nearest of all when none is inside (the metadata's phase_convention).
+    lo, hi = dep["command_ranges"][0]
+
+    def pick(items):
+        inside = [x for x in items if lo <= x["speed"] <= hi] or items
+        return min(inside, key=lambda x: abs(x["speed"] - args.speed))
+
+    gait = pick(dep["gaits"])
     period = gait["period"]
     if args.start == "running":
-        start = min(dep["running_starts"], key=lambda s: abs(s["speed"] - args.speed))
+        start = pick(dep["running_starts"])
         qpos, qvel = np.array(start["qpos"]), np.array(start["qvel"])
         # Map the start onto this model by joint name.
         data.qpos[:7] = qpos[:7]

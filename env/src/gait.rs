@@ -495,6 +495,14 @@ impl GaitLibrary {
             .expect("a checked library has gaits")
     }
 
+    /// The gait nearest to `speed` among those inside `range` (a policy's forward command
+    /// range), or the nearest of all when none is inside: see [`nearest_within`].
+    pub fn nearest_within(&self, speed: f64, range: [f64; 2]) -> &Gait {
+        let i = nearest_within(&self.gaits, speed, range, |g| g.speed)
+            .expect("a checked library has gaits");
+        &self.gaits[i]
+    }
+
     /// For each output frame, the index of its mirror frame.
     pub fn frame_partners(&self) -> Vec<usize> {
         self.frames
@@ -716,5 +724,62 @@ pub fn fit_gait_with(
         nodes,
         fit_error: (err_pos, err_ang),
         report,
+    }
+}
+
+/// How far outside a range (m/s) a gait's stored speed may lie and still count as inside.
+const SPEED_TOLERANCE: f64 = 1e-6;
+
+/// The index of the item whose `key` (a speed) is nearest `speed` among the items with
+/// `range[0] <= key <= range[1]` (to 1e-6 m/s), or among all items when none is inside;
+/// None if `items` is empty.
+///
+/// A policy's command picks its gait by this rule (training, deployment, policy sets).
+/// At the end of a range the plain nearest can fall outside it: on the merged library a
+/// 1.1 m/s command is exactly as near the 1.0 m/s walking gait as the 1.2 m/s running
+/// one, and the first of two equals is the walking gait, which a running policy
+/// (1.1-3.7 m/s) does not run on.
+pub fn nearest_within<T>(
+    items: &[T],
+    speed: f64,
+    range: [f64; 2],
+    key: impl Fn(&T) -> f64,
+) -> Option<usize> {
+    let distance = |i: &usize| (key(&items[*i]) - speed).abs();
+    // A gait solved "at 0 m/s" may store -9e-18.
+    let inside = |i: &usize| {
+        (range[0] - SPEED_TOLERANCE..=range[1] + SPEED_TOLERANCE).contains(&key(&items[*i]))
+    };
+    let pick = |pool: &mut dyn Iterator<Item = usize>| {
+        pool.min_by(|a, b| distance(a).total_cmp(&distance(b)))
+    };
+    pick(&mut (0..items.len()).filter(inside)).or_else(|| pick(&mut (0..items.len())))
+}
+
+#[cfg(test)]
+mod nearest_tests {
+    use super::nearest_within;
+
+    #[test]
+    fn a_command_at_the_end_of_its_range_picks_a_gait_inside_it() {
+        let speeds = [
+            -9.050731179009428e-18,
+            0.5,
+            1.0000000000000004,
+            1.1999999999999997,
+            1.4,
+        ];
+        let key = |v: &f64| *v;
+        // The plain nearest of 1.1 is the walking gait (the first of two equals).
+        let plain = nearest_within(&speeds, 1.1, [f64::NEG_INFINITY, f64::INFINITY], key);
+        assert_eq!(plain, Some(2));
+        assert_eq!(nearest_within(&speeds, 1.1, [1.1, 3.7], key), Some(3));
+        assert_eq!(nearest_within(&speeds, 1.1, [0.0, 1.1], key), Some(2));
+        // The stepping-in-place gait, stored a hair below 0, is inside [0, 1.1].
+        assert_eq!(nearest_within(&speeds, 0.0, [0.0, 1.1], key), Some(0));
+        assert_eq!(nearest_within(&speeds, 3.0, [1.1, 3.7], key), Some(4));
+        // No gait inside: the nearest of all.
+        assert_eq!(nearest_within(&speeds, 2.0, [1.8, 2.5], key), Some(4));
+        assert_eq!(nearest_within(&[] as &[f64], 1.0, [0.0, 1.0], key), None);
     }
 }

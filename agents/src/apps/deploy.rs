@@ -32,8 +32,7 @@ pub const FALL_UPRIGHT_MIN: f64 = 0.5;
 /// robot on its hands and knees, whose pelvis can stay above 0.25 m: a course run at
 /// 3 m/s once ended as a 36 s "timeout" with the G1 on all fours from 5 s on.
 pub fn fallen(qpos: &[f64]) -> bool {
-    let (x, y) = (qpos[4], qpos[5]);
-    let upright = 1.0 - 2.0 * (x * x + y * y);
+    let upright = chase_env::task::terminations::pelvis_upright(qpos);
     qpos[2] < FALL_HEIGHT_M || upright < FALL_UPRIGHT_MIN || !qpos.iter().all(|x| x.is_finite())
 }
 
@@ -58,15 +57,6 @@ pub struct DeployResult {
     pub worst_speed_error: f64,
     /// Leg clearance while up.
     pub leg_clearance: crate::eval::ClearanceStats,
-}
-
-/// The index of the item of `items` whose `speed` is nearest `speed` (None if empty).
-pub fn nearest_by_speed<T>(items: &[T], speed: f64, key: impl Fn(&T) -> f64) -> Option<usize> {
-    (0..items.len()).min_by(|&a, &b| {
-        (key(&items[a]) - speed)
-            .abs()
-            .total_cmp(&(key(&items[b]) - speed).abs())
-    })
 }
 
 /// Where a deployed run starts: the policy's trained gait nearest the commanded speed, its
@@ -96,10 +86,12 @@ impl DeployStart {
                 meta.format
             ))
         })?;
-        let gait = nearest_by_speed(&dep.gaits, speed, |g| g.speed)
+        // The gait and start the command picks inside the policy's forward range.
+        let range = dep.command_ranges[0];
+        let gait = chase_env::gait::nearest_within(&dep.gaits, speed, range, |g| g.speed)
             .map(|i| &dep.gaits[i])
             .ok_or_else(|| TrainError::Refused("the policy lists no trained gait".into()))?;
-        let start = nearest_by_speed(&dep.running_starts, speed, |s| s.speed)
+        let start = chase_env::gait::nearest_within(&dep.running_starts, speed, range, |s| s.speed)
             .map(|i| &dep.running_starts[i])
             .ok_or_else(|| TrainError::Refused("the policy lists no running start".into()))?;
         let physics_dt = robot.model.timestep();

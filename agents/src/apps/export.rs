@@ -137,7 +137,8 @@ pub const PD_LAW: &str = "q_target = default_joint_pos + action_scale * action; 
 
 /// The gait clock of the running task, in words.
 pub const PHASE_CONVENTION: &str = "phi = ((t + t0) / period) mod 1 over the two-step cycle \
-     of the commanded speed's gait (the nearest trained gait), t the time since the start and \
+     of the commanded speed's gait (the nearest trained gait whose speed lies in the forward \
+     command range, command_ranges[0]; the nearest of all when none does), t the time since the start and \
      t0 the start state's phase times the period; the observation holds (sin 2 pi phi, \
      cos 2 pi phi). Phase 0 is the touchdown of `phase_zero_touchdown`, phase 0.5 that of the \
      other foot. When a new command picks another gait, phi carries over (plus 0.5 when the \

@@ -12,11 +12,12 @@
 //!   is kept, plus 0.5 when the two gaits' phase-0 touchdown feet differ;
 //! - the policy step ([`PolicyStep`]), then `phi <- (phi + dt / T_g) mod 1` (the training
 //!   task's clock).
-use crate::deploy::{nearest_by_speed, DeployStart, PolicyStep};
+use crate::deploy::{DeployStart, PolicyStep};
 use crate::error::TrainError;
 use crate::export::TrainedGait;
 use crate::policy_set::PolicySet;
 use chase_env::batch::BatchedSim;
+use chase_env::gait::nearest_within;
 use chase_env::spatial::{heading_velocity, yaw_of};
 use chase_env::Robot;
 
@@ -113,9 +114,11 @@ impl<'a> SetDriver<'a> {
         self.dt
     }
 
-    /// The trained gait of policy `policy` nearest the forward command `vx`.
+    /// The trained gait of policy `policy` that the forward command `vx` picks: the nearest
+    /// inside the policy's forward command range (`chase_env::gait::nearest_within`).
     fn nearest(&self, policy: usize, vx: f64) -> usize {
-        nearest_by_speed(self.gaits[policy], vx, |g| g.speed).expect("checked non-empty")
+        nearest_within(self.gaits[policy], vx, self.ranges[policy][0], |g| g.speed)
+            .expect("checked non-empty")
     }
 
     /// Robot `i`'s active gait.

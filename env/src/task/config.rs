@@ -170,6 +170,13 @@ pub struct TaskConfig {
     /// command, with the phase carried over. None: commands step (default).
     #[serde(default)]
     pub vx_rate_limit: Option<f64>,
+    /// Early termination on a tilted pelvis: the episode fails when the world-z component
+    /// of the pelvis's z axis falls below this (cos of the largest tilt; 0.5 is the 60
+    /// degrees that the deployed protocols count as a fall, 0.7 about 45 degrees). A
+    /// walking policy that trained without it walks bent over at the hips, its pelvis
+    /// pitched 55-65 degrees, with the pelvis still 0.67 m up (0 = off; default 0).
+    #[serde(default)]
+    pub min_pelvis_upright: f64,
 }
 
 impl Default for TaskConfig {
@@ -195,6 +202,7 @@ impl Default for TaskConfig {
             max_lag_m: 0.0,
             max_lead_m: 0.0,
             vx_rate_limit: None,
+            min_pelvis_upright: 0.0,
         }
     }
 }
@@ -225,6 +233,12 @@ impl TaskConfig {
             if !value.is_finite() || value < 0.0 {
                 return Err((key.into(), format!("must be finite and >= 0, got {value}")));
             }
+        }
+        if !(0.0..1.0).contains(&self.min_pelvis_upright) {
+            return Err((
+                "task.min_pelvis_upright".into(),
+                format!("must be in [0, 1), got {}", self.min_pelvis_upright),
+            ));
         }
         if let Some(rate) = self.vx_rate_limit {
             if !(rate.is_finite() && rate > 0.0) {

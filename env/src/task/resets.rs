@@ -26,7 +26,7 @@ impl RunningTask {
         let slowest = rng.random_bool(self.config.slowest_reset_share);
         let resample = commands::resample_delay(&self.config, rng);
         let gi = match (slowest, self.config.reset_gait_speed) {
-            (true, Some(speed)) => self.gait_index(speed),
+            (true, Some(speed)) => self.reset_gait_index(speed),
             (true, None) => 0,
             (false, _) => self.gait_index(draw.command[0]),
         };
@@ -136,8 +136,17 @@ impl RunningTask {
         )
     }
 
+    /// The index of the gait a forward command `vx` picks: the nearest inside the task's
+    /// `vx` range ([`crate::gait::nearest_within`]).
     pub(super) fn gait_index(&self, vx: f64) -> usize {
-        let g = self.library.nearest(vx);
+        crate::gait::nearest_within(&self.library.gaits, vx, self.config.vx, |g| g.speed)
+            .unwrap_or(0)
+    }
+
+    /// The index of the gait nearest `speed` over the whole library: the transition
+    /// resets' gait (`reset_gait_speed`), which may lie outside the command range.
+    fn reset_gait_index(&self, speed: f64) -> usize {
+        let g = self.library.nearest(speed);
         self.library
             .gaits
             .iter()

@@ -39,7 +39,20 @@ pub const TERMINATION_TERMS: &[TerminationTerm] = &[
         name: "ran_ahead_of_command",
         fires: |i| i.config.max_lead_m > 0.0 && i.lag < -i.config.max_lead_m,
     },
+    TerminationTerm {
+        name: "pelvis_tilted",
+        fires: |i| {
+            i.config.min_pelvis_upright > 0.0
+                && pelvis_upright(i.qpos) < i.config.min_pelvis_upright
+        },
+    },
 ];
+
+/// The world-z component of the pelvis's z axis, `1 - 2 (x^2 + y^2)` of its w-first
+/// quaternion `qpos[3..7]`: 1 upright, cos(theta) at a tilt theta, below 0 upside down.
+pub fn pelvis_upright(qpos: &[f64]) -> f64 {
+    1.0 - 2.0 * (qpos[4] * qpos[4] + qpos[5] * qpos[5])
+}
 
 /// The index in [`TERMINATION_TERMS`] of the first failure condition that fires, if any.
 pub fn failure(inputs: &TerminationInputs) -> Option<usize> {
@@ -94,6 +107,7 @@ pub fn episode_end_names() -> Vec<&'static str> {
         "end_non_finite_state",
         "end_fell_behind_command",
         "end_ran_ahead_of_command",
+        "end_pelvis_tilted",
         "end_time_limit",
     ];
     debug_assert_eq!(NAMES.len(), TERMINATION_TERMS.len() + 2);
@@ -121,6 +135,33 @@ pub fn timed_out(config: &TaskConfig, steps: u64, dt: f64) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A pelvis pitched 60 degrees (upright 0.5) fails against a 0.7 bound, with the
+    /// tilt term; it does not without the bound, or upright.
+    #[test]
+    fn a_tilted_pelvis_ends_the_episode() {
+        let half = 30f64.to_radians();
+        let mut qpos = vec![0.0; 7];
+        qpos[2] = 0.7;
+        qpos[3..7].copy_from_slice(&[half.cos(), 0.0, half.sin(), 0.0]);
+        assert!((pelvis_upright(&qpos) - 0.5).abs() < 1e-12);
+        let fires = |min_pelvis_upright: f64, qpos: &[f64]| {
+            let config = TaskConfig {
+                min_pelvis_upright,
+                ..TaskConfig::default()
+            };
+            failure(&TerminationInputs {
+                config: &config,
+                qpos,
+                lag: 0.0,
+            })
+            .map(|k| TERMINATION_TERMS[k].name)
+        };
+        assert_eq!(fires(0.7, &qpos), Some("pelvis_tilted"));
+        assert_eq!(fires(0.0, &qpos), None);
+        let upright = [0.0, 0.0, 0.7, 1.0, 0.0, 0.0, 0.0];
+        assert_eq!(fires(0.7, &upright), None);
+    }
 
     #[test]
     fn episode_end_columns_name_the_terms_in_order() {
