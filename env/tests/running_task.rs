@@ -405,3 +405,34 @@ fn a_rate_limited_forward_command_ramps() {
         );
     }
 }
+
+/// `zero_command_share` 1 makes every draw the zero command (at reset and on resample);
+/// the default draws from the ranges.
+#[test]
+fn a_zero_command_share_draws_zero_commands() {
+    use chase_env::task::commands::draw_velocity;
+    use rand::SeedableRng;
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(5);
+    let all_zero = TaskConfig {
+        vx: [0.0, 1.1],
+        zero_command_share: 1.0,
+        ..TaskConfig::default()
+    };
+    let some = TaskConfig {
+        zero_command_share: 0.3,
+        ..all_zero.clone()
+    };
+    assert!((0..50).all(|_| draw_velocity(&all_zero, &mut rng) == [0.0; 3]));
+    let zeros = (0..2000)
+        .filter(|_| draw_velocity(&some, &mut rng) == [0.0; 3])
+        .count();
+    assert!(
+        (450..750).contains(&zeros),
+        "{zeros} of 2000 at a share of 0.3"
+    );
+    let none = TaskConfig {
+        zero_command_share: 0.0,
+        ..all_zero
+    };
+    assert!((0..50).all(|_| draw_velocity(&none, &mut rng) != [0.0; 3]));
+}

@@ -23,8 +23,13 @@ pub struct CommandDraw {
     pub lateral: Option<(f64, f64, f64)>,
 }
 
-/// Draws `(vx, vy, wz)` uniformly from the config's ranges.
+/// Draws `(vx, vy, wz)` uniformly from the config's ranges, or, with probability
+/// `zero_command_share` (drawn only when above 0, so configs without it draw what they
+/// drew before), the zero command.
 pub fn draw_velocity(cfg: &TaskConfig, rng: &mut impl Rng) -> [f64; 3] {
+    if cfg.zero_command_share > 0.0 && rng.random_bool(cfg.zero_command_share) {
+        return [0.0; 3];
+    }
     [
         rng.random_range(cfg.vx[0]..cfg.vx[1]),
         rng.random_range(cfg.vy[0]..cfg.vy[1]),

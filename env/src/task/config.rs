@@ -177,6 +177,11 @@ pub struct TaskConfig {
     /// pitched 55-65 degrees, with the pelvis still 0.67 m up (0 = off; default 0).
     #[serde(default)]
     pub min_pelvis_upright: f64,
+    /// Share of command draws (at resets and resamples) that are the zero command
+    /// (0, 0, 0): with commands uniform on 0-1.1 m/s a walking policy saw under 10 % of
+    /// them near standing still (default 0).
+    #[serde(default)]
+    pub zero_command_share: f64,
 }
 
 impl Default for TaskConfig {
@@ -203,6 +208,7 @@ impl Default for TaskConfig {
             max_lead_m: 0.0,
             vx_rate_limit: None,
             min_pelvis_upright: 0.0,
+            zero_command_share: 0.0,
         }
     }
 }
@@ -221,6 +227,7 @@ impl TaskConfig {
         for (key, share) in [
             ("task.slowest_reset_share", self.slowest_reset_share),
             ("task.standing_reset_share", self.standing_reset_share),
+            ("task.zero_command_share", self.zero_command_share),
         ] {
             if !(0.0..=1.0).contains(&share) {
                 return Err((key.into(), format!("must be in [0, 1], got {share}")));
