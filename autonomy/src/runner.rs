@@ -27,6 +27,17 @@ pub struct FilterConfig {
     pub rate: f64,
     /// First-order low-pass cut-off on the command (rad/s); 0 disables it.
     pub lowpass_rad_s: f64,
+    /// Largest rise of the sent forward command (m/s^2), the last stage before the robot;
+    /// a fall passes at once, so every slow-down the safety layer asks for is sent
+    /// unchanged. The trained G1 policies learned commands slewed at 1 m/s^2
+    /// (`task.vx_rate_limit`); near obstacles the filtered command swings by more than
+    /// 1 m/s within a second. The run starts with the course speed as the last command.
+    /// 0 disables it (default). Measured on the G1 with the session-5 headline set (`chase
+    /// course bench --policy checkpoints/headline --seeds 10 --speeds 2.0,3.0`): at 1.0,
+    /// 10 % / 0 % success as without it (collisions at 2 m/s 9 -> 5 runs, falls 8 -> 9),
+    /// so `configs/autonomy/g1.toml` leaves it off.
+    #[serde(default)]
+    pub vx_accel_limit: f64,
 }
 
 impl Default for FilterConfig {
@@ -36,6 +47,7 @@ impl Default for FilterConfig {
             sigma: 0.1,
             rate: 4.0,
             lowpass_rad_s: 0.0,
+            vx_accel_limit: 0.0,
         }
     }
 }
@@ -266,7 +278,15 @@ pub fn run_course_on<R: CourseRobot>(
     let (mut collision_ticks, mut min_clear, mut min_h) = (0usize, f64::INFINITY, f64::INFINITY);
     let (mut dev_sum, mut ticks, mut mpc_failures) = (0.0, 0usize, 0usize);
     let (mut sor_sweeps, mut sor_update) = (0usize, 0.0f64);
-    let mut sent = BodyCommand::default();
+    // With the forward rise limit the run starts as if the course speed had been sent.
+    let mut sent = BodyCommand {
+        vx: if stack.filter.vx_accel_limit > 0.0 {
+            speed
+        } else {
+            0.0
+        },
+        ..BodyCommand::default()
+    };
     let mut have_map = false;
     let mut trace = vec![];
     let (mut reached, mut fell) = (false, false);
@@ -348,6 +368,14 @@ pub fn run_course_on<R: CourseRobot>(
             c
         } else {
             nominal
+        };
+        let cmd = if stack.filter.vx_accel_limit > 0.0 {
+            BodyCommand {
+                vx: cmd.vx.min(sent.vx + stack.filter.vx_accel_limit * dt),
+                ..cmd
+            }
+        } else {
+            cmd
         };
         sent = cmd;
         dev_sum += ((cmd.vx - nominal.vx).powi(2)
@@ -532,6 +560,13 @@ impl StackConfig {
             return Err(bad(
                 "poisson.footprint_length",
                 "footprint must be positive, inflation >= 1".into(),
+            ));
+        }
+        let a = self.filter.vx_accel_limit;
+        if !(a.is_finite() && a >= 0.0) {
+            return Err(bad(
+                "filter.vx_accel_limit",
+                format!("must be finite and >= 0 (m/s^2), got {a}"),
             ));
         }
         if self.mpc.steps == 0 || self.mpc.dt.is_nan() || self.mpc.dt <= 0.0 {

@@ -356,3 +356,44 @@ fn a_map_too_large_to_allocate_is_refused_by_key() {
         "{e}"
     );
 }
+
+/// `filter.vx_accel_limit` bounds how fast the sent forward command rises (the trace holds
+/// every tenth tick: 0.1 s apart) while its falls pass at once, and the same course still
+/// runs without a collision; without the limit the command rises faster somewhere.
+#[test]
+fn the_forward_rise_limit_bounds_the_sent_command() {
+    let c = course(
+        vec![
+            Obstacle::Post {
+                x: 4.0,
+                y: 0.1,
+                radius: 0.2,
+            },
+            Obstacle::Wall {
+                from: [8.0, -5.0],
+                to: [8.0, 0.3],
+                thickness: 0.2,
+            },
+        ],
+        12.0,
+    );
+    let largest = |limit: f64| {
+        let mut stack = StackConfig::default();
+        stack.filter.vx_accel_limit = limit;
+        let r = run_course(&c, &stack, 2.0, true, 0, true).unwrap();
+        let (mut rise, mut fall) = (0.0f64, 0.0f64);
+        for w in r.trace.windows(2) {
+            let d = w[1].sent.vx - w[0].sent.vx;
+            rise = rise.max(d);
+            fall = fall.max(-d);
+        }
+        (rise, fall, r.collision_ticks)
+    };
+    let (rise, fall, collisions) = largest(0.5);
+    let (free_rise, _, _) = largest(0.0);
+    println!("largest rise {rise:.3} (unlimited {free_rise:.3}), fall {fall:.3} per 0.1 s");
+    assert!(rise <= 0.5 * 0.1 + 1e-9, "{rise}");
+    assert!(free_rise > 0.5 * 0.1, "{free_rise}");
+    assert!(fall > rise, "the falls were limited too: {fall} vs {rise}");
+    assert_eq!(collisions, 0);
+}
