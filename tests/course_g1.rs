@@ -14,9 +14,11 @@ use chase_env::config::repo_root;
 use chase_env::{Robot, RobotConfig};
 use rand::SeedableRng;
 
-/// The campaign's running policy (the single-speed 3.6 m/s policies cannot steer: they
-/// trained on yaw rates within +-0.05 rad/s).
-const POLICY: &str = "checkpoints/running/policy.pt";
+/// The headline set's running policy (the single-speed 3.6 m/s policies cannot steer:
+/// they trained on yaw rates within +-0.05 rad/s). The session-3 `checkpoints/running`
+/// follows about 3 % of a lateral command, drifted 1.03 m sideways over this 15 m course
+/// and ran past its 0.75 m goal circle.
+const POLICY: &str = "checkpoints/running-slew-std/policy.pt";
 const SPEED: f64 = 3.0;
 
 fn course(length: f64, obstacles: Vec<Obstacle>) -> Course {
