@@ -82,7 +82,10 @@ fn set_file(dir: &Path, walking_hi: f64) -> PathBuf {
 #[test]
 fn a_set_switches_at_its_thresholds() {
     let robot = Robot::load_default().unwrap();
-    let d = dir();
+    // Its own folder: the other tests of this binary run beside it in the shared one, and
+    // this test removes its folder at the end.
+    let d = dir().join("switch");
+    std::fs::create_dir_all(&d).unwrap();
     policy(&robot, &d.join("walking.pt"), [0.0, 1.1], 1.0, 1.5, "left");
     policy(&robot, &d.join("running.pt"), [1.1, 3.7], 2.0, 0.6, "right");
     // A range beyond what the walking policy trained on is refused by key.
