@@ -119,12 +119,13 @@ def main():
     if abs(decimation * args.timestep - meta["policy_dt"]) > 1e-9:
         sys.exit(f"--timestep {args.timestep} does not divide the policy step {meta['policy_dt']}")
 
-    # The command picks the nearest gait (and start) inside the policy's forward range,
-    # the nearest of all when none is inside (the metadata's phase_convention).
+    # The command picks the nearest gait (and start) inside the policy's forward range
+    # (to 1e-6 m/s: the 0 m/s gait stores -9e-18), the nearest of all when none is inside
+    # (the metadata's phase_convention).
     lo, hi = dep["command_ranges"][0]
 
     def pick(items):
-        inside = [x for x in items if lo <= x["speed"] <= hi] or items
+        inside = [x for x in items if lo - 1e-6 <= x["speed"] <= hi + 1e-6] or items
         return min(inside, key=lambda x: abs(x["speed"] - args.speed))
 
     gait = pick(dep["gaits"])
