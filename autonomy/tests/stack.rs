@@ -180,9 +180,9 @@ fn an_infeasible_start_still_returns_a_command() {
     );
 }
 
-#[test]
-fn a_short_course_runs_end_to_end_and_collides_without_the_safety_layer() {
-    let c = course(
+/// A 12 m course with a post near the line at 4 m and a wall across most of it at 8 m.
+fn post_and_wall() -> Course {
+    course(
         vec![
             Obstacle::Post {
                 x: 4.0,
@@ -196,7 +196,12 @@ fn a_short_course_runs_end_to_end_and_collides_without_the_safety_layer() {
             },
         ],
         12.0,
-    );
+    )
+}
+
+#[test]
+fn a_short_course_runs_end_to_end_and_collides_without_the_safety_layer() {
+    let c = post_and_wall();
     let stack = StackConfig::default();
     let on = run_course(&c, &stack, 2.0, true, 0, false).unwrap();
     println!(
@@ -362,21 +367,7 @@ fn a_map_too_large_to_allocate_is_refused_by_key() {
 /// runs without a collision; without the limit the command rises faster somewhere.
 #[test]
 fn the_forward_rise_limit_bounds_the_sent_command() {
-    let c = course(
-        vec![
-            Obstacle::Post {
-                x: 4.0,
-                y: 0.1,
-                radius: 0.2,
-            },
-            Obstacle::Wall {
-                from: [8.0, -5.0],
-                to: [8.0, 0.3],
-                thickness: 0.2,
-            },
-        ],
-        12.0,
-    );
+    let c = post_and_wall();
     let largest = |limit: f64| {
         let mut stack = StackConfig::default();
         stack.filter.vx_accel_limit = limit;

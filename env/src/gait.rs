@@ -495,14 +495,6 @@ impl GaitLibrary {
             .expect("a checked library has gaits")
     }
 
-    /// The gait nearest to `speed` among those inside `range` (a policy's forward command
-    /// range), or the nearest of all when none is inside: see [`nearest_within`].
-    pub fn nearest_within(&self, speed: f64, range: [f64; 2]) -> &Gait {
-        let i = nearest_within(&self.gaits, speed, range, |g| g.speed)
-            .expect("a checked library has gaits");
-        &self.gaits[i]
-    }
-
     /// For each output frame, the index of its mirror frame.
     pub fn frame_partners(&self) -> Vec<usize> {
         self.frames

@@ -198,7 +198,7 @@ impl RunningTask {
     fn fresh_outputs(&self, i: usize) -> Outputs {
         let robot = self.sim.robot();
         let t = &self.tasks[i];
-        let g = self.library.nearest_within(t.command[0], self.config.vx);
+        let g = self.command_gait(t.command[0]);
         let phi = t.phase(g, self.dt());
         let r = reference_at(
             g,
@@ -273,7 +273,7 @@ impl RunningTask {
         let (robot, cfg, dt) = (self.sim.robot(), &self.config, self.dt());
         t.steps += 1;
         let d = self.sim.data(i);
-        let g = self.library.nearest_within(t.command[0], self.config.vx);
+        let g = self.command_gait(t.command[0]);
         let phi = t.phase(g, dt);
         let r = reference_at(g, phi, &robot.mirror, &self.frame_partners, cfg, t.command);
         let nv = robot.model.nv();
@@ -401,10 +401,7 @@ impl VecEnv for RunningTask {
                 .enumerate()
                 .for_each(|(i, ((o, co), t))| {
                     let d = this.sim.data(i);
-                    let phi = t.phase(
-                        this.library.nearest_within(t.command[0], this.config.vx),
-                        dt,
-                    );
+                    let phi = t.phase(this.command_gait(t.command[0]), dt);
                     // The outputs `step` computed for this state, else computed here.
                     let outputs = t.cache.clone().unwrap_or_else(|| this.fresh_outputs(i));
                     let inputs = observations::inputs(robot, d, t, phi, &outputs);

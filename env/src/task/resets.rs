@@ -143,6 +143,11 @@ impl RunningTask {
             .unwrap_or(0)
     }
 
+    /// The gait a forward command `vx` picks ([`RunningTask::gait_index`]).
+    pub(super) fn command_gait(&self, vx: f64) -> &crate::gait::Gait {
+        &self.library.gaits[self.gait_index(vx)]
+    }
+
     /// The index of the gait nearest `speed` over the whole library: the transition
     /// resets' gait (`reset_gait_speed`), which may lie outside the command range.
     fn reset_gait_index(&self, speed: f64) -> usize {
@@ -161,7 +166,7 @@ impl RunningTask {
             Some((r, _, _)) => (r.domain, r.stance, r.mirrored),
             None => {
                 let t = &self.tasks[i];
-                let g = &self.library.gaits[self.gait_index(t.command[0])];
+                let g = self.command_gait(t.command[0]);
                 let r = g.eval(
                     t.phase(g, self.dt()),
                     &self.sim.robot().mirror,
