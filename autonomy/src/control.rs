@@ -68,6 +68,13 @@ pub struct LayeredConfig {
     pub heading_gain: f64,
     /// Lateral-offset gain (1/s).
     pub lateral_gain: f64,
+    /// Pure-pursuit look-ahead (m); 0 keeps the heading on the path and corrects the
+    /// offset by lateral velocity. With `L > 0` the robot heads for the point `L` ahead on
+    /// the offset line, `psi_d = psi_path + atan2(-(e - offset), L)`, and moves along its
+    /// heading at the commanded speed (`vx = speed cos(psi_d - psi)`, `vy = speed
+    /// sin(psi_d - psi)`, `wz = k_psi (psi_d - psi)`; `lateral_gain` unused): a robot that
+    /// follows lateral commands poorly turns where a single integrator would sidestep.
+    pub pursuit_lookahead: f64,
     /// Odometry rate (Hz).
     pub odometry_hz: f64,
     /// Odometry latency (s).
@@ -83,6 +90,7 @@ impl Default for LayeredConfig {
         LayeredConfig {
             heading_gain: 1.5,
             lateral_gain: 1.0,
+            pursuit_lookahead: 0.0,
             odometry_hz: 10.0,
             odometry_latency: 0.05,
             odometry_pos_noise: 0.02,
@@ -158,6 +166,15 @@ impl LayeredController {
             return BodyCommand::default();
         };
         let f = self.path.locate(p.x, p.y);
+        let lookahead = self.config.pursuit_lookahead;
+        if lookahead > 0.0 {
+            let rel = wrap_angle(f.heading + (-(f.lateral - offset)).atan2(lookahead) - p.yaw);
+            return BodyCommand {
+                vx: speed * rel.cos(),
+                vy: speed * rel.sin(),
+                wz: self.config.heading_gain * rel,
+            };
+        }
         let wz = self.config.heading_gain * wrap_angle(f.heading - p.yaw);
         // Lateral correction is along the path normal; express it in the body frame.
         let v_norm = -self.config.lateral_gain * (f.lateral - offset);
@@ -254,5 +271,45 @@ impl Detour {
             best.1
         };
         self.offset
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    /// A noise-free controller on the straight path whose odometry reads `pose`.
+    fn at(pose: Pose2, pursuit: f64) -> LayeredController {
+        let config = LayeredConfig {
+            pursuit_lookahead: pursuit,
+            odometry_pos_noise: 0.0,
+            odometry_yaw_noise: 0.0,
+            odometry_latency: 0.0,
+            ..LayeredConfig::default()
+        };
+        let mut c = LayeredController::new(config, Path::straight(20.0));
+        c.observe(0.0, pose, &mut rand_pcg::Pcg64Mcg::seed_from_u64(0));
+        c
+    }
+
+    #[test]
+    fn pursuit_turns_toward_the_offset_line_where_lateral_control_sidesteps() {
+        // 1 m left of the path, heading along it, at 2 m/s.
+        let pose = Pose2 {
+            x: 3.0,
+            y: 1.0,
+            yaw: 0.0,
+        };
+        let lateral = at(pose, 0.0).command(2.0, 0.0);
+        assert!(lateral.wz.abs() < 1e-12 && lateral.vy < -0.5, "{lateral:?}");
+        let pursuit = at(pose, 2.0).command(2.0, 0.0);
+        let rel = (-1.0f64).atan2(2.0);
+        assert!((pursuit.wz - 1.5 * rel).abs() < 1e-9, "{pursuit:?}");
+        assert!((pursuit.vx - 2.0 * rel.cos()).abs() < 1e-9);
+        assert!((pursuit.vx.hypot(pursuit.vy) - 2.0).abs() < 1e-9);
+        // On the offset line and along it: straight ahead.
+        let on_line = at(pose, 2.0).command(2.0, 1.0);
+        assert!(on_line.wz.abs() < 1e-12 && (on_line.vx - 2.0).abs() < 1e-12);
     }
 }

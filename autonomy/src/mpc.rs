@@ -1,7 +1,18 @@
-//! CBF-constrained MPC on a single integrator in (x, y, yaw), solved by SQP with clarabel.
+//! CBF-constrained MPC in (x, y, yaw), solved by SQP with clarabel.
 //!
-//! x_{k+1} = x_k + dt u_k (u world-frame), k = 0..N-1. The states are eliminated
-//! (x_k = x_0 + dt sum_{j<k} u_j), so the decision vector is z = (u_0..u_{N-1}, s_1..s_N):
+//! The robot answers a command u (world frame) through the response model of
+//! [`ResponseModel`]: a first-order lag with steady-state gains G (body-frame gains
+//! (g_x, g_y) on the velocity, g_yaw on the yaw rate),
+//!
+//!   v_k = beta v_{k-1} + (1 - beta) G(psi_k) u_k,   x_{k+1} = x_k + dt v_k,
+//!   beta = exp(-dt / T),  v_{-1} = the model's velocity from the commands already sent,
+//!
+//! so `T = 0`, `G = I` is the single integrator x_{k+1} = x_k + dt u_k. The states are
+//! eliminated,
+//!
+//!   x_{k+1} = x_0 + dt v_{-1} sum_{i<=k} beta^{i+1} + dt sum_{j<=k} (1 - beta^{k-j+1}) G_j u_j,
+//!
+//! so the decision vector is z = (u_0..u_{N-1}, s_1..s_N):
 //!
 //!   min  sum_k w_k (u_k - u_d)^T W_k (u_k - u_d) + mu sum_k s_k,   w_{N-1} = 2,
 //!        W_k = blockdiag(R(psi_k) diag(p_x, p_y) R(psi_k)^T, p_yaw)
@@ -38,6 +49,93 @@ pub struct MpcConfig {
     pub sqp_iterations: usize,
     /// Body-frame velocity limits.
     pub limits: VelocityLimits,
+    /// How the robot answers a command, for the prediction.
+    pub response: ResponseModel,
+}
+
+/// The robot's answer to a body-frame command, as the MPC predicts it: the velocity
+/// approaches `G u` with time constant `lag_s`, `G = diag(g_x, g_y, g_yaw)` in the body
+/// frame. The kinematic stand-in is `gains = [1, 1, 1]`, `lag_s = 0`; a trained policy
+/// follows a lateral or yaw-rate step only in part and a forward change late, and a
+/// prediction that ignores that plans dodges the robot cannot make.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ResponseModel {
+    /// Steady-state share of the command realized (forward, lateral, yaw rate).
+    pub gains: [f64; 3],
+    /// First-order time constant (s); 0 is an immediate answer.
+    pub lag_s: f64,
+}
+
+impl Default for ResponseModel {
+    fn default() -> Self {
+        ResponseModel {
+            gains: [1.0; 3],
+            lag_s: 0.0,
+        }
+    }
+}
+
+impl ResponseModel {
+    /// `beta = exp(-dt / T)` (0 when T = 0).
+    pub fn beta(&self, dt: f64) -> f64 {
+        if self.lag_s > 0.0 {
+            (-dt / self.lag_s).exp()
+        } else {
+            0.0
+        }
+    }
+
+    /// `G` in the world frame at heading `yaw`: `R diag(g_x, g_y) R^T` and `g_yaw`.
+    pub fn world_gain(&self, yaw: f64) -> [[f64; 3]; 3] {
+        let [gx, gy, gw] = self.gains;
+        let (s, c) = yaw.sin_cos();
+        [
+            [c * c * gx + s * s * gy, c * s * (gx - gy), 0.0],
+            [c * s * (gx - gy), s * s * gx + c * c * gy, 0.0],
+            [0.0, 0.0, gw],
+        ]
+    }
+
+    /// One step of the lag: `v <- beta v + (1 - beta) G(yaw) u`.
+    pub fn step(&self, v: [f64; 3], u: [f64; 3], yaw: f64, dt: f64) -> [f64; 3] {
+        let beta = self.beta(dt);
+        let gu = mat_vec(&self.world_gain(yaw), u);
+        [
+            beta * v[0] + (1.0 - beta) * gu[0],
+            beta * v[1] + (1.0 - beta) * gu[1],
+            beta * v[2] + (1.0 - beta) * gu[2],
+        ]
+    }
+
+    /// Why the model is unusable, if it is: gains must be positive and finite, the lag
+    /// finite and >= 0.
+    pub fn check(&self) -> Result<(), String> {
+        if !self.gains.iter().all(|g| g.is_finite() && *g > 0.0) {
+            return Err(format!("gains must be positive, got {:?}", self.gains));
+        }
+        if !(self.lag_s.is_finite() && self.lag_s >= 0.0) {
+            return Err(format!("lag_s must be finite and >= 0, got {}", self.lag_s));
+        }
+        Ok(())
+    }
+}
+
+fn mat_vec(m: &[[f64; 3]; 3], v: [f64; 3]) -> [f64; 3] {
+    [
+        m[0][0] * v[0] + m[0][1] * v[1] + m[0][2] * v[2],
+        m[1][0] * v[0] + m[1][1] * v[1] + m[1][2] * v[2],
+        m[2][0] * v[0] + m[2][1] * v[1] + m[2][2] * v[2],
+    ]
+}
+
+/// `m^T v`.
+fn mat_t_vec(m: &[[f64; 3]; 3], v: [f64; 3]) -> [f64; 3] {
+    [
+        m[0][0] * v[0] + m[1][0] * v[1] + m[2][0] * v[2],
+        m[0][1] * v[0] + m[1][1] * v[1] + m[2][1] * v[2],
+        m[0][2] * v[0] + m[1][2] * v[1] + m[2][2] * v[2],
+    ]
 }
 
 impl Default for MpcConfig {
@@ -50,6 +148,7 @@ impl Default for MpcConfig {
             slack_penalty: 1e4,
             sqp_iterations: 1,
             limits: VelocityLimits::default(),
+            response: ResponseModel::default(),
         }
     }
 }
@@ -76,6 +175,8 @@ pub struct CbfMpc {
     /// Settings.
     pub config: MpcConfig,
     u_prev: Vec<[f64; 3]>,
+    /// The response model's velocity (world frame) from the commands sent so far.
+    v_model: [f64; 3],
     solver: Option<DefaultSolver<f64>>,
 }
 
@@ -87,11 +188,14 @@ impl std::fmt::Debug for CbfMpc {
     }
 }
 
-fn rollout(x0: Pose2, u: &[[f64; 3]], dt: f64) -> Vec<[f64; 3]> {
+/// The predicted states x_0..x_N of input sequence `u` from `x0` with model velocity `v0`.
+fn rollout(x0: Pose2, v0: [f64; 3], u: &[[f64; 3]], dt: f64, m: &ResponseModel) -> Vec<[f64; 3]> {
     let mut x = vec![[x0.x, x0.y, x0.yaw]];
+    let mut v = v0;
     for uk in u {
         let l = *x.last().unwrap();
-        x.push([l[0] + dt * uk[0], l[1] + dt * uk[1], l[2] + dt * uk[2]]);
+        v = m.step(v, *uk, l[2], dt);
+        x.push([l[0] + dt * v[0], l[1] + dt * v[1], l[2] + dt * v[2]]);
     }
     x
 }
@@ -102,8 +206,27 @@ impl CbfMpc {
         CbfMpc {
             config,
             u_prev: vec![],
+            v_model: [0.0; 3],
             solver: None,
         }
+    }
+
+    /// Advances the response model by `dt` under the command `sent` (body frame) at
+    /// heading `yaw`: call once per control tick with what was sent to the robot.
+    pub fn observe_sent(&mut self, sent: BodyCommand, yaw: f64, dt: f64) {
+        let u = sent.to_world(yaw);
+        self.v_model = self.config.response.step(self.v_model, u, yaw, dt);
+    }
+
+    /// The response model's velocity (world frame: x_dot, y_dot, yaw_dot).
+    pub fn model_velocity(&self) -> [f64; 3] {
+        self.v_model
+    }
+
+    /// The gradient of `h` as seen by a command at heading `yaw`: `G(yaw)^T grad`, so that
+    /// `grad . (G u)` (the steady-state rate of h) is `(G^T grad) . u`.
+    pub fn command_gradient(&self, grad: [f64; 3], yaw: f64) -> [f64; 3] {
+        mat_t_vec(&self.config.response.world_gain(yaw), grad)
     }
 
     fn weight(&self, yaw: f64, k: usize) -> [[f64; 3]; 3] {
@@ -125,12 +248,14 @@ impl CbfMpc {
         let dt = self.config.dt;
         let ud = nominal.to_world(x0.yaw);
         let rho = (-self.config.cbf_rate * dt).exp();
+        let model = self.config.response;
+        let v0 = self.v_model;
         // Linearization point: the previous sequence shifted by one step, the nominal, or
         // standing still, whichever violates the nonlinear CBF least. Linearizing along a
         // rollout that passes through an obstacle would read gradients from its far side;
         // standing still keeps h constant and so always satisfies the CBF.
         let cbf_score = |u: &[[f64; 3]]| {
-            let xs = rollout(x0, u, dt);
+            let xs = rollout(x0, v0, u, dt, &model);
             let hs: Vec<f64> = xs.iter().map(|x| h.value(x[0], x[1], x[2])).collect();
             (0..n)
                 .map(|k| (hs[k + 1] - rho * hs[k]).min(0.0))
@@ -164,7 +289,7 @@ impl CbfMpc {
             ..Default::default()
         };
         for _ in 0..self.config.sqp_iterations.max(1) {
-            let xbar = rollout(x0, &ubar, dt);
+            let xbar = rollout(x0, v0, &ubar, dt, &model);
             let lin: Vec<(f64, [f64; 3])> = xbar
                 .iter()
                 .map(|x| h.value_and_gradient(x[0], x[1], x[2]))
@@ -189,7 +314,7 @@ impl CbfMpc {
                                 ]
                             })
                             .collect();
-                        let xs = rollout(x0, &cand, dt);
+                        let xs = rollout(x0, v0, &cand, dt, &model);
                         let hs: Vec<f64> = xs.iter().map(|x| h.value(x[0], x[1], x[2])).collect();
                         let score: f64 = (0..n).map(|k| (hs[k + 1] - rho * hs[k]).min(0.0)).sum();
                         if score > best.0 + 1e-12 {
@@ -213,7 +338,7 @@ impl CbfMpc {
                 }
             }
         }
-        let xs = rollout(x0, &ubar, dt);
+        let xs = rollout(x0, v0, &ubar, dt, &model);
         out.min_h_pred = xs[1..]
             .iter()
             .map(|x| h.value(x[0], x[1], x[2]))
@@ -262,40 +387,38 @@ impl CbfMpc {
         let (mut ai, mut aj, mut av) = (vec![], vec![], vec![]);
         let mut b = vec![];
         let mut row = 0;
-        // CBF rows, for k = 0..N-1 on x_{k+1}.
-        let mut sum_ubar_k = [0.0; 3]; // sum_{j<k} ubar_j
+        // CBF rows, for k = 0..N-1 on x_{k+1}: h1 + a1.(u - ubar) + s >= rho (h0 + a0.(u - ubar)),
+        // a1_j = dt (1 - beta^{k-j+1}) G_j^T g1 (j <= k), a0_j = dt (1 - beta^{k-j}) G_j^T g0
+        // (j < k); as a row, -sum_j (a1_j - rho a0_j).u_j - s <= h1 - rho h0 - sum_j (..).ubar_j.
+        let model = self.config.response;
+        let beta = model.beta(dt);
+        let gains: Vec<[[f64; 3]; 3]> = (0..n).map(|j| model.world_gain(xbar[j][2])).collect();
         for k in 0..n {
             let (h1, g1) = lin[k + 1];
             let (h0, g0) = lin[k];
-            let mut sum_le_k = sum_ubar_k;
-            for r in 0..3 {
-                sum_le_k[r] += ubar[k][r];
-            }
-            // coefficient of u_j: dt g1 (j <= k) - rho dt g0 (j < k, k >= 1)
+            let mut rhs = h1 - rho * h0;
             for j in 0..=k {
+                let a1 = mat_t_vec(&gains[j], g1);
+                let w1 = dt * (1.0 - beta.powi((k - j + 1) as i32));
+                let a0 = mat_t_vec(&gains[j], g0);
+                let w0 = if j < k {
+                    dt * (1.0 - beta.powi((k - j) as i32))
+                } else {
+                    0.0
+                };
                 for r in 0..3 {
-                    let mut coef = dt * g1[r];
-                    if j < k {
-                        coef -= rho * dt * g0[r];
-                    }
+                    let coef = w1 * a1[r] - rho * w0 * a0[r];
                     ai.push(row);
                     aj.push(3 * j + r);
                     av.push(-coef);
+                    rhs -= coef * ubar[j][r];
                 }
             }
             ai.push(row);
             aj.push(nu + k);
             av.push(-1.0);
-            let dot = |g: [f64; 3], s: [f64; 3]| g[0] * s[0] + g[1] * s[1] + g[2] * s[2];
-            let c = -h1 + rho * h0 + dt * dot(g1, sum_le_k)
-                - if k > 0 {
-                    rho * dt * dot(g0, sum_ubar_k)
-                } else {
-                    0.0
-                };
-            b.push(-c);
+            b.push(rhs);
             row += 1;
-            sum_ubar_k = sum_le_k;
         }
         let _ = xbar;
         // Slack >= 0.

@@ -344,7 +344,7 @@ pub fn run_course_on<R: CourseRobot>(
                 u = realtime_filter(
                     u,
                     hv,
-                    g,
+                    mpc.command_gradient(g, truth.yaw),
                     stack.filter.rate,
                     stack.mpc.weights,
                     stack.filter.sigma,
@@ -378,6 +378,7 @@ pub fn run_course_on<R: CourseRobot>(
             cmd
         };
         sent = cmd;
+        mpc.observe_sent(cmd, truth.yaw, dt);
         dev_sum += ((cmd.vx - nominal.vx).powi(2)
             + (cmd.vy - nominal.vy).powi(2)
             + (cmd.wz - nominal.wz).powi(2))
@@ -571,6 +572,17 @@ impl StackConfig {
         }
         if self.mpc.steps == 0 || self.mpc.dt.is_nan() || self.mpc.dt <= 0.0 {
             return Err(bad("mpc.steps", "need steps >= 1 and dt > 0".into()));
+        }
+        self.mpc
+            .response
+            .check()
+            .map_err(|m| bad("mpc.response", m))?;
+        let l = self.control.pursuit_lookahead;
+        if !(l.is_finite() && l >= 0.0) {
+            return Err(bad(
+                "control.pursuit_lookahead",
+                format!("must be finite and >= 0 m, got {l}"),
+            ));
         }
         if !(self.control_hz > 0.0
             && self.lidar.rate_hz > 0.0

@@ -5,7 +5,7 @@ use chase_autonomy::course::{Course, KinematicRobot, Obstacle, COURSE_FORMAT};
 use chase_autonomy::geometry::{BodyCommand, Pose2};
 use chase_autonomy::lidar::Lidar;
 use chase_autonomy::map::OccupancyMap;
-use chase_autonomy::mpc::CbfMpc;
+use chase_autonomy::mpc::{CbfMpc, ResponseModel};
 use chase_autonomy::poisson::{Forcing, PoissonSafety};
 use chase_autonomy::runner::{run_course, StackConfig};
 use rand::SeedableRng;
@@ -131,6 +131,99 @@ fn mpc_slows_or_turns_in_front_of_a_wall_and_keeps_h_nonnegative() {
         "h along the horizon {}",
         out.min_h_pred
     );
+}
+
+/// The wall-ahead scene of the two lag tests, with `h` solved.
+fn wall_ahead() -> PoissonSafety {
+    let c = course(
+        vec![Obstacle::Wall {
+            from: [2.0, -3.0],
+            to: [2.0, 3.0],
+            thickness: 0.2,
+        }],
+        10.0,
+    );
+    let (map, _) = sensed_map(&c, 5);
+    let mut h = PoissonSafety::new(StackConfig::default().poisson.clone(), map.frame);
+    h.solve(&map, Forcing::AverageFlux);
+    h
+}
+
+#[test]
+fn a_lagging_robot_is_braked_harder_than_one_that_answers_at_once() {
+    // The same pose and nominal, 2 m/s toward a wall: a robot that already moves at 2 m/s
+    // and answers with a 0.5 s lag coasts toward the wall, so the MPC commands a lower
+    // forward speed for it than for the immediate single integrator.
+    let h = wall_ahead();
+    let nominal = BodyCommand {
+        vx: 2.0,
+        vy: 0.0,
+        wz: 0.0,
+    };
+    let mut cfg = StackConfig::default().mpc;
+    let mut immediate = CbfMpc::new(cfg.clone());
+    cfg.response = ResponseModel {
+        gains: [1.0, 1.0, 1.0],
+        lag_s: 0.5,
+    };
+    let mut lagging = CbfMpc::new(cfg);
+    let start = Pose2::default();
+    let cruise = BodyCommand {
+        vx: 2.0,
+        ..BodyCommand::default()
+    };
+    for _ in 0..1000 {
+        lagging.observe_sent(cruise, 0.0, 0.01);
+    }
+    let v = lagging.model_velocity();
+    assert!((v[0] - 2.0).abs() < 1e-3, "model velocity {v:?}");
+    let (mut a, mut b) = (
+        immediate.solve(&h, start, nominal),
+        lagging.solve(&h, start, nominal),
+    );
+    for _ in 0..3 {
+        a = immediate.solve(&h, start, nominal);
+        b = lagging.solve(&h, start, nominal);
+    }
+    println!("immediate {a:?}\nlagging {b:?}");
+    assert!(a.solved && b.solved);
+    assert!(
+        b.u0[0] < a.u0[0] - 0.2,
+        "the lag-aware MPC must brake harder: {} vs {}",
+        b.u0[0],
+        a.u0[0]
+    );
+}
+
+#[test]
+fn the_identity_response_model_is_the_single_integrator() {
+    // gains 1 and no lag: the model velocity is the last command itself.
+    let mut mpc = CbfMpc::new(StackConfig::default().mpc);
+    let u = BodyCommand {
+        vx: 1.5,
+        vy: -0.3,
+        wz: 0.2,
+    };
+    mpc.observe_sent(u, 0.7, 0.01);
+    let w = u.to_world(0.7);
+    let v = mpc.model_velocity();
+    for r in 0..3 {
+        assert!((v[r] - w[r]).abs() < 1e-12, "{v:?} vs {w:?}");
+    }
+    // A lateral gain of 0.5 at heading 90 degrees halves the world-x component.
+    let m = ResponseModel {
+        gains: [1.0, 0.5, 1.0],
+        lag_s: 0.0,
+    };
+    let g = m.world_gain(std::f64::consts::FRAC_PI_2);
+    assert!((g[0][0] - 0.5).abs() < 1e-12 && (g[1][1] - 1.0).abs() < 1e-12);
+    assert!(m.check().is_ok());
+    assert!(ResponseModel {
+        gains: [1.0, 0.0, 1.0],
+        lag_s: 0.0
+    }
+    .check()
+    .is_err());
 }
 
 #[test]

@@ -75,6 +75,13 @@ pub struct SwitchThresholds {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PolicySetFile {
+    /// The largest change of the forward command a policy sees, per second (m/s^2): the
+    /// set's driver slews the forward command toward each new one at this rate, as
+    /// training slewed it (`task.vx_rate_limit`), so a client that jumps its command (an
+    /// obstacle-avoidance stack braking) still hands the policies commands they trained
+    /// on. None: the command passes unchanged.
+    #[serde(default)]
+    pub forward_rate_limit: Option<f64>,
     /// The policies, by increasing speed.
     pub policy: Vec<PolicyEntry>,
     /// The switch thresholds (empty for a set of one).
@@ -101,6 +108,14 @@ impl PolicySetFile {
                 return Err((
                     format!("policy[{i}].vx"),
                     "policies must be listed by increasing speed".into(),
+                ));
+            }
+        }
+        if let Some(r) = self.forward_rate_limit {
+            if !(r.is_finite() && r > 0.0) {
+                return Err((
+                    "forward_rate_limit".into(),
+                    format!("must be finite and > 0 m/s^2 (or absent), got {r}"),
                 ));
             }
         }
@@ -181,6 +196,8 @@ pub struct PolicySet {
     pub policies: Vec<Policy>,
     /// The switch thresholds.
     pub switch: SwitchThresholds,
+    /// The forward command's slew rate (m/s^2), if any (`PolicySetFile::forward_rate_limit`).
+    pub forward_rate_limit: Option<f64>,
 }
 
 impl std::fmt::Debug for PolicySet {
@@ -189,6 +206,7 @@ impl std::fmt::Debug for PolicySet {
             .field("origin", &self.origin)
             .field("entries", &self.entries)
             .field("switch", &self.switch)
+            .field("forward_rate_limit", &self.forward_rate_limit)
             .finish()
     }
 }
@@ -232,6 +250,7 @@ impl PolicySet {
                 }],
                 policies: vec![policy],
                 switch: SwitchThresholds::default(),
+                forward_rate_limit: None,
             });
         }
         let text = std::fs::read_to_string(&file).map_err(TrainError::io(&file))?;
@@ -270,6 +289,7 @@ impl PolicySet {
             entries: set.policy,
             policies,
             switch: set.switch,
+            forward_rate_limit: set.forward_rate_limit,
         })
     }
 
@@ -385,6 +405,15 @@ mod tests {
         let mut bad = two();
         bad.switch.up_speed = vec![f64::NAN];
         assert_eq!(bad.validate().unwrap_err().0, "switch.up_speed");
+        for r in [0.0, -1.0, f64::INFINITY] {
+            let mut bad = two();
+            bad.forward_rate_limit = Some(r);
+            assert_eq!(bad.validate().unwrap_err().0, "forward_rate_limit");
+        }
+        let f: PolicySetFile =
+            toml::from_str("forward_rate_limit = 1.0\n[[policy]]\nname='a'\npath='a'\nvx=[0,1]")
+                .unwrap();
+        assert_eq!(f.forward_rate_limit, Some(1.0));
     }
 
     #[test]
@@ -421,6 +450,7 @@ mod tests {
             entries: f.policy,
             policies: vec![],
             switch: f.switch,
+            forward_rate_limit: None,
         };
         assert_eq!(set.initial(0.5), 0);
         assert_eq!(set.initial(3.0), 1);

@@ -34,6 +34,8 @@ pub struct SetDriver<'a> {
     pub phi: Vec<f64>,
     /// Each robot's policy switches so far.
     pub switches: Vec<usize>,
+    /// Each robot's forward command after the set's slew (`PolicySet::forward_rate_limit`).
+    pub forward: Vec<f64>,
     dt: f64,
     buffers: PolicyStep,
 }
@@ -101,6 +103,7 @@ impl<'a> SetDriver<'a> {
             gait: vec![0; envs],
             phi: vec![start.phase; envs],
             switches: vec![0; envs],
+            forward: vec![first_vx; envs],
             dt,
             buffers: PolicyStep::new(envs, robot.num_joints()),
         };
@@ -171,6 +174,15 @@ impl<'a> SetDriver<'a> {
         let envs = sim.num_envs();
         let mut seen = Vec::with_capacity(envs);
         for i in 0..envs {
+            // The forward command moves toward the client's by at most rate x dt a step.
+            self.forward[i] = match self.set.forward_rate_limit {
+                Some(rate) => {
+                    let step = rate * self.dt;
+                    self.forward[i] + (command[0] - self.forward[i]).max(-step).min(step)
+                }
+                None => command[0],
+            };
+            let command = [self.forward[i], command[1], command[2]];
             let d = sim.data(i);
             let forward = heading_velocity(yaw_of(&d.qpos()[3..7]), d.qvel())[0];
             let next = self
