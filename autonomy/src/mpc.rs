@@ -16,13 +16,21 @@
 //!
 //!   min  sum_k w_k (u_k - u_d)^T W_k (u_k - u_d) + mu sum_k s_k,   w_{N-1} = 2,
 //!        W_k = blockdiag(R(psi_k) diag(p_x, p_y) R(psi_k)^T, p_yaw)
-//!   s.t. h(x_{k+1}) + s_{k+1} >= rho h(x_k),  rho = exp(-w_n dt)   (discrete CBF)
+//!   s.t. h(x_{k+1}) + s_{k+1} >= b(h(x_k))                          (discrete CBF)
+//!        b(h) = rho h,  rho = exp(-w_n dt), or with a braking limit a
+//!        b(h) = max(rho h, h - dt sqrt(2 a h))  (h > 0)
 //!        s >= 0                                                   (L1 slack: always feasible)
 //!        R(psi_k)^T u_k within the policy's body-frame velocity limits.
 //!
 //! The CBF rows are linearized at the previous iterate; each SQP iteration is one clarabel
 //! QP, followed by a line search on the linearization point that maximizes
-//! sum_k min(0, h(x_{k+1}) - rho h(x_k)) of the true h.
+//! sum_k min(0, h(x_{k+1}) - b(h(x_k))) of the true h.
+//!
+//! The braking limit: h reads as a distance (m), and a robot that brakes at only `a` m/s^2
+//! must approach no faster than sqrt(2 a h), the speed it can shed over the distance left.
+//! The class-K function of the CBF is then alpha(h) = min(w_n h, sqrt(2 a h)): the linear
+//! rate near obstacles, the braking limit far from them (past h* = 2 a dt^2 / (1 - rho)^2
+//! in discrete time, 0.64 m at a = 1, w_n = 2, dt = 0.125).
 use crate::geometry::{BodyCommand, Pose2, VelocityLimits};
 use crate::poisson::PoissonSafety;
 use clarabel::algebra::CscMatrix;
@@ -41,6 +49,9 @@ pub struct MpcConfig {
     pub dt: f64,
     /// CBF rate w_n (1/s).
     pub cbf_rate: f64,
+    /// Deceleration the robot can brake at (m/s^2): the approach to an obstacle is held to
+    /// sqrt(2 a h) as well as w_n h (see the module doc). 0: no braking limit.
+    pub braking_decel: f64,
     /// Weights (p_x, p_y, p_yaw) on the deviation from the nominal command.
     pub weights: [f64; 3],
     /// L1 penalty on the CBF slack.
@@ -51,6 +62,32 @@ pub struct MpcConfig {
     pub limits: VelocityLimits,
     /// How the robot answers a command, for the prediction.
     pub response: ResponseModel,
+}
+
+impl MpcConfig {
+    /// The discrete CBF's lower bound on the next step's h, b(h), and its slope b'(h).
+    pub fn next_h_bound(&self, h: f64) -> (f64, f64) {
+        let rho = (-self.cbf_rate * self.dt).exp();
+        let a = self.braking_decel;
+        if a > 0.0 && h > 0.0 {
+            let root = (2.0 * a * h).sqrt();
+            let braking = h - self.dt * root;
+            if braking > rho * h {
+                return (braking, 1.0 - self.dt * a / root);
+            }
+        }
+        (rho * h, rho)
+    }
+}
+
+/// The continuous class-K function of a CBF at rate `rate` with braking limit `decel`:
+/// `alpha(h) = min(rate h, sqrt(2 decel h))` for h > 0 and `decel > 0`, else `rate h`.
+pub fn class_k(h: f64, rate: f64, decel: f64) -> f64 {
+    if decel > 0.0 && h > 0.0 {
+        (rate * h).min((2.0 * decel * h).sqrt())
+    } else {
+        rate * h
+    }
 }
 
 /// The robot's answer to a body-frame command, as the MPC predicts it: the velocity
@@ -144,6 +181,7 @@ impl Default for MpcConfig {
             steps: 8,
             dt: 0.125,
             cbf_rate: 2.0,
+            braking_decel: 0.0,
             weights: [3.0, 3.0, 1.0],
             slack_penalty: 1e4,
             sqp_iterations: 1,
@@ -247,7 +285,12 @@ impl CbfMpc {
         let n = self.config.steps;
         let dt = self.config.dt;
         let ud = nominal.to_world(x0.yaw);
-        let rho = (-self.config.cbf_rate * dt).exp();
+        let cfg = self.config.clone();
+        let violation = move |hs: &[f64]| -> f64 {
+            (0..hs.len() - 1)
+                .map(|k| (hs[k + 1] - cfg.next_h_bound(hs[k]).0).min(0.0))
+                .sum()
+        };
         let model = self.config.response;
         let v0 = self.v_model;
         // Linearization point: the previous sequence shifted by one step, the nominal, or
@@ -257,9 +300,7 @@ impl CbfMpc {
         let cbf_score = |u: &[[f64; 3]]| {
             let xs = rollout(x0, v0, u, dt, &model);
             let hs: Vec<f64> = xs.iter().map(|x| h.value(x[0], x[1], x[2])).collect();
-            (0..n)
-                .map(|k| (hs[k + 1] - rho * hs[k]).min(0.0))
-                .sum::<f64>()
+            violation(&hs)
         };
         let mut candidates: Vec<Vec<[f64; 3]>> = vec![];
         if self.u_prev.len() == n {
@@ -294,7 +335,7 @@ impl CbfMpc {
                 .iter()
                 .map(|x| h.value_and_gradient(x[0], x[1], x[2]))
                 .collect();
-            match self.qp(&xbar, &lin, &ubar, ud, rho) {
+            match self.qp(&xbar, &lin, &ubar, ud) {
                 Some((u, slack)) => {
                     out.solved = true;
                     out.max_slack = slack;
@@ -316,7 +357,7 @@ impl CbfMpc {
                             .collect();
                         let xs = rollout(x0, v0, &cand, dt, &model);
                         let hs: Vec<f64> = xs.iter().map(|x| h.value(x[0], x[1], x[2])).collect();
-                        let score: f64 = (0..n).map(|k| (hs[k + 1] - rho * hs[k]).min(0.0)).sum();
+                        let score = violation(&hs);
                         if score > best.0 + 1e-12 {
                             best = (score, a);
                         }
@@ -355,7 +396,6 @@ impl CbfMpc {
         lin: &[(f64, [f64; 3])],
         ubar: &[[f64; 3]],
         ud: [f64; 3],
-        rho: f64,
     ) -> Option<(Vec<[f64; 3]>, f64)> {
         let n = self.config.steps;
         let dt = self.config.dt;
@@ -387,16 +427,18 @@ impl CbfMpc {
         let (mut ai, mut aj, mut av) = (vec![], vec![], vec![]);
         let mut b = vec![];
         let mut row = 0;
-        // CBF rows, for k = 0..N-1 on x_{k+1}: h1 + a1.(u - ubar) + s >= rho (h0 + a0.(u - ubar)),
+        // CBF rows, for k = 0..N-1 on x_{k+1}, with b(h0 + d) ~ b0 + rho d (rho = b'(h0)):
+        // h1 + a1.(u - ubar) + s >= b0 + rho a0.(u - ubar),
         // a1_j = dt (1 - beta^{k-j+1}) G_j^T g1 (j <= k), a0_j = dt (1 - beta^{k-j}) G_j^T g0
-        // (j < k); as a row, -sum_j (a1_j - rho a0_j).u_j - s <= h1 - rho h0 - sum_j (..).ubar_j.
+        // (j < k); as a row, -sum_j (a1_j - rho a0_j).u_j - s <= h1 - b0 - sum_j (..).ubar_j.
         let model = self.config.response;
         let beta = model.beta(dt);
         let gains: Vec<[[f64; 3]; 3]> = (0..n).map(|j| model.world_gain(xbar[j][2])).collect();
         for k in 0..n {
             let (h1, g1) = lin[k + 1];
             let (h0, g0) = lin[k];
-            let mut rhs = h1 - rho * h0;
+            let (b0, rho) = self.config.next_h_bound(h0);
+            let mut rhs = h1 - b0;
             for j in 0..=k {
                 let a1 = mat_t_vec(&gains[j], g1);
                 let w1 = dt * (1.0 - beta.powi((k - j + 1) as i32));
@@ -496,18 +538,19 @@ impl CbfMpc {
 
 /// The closed-form real-time filter (smooth "half-Sontag" universal formula) applied to
 /// the MPC output at the current state:
-/// a = w h + grad(h).u, b = grad(h)^T W^-1 grad(h), lambda = (-a + sqrt(a^2 + sigma b^2)) / (2 b),
-/// u_f = u + lambda W^-1 grad(h). It leaves u alone when the CBF condition holds with margin.
+/// a = alpha(h) + grad(h).u, b = grad(h)^T W^-1 grad(h), lambda = (-a + sqrt(a^2 + sigma b^2)) / (2 b),
+/// u_f = u + lambda W^-1 grad(h), with `alpha_h` = alpha(h) the class-K function's value
+/// (`w h`, or [`class_k`] with a braking limit). It leaves u alone when the CBF condition
+/// holds with margin.
 pub fn realtime_filter(
     u: [f64; 3],
-    h: f64,
+    alpha_h: f64,
     grad: [f64; 3],
-    rate: f64,
     weights: [f64; 3],
     sigma: f64,
 ) -> [f64; 3] {
     let winv = [1.0 / weights[0], 1.0 / weights[1], 1.0 / weights[2]];
-    let a = rate * h + grad[0] * u[0] + grad[1] * u[1] + grad[2] * u[2];
+    let a = alpha_h + grad[0] * u[0] + grad[1] * u[1] + grad[2] * u[2];
     let b: f64 = (0..3).map(|r| grad[r] * grad[r] * winv[r]).sum();
     if b < 1e-12 {
         return u;

@@ -7,7 +7,7 @@ use crate::course_robot::CourseRobot;
 use crate::geometry::{BodyCommand, Pose2};
 use crate::lidar::{Lidar, LidarConfig};
 use crate::map::{MapConfig, OccupancyMap};
-use crate::mpc::{realtime_filter, CbfMpc, MpcConfig};
+use crate::mpc::{class_k, realtime_filter, CbfMpc, MpcConfig};
 use crate::poisson::{Forcing, PoissonConfig, PoissonSafety};
 use chase_env::video::{VideoConfig, VideoError, VideoSummary};
 use mujoco_sys::{Marker, MarkerShape};
@@ -343,9 +343,8 @@ pub fn run_course_on<R: CourseRobot>(
             if stack.filter.enabled {
                 u = realtime_filter(
                     u,
-                    hv,
+                    class_k(hv, stack.filter.rate, stack.mpc.braking_decel),
                     mpc.command_gradient(g, truth.yaw),
-                    stack.filter.rate,
                     stack.mpc.weights,
                     stack.filter.sigma,
                 );
@@ -577,6 +576,13 @@ impl StackConfig {
             .response
             .check()
             .map_err(|m| bad("mpc.response", m))?;
+        let a = self.mpc.braking_decel;
+        if !(a.is_finite() && a >= 0.0) {
+            return Err(bad(
+                "mpc.braking_decel",
+                format!("must be finite and >= 0 m/s^2 (0: no braking limit), got {a}"),
+            ));
+        }
         let l = self.control.pursuit_lookahead;
         if !(l.is_finite() && l >= 0.0) {
             return Err(bad(

@@ -481,3 +481,36 @@ fn the_forward_rise_limit_bounds_the_sent_command() {
     assert!(fall > rise, "the falls were limited too: {fall} vs {rise}");
     assert_eq!(collisions, 0);
 }
+
+#[test]
+fn the_braking_limit_holds_the_approach_to_what_the_robot_can_shed() {
+    // Without a braking limit the bound is the linear rho h; with a = 1 m/s^2 far from
+    // obstacles it is h - dt sqrt(2 a h): an approach of sqrt(2 a h) m/s at most.
+    let mut cfg = StackConfig::default().mpc;
+    let rho = (-cfg.cbf_rate * cfg.dt).exp();
+    for h in [-0.3, 0.1, 2.0, 8.0] {
+        let (b, slope) = cfg.next_h_bound(h);
+        assert!((b - rho * h).abs() < 1e-12 && (slope - rho).abs() < 1e-12);
+    }
+    cfg.braking_decel = 1.0;
+    let h_star = 2.0 * cfg.dt * cfg.dt / (1.0 - rho).powi(2);
+    for h in [-0.3, 0.1, 0.5 * h_star] {
+        assert!((cfg.next_h_bound(h).0 - rho * h).abs() < 1e-12, "h {h}");
+    }
+    for h in [1.2 * h_star, 4.0] {
+        let (b, slope) = cfg.next_h_bound(h);
+        let approach = (h - b) / cfg.dt;
+        assert!(
+            (approach - (2.0 * h).sqrt()).abs() < 1e-9,
+            "h {h}: {approach}"
+        );
+        assert!(b > rho * h && slope > rho && slope < 1.0);
+        // The slope is the derivative of the bound.
+        let e = 1e-6;
+        let num = (cfg.next_h_bound(h + e).0 - cfg.next_h_bound(h - e).0) / (2.0 * e);
+        assert!((num - slope).abs() < 1e-6);
+    }
+    assert_eq!(chase_autonomy::mpc::class_k(4.0, 2.0, 1.0), 8f64.sqrt());
+    assert_eq!(chase_autonomy::mpc::class_k(0.2, 2.0, 1.0), 0.4);
+    assert_eq!(chase_autonomy::mpc::class_k(-0.2, 2.0, 1.0), -0.4);
+}
