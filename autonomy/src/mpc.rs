@@ -65,18 +65,45 @@ pub struct MpcConfig {
 }
 
 impl MpcConfig {
-    /// The discrete CBF's lower bound on the next step's h, b(h), and its slope b'(h).
-    pub fn next_h_bound(&self, h: f64) -> (f64, f64) {
-        let rho = (-self.cbf_rate * self.dt).exp();
-        let a = self.braking_decel;
+    /// The discrete CBF's bound b(h) with its constants evaluated once.
+    pub fn cbf_bound(&self) -> CbfBound {
+        CbfBound {
+            rho: (-self.cbf_rate * self.dt).exp(),
+            dt: self.dt,
+            decel: self.braking_decel,
+        }
+    }
+}
+
+/// The discrete CBF's lower bound on the next step's h (module doc): `rho h`, or with a
+/// braking limit `max(rho h, h - dt sqrt(2 a h))`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CbfBound {
+    rho: f64,
+    dt: f64,
+    decel: f64,
+}
+
+impl CbfBound {
+    /// b(h) and its slope b'(h).
+    pub fn next(&self, h: f64) -> (f64, f64) {
+        let a = self.decel;
         if a > 0.0 && h > 0.0 {
             let root = (2.0 * a * h).sqrt();
             let braking = h - self.dt * root;
-            if braking > rho * h {
+            if braking > self.rho * h {
                 return (braking, 1.0 - self.dt * a / root);
             }
         }
-        (rho * h, rho)
+        (self.rho * h, self.rho)
+    }
+
+    /// `sum_k min(0, h_{k+1} - b(h_k))` along a predicted sequence of h: 0 when every
+    /// step satisfies the CBF.
+    pub fn violation(&self, hs: &[f64]) -> f64 {
+        hs.windows(2)
+            .map(|w| (w[1] - self.next(w[0]).0).min(0.0))
+            .sum()
     }
 }
 
@@ -285,12 +312,7 @@ impl CbfMpc {
         let n = self.config.steps;
         let dt = self.config.dt;
         let ud = nominal.to_world(x0.yaw);
-        let cfg = self.config.clone();
-        let violation = move |hs: &[f64]| -> f64 {
-            (0..hs.len() - 1)
-                .map(|k| (hs[k + 1] - cfg.next_h_bound(hs[k]).0).min(0.0))
-                .sum()
-        };
+        let bound = self.config.cbf_bound();
         let model = self.config.response;
         let v0 = self.v_model;
         // Linearization point: the previous sequence shifted by one step, the nominal, or
@@ -300,7 +322,7 @@ impl CbfMpc {
         let cbf_score = |u: &[[f64; 3]]| {
             let xs = rollout(x0, v0, u, dt, &model);
             let hs: Vec<f64> = xs.iter().map(|x| h.value(x[0], x[1], x[2])).collect();
-            violation(&hs)
+            bound.violation(&hs)
         };
         let mut candidates: Vec<Vec<[f64; 3]>> = vec![];
         if self.u_prev.len() == n {
@@ -357,7 +379,7 @@ impl CbfMpc {
                             .collect();
                         let xs = rollout(x0, v0, &cand, dt, &model);
                         let hs: Vec<f64> = xs.iter().map(|x| h.value(x[0], x[1], x[2])).collect();
-                        let score = violation(&hs);
+                        let score = bound.violation(&hs);
                         if score > best.0 + 1e-12 {
                             best = (score, a);
                         }
@@ -433,11 +455,12 @@ impl CbfMpc {
         // (j < k); as a row, -sum_j (a1_j - rho a0_j).u_j - s <= h1 - b0 - sum_j (..).ubar_j.
         let model = self.config.response;
         let beta = model.beta(dt);
+        let bound = self.config.cbf_bound();
         let gains: Vec<[[f64; 3]; 3]> = (0..n).map(|j| model.world_gain(xbar[j][2])).collect();
         for k in 0..n {
             let (h1, g1) = lin[k + 1];
             let (h0, g0) = lin[k];
-            let (b0, rho) = self.config.next_h_bound(h0);
+            let (b0, rho) = bound.next(h0);
             let mut rhs = h1 - b0;
             for j in 0..=k {
                 let a1 = mat_t_vec(&gains[j], g1);
@@ -462,7 +485,6 @@ impl CbfMpc {
             b.push(rhs);
             row += 1;
         }
-        let _ = xbar;
         // Slack >= 0.
         for k in 0..n {
             ai.push(row);

@@ -562,12 +562,21 @@ impl StackConfig {
                 "footprint must be positive, inflation >= 1".into(),
             ));
         }
-        let a = self.filter.vx_accel_limit;
-        if !(a.is_finite() && a >= 0.0) {
-            return Err(bad(
-                "filter.vx_accel_limit",
-                format!("must be finite and >= 0 (m/s^2), got {a}"),
-            ));
+        for (key, value, unit) in [
+            ("filter.vx_accel_limit", self.filter.vx_accel_limit, "m/s^2"),
+            ("mpc.braking_decel", self.mpc.braking_decel, "m/s^2"),
+            (
+                "control.pursuit_lookahead",
+                self.control.pursuit_lookahead,
+                "m",
+            ),
+        ] {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(bad(
+                    key,
+                    format!("must be finite and >= 0 {unit} (0: off), got {value}"),
+                ));
+            }
         }
         if self.mpc.steps == 0 || self.mpc.dt.is_nan() || self.mpc.dt <= 0.0 {
             return Err(bad("mpc.steps", "need steps >= 1 and dt > 0".into()));
@@ -576,20 +585,6 @@ impl StackConfig {
             .response
             .check()
             .map_err(|m| bad("mpc.response", m))?;
-        let a = self.mpc.braking_decel;
-        if !(a.is_finite() && a >= 0.0) {
-            return Err(bad(
-                "mpc.braking_decel",
-                format!("must be finite and >= 0 m/s^2 (0: no braking limit), got {a}"),
-            ));
-        }
-        let l = self.control.pursuit_lookahead;
-        if !(l.is_finite() && l >= 0.0) {
-            return Err(bad(
-                "control.pursuit_lookahead",
-                format!("must be finite and >= 0 m, got {l}"),
-            ));
-        }
         if !(self.control_hz > 0.0
             && self.lidar.rate_hz > 0.0
             && self.lidar.rate_hz <= self.control_hz)

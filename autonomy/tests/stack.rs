@@ -100,18 +100,8 @@ fn mpc_returns_the_nominal_command_without_obstacles() {
 
 #[test]
 fn mpc_slows_or_turns_in_front_of_a_wall_and_keeps_h_nonnegative() {
-    let c = course(
-        vec![Obstacle::Wall {
-            from: [1.2, -3.0],
-            to: [1.2, 3.0],
-            thickness: 0.2,
-        }],
-        10.0,
-    );
-    let (map, _) = sensed_map(&c, 5);
+    let h = wall_across(1.2);
     let stack = StackConfig::default();
-    let mut h = PoissonSafety::new(stack.poisson.clone(), map.frame);
-    h.solve(&map, Forcing::AverageFlux);
     assert!(h.value(0.0, 0.0, 0.0) > 0.0);
     let mut mpc = CbfMpc::new(stack.mpc.clone());
     let nominal = BodyCommand {
@@ -133,12 +123,12 @@ fn mpc_slows_or_turns_in_front_of_a_wall_and_keeps_h_nonnegative() {
     );
 }
 
-/// The wall-ahead scene of the two lag tests, with `h` solved.
-fn wall_ahead() -> PoissonSafety {
+/// `h` solved for a 6 m wall across the path at `x`, sensed from the origin.
+fn wall_across(x: f64) -> PoissonSafety {
     let c = course(
         vec![Obstacle::Wall {
-            from: [2.0, -3.0],
-            to: [2.0, 3.0],
+            from: [x, -3.0],
+            to: [x, 3.0],
             thickness: 0.2,
         }],
         10.0,
@@ -154,7 +144,7 @@ fn a_lagging_robot_is_braked_harder_than_one_that_answers_at_once() {
     // The same pose and nominal, 2 m/s toward a wall: a robot that already moves at 2 m/s
     // and answers with a 0.5 s lag coasts toward the wall, so the MPC commands a lower
     // forward speed for it than for the immediate single integrator.
-    let h = wall_ahead();
+    let h = wall_across(2.0);
     let nominal = BodyCommand {
         vx: 2.0,
         vy: 0.0,
@@ -489,16 +479,17 @@ fn the_braking_limit_holds_the_approach_to_what_the_robot_can_shed() {
     let mut cfg = StackConfig::default().mpc;
     let rho = (-cfg.cbf_rate * cfg.dt).exp();
     for h in [-0.3, 0.1, 2.0, 8.0] {
-        let (b, slope) = cfg.next_h_bound(h);
+        let (b, slope) = cfg.cbf_bound().next(h);
         assert!((b - rho * h).abs() < 1e-12 && (slope - rho).abs() < 1e-12);
     }
     cfg.braking_decel = 1.0;
+    let bound = cfg.cbf_bound();
     let h_star = 2.0 * cfg.dt * cfg.dt / (1.0 - rho).powi(2);
     for h in [-0.3, 0.1, 0.5 * h_star] {
-        assert!((cfg.next_h_bound(h).0 - rho * h).abs() < 1e-12, "h {h}");
+        assert!((bound.next(h).0 - rho * h).abs() < 1e-12, "h {h}");
     }
     for h in [1.2 * h_star, 4.0] {
-        let (b, slope) = cfg.next_h_bound(h);
+        let (b, slope) = bound.next(h);
         let approach = (h - b) / cfg.dt;
         assert!(
             (approach - (2.0 * h).sqrt()).abs() < 1e-9,
@@ -507,7 +498,7 @@ fn the_braking_limit_holds_the_approach_to_what_the_robot_can_shed() {
         assert!(b > rho * h && slope > rho && slope < 1.0);
         // The slope is the derivative of the bound.
         let e = 1e-6;
-        let num = (cfg.next_h_bound(h + e).0 - cfg.next_h_bound(h - e).0) / (2.0 * e);
+        let num = (bound.next(h + e).0 - bound.next(h - e).0) / (2.0 * e);
         assert!((num - slope).abs() < 1e-6);
     }
     assert_eq!(chase_autonomy::mpc::class_k(4.0, 2.0, 1.0), 8f64.sqrt());

@@ -19,6 +19,7 @@ use crate::policy_set::PolicySet;
 use chase_env::batch::BatchedSim;
 use chase_env::gait::nearest_within;
 use chase_env::spatial::{heading_velocity, yaw_of};
+use chase_env::task::commands::slew;
 use chase_env::Robot;
 
 /// The state of a policy set driving a batch of robots.
@@ -176,10 +177,7 @@ impl<'a> SetDriver<'a> {
         for i in 0..envs {
             // The forward command moves toward the client's by at most rate x dt a step.
             self.forward[i] = match self.set.forward_rate_limit {
-                Some(rate) => {
-                    let step = rate * self.dt;
-                    self.forward[i] + (command[0] - self.forward[i]).max(-step).min(step)
-                }
+                Some(rate) => slew(self.forward[i], command[0], rate * self.dt),
                 None => command[0],
             };
             let command = [self.forward[i], command[1], command[2]];
