@@ -20,6 +20,7 @@
 
 pub mod check;
 pub mod clip;
+pub mod curvature;
 pub mod error;
 pub mod library;
 pub mod plots;

@@ -27,6 +27,7 @@
 //! reduction is at least `accept_ratio` of the model's; the trust radius `Delta` grows after
 //! good steps that reach it and shrinks after rejected ones. If the iterates stall with the
 //! constraints still violated, `rho` grows.
+use crate::curvature::ConstraintCurvature;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
@@ -153,6 +154,12 @@ pub struct SqpSettings {
     pub tol_opt: f64,
     /// ... or when the largest scaled step component is below this (default 1e-7).
     pub tol_step: f64,
+    /// ... or, at a feasible point, when the step lies inside the trust region (the
+    /// model's own minimizer) and predicts a merit reduction below `tol_interior (1 +
+    /// phi)` (default 1e-4; 0 turns the test off, as in [`SqpSettings::legacy`] and in
+    /// stored settings from before it existed).
+    #[serde(default = "zero_f64")]
+    pub tol_interior: f64,
     /// ... or, once feasible, when the cost fell by less than this fraction over the last
     /// `stall_window` iterations (Gauss-Newton converges only linearly in the directions
     /// along the constraints, where it lacks their curvature) (default 1e-2).
@@ -167,14 +174,37 @@ pub struct SqpSettings {
     pub penalty: f64,
     /// Largest penalty (default 1e5).
     pub max_penalty: f64,
+    /// After an accepted step, a penalty above 10 times the subproblem's largest
+    /// multiplier falls to `max(rho / 10, 2 max |lambda|, penalty)` (default true; false
+    /// in [`SqpSettings::legacy`] and in stored settings from before this field: rho
+    /// only grew).
+    #[serde(default)]
+    pub penalty_decrease: bool,
     /// Proximal weight mu on the scaled step (keeps the Gauss-Newton Hessian definite) (default 1e-8).
     pub proximal: f64,
     /// Accept a step when actual / predicted merit reduction exceeds this (default 0.1).
     pub accept_ratio: f64,
+    /// Double the trust radius after an accepted step that reached it with actual /
+    /// predicted merit reduction above this (default 0.5).
+    pub grow_ratio: f64,
+    /// After a rejected step, the radius does not grow back to that step's size for this
+    /// many accepted steps, unless a step's ratio exceeds 0.9 (default 5; 0 off, as in
+    /// [`SqpSettings::legacy`] and in stored settings from before it existed).
+    #[serde(default)]
+    pub growth_memory: usize,
     /// Try a second-order correction when actual / predicted merit reduction is below this
     /// (default 0.75, nearly every step; at `accept_ratio`, only when the step would be
     /// rejected, measured 3x the SQP iterations on the 3.4 m/s gait: keep it).
     pub correction_below_ratio: f64,
+    /// Second-order corrections tried per step, each from the last trial point with the
+    /// Jacobians at `x`, while the ratio stays below `correction_below_ratio` and improves
+    /// (default 1).
+    pub max_corrections: usize,
+    /// Linearize the second-order correction at the trial point (a Newton projection onto
+    /// the constraints, one more Jacobian evaluation) instead of at `x` (default true; the legacy
+    /// solver, and stored settings from before this field, linearized it at `x`).
+    #[serde(default)]
+    pub correction_at_trial: bool,
     /// Trust region in the 2-norm of the scaled step (one second-order cone) instead of
     /// the infinity norm (a box) (default true; the box measured 3.2x the SQP iterations
     /// on the 3.4 m/s gait).
@@ -184,6 +214,38 @@ pub struct SqpSettings {
     pub linear_solver: String,
     /// The subproblem solver's settings (see [`QpSettings`]).
     pub qp: QpSettings,
+    /// Add the constraints' curvature `sum lambda_i grad^2 c_i` to the subproblem's
+    /// Gauss-Newton Hessian, per element of rows sharing one column support (see
+    /// [`crate::curvature`]) (default none).
+    pub constraint_curvature: CurvatureMode,
+    /// Relative finite-difference step (in units of each variable's scale) of the exact
+    /// mode (default 1e-4).
+    pub curvature_fd_step: f64,
+    /// Elements (rows sharing one column support) wider than this many tangent variables
+    /// get no curvature block (default 200).
+    pub curvature_max_block: usize,
+    /// Moré's trust-region scaling: the trust region bounds `||W d||` with `w_i` the
+    /// largest 2-norm seen of column `i` of the scaled Jacobians `[J_r; J_c; J_g] D`,
+    /// divided by their geometric mean at the start (default false: `W = I`).
+    pub trust_scaling: bool,
+}
+
+/// The value a stored setting from before its field existed reads as.
+fn zero_f64() -> f64 {
+    0.0
+}
+
+/// How the subproblem models the constraints' curvature.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CurvatureMode {
+    /// Gauss-Newton only.
+    None,
+    /// Damped block BFGS updates from the accepted steps' secant pairs.
+    Bfgs,
+    /// Finite differences of `J' lambda` at every accepted point, one problem evaluation
+    /// per column color, projected onto the PSD cone per element.
+    Exact,
 }
 
 /// clarabel's settings for the subproblem, and how the subproblem is posed (the values of
@@ -223,18 +285,20 @@ pub struct QpSettings {
 }
 
 impl Default for QpSettings {
-    /// The legacy values: the looser ones of [`QpSettings::loose`] cut the interior-point
-    /// iterations 1.20x on warm-started gaits but left the 3.6 m/s gait from scratch
-    /// unconverged (161 SQP iterations, violation 2.3e-7), so they are not the default.
+    /// The looser values of [`QpSettings::loose`]. With the correction linearized at `x`
+    /// they left the 3.6 m/s gait from scratch unconverged (161 SQP iterations, violation
+    /// 2.3e-7); with the Newton projection ([`SqpSettings::correction_at_trial`]) it
+    /// converges, with 15-25 % fewer interior-point iterations than the legacy values
+    /// (session 7, `chase bench retarget`).
     fn default() -> Self {
-        QpSettings::legacy()
+        QpSettings::loose()
     }
 }
 
 impl QpSettings {
     /// Looser tolerances (gap 1e-7, feasibility 1e-8, the correction at 1e-6): 1.20x fewer
-    /// interior-point iterations on the 3.4 m/s gait warm-started from 3.6, same gait; not
-    /// safe from scratch (see [`Default`]).
+    /// interior-point iterations on the 3.4 m/s gait warm-started from 3.6, same gait (see
+    /// [`Default`]).
     pub fn loose() -> QpSettings {
         QpSettings {
             tol_gap_abs: 1e-7,
@@ -267,18 +331,28 @@ impl Default for SqpSettings {
             tol_feas: 1e-7,
             tol_opt: 1e-12,
             tol_step: 1e-7,
+            tol_interior: 1e-4,
             tol_cost_stall: 1e-2,
             stall_window: 10,
             trust_radius: 1.0,
             max_trust_radius: 1000.0,
             penalty: 100.0,
             max_penalty: 1e5,
+            penalty_decrease: true,
             proximal: 1e-8,
             accept_ratio: 0.1,
+            grow_ratio: 0.5,
+            growth_memory: 5,
             correction_below_ratio: 0.75,
+            max_corrections: 1,
+            correction_at_trial: true,
             l2_trust_region: true,
             linear_solver: "qdldl".into(),
             qp: QpSettings::default(),
+            constraint_curvature: CurvatureMode::None,
+            curvature_fd_step: 1e-4,
+            curvature_max_block: 200,
+            trust_scaling: false,
         }
     }
 }
@@ -290,6 +364,11 @@ impl SqpSettings {
         SqpSettings {
             qp: QpSettings::legacy(),
             correction_below_ratio: 0.75,
+            constraint_curvature: CurvatureMode::None,
+            correction_at_trial: false,
+            tol_interior: 0.0,
+            growth_memory: 0,
+            penalty_decrease: false,
             ..SqpSettings::default()
         }
     }
@@ -310,6 +389,20 @@ pub struct IterationLog {
     pub penalty: f64,
     /// actual / predicted merit reduction.
     pub ratio: f64,
+    /// The largest |multiplier| of the linearized rows in the step's subproblem (the
+    /// exact penalty needs rho above it).
+    #[serde(default)]
+    pub multiplier_max: f64,
+    /// The same ratio before any second-order correction.
+    #[serde(default)]
+    pub ratio_step: f64,
+    /// The model's predicted merit reduction.
+    #[serde(default)]
+    pub predicted: f64,
+    /// The step's length in the trust region's norm (scaled units; 0 when the subproblem
+    /// failed).
+    #[serde(default)]
+    pub step_norm: f64,
     /// Whether the step was taken.
     pub accepted: bool,
     /// clarabel's status for the subproblem.
@@ -397,8 +490,19 @@ fn linearized_violation(ev: &Evaluation, dx: &[f64]) -> f64 {
     c.iter().map(|x| x.abs()).sum::<f64>() + g.iter().map(|x| x.max(0.0)).sum::<f64>()
 }
 
-/// The Gauss-Newton model's merit at step `dx` (cost + rho * linearized violation).
-fn model_merit(ev: &Evaluation, dx: &[f64], rho: f64) -> f64 {
+/// The model's merit at step `dx`: the Gauss-Newton cost, plus `1/2 d' B d` of the
+/// constraints' curvature when there is one (`d = D^-1 dx`), plus rho times the linearized
+/// violation.
+fn model_merit(
+    ev: &Evaluation,
+    dx: &[f64],
+    rho: f64,
+    curvature: Option<(&ConstraintCurvature, &[f64])>,
+) -> f64 {
+    let bend = curvature.map_or(0.0, |(cc, scale)| {
+        let d: Vec<f64> = dx.iter().zip(scale).map(|(a, s)| a / s).collect();
+        cc.quadratic(&d)
+    });
     let mut r = ev.residual.clone();
     ev.residual_jac.mul_add(dx, &mut r);
     let mut c = ev.eq.clone();
@@ -406,6 +510,7 @@ fn model_merit(ev: &Evaluation, dx: &[f64], rho: f64) -> f64 {
     let mut g = ev.ineq.clone();
     ev.ineq_jac.mul_add(dx, &mut g);
     0.5 * r.iter().map(|x| x * x).sum::<f64>()
+        + bend
         + rho * (c.iter().map(|x| x.abs()).sum::<f64>() + g.iter().map(|x| x.max(0.0)).sum::<f64>())
 }
 
@@ -413,12 +518,23 @@ fn model_merit(ev: &Evaluation, dx: &[f64], rho: f64) -> f64 {
 struct QpOutcome {
     /// The tangent step, when clarabel returned a usable one.
     dx: Option<Vec<f64>>,
+    /// The duals of the linearized rows (equalities, then inequalities), `lambda` of the
+    /// Lagrangian `f + lambda' c + mu' g`, when `dx` is.
+    lambda: Vec<f64>,
     /// clarabel's status (or the setup error).
     status: String,
     /// Interior-point iterations.
     iterations: usize,
     /// Seconds in clarabel's setup.
     setup_seconds: f64,
+}
+
+/// How a subproblem curves and bounds its step: the constraints' curvature added to its
+/// Hessian, and the trust region's weights (`||W d|| <= radius`).
+#[derive(Clone, Copy)]
+struct StepMetric<'a> {
+    curvature: Option<&'a ConstraintCurvature>,
+    weights: &'a [f64],
 }
 
 /// Solves the subproblem at trust radius `radius` and penalty `rho`.
@@ -429,7 +545,9 @@ fn subproblem(
     rho: f64,
     settings: &SqpSettings,
     correction: bool,
+    metric: StepMetric,
 ) -> QpOutcome {
+    let StepMetric { curvature, weights } = metric;
     let (mu, l2, qs) = (settings.proximal, settings.l2_trust_region, &settings.qp);
     let (gap_abs, gap_rel, feas) = match qs.correction_tol {
         Some(t) if correction => (t, t, t),
@@ -474,6 +592,9 @@ fn subproblem(
     for i in 0..n {
         p.push(i, i, mu);
     }
+    if let Some(cc) = curvature {
+        cc.push_upper(&mut p);
+    }
     for qi in q.iter_mut().skip(n) {
         *qi = rho;
     }
@@ -506,10 +627,10 @@ fn subproblem(
     }
     row += 2 * me + mt;
     if !l2 {
-        for i in 0..n {
-            a.push(row, i, 1.0);
+        for (i, &w) in weights.iter().enumerate() {
+            a.push(row, i, w);
             b.push(radius);
-            a.push(row + 1, i, -1.0);
+            a.push(row + 1, i, -w);
             b.push(radius);
             row += 2;
         }
@@ -535,8 +656,8 @@ fn subproblem(
         // ||d||_2 <= radius: (radius, d) in the (n+1)-dimensional second-order cone.
         b.push(radius);
         row += 1;
-        for i in 0..n {
-            a.push(row, i, -1.0);
+        for (i, &w) in weights.iter().enumerate() {
+            a.push(row, i, -w);
             b.push(0.0);
             row += 1;
         }
@@ -570,6 +691,7 @@ fn subproblem(
         Err(e) => {
             return QpOutcome {
                 dx: None,
+                lambda: vec![],
                 status: format!("setup: {e:?}"),
                 iterations: 0,
                 setup_seconds: t.elapsed().as_secs_f64(),
@@ -587,8 +709,19 @@ fn subproblem(
         }
         _ => None,
     };
+    let lambda = if dx.is_some() {
+        let z = &solver.solution.z;
+        z[..me]
+            .iter()
+            .chain(&z[zero_rows..zero_rows + mi])
+            .copied()
+            .collect()
+    } else {
+        vec![]
+    };
     QpOutcome {
         dx,
+        lambda,
         status,
         iterations,
         setup_seconds,
@@ -620,7 +753,32 @@ pub fn solve<P: Problem>(
     };
     let mut x = x0;
     let mut ev = timed(&x, true, &mut eval_s);
+    let mut curvature = (settings.constraint_curvature != CurvatureMode::None)
+        .then(|| ConstraintCurvature::new(&ev, scale.len(), settings.curvature_max_block));
+    // The trust region's weights (all 1 without Moré's scaling).
+    let column_norms = |ev: &Evaluation| {
+        let mut sq = vec![0.0; scale.len()];
+        for t in [&ev.residual_jac, &ev.eq_jac, &ev.ineq_jac] {
+            for (&c, &v) in t.cols.iter().zip(&t.vals) {
+                sq[c] += (v * scale[c]).powi(2);
+            }
+        }
+        sq.into_iter().map(f64::sqrt).collect::<Vec<f64>>()
+    };
+    let mut weights = vec![1.0; scale.len()];
+    let mut weight_unit = 1.0;
+    if settings.trust_scaling {
+        let norms = column_norms(&ev);
+        let positive: Vec<f64> = norms.iter().copied().filter(|v| *v > 0.0).collect();
+        if !positive.is_empty() {
+            weight_unit =
+                (positive.iter().map(|v| v.ln()).sum::<f64>() / positive.len() as f64).exp();
+            weights = norms.iter().map(|v| (v / weight_unit).max(1e-3)).collect();
+        }
+    }
     let mut radius = settings.trust_radius;
+    // (step size rejected, accepted steps left before the radius may grow to it again)
+    let mut failed: Option<(f64, usize)> = None;
     let mut rho = settings.penalty;
     let mut log = vec![];
     let mut converged = false;
@@ -628,14 +786,22 @@ pub fn solve<P: Problem>(
     for iter in 0..settings.max_iter {
         let t = Instant::now();
         let (it_solves, it_iters) = (std::cell::Cell::new(0), std::cell::Cell::new(0));
-        let qp = |ev: &Evaluation, rho: f64, radius: f64, correction: bool| {
-            let o = subproblem(ev, &scale, radius, rho, settings, correction);
+        let qp = |ev: &Evaluation,
+                  rho: f64,
+                  radius: f64,
+                  correction: bool,
+                  cc: Option<&ConstraintCurvature>| {
+            let metric = StepMetric {
+                curvature: cc,
+                weights: &weights,
+            };
+            let o = subproblem(ev, &scale, radius, rho, settings, correction, metric);
             it_solves.set(it_solves.get() + 1);
             it_iters.set(it_iters.get() + o.iterations);
             qp_setup_s.set(qp_setup_s.get() + o.setup_seconds);
-            (o.dx, o.status)
+            (o.dx, o.status, o.lambda)
         };
-        let (mut dx, mut status) = qp(&ev, rho, radius, false);
+        let (mut dx, mut status, mut lambda) = qp(&ev, rho, radius, false, curvature.as_ref());
         // Steering: when the step does not even halve the linearized violation, the
         // penalty is too small for the constraints' multipliers; raise it and re-solve.
         let v0 = ev.violation_l1();
@@ -645,7 +811,7 @@ pub fn solve<P: Problem>(
                 && linearized_violation(&ev, d) > 0.5 * v0
             {
                 rho = (10.0 * rho).min(settings.max_penalty);
-                (dx, status) = qp(&ev, rho, radius, false);
+                (dx, status, lambda) = qp(&ev, rho, radius, false, curvature.as_ref());
             }
         }
         let qp_time = t.elapsed().as_secs_f64();
@@ -658,6 +824,10 @@ pub fn solve<P: Problem>(
             trust_radius: radius,
             penalty: rho,
             ratio: 0.0,
+            ratio_step: 0.0,
+            multiplier_max: lambda.iter().fold(0.0f64, |m, l| m.max(l.abs())),
+            predicted: 0.0,
+            step_norm: 0.0,
             accepted: false,
             qp_status: status.clone(),
             qp_seconds: qp_time,
@@ -674,7 +844,7 @@ pub fn solve<P: Problem>(
             }
             continue;
         };
-        let pred = phi - model_merit(&ev, &dx, rho);
+        let pred = phi - model_merit(&ev, &dx, rho, curvature.as_ref().map(|c| (c, &scale[..])));
         let feasible = ev.violation_inf() <= settings.tol_feas;
         let dmax = dx
             .iter()
@@ -684,13 +854,22 @@ pub fn solve<P: Problem>(
         let dnorm = if settings.l2_trust_region {
             dx.iter()
                 .zip(&scale)
-                .map(|(d, s)| (d / s).powi(2))
+                .zip(&weights)
+                .map(|((d, s), w)| (w * d / s).powi(2))
                 .sum::<f64>()
                 .sqrt()
         } else {
-            dmax
+            dx.iter()
+                .zip(&scale)
+                .zip(&weights)
+                .fold(0.0f64, |m, ((d, s), w)| m.max((w * d / s).abs()))
         };
-        if pred <= settings.tol_opt * (1.0 + phi.abs()) || dmax <= settings.tol_step {
+        let interior_stop =
+            feasible && dnorm < 0.9 * radius && pred <= settings.tol_interior * (1.0 + phi.abs());
+        if pred <= settings.tol_opt * (1.0 + phi.abs())
+            || dmax <= settings.tol_step
+            || interior_stop
+        {
             if feasible {
                 converged = true;
                 reason = "converged".into();
@@ -714,20 +893,30 @@ pub fn solve<P: Problem>(
         let mut ev_new = timed(&x_new, false, &mut eval_s);
         let mut phi_new = ev_new.cost() + rho * ev_new.violation_l1();
         let mut ratio = (phi - phi_new) / pred;
-        if ratio.is_nan() || ratio < settings.correction_below_ratio {
+        // The whole step taken (the correction's included), for the curvature update.
+        let mut step = dx.clone();
+        let ratio_step = ratio;
+        for _ in 0..settings.max_corrections {
+            if !(ratio.is_nan() || ratio < settings.correction_below_ratio) {
+                break;
+            }
             // Second-order correction (against the Maratos effect): the least-norm step,
-            // with the Jacobians at x, that removes the constraint values at x + dx.
+            // with the Jacobians at x, that removes the constraint values at the trial
+            // point. Only the nonlinear part of the constraints is corrected: the rows the
+            // model left at c + J dx (slacked) stay there.
             let t = Instant::now();
-            // Only the nonlinear part of the constraints is corrected: the rows the model
-            // left at c + J dx (slacked) stay there.
             let mut lin = ev.eq.clone();
-            ev.eq_jac.mul_add(&dx, &mut lin);
+            ev.eq_jac.mul_add(&step, &mut lin);
+            let at_trial = settings
+                .correction_at_trial
+                .then(|| timed(&x_new, true, &mut eval_s));
+            let jac_from = at_trial.as_ref().unwrap_or(&ev);
             let mut fix = Evaluation {
                 residual: vec![0.0; scale.len()],
                 eq: ev_new.eq.iter().zip(&lin).map(|(c, l)| c - l).collect(),
-                eq_jac: ev.eq_jac.clone(),
+                eq_jac: jac_from.eq_jac.clone(),
                 ineq: ev_new.ineq.clone(),
-                ineq_jac: ev.ineq_jac.clone(),
+                ineq_jac: jac_from.ineq_jac.clone(),
                 nonneg: ev_new.nonneg.clone(),
                 cones: ev_new.cones.clone(),
                 ..Evaluation::default()
@@ -735,35 +924,73 @@ pub fn solve<P: Problem>(
             for (i, s) in scale.iter().enumerate() {
                 fix.residual_jac.push(i, i, 1.0 / s);
             }
-            let (dc, _) = qp(&fix, rho, radius, true);
+            let (dc, _, _) = qp(&fix, rho, radius, true, None);
             qp_s += t.elapsed().as_secs_f64();
-            if let Some(dc) = dc {
-                let x_c = problem.retract(&x_new, &dc);
-                let ev_c = timed(&x_c, false, &mut eval_s);
-                let phi_c = ev_c.cost() + rho * ev_c.violation_l1();
-                let ratio_c = (phi - phi_c) / pred;
-                if ratio_c >= settings.accept_ratio && (ratio.is_nan() || ratio_c > ratio) {
-                    x_new = x_c;
-                    ev_new = ev_c;
-                    phi_new = phi_c;
-                    ratio = ratio_c;
-                }
+            let Some(dc) = dc else { break };
+            let x_c = problem.retract(&x_new, &dc);
+            let ev_c = timed(&x_c, false, &mut eval_s);
+            let phi_c = ev_c.cost() + rho * ev_c.violation_l1();
+            let ratio_c = (phi - phi_c) / pred;
+            if !(ratio.is_nan() || ratio_c > ratio) {
+                break;
+            }
+            x_new = x_c;
+            ev_new = ev_c;
+            phi_new = phi_c;
+            ratio = ratio_c;
+            for (s, c) in step.iter_mut().zip(&dc) {
+                *s += c;
             }
         }
         let _ = (&ev_new, phi_new);
         entry.ratio = ratio;
+        entry.ratio_step = ratio_step;
+        entry.predicted = pred;
+        entry.step_norm = dnorm;
         entry.qp_solves = it_solves.get();
         entry.qp_iterations = it_iters.get();
         if ratio.is_finite() && ratio >= settings.accept_ratio {
             x = x_new;
-            ev = timed(&x, true, &mut eval_s);
+            let old = std::mem::replace(&mut ev, timed(&x, true, &mut eval_s));
+            if let Some(cc) = curvature.as_mut() {
+                if settings.constraint_curvature == CurvatureMode::Exact {
+                    let t = Instant::now();
+                    let xc = &x;
+                    cc.set_exact(&ev, &lambda, &scale, settings.curvature_fd_step, |d| {
+                        problem.evaluate(&problem.retract(xc, d), true)
+                    });
+                    eval_s += t.elapsed().as_secs_f64();
+                } else {
+                    cc.update(&old, &ev, &lambda, &step, &scale);
+                }
+            }
+            if settings.trust_scaling {
+                for (w, v) in weights.iter_mut().zip(column_norms(&ev)) {
+                    *w = w.max(v / weight_unit);
+                }
+            }
             entry.accepted = true;
             entry.cost = ev.cost();
             entry.violation = ev.violation_inf();
-            if ratio > 0.5 && dnorm > 0.9 * radius {
-                radius = (2.0 * radius).min(settings.max_trust_radius);
+            // An exact penalty only needs rho above the multipliers; one far above them
+            // makes the merit weigh the violation each step leaves over the cost.
+            let lmax = entry.multiplier_max;
+            if settings.penalty_decrease && lmax > 0.0 && rho > 10.0 * lmax {
+                rho = (rho / 10.0).max(2.0 * lmax).max(settings.penalty);
             }
+            let grown = (2.0 * radius).min(settings.max_trust_radius);
+            // A radius whose step was just rejected is tried again only after
+            // `growth_memory` accepted steps, or on a ratio above 0.9.
+            let blocked =
+                matches!(failed, Some((size, left)) if left > 0 && grown >= size) && ratio <= 0.9;
+            if ratio > settings.grow_ratio && dnorm > 0.9 * radius && !blocked {
+                radius = grown;
+            }
+            failed = failed.and_then(|(size, left)| (left > 1).then_some((size, left - 1)));
         } else {
+            if settings.growth_memory > 0 {
+                failed = Some((dnorm.min(radius), settings.growth_memory));
+            }
             radius = 0.5 * dnorm.min(radius);
         }
         progress(&entry);
@@ -871,6 +1098,7 @@ mod tests {
         ] {
             let settings = SqpSettings {
                 tol_cost_stall: 0.0,
+                tol_interior: 0.0,
                 ..base
             };
             let (x, rep) = solve(&circle, [-1.5, -0.5], &settings, |_| {});
@@ -882,6 +1110,101 @@ mod tests {
             );
             assert!(rep.violation < 1e-7);
         }
+    }
+
+    /// The constraints' curvature turns the linear end game along the circle into a fast
+    /// one: the same point to 1e-6 (clarabel's loose tolerances bound it), in fewer
+    /// iterations.
+    #[test]
+    fn constraint_curvature_speeds_up_the_circle() {
+        let circle = Plane {
+            target: [2.0, 1.0],
+            rows: |x, e| {
+                e.eq.push(x[0] * x[0] + x[1] * x[1] - 1.0);
+                e.eq_jac.push(0, 0, 2.0 * x[0]);
+                e.eq_jac.push(0, 1, 2.0 * x[1]);
+            },
+        };
+        let run = |constraint_curvature| {
+            let settings = SqpSettings {
+                tol_cost_stall: 0.0,
+                tol_interior: 0.0,
+                constraint_curvature: if constraint_curvature {
+                    CurvatureMode::Bfgs
+                } else {
+                    CurvatureMode::None
+                },
+                ..SqpSettings::default()
+            };
+            solve(&circle, [-1.5, -0.5], &settings, |_| {})
+        };
+        let (x0, r0) = run(false);
+        let (x1, r1) = run(true);
+        assert!(r0.converged && r1.converged, "{r0:?} {r1:?}");
+        let s = 5f64.sqrt();
+        assert!(
+            (x1[0] - 2.0 / s).abs() < 1e-6 && (x1[1] - 1.0 / s).abs() < 1e-6,
+            "{x1:?}"
+        );
+        assert!(
+            r1.iterations < r0.iterations,
+            "{} vs {} ({x0:?})",
+            r1.iterations,
+            r0.iterations
+        );
+    }
+
+    /// The interior stop ends within its tolerance of the optimal cost, feasible, and
+    /// sooner than the legacy solver's end game.
+    #[test]
+    fn the_interior_stop_ends_near_the_optimal_cost() {
+        let circle = Plane {
+            target: [2.0, 1.0],
+            rows: |x, e| {
+                e.eq.push(x[0] * x[0] + x[1] * x[1] - 1.0);
+                e.eq_jac.push(0, 0, 2.0 * x[0]);
+                e.eq_jac.push(0, 1, 2.0 * x[1]);
+            },
+        };
+        let best = 0.5 * (5f64.sqrt() - 1.0).powi(2);
+        let (_, now) = solve(&circle, [-1.5, -0.5], &SqpSettings::default(), |_| {});
+        let (_, legacy) = solve(&circle, [-1.5, -0.5], &SqpSettings::legacy(), |_| {});
+        assert!(now.converged && legacy.converged, "{now:?} {legacy:?}");
+        assert!(now.violation <= 1e-7, "{now:?}");
+        assert!(
+            (now.cost - best).abs() <= 1e-4 * (1.0 + best),
+            "{} vs {best}",
+            now.cost
+        );
+        assert!(
+            now.iterations < legacy.iterations,
+            "{} vs {}",
+            now.iterations,
+            legacy.iterations
+        );
+    }
+
+    /// Settings stored before the session-7 fields existed read back as what solved them:
+    /// the correction at `x`, no interior stop, no growth memory.
+    #[test]
+    fn stored_settings_without_the_new_fields_read_as_the_old_solver() {
+        let mut v = serde_json::to_value(SqpSettings::legacy()).expect("serializes");
+        let m = v.as_object_mut().expect("an object");
+        for k in [
+            "correction_at_trial",
+            "tol_interior",
+            "growth_memory",
+            "penalty_decrease",
+        ] {
+            assert!(m.remove(k).is_some(), "{k}");
+        }
+        let back: SqpSettings = serde_json::from_value(v).expect("reads");
+        assert!(!back.correction_at_trial);
+        assert_eq!(back.tol_interior, 0.0);
+        assert_eq!(back.growth_memory, 0);
+        assert!(!back.penalty_decrease);
+        let now = SqpSettings::default();
+        assert!(now.correction_at_trial && now.tol_interior > 0.0 && now.growth_memory > 0);
     }
 
     /// The legacy subproblem settings and the current ones reach the same point.
