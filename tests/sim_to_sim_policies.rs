@@ -23,14 +23,14 @@ use std::sync::Arc;
 /// - `running-36-honest` runs 3.86-3.94 m/s (worst robot 0.365): 0.45;
 /// - `running-36-symmetric` (its fine-tune with the termination on running ahead) runs
 ///   3.68-3.83 m/s (worst robot 0.262, on CG): 0.35;
-/// - the headline set's running policy, `running-clf5`, at 2 and 3 m/s: worst robot
-///   0.126 (CG, 2 m/s; 0.113 on the training physics), under 0.15 in every variant: 0.2;
+/// - the headline set's running policy, `running-brake2`, at 2 and 3 m/s: 0.2 (its
+///   predecessor running-clf5 had its worst robot at 0.126, CG at 2 m/s);
 /// - the headline set's walking policy, `walking-stop`, at 0.5 and 1 m/s: worst robot 0.173
 ///   (mjlab full collision, 0.5 m/s; it walks 0.34-0.45 m/s at a 0.5 command): 0.25.
 const POLICIES: &[(&str, &[f64], f64)] = &[
     ("checkpoints/running-36-honest/policy.pt", &[3.6], 0.45),
     ("checkpoints/running-36-symmetric/policy.pt", &[3.6], 0.35),
-    ("checkpoints/running-clf5/policy.pt", &[2.0, 3.0], 0.2),
+    ("checkpoints/running-brake2/policy.pt", &[2.0, 3.0], 0.2),
     ("checkpoints/walking-stop/policy.pt", &[0.5, 1.0], 0.25),
 ];
 
