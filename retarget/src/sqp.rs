@@ -1207,6 +1207,44 @@ mod tests {
         assert!(now.correction_at_trial && now.tol_interior > 0.0 && now.growth_memory > 0);
     }
 
+    /// A penalty far above the multipliers comes down; the legacy solver's only grows.
+    #[test]
+    fn a_penalty_far_above_the_multipliers_comes_down() {
+        let line = Plane {
+            target: [3.0, 4.0],
+            rows: |x, e| {
+                e.eq.push(x[0] - 2.0 * x[1] + 1.0);
+                e.eq_jac.push(0, 0, 1.0);
+                e.eq_jac.push(0, 1, -2.0);
+            },
+        };
+        // A tiny first trust region cannot reach the line, so the steering raises rho
+        // while the radius grows.
+        let start = SqpSettings {
+            trust_radius: 0.01,
+            tol_cost_stall: 0.0,
+            tol_interior: 0.0,
+            ..SqpSettings::default()
+        };
+        let (x, now) = solve(&line, [0.0, 0.0], &start, |_| {});
+        let legacy = SqpSettings {
+            trust_radius: 0.01,
+            ..SqpSettings::legacy()
+        };
+        let (_, old) = solve(&line, [0.0, 0.0], &legacy, |_| {});
+        assert!(now.converged && old.converged, "{now:?} {old:?}");
+        let top = |r: &SqpReport| r.log.iter().fold(0.0f64, |m, l| m.max(l.penalty));
+        let last = |r: &SqpReport| r.log.last().map(|l| l.penalty).unwrap_or(f64::NAN);
+        assert!(top(&old) >= 1e4 && last(&old) == top(&old), "{:?}", old.log);
+        // The line's multiplier is about 0.8 here: rho ends well below its peak.
+        assert!(
+            top(&now) >= 1e4 && last(&now) <= 0.1 * top(&now),
+            "{:?}",
+            now.log
+        );
+        assert!((x[0] - 2.0 * x[1] + 1.0).abs() < 1e-7, "{x:?}");
+    }
+
     /// The legacy subproblem settings and the current ones reach the same point.
     #[test]
     fn legacy_and_current_settings_agree() {
