@@ -1112,19 +1112,24 @@ mod tests {
         }
     }
 
-    /// The constraints' curvature turns the linear end game along the circle into a fast
-    /// one: the same point to 1e-6 (clarabel's loose tolerances bound it), in fewer
-    /// iterations.
-    #[test]
-    fn constraint_curvature_speeds_up_the_circle() {
-        let circle = Plane {
+    /// min 1/2 |x - (2, 1)|^2 on the unit circle: (2, 1) / sqrt(5).
+    fn unit_circle() -> Plane {
+        Plane {
             target: [2.0, 1.0],
             rows: |x, e| {
                 e.eq.push(x[0] * x[0] + x[1] * x[1] - 1.0);
                 e.eq_jac.push(0, 0, 2.0 * x[0]);
                 e.eq_jac.push(0, 1, 2.0 * x[1]);
             },
-        };
+        }
+    }
+
+    /// The constraints' curvature turns the linear end game along the circle into a fast
+    /// one: the same point to 1e-6 (clarabel's loose tolerances bound it), in fewer
+    /// iterations.
+    #[test]
+    fn constraint_curvature_speeds_up_the_circle() {
+        let circle = unit_circle();
         let run = |constraint_curvature| {
             let settings = SqpSettings {
                 tol_cost_stall: 0.0,
@@ -1158,14 +1163,7 @@ mod tests {
     /// sooner than the legacy solver's end game.
     #[test]
     fn the_interior_stop_ends_near_the_optimal_cost() {
-        let circle = Plane {
-            target: [2.0, 1.0],
-            rows: |x, e| {
-                e.eq.push(x[0] * x[0] + x[1] * x[1] - 1.0);
-                e.eq_jac.push(0, 0, 2.0 * x[0]);
-                e.eq_jac.push(0, 1, 2.0 * x[1]);
-            },
-        };
+        let circle = unit_circle();
         let best = 0.5 * (5f64.sqrt() - 1.0).powi(2);
         let (_, now) = solve(&circle, [-1.5, -0.5], &SqpSettings::default(), |_| {});
         let (_, legacy) = solve(&circle, [-1.5, -0.5], &SqpSettings::legacy(), |_| {});
