@@ -214,7 +214,6 @@ impl ConstraintCurvature {
     /// the element's columns).
     fn element_gradients(&self, ev: &Evaluation, lambda: &[f64]) -> Vec<Vec<f64>> {
         let me = ev.eq.len();
-        // Per element, a map from tangent index to position in `cols`.
         let mut out: Vec<Vec<f64>> = self
             .elements
             .iter()

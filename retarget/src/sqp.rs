@@ -196,9 +196,8 @@ pub struct SqpSettings {
     /// (default 0.75, nearly every step; at `accept_ratio`, only when the step would be
     /// rejected, measured 3x the SQP iterations on the 3.4 m/s gait: keep it).
     pub correction_below_ratio: f64,
-    /// Second-order corrections tried per step, each from the last trial point with the
-    /// Jacobians at `x`, while the ratio stays below `correction_below_ratio` and improves
-    /// (default 1).
+    /// Second-order corrections tried per step, each from the last trial point, while the
+    /// ratio stays below `correction_below_ratio` and improves (default 1).
     pub max_corrections: usize,
     /// Linearize the second-order correction at the trial point (a Newton projection onto
     /// the constraints, one more Jacobian evaluation) instead of at `x` (default true; the legacy
@@ -224,10 +223,6 @@ pub struct SqpSettings {
     /// Elements (rows sharing one column support) wider than this many tangent variables
     /// get no curvature block (default 200).
     pub curvature_max_block: usize,
-    /// Moré's trust-region scaling: the trust region bounds `||W d||` with `w_i` the
-    /// largest 2-norm seen of column `i` of the scaled Jacobians `[J_r; J_c; J_g] D`,
-    /// divided by their geometric mean at the start (default false: `W = I`).
-    pub trust_scaling: bool,
 }
 
 /// The value a stored setting from before its field existed reads as.
@@ -352,7 +347,6 @@ impl Default for SqpSettings {
             constraint_curvature: CurvatureMode::None,
             curvature_fd_step: 1e-4,
             curvature_max_block: 200,
-            trust_scaling: false,
         }
     }
 }
@@ -529,14 +523,6 @@ struct QpOutcome {
     setup_seconds: f64,
 }
 
-/// How a subproblem curves and bounds its step: the constraints' curvature added to its
-/// Hessian, and the trust region's weights (`||W d|| <= radius`).
-#[derive(Clone, Copy)]
-struct StepMetric<'a> {
-    curvature: Option<&'a ConstraintCurvature>,
-    weights: &'a [f64],
-}
-
 /// Solves the subproblem at trust radius `radius` and penalty `rho`.
 fn subproblem(
     ev: &Evaluation,
@@ -545,9 +531,8 @@ fn subproblem(
     rho: f64,
     settings: &SqpSettings,
     correction: bool,
-    metric: StepMetric,
+    curvature: Option<&ConstraintCurvature>,
 ) -> QpOutcome {
-    let StepMetric { curvature, weights } = metric;
     let (mu, l2, qs) = (settings.proximal, settings.l2_trust_region, &settings.qp);
     let (gap_abs, gap_rel, feas) = match qs.correction_tol {
         Some(t) if correction => (t, t, t),
@@ -627,10 +612,10 @@ fn subproblem(
     }
     row += 2 * me + mt;
     if !l2 {
-        for (i, &w) in weights.iter().enumerate() {
-            a.push(row, i, w);
+        for i in 0..n {
+            a.push(row, i, 1.0);
             b.push(radius);
-            a.push(row + 1, i, -w);
+            a.push(row + 1, i, -1.0);
             b.push(radius);
             row += 2;
         }
@@ -656,8 +641,8 @@ fn subproblem(
         // ||d||_2 <= radius: (radius, d) in the (n+1)-dimensional second-order cone.
         b.push(radius);
         row += 1;
-        for (i, &w) in weights.iter().enumerate() {
-            a.push(row, i, -w);
+        for i in 0..n {
+            a.push(row, i, -1.0);
             b.push(0.0);
             row += 1;
         }
@@ -755,27 +740,6 @@ pub fn solve<P: Problem>(
     let mut ev = timed(&x, true, &mut eval_s);
     let mut curvature = (settings.constraint_curvature != CurvatureMode::None)
         .then(|| ConstraintCurvature::new(&ev, scale.len(), settings.curvature_max_block));
-    // The trust region's weights (all 1 without Moré's scaling).
-    let column_norms = |ev: &Evaluation| {
-        let mut sq = vec![0.0; scale.len()];
-        for t in [&ev.residual_jac, &ev.eq_jac, &ev.ineq_jac] {
-            for (&c, &v) in t.cols.iter().zip(&t.vals) {
-                sq[c] += (v * scale[c]).powi(2);
-            }
-        }
-        sq.into_iter().map(f64::sqrt).collect::<Vec<f64>>()
-    };
-    let mut weights = vec![1.0; scale.len()];
-    let mut weight_unit = 1.0;
-    if settings.trust_scaling {
-        let norms = column_norms(&ev);
-        let positive: Vec<f64> = norms.iter().copied().filter(|v| *v > 0.0).collect();
-        if !positive.is_empty() {
-            weight_unit =
-                (positive.iter().map(|v| v.ln()).sum::<f64>() / positive.len() as f64).exp();
-            weights = norms.iter().map(|v| (v / weight_unit).max(1e-3)).collect();
-        }
-    }
     let mut radius = settings.trust_radius;
     // (step size rejected, accepted steps left before the radius may grow to it again)
     let mut failed: Option<(f64, usize)> = None;
@@ -791,11 +755,7 @@ pub fn solve<P: Problem>(
                   radius: f64,
                   correction: bool,
                   cc: Option<&ConstraintCurvature>| {
-            let metric = StepMetric {
-                curvature: cc,
-                weights: &weights,
-            };
-            let o = subproblem(ev, &scale, radius, rho, settings, correction, metric);
+            let o = subproblem(ev, &scale, radius, rho, settings, correction, cc);
             it_solves.set(it_solves.get() + 1);
             it_iters.set(it_iters.get() + o.iterations);
             qp_setup_s.set(qp_setup_s.get() + o.setup_seconds);
@@ -854,15 +814,11 @@ pub fn solve<P: Problem>(
         let dnorm = if settings.l2_trust_region {
             dx.iter()
                 .zip(&scale)
-                .zip(&weights)
-                .map(|((d, s), w)| (w * d / s).powi(2))
+                .map(|(d, s)| (d / s).powi(2))
                 .sum::<f64>()
                 .sqrt()
         } else {
-            dx.iter()
-                .zip(&scale)
-                .zip(&weights)
-                .fold(0.0f64, |m, ((d, s), w)| m.max((w * d / s).abs()))
+            dmax
         };
         let interior_stop =
             feasible && dnorm < 0.9 * radius && pred <= settings.tol_interior * (1.0 + phi.abs());
@@ -891,8 +847,7 @@ pub fn solve<P: Problem>(
         }
         let mut x_new = problem.retract(&x, &dx);
         let mut ev_new = timed(&x_new, false, &mut eval_s);
-        let mut phi_new = ev_new.cost() + rho * ev_new.violation_l1();
-        let mut ratio = (phi - phi_new) / pred;
+        let mut ratio = (phi - (ev_new.cost() + rho * ev_new.violation_l1())) / pred;
         // The whole step taken (the correction's included), for the curvature update.
         let mut step = dx.clone();
         let ratio_step = ratio;
@@ -900,10 +855,11 @@ pub fn solve<P: Problem>(
             if !(ratio.is_nan() || ratio < settings.correction_below_ratio) {
                 break;
             }
-            // Second-order correction (against the Maratos effect): the least-norm step,
-            // with the Jacobians at x, that removes the constraint values at the trial
-            // point. Only the nonlinear part of the constraints is corrected: the rows the
-            // model left at c + J dx (slacked) stay there.
+            // Second-order correction (against the Maratos effect): the least-norm step
+            // that removes the constraint values at the trial point, with the Jacobians
+            // there (`correction_at_trial`, a Newton projection) or at x. Only the
+            // nonlinear part of the constraints is corrected: the rows the model left at
+            // c + J dx (slacked) stay there.
             let t = Instant::now();
             let mut lin = ev.eq.clone();
             ev.eq_jac.mul_add(&step, &mut lin);
@@ -936,13 +892,11 @@ pub fn solve<P: Problem>(
             }
             x_new = x_c;
             ev_new = ev_c;
-            phi_new = phi_c;
             ratio = ratio_c;
             for (s, c) in step.iter_mut().zip(&dc) {
                 *s += c;
             }
         }
-        let _ = (&ev_new, phi_new);
         entry.ratio = ratio;
         entry.ratio_step = ratio_step;
         entry.predicted = pred;
@@ -962,11 +916,6 @@ pub fn solve<P: Problem>(
                     eval_s += t.elapsed().as_secs_f64();
                 } else {
                     cc.update(&old, &ev, &lambda, &step, &scale);
-                }
-            }
-            if settings.trust_scaling {
-                for (w, v) in weights.iter_mut().zip(column_norms(&ev)) {
-                    *w = w.max(v / weight_unit);
                 }
             }
             entry.accepted = true;
