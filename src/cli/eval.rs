@@ -584,6 +584,19 @@ pub fn run(args: Args) -> Result<()> {
                     r.speed, r.step_gains.vy, r.step_gains.wz
                 );
             }
+            println!("errors by segment, e_vx / e_vy / e_wz: straight 3-6 s | lateral 6-10 s | yaw 10-14 s");
+            for r in &res {
+                let b = r.errors_by_segment;
+                let f =
+                    |a: eval::AxisErrors| format!("{:.3} / {:.3} / {:.3}", a.e_vx, a.e_vy, a.e_wz);
+                println!(
+                    "{:.2} m/s: {} | {} | {}",
+                    r.speed,
+                    f(b.straight),
+                    f(b.lateral),
+                    f(b.yaw)
+                );
+            }
             let record = RunRecord::new(
                 seed,
                 serde_json::json!({"policy": policy, "library": library, "robot": robot, "speeds": speeds, "trials": trials}),

@@ -93,6 +93,52 @@ pub struct SpeedResult {
     /// the sign of the command, over the command's magnitude: 1 follows the command, 0
     /// ignores it, below 0 moves the other way (means over the trials' samples).
     pub step_gains: StepGains,
+    /// The three errors by the segment of [`command_at`] they were measured in, so that a
+    /// Table I error can be told apart: sway and bias on the straight, the answer to the
+    /// steps in their own segments.
+    pub errors_by_segment: SegmentErrors,
+}
+
+/// Mean errors over one segment's samples (m/s, m/s, rad/s).
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct AxisErrors {
+    /// Mean e_vx.
+    pub e_vx: f64,
+    /// Mean e_vy.
+    pub e_vy: f64,
+    /// Mean e_yaw-rate.
+    pub e_wz: f64,
+    /// Samples.
+    pub samples: usize,
+}
+
+/// [`AxisErrors`] of the measured segments of [`command_at`] (the ramp is not measured).
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct SegmentErrors {
+    /// 3-6 s: the target speed held straight.
+    pub straight: AxisErrors,
+    /// 6-10 s: the lateral steps.
+    pub lateral: AxisErrors,
+    /// 10-14 s: the yaw-rate steps.
+    pub yaw: AxisErrors,
+}
+
+impl SegmentErrors {
+    /// Adds one sample's errors at protocol time `t` (s); before 3 s it is not counted.
+    pub fn add(&mut self, t: f64, e: [f64; 3]) {
+        let seg = match t {
+            t if t < 3.0 => return,
+            t if t < 6.0 => &mut self.straight,
+            t if t < 10.0 => &mut self.lateral,
+            _ => &mut self.yaw,
+        };
+        let n = seg.samples as f64;
+        let mean = |m: f64, x: f64| (m * n + x) / (n + 1.0);
+        seg.e_vx = mean(seg.e_vx, e[0]);
+        seg.e_vy = mean(seg.e_vy, e[1]);
+        seg.e_wz = mean(seg.e_wz, e[2]);
+        seg.samples += 1;
+    }
 }
 
 /// How much of the lateral and yaw-rate steps of [`command_at`] a policy follows.
@@ -179,6 +225,7 @@ pub fn velocity_tracking(
         let mut hist: Vec<Vec<[f64; 3]>> = vec![vec![]; trials];
         let (mut ex, mut ey, mut ew, mut vx46) = (vec![], vec![], vec![], vec![]);
         let mut segments = FailureSegments::default();
+        let mut by_segment = SegmentErrors::default();
         let (mut gain_vy, mut gain_wz) = (vec![], vec![]);
         for k in 0..steps {
             let t = k as f64 * dt;
@@ -206,9 +253,11 @@ pub fn velocity_tracking(
                     let c = command_at(t_after - dt, v0, v);
                     let w = &h[h.len() - WINDOW..];
                     let avg = |j: usize| w.iter().map(|s| s[j]).sum::<f64>() / WINDOW as f64;
-                    ex.push((avg(0) - c[0]).abs());
-                    ey.push((avg(1) - c[1]).abs());
-                    ew.push((avg(2) - c[2]).abs());
+                    let e = [0, 1, 2].map(|j| (avg(j) - c[j]).abs());
+                    ex.push(e[0]);
+                    ey.push(e[1]);
+                    ew.push(e[2]);
+                    by_segment.add(t_after - dt, e);
                     if c[1] != 0.0 {
                         gain_vy.push(avg(1) / c[1]);
                     }
@@ -235,6 +284,7 @@ pub fn velocity_tracking(
                 vy: mean_std(&gain_vy).mean,
                 wz: mean_std(&gain_wz).mean,
             },
+            errors_by_segment: by_segment,
         });
     }
     Ok(out)
@@ -819,6 +869,20 @@ pub fn write_running_target(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn errors_are_split_by_the_segment_they_were_measured_in() {
+        let mut b = SegmentErrors::default();
+        b.add(2.9, [9.0; 3]);
+        b.add(4.0, [0.1, 0.2, 0.3]);
+        b.add(5.9, [0.3, 0.4, 0.5]);
+        b.add(7.0, [0.0, 0.6, 0.0]);
+        b.add(13.9, [0.0, 0.0, 0.7]);
+        assert_eq!(b.straight.samples, 2);
+        assert!((b.straight.e_vx - 0.2).abs() < 1e-12 && (b.straight.e_wz - 0.4).abs() < 1e-12);
+        assert_eq!((b.lateral.samples, b.lateral.e_vy), (1, 0.6));
+        assert_eq!((b.yaw.samples, b.yaw.e_wz), (1, 0.7));
+    }
 
     #[test]
     fn the_protocol_schedule() {
