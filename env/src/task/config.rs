@@ -62,6 +62,20 @@ pub struct RewardConfig {
     /// 0.6 s stride's sway, 1 / sqrt(1 + (2 pi tau / 0.6)^2), and rewards the mean.
     #[serde(default)]
     pub goal_filter_s: f64,
+    /// exp(-(vx - vx_cmd)^2 / goal_forward_sigma) on the filtered forward speed in the
+    /// heading frame: a narrower kernel on the forward speed alone, beside the joint (vx,
+    /// vy) term. With `goal_sigma = 0.25` a forward error of 0.1 m/s costs the joint term
+    /// 4 % and its slope there is 0.77 per m/s; with 0.02 here the same error costs 39 %
+    /// and the slope is 6 (default 0 = off).
+    #[serde(default)]
+    pub goal_forward: f64,
+    /// Scale of `goal_forward` ((m/s)^2; default 0.02).
+    #[serde(default = "default_goal_forward_sigma")]
+    pub goal_forward_sigma: f64,
+}
+
+fn default_goal_forward_sigma() -> f64 {
+    0.02
 }
 
 fn default_mimic_sigma() -> [f64; 10] {
@@ -94,6 +108,8 @@ impl Default for RewardConfig {
             undesired_contact: -0.1,
             mimic: 0.0,
             mimic_sigma: default_mimic_sigma(),
+            goal_forward: 0.0,
+            goal_forward_sigma: default_goal_forward_sigma(),
         }
     }
 }
@@ -150,6 +166,12 @@ pub struct TaskConfig {
     /// stance foot), in the training loop (default false).
     #[serde(default)]
     pub adjust_reference: bool,
+    /// How the adjust method moves the reference sideways (with `adjust_reference`): None
+    /// shifts every frame but the stance foot by `vy tau` (the paper's heuristic, default),
+    /// which at a full lateral command brings the trailing foot across the stance foot;
+    /// [`LateralSteps`] places steps that never cross.
+    #[serde(default)]
+    pub lateral_steps: Option<LateralSteps>,
     /// Early termination on falling behind: the episode fails when the integral of
     /// (commanded - achieved) forward speed in the heading frame exceeds this (m), the
     /// distance a robot that stands or backs away loses to the command (0 = off; default 0).
@@ -204,6 +226,7 @@ impl Default for TaskConfig {
             noise: [0.2, 0.05, 0.01, 0.5],
             rewards: RewardConfig::default(),
             adjust_reference: false,
+            lateral_steps: None,
             max_lag_m: 0.0,
             max_lead_m: 0.0,
             vx_rate_limit: None,
@@ -255,6 +278,32 @@ impl TaskConfig {
                 ));
             }
         }
+        for (key, sigma) in [
+            ("task.rewards.goal_sigma", self.rewards.goal_sigma),
+            (
+                "task.rewards.goal_forward_sigma",
+                self.rewards.goal_forward_sigma,
+            ),
+        ] {
+            if !(sigma.is_finite() && sigma > 0.0) {
+                return Err((key.into(), format!("must be finite and > 0, got {sigma}")));
+            }
+        }
+        if let Some(steps) = &self.lateral_steps {
+            let c = steps.trail_shift_max_m;
+            if !(c.is_finite() && c >= 0.0) {
+                return Err((
+                    "task.lateral_steps.trail_shift_max_m".into(),
+                    format!("must be finite and >= 0 (m), got {c}"),
+                ));
+            }
+            if !self.adjust_reference {
+                return Err((
+                    "task.lateral_steps".into(),
+                    "shapes the adjust method: needs task.adjust_reference = true".into(),
+                ));
+            }
+        }
         let sum: f64 = self.command_shares.iter().sum();
         if (sum - 1.0).abs() > 1e-6 || self.command_shares.iter().any(|&x| x < 0.0) {
             return Err((
@@ -283,4 +332,31 @@ impl TaskConfig {
         }
         Ok(())
     }
+}
+
+/// Non-crossing lateral steps for the adjust method (`[task.lateral_steps]`).
+///
+/// With a lateral command `vy` and step duration `T` the body moves `u = vy T` sideways per
+/// step. The uniform shift lands every swing foot `u` over its nominal place, so the
+/// trailing foot (the one on the side away from the motion) lands `u` closer to the stance
+/// foot: at `vy = 0.75` m/s and `T = 0.3` s that is 0.225 m, more than the library's
+/// 0.14-0.17 m of lateral foot separation. Here the trailing foot moves at most `c`
+/// (`trail_shift_max_m`) toward the stance foot and the leading foot takes the rest, so the
+/// two landings still sum to `2u` per stride:
+///
+/// `e_T = sign(u) min(|u|, c)`, `e_L = 2u - e_T`,
+///
+/// the pelvis (and hands) drift `vy` relative to the stance foot from `o_T = e_T / 2 - u`
+/// (trailing step) or `o_L = -e_T / 2` (leading step), so that the pelvis path is periodic
+/// and centred over the stride, and the swing foot moves from `-e_prev` (where the last
+/// landing left it) to `e_s` by a smoothstep. With `hip_roll` the hip roll references
+/// follow the new lateral foot-to-pelvis offsets, `atan2(dy, h)` changed by the shift, and
+/// the ankle roll takes the opposite angle (clipped into its range) so the foot stays flat.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LateralSteps {
+    /// The largest shift of the trailing foot's landing toward the stance foot, `c` (m).
+    pub trail_shift_max_m: f64,
+    /// Whether the hip and ankle roll references follow the shifted feet.
+    pub hip_roll: bool,
 }

@@ -26,6 +26,7 @@ use std::sync::Arc;
 
 pub mod commands;
 pub mod config;
+pub mod lateral;
 pub mod observations;
 pub mod outputs;
 pub mod resets;
@@ -33,7 +34,7 @@ pub mod rewards;
 pub mod state;
 pub mod terminations;
 
-pub use config::{RewardConfig, TaskConfig};
+pub use config::{LateralSteps, RewardConfig, TaskConfig};
 pub use observations::{ACTOR_OBS, ACTOR_TERMS, CRITIC_OBS, CRITIC_TERMS};
 pub use outputs::{adjust_reference, clf_p, clf_weights, mimic_errors, NUM_JOINTS, NUM_OUTPUTS};
 pub use rewards::{reward_term_names, REWARD_TERMS};
@@ -62,6 +63,7 @@ pub struct RunningTask {
     library: GaitLibrary,
     frame_ids: Vec<usize>,
     frame_partners: Vec<usize>,
+    roll_joints: Option<lateral::RollJoints>,
     clf: Clf,
     tasks: Vec<EnvTask>,
     non_foot_geoms: Vec<bool>,
@@ -109,6 +111,7 @@ impl RunningTask {
             .map(|g| robot.model.geom_conaffinity()[g] != 0 && !feet.contains(&g))
             .collect();
         let frame_partners = library.frame_partners();
+        let roll_joints = lateral::RollJoints::of(&robot);
         let mut t = RunningTask {
             clf: Clf::default(),
             tasks: vec![EnvTask::default(); num_envs],
@@ -117,6 +120,7 @@ impl RunningTask {
             library,
             frame_ids,
             frame_partners,
+            roll_joints,
             non_foot_geoms,
             ends: terminations::EpisodeEnds::new(),
         };
@@ -207,6 +211,7 @@ impl RunningTask {
             &self.frame_partners,
             &self.config,
             t.command,
+            self.roll_joints.as_ref(),
         );
         let nv = robot.model.nv();
         let mut jac = (vec![0.0; 3 * nv], vec![0.0; 3 * nv]);
@@ -275,7 +280,15 @@ impl RunningTask {
         let d = self.sim.data(i);
         let g = self.command_gait(t.command[0]);
         let phi = t.phase(g, dt);
-        let r = reference_at(g, phi, &robot.mirror, &self.frame_partners, cfg, t.command);
+        let r = reference_at(
+            g,
+            phi,
+            &robot.mirror,
+            &self.frame_partners,
+            cfg,
+            t.command,
+            self.roll_joints.as_ref(),
+        );
         let nv = robot.model.nv();
         let mut jac = (vec![0.0; 3 * nv], vec![0.0; 3 * nv]);
         let (ya, dya) = actual_outputs(robot, d, &self.frame_ids, &t.stance_frame(), &mut jac);

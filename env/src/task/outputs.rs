@@ -13,6 +13,7 @@ use crate::mirror::Mirror;
 use crate::robot::Robot;
 use crate::spatial::{box_minus, quat_mul, YawFrame};
 use crate::task::config::TaskConfig;
+use crate::task::lateral::{adjust_stepping, RollJoints};
 use mujoco_sys::Data;
 
 /// Number of actuated joints of the running G1.
@@ -151,7 +152,9 @@ pub fn adjust_reference(r: &mut Reference, vy: f64, wz: f64, tau: f64) {
 }
 
 /// The reference of gait `g` at phase `phi`, adjusted by the command when the config asks
-/// for the "adjust" velocity method.
+/// for the "adjust" velocity method: by the uniform shift ([`adjust_reference`]) or, with
+/// `task.lateral_steps`, by non-crossing steps ([`adjust_stepping`], whose roll references
+/// need `roll`).
 pub fn reference_at(
     g: &Gait,
     phi: f64,
@@ -159,11 +162,18 @@ pub fn reference_at(
     partners: &[usize],
     config: &TaskConfig,
     command: [f64; 3],
+    roll: Option<&RollJoints>,
 ) -> Reference {
     let mut r = g.eval(phi, mirror, partners);
     if config.adjust_reference {
-        let tau = (phi * g.period()).rem_euclid(g.step_duration());
-        adjust_reference(&mut r, command[1], command[2], tau);
+        let step_s = g.step_duration();
+        let tau = (phi * g.period()).rem_euclid(step_s);
+        match &config.lateral_steps {
+            None => adjust_reference(&mut r, command[1], command[2], tau),
+            Some(steps) => {
+                adjust_stepping(&mut r, [command[1], command[2]], tau, step_s, steps, roll)
+            }
+        }
     }
     r
 }
