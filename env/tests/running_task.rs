@@ -436,3 +436,34 @@ fn a_zero_command_share_draws_zero_commands() {
     };
     assert!((0..50).all(|_| draw_velocity(&none, &mut rng) != [0.0; 3]));
 }
+
+/// The narrow forward-speed goal term (`goal_forward`) is evaluated when weighted: it
+/// pays less under a narrower kernel for the same state, and nothing at weight 0.
+#[test]
+fn the_forward_goal_term_narrows_with_its_sigma() {
+    let idx = chase_env::task::reward_term_names()
+        .iter()
+        .position(|n| *n == "goal_forward")
+        .expect("a goal_forward term");
+    let term = |weight: f64, sigma: f64| -> f64 {
+        let mut cfg = TaskConfig {
+            slowest_reset_share: 0.0,
+            ..TaskConfig::default()
+        };
+        cfg.rewards.goal_forward = weight;
+        cfg.rewards.goal_forward_sigma = sigma;
+        let mut t = task_with(4, cfg);
+        for i in 0..4 {
+            // A command 1 m/s off every synthetic gait's speed.
+            t.set_command(i, [1.5, 0.0, 0.0]);
+        }
+        let _ = t.step(&vec![0.0; 4 * 21]);
+        t.reward_terms()[idx]
+    };
+    let (narrow, wide) = (term(1.0, 0.02), term(1.0, 1e3));
+    assert!(
+        wide > 0.0 && narrow >= 0.0 && narrow < 0.5 * wide,
+        "{narrow} vs {wide}"
+    );
+    assert_eq!(term(0.0, 0.02), 0.0);
+}
