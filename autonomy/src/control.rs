@@ -204,6 +204,11 @@ pub struct DetourConfig {
     pub step: f64,
     /// Keep the current target while its score is at least this share of the best.
     pub hysteresis: f64,
+    /// Look-ahead time (s): at a nominal speed `v` the look-ahead distance is
+    /// `max(lookahead, lookahead_s v)`, so that a faster robot starts its detour as many
+    /// seconds ahead (0 = the fixed distance; default 0). The map must see that far.
+    #[serde(default)]
+    pub lookahead_s: f64,
 }
 
 impl Default for DetourConfig {
@@ -214,6 +219,7 @@ impl Default for DetourConfig {
             max_offset: 2.0,
             step: 0.1,
             hysteresis: 0.8,
+            lookahead_s: 0.0,
         }
     }
 }
@@ -225,14 +231,23 @@ pub struct Detour {
     pub config: DetourConfig,
     /// Current lateral target relative to the path (m).
     pub offset: f64,
+    /// Look-ahead distance in use (m).
+    pub distance: f64,
 }
 
 impl Detour {
-    /// No offset yet.
+    /// No offset yet, looking the fixed distance ahead.
     pub fn new(config: DetourConfig) -> Detour {
+        Detour::for_speed(config, 0.0)
+    }
+
+    /// No offset yet, looking `max(lookahead, lookahead_s speed)` ahead.
+    pub fn for_speed(config: DetourConfig, speed: f64) -> Detour {
+        let distance = config.lookahead.max(config.lookahead_s * speed);
         Detour {
             config,
             offset: 0.0,
+            distance,
         }
     }
 
@@ -242,13 +257,13 @@ impl Detour {
         if !self.config.enabled {
             return 0.0;
         }
-        let c = &self.config;
+        let (c, distance) = (&self.config, self.distance);
         let score = |target: f64| {
             let mut m = f64::INFINITY;
             for k in 1..=10 {
                 let s = k as f64 / 10.0;
                 let lat = lateral + (target - lateral) * (s / 0.4).min(1.0);
-                m = m.min(h(along + s * c.lookahead, lat));
+                m = m.min(h(along + s * distance, lat));
             }
             m
         };
@@ -291,6 +306,42 @@ mod tests {
         let mut c = LayeredController::new(config, Path::straight(20.0));
         c.observe(0.0, pose, &mut rand_pcg::Pcg64Mcg::seed_from_u64(0));
         c
+    }
+
+    #[test]
+    fn the_detour_looks_as_many_seconds_ahead_at_any_speed() {
+        let c = DetourConfig {
+            lookahead: 4.0,
+            lookahead_s: 2.0,
+            ..DetourConfig::default()
+        };
+        assert_eq!(Detour::for_speed(c.clone(), 1.0).distance, 4.0);
+        assert_eq!(Detour::for_speed(c.clone(), 3.0).distance, 6.0);
+        assert_eq!(Detour::new(c).distance, 4.0);
+        // A wall 5 m ahead across the path, open 1 m to the left: seen at 3 m/s
+        // (6 m ahead), not at 1 m/s (4 m).
+        let h = |along: f64, lat: f64| {
+            if along > 5.0 && lat < 0.8 {
+                -1.0
+            } else {
+                1.0
+            }
+        };
+        let mut fast = Detour::for_speed(
+            DetourConfig {
+                lookahead: 4.0,
+                lookahead_s: 2.0,
+                ..DetourConfig::default()
+            },
+            3.0,
+        );
+        assert!(fast.update(0.0, 0.0, h) >= 0.8);
+        let mut slow = Detour::new(DetourConfig {
+            lookahead: 4.0,
+            lookahead_s: 2.0,
+            ..DetourConfig::default()
+        });
+        assert_eq!(slow.update(0.0, 0.0, h), 0.0);
     }
 
     #[test]

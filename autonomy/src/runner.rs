@@ -268,7 +268,7 @@ pub fn run_course_on<R: CourseRobot>(
         .map_err(|e| mujoco_sys::Error::Spec(e.to_string()))?;
     let mut safety_fn = PoissonSafety::new(stack.poisson.clone(), map.frame);
     let mut mpc = CbfMpc::new(stack.mpc.clone());
-    let mut detour = Detour::new(stack.detour.clone());
+    let mut detour = Detour::for_speed(stack.detour.clone(), speed);
     let mut offset = 0.0;
     let dt = 1.0 / stack.control_hz;
     let frame_every = (stack.control_hz / stack.lidar.rate_hz).round().max(1.0) as usize;
@@ -565,6 +565,7 @@ impl StackConfig {
         for (key, value, unit) in [
             ("filter.vx_accel_limit", self.filter.vx_accel_limit, "m/s^2"),
             ("mpc.braking_decel", self.mpc.braking_decel, "m/s^2"),
+            ("detour.lookahead_s", self.detour.lookahead_s, "s"),
             (
                 "control.pursuit_lookahead",
                 self.control.pursuit_lookahead,
