@@ -11,8 +11,8 @@
 //! `o_T + u - e_T = o_L` and `o_L + u - e_L = o_T`.
 use crate::gait::Reference;
 use crate::robot::Robot;
-use crate::spatial::quat_mul;
 use crate::task::config::LateralSteps;
+use crate::task::outputs::turn_and_shift;
 
 /// The lateral offsets of one step.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -107,28 +107,7 @@ pub fn adjust_stepping(
     if let (Some(roll), true) = (roll, steps.hip_roll) {
         adjust_roll(r, roll, swing, body, foot);
     }
-    let (s, c) = (wz * tau).sin_cos();
-    let (hs, hc) = (0.5 * wz * tau).sin_cos();
-    let turn = [hc, 0.0, 0.0, hs];
-    let stance_frame = 1 + r.stance;
-    for (i, f) in r.frames.iter_mut().enumerate() {
-        if i == stance_frame {
-            continue;
-        }
-        let (dy, dvy) = if i == 1 + swing { foot } else { body };
-        let p = f.pos;
-        let rp = [c * p[0] - s * p[1], s * p[0] + c * p[1] + dy, p[2]];
-        let v = f.lin_vel;
-        f.lin_vel = [
-            c * v[0] - s * v[1] - wz * rp[1],
-            s * v[0] + c * v[1] + dvy + wz * rp[0],
-            v[2],
-        ];
-        f.pos = rp;
-        f.quat = quat_mul(turn, f.quat);
-        let w = f.ang_vel;
-        f.ang_vel = [c * w[0] - s * w[1], s * w[0] + c * w[1], w[2] + wz];
-    }
+    turn_and_shift(r, wz, tau, |i| if i == 1 + swing { foot } else { body });
 }
 
 /// Hip roll `+ d theta` and ankle roll `- d theta` per leg, where `theta = atan2(dy, h)` is

@@ -128,6 +128,14 @@ pub fn actual_outputs(
 /// `tau` seconds into the step, is turned by `wz tau` about the stance foot and shifted by
 /// `vy tau` sideways; velocities gain the matching `(0, vy, 0) + wz e_z x p` and `wz e_z`.
 pub fn adjust_reference(r: &mut Reference, vy: f64, wz: f64, tau: f64) {
+    turn_and_shift(r, wz, tau, |_| (vy * tau, vy));
+}
+
+/// Turns every output frame but the stance foot by `wz tau` about the stance foot, then
+/// shifts frame `i` sideways by `shift(i) = (dy, dy_rate)`: positions `R p + (0, dy, 0)`,
+/// velocities `R v + (0, dy_rate, 0) + wz e_z x p'`, orientations `q_z(wz tau) q`, angular
+/// velocities `R w + wz e_z`.
+pub fn turn_and_shift(r: &mut Reference, wz: f64, tau: f64, shift: impl Fn(usize) -> (f64, f64)) {
     let (s, c) = (wz * tau).sin_cos();
     let (hs, hc) = (0.5 * wz * tau).sin_cos();
     let turn = [hc, 0.0, 0.0, hs];
@@ -136,12 +144,13 @@ pub fn adjust_reference(r: &mut Reference, vy: f64, wz: f64, tau: f64) {
         if i == stance_frame {
             continue;
         }
+        let (dy, dvy) = shift(i);
         let p = f.pos;
-        let rp = [c * p[0] - s * p[1], s * p[0] + c * p[1] + vy * tau, p[2]];
+        let rp = [c * p[0] - s * p[1], s * p[0] + c * p[1] + dy, p[2]];
         let v = f.lin_vel;
         f.lin_vel = [
             c * v[0] - s * v[1] - wz * rp[1],
-            s * v[0] + c * v[1] + vy + wz * rp[0],
+            s * v[0] + c * v[1] + dvy + wz * rp[0],
             v[2],
         ];
         f.pos = rp;
