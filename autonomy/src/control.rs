@@ -317,7 +317,7 @@ mod tests {
         };
         assert_eq!(Detour::for_speed(c.clone(), 1.0).distance, 4.0);
         assert_eq!(Detour::for_speed(c.clone(), 3.0).distance, 6.0);
-        assert_eq!(Detour::new(c).distance, 4.0);
+        assert_eq!(Detour::new(c.clone()).distance, 4.0);
         // A wall 5 m ahead across the path, open 1 m to the left: seen at 3 m/s
         // (6 m ahead), not at 1 m/s (4 m).
         let h = |along: f64, lat: f64| {
@@ -327,20 +327,9 @@ mod tests {
                 1.0
             }
         };
-        let mut fast = Detour::for_speed(
-            DetourConfig {
-                lookahead: 4.0,
-                lookahead_s: 2.0,
-                ..DetourConfig::default()
-            },
-            3.0,
-        );
+        let mut fast = Detour::for_speed(c.clone(), 3.0);
         assert!(fast.update(0.0, 0.0, h) >= 0.8);
-        let mut slow = Detour::new(DetourConfig {
-            lookahead: 4.0,
-            lookahead_s: 2.0,
-            ..DetourConfig::default()
-        });
+        let mut slow = Detour::new(c);
         assert_eq!(slow.update(0.0, 0.0, h), 0.0);
     }
 

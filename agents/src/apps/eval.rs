@@ -124,13 +124,13 @@ pub struct SegmentErrors {
 }
 
 impl SegmentErrors {
-    /// Adds one sample's errors at protocol time `t` (s); before 3 s it is not counted.
+    /// Adds one sample's errors at protocol time `t` (s); the ramp is not counted.
     pub fn add(&mut self, t: f64, e: [f64; 3]) {
-        let seg = match t {
-            t if t < 3.0 => return,
-            t if t < 6.0 => &mut self.straight,
-            t if t < 10.0 => &mut self.lateral,
-            _ => &mut self.yaw,
+        let seg = match Segment::at(t) {
+            Segment::Ramp => return,
+            Segment::Straight => &mut self.straight,
+            Segment::Lateral => &mut self.lateral,
+            Segment::Yaw => &mut self.yaw,
         };
         let n = seg.samples as f64;
         let mean = |m: f64, x: f64| (m * n + x) / (n + 1.0);
@@ -166,11 +166,36 @@ pub struct FailureSegments {
 impl FailureSegments {
     /// Counts a failure at protocol time `t` (s).
     pub fn count(&mut self, t: f64) {
+        *match Segment::at(t) {
+            Segment::Ramp => &mut self.ramp,
+            Segment::Straight => &mut self.straight,
+            Segment::Lateral => &mut self.lateral,
+            Segment::Yaw => &mut self.yaw,
+        } += 1;
+    }
+}
+
+/// The segments of [`command_at`]'s schedule.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Segment {
+    /// 0-3 s: the ramp from the start gait's speed to the target.
+    Ramp,
+    /// 3-6 s: the target speed held straight.
+    Straight,
+    /// 6-10 s: the lateral steps.
+    Lateral,
+    /// 10-14 s: the yaw-rate steps.
+    Yaw,
+}
+
+impl Segment {
+    /// The segment protocol time `t` (s) falls in.
+    pub fn at(t: f64) -> Segment {
         match t {
-            t if t < 3.0 => self.ramp += 1,
-            t if t < 6.0 => self.straight += 1,
-            t if t < 10.0 => self.lateral += 1,
-            _ => self.yaw += 1,
+            t if t < 3.0 => Segment::Ramp,
+            t if t < 6.0 => Segment::Straight,
+            t if t < 10.0 => Segment::Lateral,
+            _ => Segment::Yaw,
         }
     }
 }
