@@ -5,10 +5,11 @@ file alone (in the manner of unitree_rl_gym's deploy_mujoco.py).
         [--speed 3.6] [--seconds 20] [--start running|standing] [--timestep 0.001]
         [--no-self-collision]
 
-Everything comes from the metadata inside the file (`extra/chase_metadata.json`, format 2):
+Everything comes from the metadata inside the file (`extra/chase_metadata.json`, format 2 or 3):
 the joints and their order, default pose, action scales, PD gains, effort limits and
 armature, the PD law, the observation layout and scales, the phase convention and period,
-the welded joints of the robot config, and a running start. The model is mjlab's MJCF with
+the welded joints of the robot config, a running start, and (format 3) the frames of
+observation history the policy reads behind the current one. The model is mjlab's MJCF with
 those joints welded (deleted from the tree), a floor, mjlab's FULL_COLLISION contacts
 (every `*_collision` geom against every other, condim 3 with priority 1 on the foot
 capsules) unless --no-self-collision, and the PD torques applied every physics step.
@@ -148,6 +149,10 @@ def main():
 
     pairs = leg_pairs(model)
     action = np.zeros(len(names))
+    # The policy's input is this step's frame and the `observation_history` frames of the
+    # previous steps, newest first; at the start the missing ones repeat the oldest there is.
+    history = meta.get("observation_history", 0)
+    past = []
     steps = round(args.seconds / meta["policy_dt"])
     window = round(5.0 / meta["policy_dt"])
     speeds, clearance, up_s = [], 0.1, 0.0
@@ -169,8 +174,11 @@ def main():
             action,
             [math.sin(2 * math.pi * phi), math.cos(2 * math.pi * phi)],
         ]).astype(np.float32)
+        frames = [obs] + past + [past[-1] if past else obs] * (history - len(past))
+        policy_input = np.concatenate(frames)
+        past = ([obs] + past)[:history]
         with torch.no_grad():
-            action = module(torch.from_numpy(obs)[None]).numpy()[0].astype(np.float64)
+            action = module(torch.from_numpy(policy_input)[None]).numpy()[0].astype(np.float64)
         target = default + scale * action
         for _ in range(decimation):
             tau = np.clip(kp * (target - data.qpos[qadr]) - kd * data.qvel[vadr], -effort, effort)

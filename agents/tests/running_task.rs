@@ -68,7 +68,7 @@ fn a_short_training_run_writes_metrics_and_a_checkpoint() {
     let policy_path = out.join("policy.pt");
     let (meta, agreement) = chase_agents::play::export_run(&out, &policy_path).unwrap();
     chase_agents::export::check_agreement(&agreement, &policy_path).unwrap();
-    assert_eq!(meta.format, 2);
+    assert_eq!((meta.format, meta.observation_history), (3, 0));
     let dep = meta.deployment.as_ref().unwrap();
     let robot = std::sync::Arc::new(chase_env::Robot::load_default().unwrap());
     assert_eq!(dep.gaits.len(), 1);
@@ -98,6 +98,56 @@ fn a_short_training_run_writes_metrics_and_a_checkpoint() {
     .unwrap();
     assert_eq!(r.envs, 2);
     assert!(r.leg_clearance.samples > 0 && r.leg_clearance.min_m.is_finite());
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// A run with an observation history fine-tunes a run without one (its actor's input
+/// widened, the new weights 0), exports a policy whose metadata says how many frames it
+/// reads, and that file runs from its metadata alone.
+#[test]
+fn a_policy_with_an_observation_history_trains_exports_and_deploys() {
+    let (_, lib) = one_gait_library();
+    let base = fresh_dir("history-base");
+    let lib_path = base.join("lib.json");
+    lib.save(&lib_path).unwrap();
+    let cfg = chase_agents::train::TrainConfig {
+        library: lib_path,
+        num_envs: 8,
+        steps_per_env: 8,
+        iterations: 1,
+        checkpoint_every: 1,
+        network: chase_agents::ActorCriticConfig {
+            actor_hidden: vec![32],
+            critic_hidden: vec![32],
+            init_std: 1.0,
+            actor_output_scale: 1.0,
+        },
+        ..Default::default()
+    };
+    chase_agents::train::train(&cfg, &base, false, |_| {}).unwrap();
+    let out = fresh_dir("history");
+    let mut cfg = cfg.clone();
+    cfg.init_from = Some(base.clone());
+    cfg.task.actor_history = 2;
+    let said = std::cell::RefCell::new(vec![]);
+    chase_agents::train::train(&cfg, &out, false, |m| said.borrow_mut().push(m.to_string()))
+        .unwrap();
+    let said = said.into_inner();
+    assert!(
+        said.iter().any(|m| m.contains("widened by 148")),
+        "{said:?}"
+    );
+    let policy_path = out.join("policy.pt");
+    let (meta, agreement) = chase_agents::play::export_run(&out, &policy_path).unwrap();
+    chase_agents::export::check_agreement(&agreement, &policy_path).unwrap();
+    let frame = chase_env::task::ACTOR_OBS;
+    assert_eq!((meta.observation_history, meta.obs_dim()), (2, 3 * frame));
+    let robot = std::sync::Arc::new(chase_env::Robot::load_default().unwrap());
+    let policy = chase_agents::export::Policy::load(&policy_path, &robot).unwrap();
+    let speed = meta.deployment.as_ref().unwrap().gaits[0].speed;
+    let r = chase_agents::deploy::run_deployed(&policy, robot, speed, 2, 6.0, None, 1, 0).unwrap();
+    assert!(r.leg_clearance.samples > 0);
+    let _ = std::fs::remove_dir_all(&base);
     let _ = std::fs::remove_dir_all(&out);
 }
 

@@ -81,3 +81,18 @@ pub fn observation_mirror(terms: &[ObsTerm], mirror: &Mirror) -> Option<SignedPe
 pub fn actor_obs_mirror(mirror: &Mirror) -> SignedPermutation {
     observation_mirror(ACTOR_TERMS, mirror).expect("every actor term has a mirror rule")
 }
+
+/// The mirror of the stacked actor observation of `history` past frames
+/// ([`crate::task::observations::history`]): each frame mirrors in place.
+pub fn stacked_actor_obs_mirror(mirror: &Mirror, history: usize) -> SignedPermutation {
+    let one = actor_obs_mirror(mirror);
+    let a = one.perm.len();
+    SignedPermutation {
+        perm: (0..=history)
+            .flat_map(|k| one.perm.iter().map(move |&p| k * a + p))
+            .collect(),
+        sign: (0..=history)
+            .flat_map(|_| one.sign.iter().copied())
+            .collect(),
+    }
+}

@@ -467,3 +467,69 @@ fn the_forward_goal_term_narrows_with_its_sigma() {
     );
     assert_eq!(term(0.0, 0.02), 0.0);
 }
+
+#[test]
+fn the_actor_history_holds_the_frames_the_policy_saw() {
+    let h = 2;
+    let mut t = task_with(
+        3,
+        TaskConfig {
+            slowest_reset_share: 0.0,
+            actor_history: h,
+            ..TaskConfig::default()
+        },
+    );
+    let (n, a) = (t.num_envs(), ACTOR_OBS);
+    let d = t.obs_dim();
+    assert_eq!(d, a * (h + 1));
+    let mut cobs = vec![0.0; n * CRITIC_OBS];
+    let mut seen: Vec<Vec<f32>> = vec![];
+    for _ in 0..4 {
+        let mut o = vec![0.0; n * d];
+        t.observe(&mut o, &mut cobs);
+        // Observing again changes nothing: the history moves with the steps only.
+        let mut again = vec![0.0; n * d];
+        t.observe(&mut again, &mut cobs);
+        assert_eq!(o, again);
+        seen.push(o);
+        let zero = vec![0.0f32; n * 21];
+        let out = t.step(&zero);
+        assert!(
+            out.dones.iter().all(|&x| !x),
+            "a reset within the test's steps"
+        );
+    }
+    for i in 0..n {
+        let frame = |k: usize, slot: usize| &seen[k][i * d + slot * a..i * d + (slot + 1) * a];
+        // At the first step every slot is the first frame (with its noise).
+        assert_eq!(frame(0, 1), frame(0, 0));
+        assert_eq!(frame(0, 2), frame(0, 0));
+        // Then the past slots are the earlier frames, newest first, the missing one the
+        // oldest there is.
+        assert_eq!(frame(1, 1), frame(0, 0));
+        assert_eq!(frame(1, 2), frame(0, 0));
+        assert_eq!(frame(2, 1), frame(1, 0));
+        assert_eq!(frame(2, 2), frame(0, 0));
+        assert_eq!(frame(3, 1), frame(2, 0));
+        assert_eq!(frame(3, 2), frame(1, 0));
+        assert_ne!(frame(3, 0), frame(2, 0));
+    }
+    // The history is part of the state a resume restores.
+    let snap = t.snapshot();
+    let mut o = vec![0.0; n * d];
+    t.observe(&mut o, &mut cobs);
+    let mut u = task_with(
+        3,
+        TaskConfig {
+            slowest_reset_share: 0.0,
+            actor_history: h,
+            ..TaskConfig::default()
+        },
+    );
+    let snap: chase_env::task::TaskSnapshot =
+        serde_json::from_str(&serde_json::to_string(&snap).unwrap()).unwrap();
+    u.restore(&snap).unwrap();
+    let mut p = vec![0.0; n * d];
+    u.observe(&mut p, &mut cobs);
+    assert_eq!(o, p);
+}

@@ -64,3 +64,22 @@ fn the_mirrors_agree_with_the_robot_mirror() {
     // Half a gait cycle on the phase.
     assert_eq!((m[72], m[73]), (-obs[72], -obs[73]));
 }
+
+#[test]
+fn a_stacked_observation_mirrors_frame_by_frame() {
+    let robot = Robot::load_default().unwrap();
+    let one = actor_obs_mirror(&robot.mirror);
+    let stacked = chase_env::symmetry::stacked_actor_obs_mirror(&robot.mirror, 3);
+    let x = rand_vec(4 * ACTOR_OBS, 5);
+    let mut y = vec![0.0; 4 * ACTOR_OBS];
+    stacked.apply(&x, &mut y);
+    for k in 0..4 {
+        let frame = &x[k * ACTOR_OBS..(k + 1) * ACTOR_OBS];
+        let mut m = vec![0.0; ACTOR_OBS];
+        one.apply(frame, &mut m);
+        assert_eq!(&y[k * ACTOR_OBS..(k + 1) * ACTOR_OBS], &m[..]);
+    }
+    let mut z = vec![0.0; 4 * ACTOR_OBS];
+    stacked.apply(&y, &mut z);
+    assert_eq!(x, z);
+}

@@ -12,6 +12,7 @@ use crate::eval::{ClearanceMeter, MeanStd};
 use crate::export::Policy;
 use chase_env::batch::{BatchConfig, BatchedSim};
 use chase_env::spatial::{heading_velocity, yaw_of};
+use chase_env::task::observations::history::{stacked_size, FrameHistory};
 use chase_env::task::observations::{write_observation, ObsInputs};
 use chase_env::task::{ACTOR_OBS, ACTOR_TERMS};
 use chase_env::video::{RobotVideo, VideoConfig, VideoSummary};
@@ -158,9 +159,12 @@ impl DeployStart {
     }
 }
 
-/// The buffers of one policy step of a batch of deployed robots: observations, the last
-/// actions (the next observation reads them) and the PD targets.
+/// The buffers of one policy step of a batch of deployed robots: this step's actor
+/// frames, their histories, the stacked observations, the last actions (the next
+/// observation reads them) and the PD targets.
 pub struct PolicyStep {
+    frames: Vec<f32>,
+    history: FrameHistory,
     obs: Vec<f32>,
     actions: Vec<f64>,
     targets: Vec<f64>,
@@ -168,14 +172,28 @@ pub struct PolicyStep {
 }
 
 impl PolicyStep {
-    /// Zeroed buffers for `envs` robots with `joints` actuated joints.
-    pub fn new(envs: usize, joints: usize) -> PolicyStep {
+    /// Zeroed buffers for `envs` robots with `joints` actuated joints, keeping the
+    /// `history` past frames that the policies to run observe (the largest
+    /// `observation_history` among them).
+    pub fn new(envs: usize, joints: usize, history: usize) -> PolicyStep {
         PolicyStep {
-            obs: vec![0.0; envs * ACTOR_OBS],
+            frames: vec![0.0; envs * ACTOR_OBS],
+            history: FrameHistory::new(envs, ACTOR_OBS, history),
+            obs: vec![],
             actions: vec![0.0; envs * joints],
             targets: vec![0.0; envs * joints],
             no_rng: rand_pcg::Pcg64Mcg::new(0),
         }
+    }
+
+    /// Buffers for `envs` robots driven by `policies`.
+    pub fn for_policies(envs: usize, joints: usize, policies: &[Policy]) -> PolicyStep {
+        let history = policies
+            .iter()
+            .map(|p| p.metadata.observation_history)
+            .max()
+            .unwrap_or(0);
+        PolicyStep::new(envs, joints, history)
     }
 
     /// One policy step of every robot of `sim`: the actor observation (no noise) with
@@ -229,16 +247,25 @@ impl PolicyStep {
         phis: &[f64],
         after_substep: &(dyn Fn(usize, &mujoco_sys::Model, &mujoco_sys::Data) + Sync),
     ) {
-        let nj = robot.num_joints();
-        for i in 0..sim.num_envs() {
+        let (nj, n) = (robot.num_joints(), sim.num_envs());
+        for i in 0..n {
             let a = &self.actions[i * nj..(i + 1) * nj];
             let inputs = ObsInputs::actor(robot, sim.data(i), commands[i], a, phis[i]);
-            let row = &mut self.obs[i * ACTOR_OBS..(i + 1) * ACTOR_OBS];
+            let row = &mut self.frames[i * ACTOR_OBS..(i + 1) * ACTOR_OBS];
             write_observation(ACTOR_TERMS, &inputs, &[0.0; 4], &mut self.no_rng, row);
         }
         for (p, policy) in policies.iter().enumerate() {
             if !which.contains(&p) {
                 continue;
+            }
+            // The policy's input: each robot's frame and as many past frames as it observes.
+            let h = policy.metadata.observation_history;
+            let d = stacked_size(ACTOR_OBS, h);
+            self.obs.resize(n * d, 0.0);
+            for i in 0..n {
+                let frame = &self.frames[i * ACTOR_OBS..(i + 1) * ACTOR_OBS];
+                self.history
+                    .stack(i, frame, h, &mut self.obs[i * d..(i + 1) * d]);
             }
             let out = policy.act(&self.obs);
             for i in (0..sim.num_envs()).filter(|&i| which[i] == p) {
@@ -247,7 +274,9 @@ impl PolicyStep {
                 }
             }
         }
-        for i in 0..sim.num_envs() {
+        for i in 0..n {
+            self.history
+                .push(i, &self.frames[i * ACTOR_OBS..(i + 1) * ACTOR_OBS]);
             robot.action_to_targets(
                 &self.actions[i * nj..(i + 1) * nj],
                 &mut self.targets[i * nj..(i + 1) * nj],
@@ -316,7 +345,7 @@ pub fn run_deployed_video(
     let steps = (seconds / dt).round() as usize;
     let window = (5.0 / dt).round() as usize;
     let mut clearance = ClearanceMeter::new(&robot);
-    let mut buffers = PolicyStep::new(envs, nj);
+    let mut buffers = PolicyStep::for_policies(envs, nj, std::slice::from_ref(policy));
     let (mut fell, mut final_sum) = (vec![false; envs], vec![0.0; envs]);
     let command = [speed, 0.0, 0.0];
     for k in 0..steps {

@@ -10,7 +10,7 @@ use crate::export::Policy;
 use crate::train::TrainError;
 use chase_env::gait::GaitLibrary;
 use chase_env::randomize::{DomainRandomization, PushConfig};
-use chase_env::task::{RunningTask, TaskConfig, ACTOR_OBS, CRITIC_OBS};
+use chase_env::task::{RunningTask, TaskConfig, CRITIC_OBS};
 use chase_env::vec_env::VecEnv;
 use chase_env::Robot;
 use serde::Serialize;
@@ -228,6 +228,7 @@ pub fn velocity_tracking(
             reset_gait_speed: Some(v0),
             episode_s: DURATION_S + 1.0,
             decimation,
+            actor_history: policy.metadata.observation_history,
             ..TaskConfig::default()
         };
         let mut env = RunningTask::new(
@@ -242,7 +243,7 @@ pub fn velocity_tracking(
         let dt = env.dt();
         let steps = (DURATION_S / dt).round() as usize;
         let (mut obs, mut cobs) = (
-            vec![0.0f32; ACTOR_OBS * trials],
+            vec![0.0f32; env.obs_dim() * trials],
             vec![0.0f32; CRITIC_OBS * trials],
         );
         let mut alive = vec![true; trials];
@@ -568,6 +569,7 @@ fn fixed_speed_task(
         slowest_reset_share: 0.0,
         episode_s: seconds + 1.0,
         decimation,
+        actor_history: policy.metadata.observation_history,
         ..TaskConfig::default()
     };
     let mut env = RunningTask::new(
@@ -607,7 +609,7 @@ pub fn reference_tracking(
     )?;
     let steps = (seconds / env.dt()).round() as usize;
     let (mut obs, mut cobs) = (
-        vec![0.0f32; ACTOR_OBS * envs],
+        vec![0.0f32; env.obs_dim() * envs],
         vec![0.0f32; CRITIC_OBS * envs],
     );
     let mut alive = vec![true; envs];
@@ -789,7 +791,7 @@ pub fn running_target(
     let window_s = 5.0;
     let window = (window_s / dt).round() as usize;
     let (mut obs, mut cobs) = (
-        vec![0.0f32; ACTOR_OBS * envs],
+        vec![0.0f32; env.obs_dim() * envs],
         vec![0.0f32; CRITIC_OBS * envs],
     );
     let mut fell_at = vec![None; envs];

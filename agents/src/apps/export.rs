@@ -29,8 +29,15 @@ pub struct PolicyMetadata {
     pub kp: Vec<f64>,
     /// PD damping per joint (N m s / rad).
     pub kd: Vec<f64>,
-    /// Observation layout: (name, size, scale) in order.
+    /// Observation layout of one actor frame: (name, size, scale) in order.
     pub observation: Vec<(String, usize, f64)>,
+    /// Frames of the previous policy steps behind the current one in the policy's input,
+    /// newest first: the input is `[f_t, f_{t-1}, ..., f_{t-H}]`, each frame laid out as
+    /// `observation`, and at an episode's start the missing frames repeat the oldest
+    /// there is (the first frame fills every slot at the first step). 0: the current
+    /// frame alone (format 3; absent, so 0, in formats 1 and 2).
+    #[serde(default)]
+    pub observation_history: usize,
     /// Command scales (vx, vy, yaw rate).
     pub command_scale: [f64; 3],
     /// Gait cycle period (s) of the phase clock, per library gait speed.
@@ -245,6 +252,7 @@ impl PolicyMetadata {
             kp: robot.kp.clone(),
             kd: robot.kd.clone(),
             observation: running_observation_layout(),
+            observation_history: 0,
             command_scale: [chase_env::task::observations::COMMAND_SCALE; 3],
             gait_periods,
             physics_dt: robot.model.timestep(),
@@ -255,9 +263,17 @@ impl PolicyMetadata {
         }
     }
 
-    /// Actor observation size.
-    pub fn obs_dim(&self) -> usize {
+    /// Size of one actor frame.
+    pub fn frame_dim(&self) -> usize {
         self.observation.iter().map(|o| o.1).sum()
+    }
+
+    /// Size of the policy's input: the frame and its history.
+    pub fn obs_dim(&self) -> usize {
+        chase_env::task::observations::history::stacked_size(
+            self.frame_dim(),
+            self.observation_history,
+        )
     }
 
     /// Checks that the gait `library` picks for forward speed `vx` is one the policy was
@@ -337,7 +353,14 @@ impl PolicyMetadata {
         if self.observation != running_observation_layout() {
             return Err(bad(format!(
                 "observation layout differs ({} numbers)",
-                self.obs_dim()
+                self.frame_dim()
+            )));
+        }
+        let most = chase_env::task::config::MAX_ACTOR_HISTORY;
+        if self.observation_history > most {
+            return Err(bad(format!(
+                "observation_history {} (at most {most})",
+                self.observation_history
             )));
         }
         Ok(())

@@ -4,6 +4,7 @@ use crate::export::{export, fnv_hash, Policy, PolicyMetadata};
 use crate::train::{TrainConfig, TrainError};
 use crate::Ppo;
 use chase_env::gait::GaitLibrary;
+use chase_env::task::observations::history;
 use chase_env::task::{RunningTask, ACTOR_OBS, CRITIC_OBS};
 use chase_env::vec_env::VecEnv;
 use chase_env::video::{RobotVideo, VideoConfig};
@@ -94,8 +95,9 @@ fn export_checked(
         .map_err(|e| TrainError::format(&run_json)(format!("config: {e}")))?;
     let robot = crate::train::run_robot(run_dir, &cfg)?;
     let lib = GaitLibrary::load(&chase_env::config::resolve(&cfg.library), &robot)?;
+    let obs_dim = history::stacked_size(ACTOR_OBS, cfg.task.actor_history);
     let mut ppo = Ppo::new(
-        ACTOR_OBS as i64,
+        obs_dim as i64,
         CRITIC_OBS as i64,
         robot.num_joints() as i64,
         &cfg.network,
@@ -117,7 +119,8 @@ fn export_checked(
         &config_json,
     );
     meta.config_hash = fnv_hash(&config_json);
-    meta.format = 2;
+    meta.format = 3;
+    meta.observation_history = cfg.task.actor_history;
     meta.deployment = Some(deployment(&robot, &lib, &trained, &cfg)?);
     meta.training = Some(training_record(run_dir, &record, &cfg)?);
     export(&mut ppo.vs, &ppo.model, &meta, staged)?;
@@ -126,7 +129,7 @@ fn export_checked(
     let mut env = RunningTask::new(Arc::new(robot), lib, cfg.task.clone(), envs, 1, 11, None);
     env.reset_all();
     let (mut obs, mut critic) = (
-        vec![0.0f32; envs * ACTOR_OBS],
+        vec![0.0f32; envs * obs_dim],
         vec![0.0f32; envs * CRITIC_OBS],
     );
     let mut agreement = ExportAgreement {
@@ -137,7 +140,7 @@ fn export_checked(
     };
     for _ in 0..steps {
         env.observe(&mut obs, &mut critic);
-        let x = tch::Tensor::from_slice(&obs).view([envs as i64, ACTOR_OBS as i64]);
+        let x = tch::Tensor::from_slice(&obs).view([envs as i64, obs_dim as i64]);
         let mean = tch::no_grad(|| ppo.model.mean(&x));
         let len = mean.numel();
         let mut want = vec![0.0f32; len];
@@ -342,6 +345,7 @@ pub fn play(
         vx: [v_start, v_start + 1e-6],
         slowest_reset_share: 0.0,
         episode_s: seconds + 1.0,
+        actor_history: policy.metadata.observation_history,
         ..Default::default()
     };
     let mut env = RunningTask::new(robot.clone(), lib, cfg, 1, 1, 7, None);
@@ -353,7 +357,7 @@ pub fn play(
         }
         None => None,
     };
-    let (mut obs, mut cobs) = (vec![0.0f32; ACTOR_OBS], vec![0.0f32; CRITIC_OBS]);
+    let (mut obs, mut cobs) = (vec![0.0f32; env.obs_dim()], vec![0.0f32; CRITIC_OBS]);
     let dt = env.dt();
     let mut log = vec![];
     let steps = (seconds / dt).round() as usize;

@@ -106,7 +106,7 @@ impl<'a> SetDriver<'a> {
             switches: vec![0; envs],
             forward: vec![first_vx; envs],
             dt,
-            buffers: PolicyStep::new(envs, robot.num_joints()),
+            buffers: PolicyStep::for_policies(envs, robot.num_joints(), &set.policies),
         };
         let g = driver.nearest(active, set.command_for(active, first_vx));
         driver.gait = vec![g; envs];

@@ -250,9 +250,18 @@ pub fn train(
     ppo.to_device(device);
     if let (None, Some(from)) = (&info, &cfg.init_from) {
         let model = chase_env::config::resolve(from).join("model.ot");
-        ppo.vs.load(&model).map_err(TrainError::torch(&model))?;
+        let widened = crate::learner::model::load_widening_actor_input(&mut ppo.vs, &model)
+            .map_err(|message| TrainError::Format {
+                path: model.clone(),
+                message,
+            })?;
         ppo.bound_std();
         progress(&format!("networks from {}", model.display()));
+        if widened > 0 {
+            progress(&format!(
+                "the actor's input widened by {widened} (task.actor_history), the new weights 0"
+            ));
+        }
     }
     let mut runner = Runner::with_device(&mut env, cfg.steps_per_env, device);
     runner.seed = cfg.seed;
@@ -440,7 +449,7 @@ pub fn task_and_learner(
     if cfg.ppo.symmetry_coef > 0.0 || cfg.ppo.symmetry_augmentation {
         let mirror = &env.sim().robot().mirror;
         let (om, am) = (
-            chase_env::symmetry::actor_obs_mirror(mirror),
+            chase_env::symmetry::stacked_actor_obs_mirror(mirror, cfg.task.actor_history),
             chase_env::symmetry::action_mirror(mirror),
         );
         ppo.set_symmetry(&om.perm, &om.sign, &am.perm, &am.sign);

@@ -192,6 +192,59 @@ pub fn gaussian_log_prob(action: &Tensor, mean: &Tensor, log_std: &Tensor) -> Te
         - 0.5 * d * (2.0 * std::f64::consts::PI).ln()
 }
 
+/// Loads the networks saved at `path` into `vs`, where the actor's input layer
+/// (`actor.l0.weight`, `[hidden, obs]`) may be wider than the saved one: the saved
+/// columns fill the first ones and the new columns start at zero, so the widened actor
+/// computes exactly what the saved one did (an actor given an observation history
+/// ([`chase_env::task::observations::history`]) starts as the policy it fine-tunes, the
+/// new inputs weighted 0). Every other variable must match in shape. Returns the number
+/// of new input columns (0: a plain load).
+pub fn load_widening_actor_input(
+    vs: &mut nn::VarStore,
+    path: &std::path::Path,
+) -> Result<i64, String> {
+    let saved: std::collections::HashMap<String, Tensor> = Tensor::load_multi(path)
+        .map_err(|e| e.to_string())?
+        .into_iter()
+        .collect();
+    let mut widened = 0;
+    let mut vars = vs.variables();
+    let mut names: Vec<&String> = vars.keys().collect();
+    names.sort();
+    let missing: Vec<String> = names
+        .iter()
+        .filter(|n| !saved.contains_key(n.as_str()))
+        .map(|n| n.to_string())
+        .collect();
+    if !missing.is_empty() {
+        return Err(format!("no saved tensor for {}", missing.join(", ")));
+    }
+    tch::no_grad(|| -> Result<(), String> {
+        for (name, var) in vars.iter_mut() {
+            let from = &saved[name];
+            let (want, have) = (var.size(), from.size());
+            if want == have {
+                var.copy_(from);
+            } else if name == "actor.l0.weight"
+                && want.len() == 2
+                && have.len() == 2
+                && want[0] == have[0]
+                && want[1] > have[1]
+            {
+                let _ = var.zero_();
+                var.narrow(1, 0, have[1]).copy_(from);
+                widened = want[1] - have[1];
+            } else {
+                return Err(format!(
+                    "{name}: saved shape {have:?}, this network's {want:?}"
+                ));
+            }
+        }
+        Ok(())
+    })?;
+    Ok(widened)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -236,5 +289,44 @@ mod tests {
         let obs = Tensor::randn([64, 74], (Kind::Float, tch::Device::Cpu));
         let mu = tch::no_grad(|| ac.mean(&obs)).abs().max().double_value(&[]);
         assert!(mu < 0.05, "initial action {mu}");
+    }
+
+    /// A widened actor computes what the saved one did on the saved inputs (to float
+    /// rounding), whatever the new inputs hold; any other change of shape is refused.
+    #[test]
+    fn a_widened_actor_input_starts_as_the_saved_actor() {
+        let dir = std::env::temp_dir().join(format!("chase-widen-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("model.ot");
+        let cfg = ActorCriticConfig {
+            actor_hidden: vec![32, 16],
+            critic_hidden: vec![32, 16],
+            ..Default::default()
+        };
+        let vs = nn::VarStore::new(tch::Device::Cpu);
+        let small = ActorCritic::new(&vs.root(), 10, 12, 3, &cfg, 1);
+        vs.save(&path).unwrap();
+        let mut wide_vs = nn::VarStore::new(tch::Device::Cpu);
+        let wide = ActorCritic::new(&wide_vs.root(), 30, 12, 3, &cfg, 2);
+        assert_eq!(load_widening_actor_input(&mut wide_vs, &path).unwrap(), 20);
+        let x = Tensor::randn([5, 10], (Kind::Float, tch::Device::Cpu));
+        let past = Tensor::randn([5, 20], (Kind::Float, tch::Device::Cpu));
+        let stacked = Tensor::cat(&[&x, &past], 1);
+        // (The wider product sums in another order: equal to float rounding.)
+        let diff = tch::no_grad(|| (small.mean(&x) - wide.mean(&stacked)).abs().max());
+        assert!(diff.double_value(&[]) < 1e-6, "{diff}");
+        let c = Tensor::randn([5, 12], (Kind::Float, tch::Device::Cpu));
+        let dv = tch::no_grad(|| (small.value(&c) - wide.value(&c)).abs().max());
+        assert_eq!(dv.double_value(&[]), 0.0);
+        // Another critic input is not a widening.
+        let mut other_vs = nn::VarStore::new(tch::Device::Cpu);
+        let _other = ActorCritic::new(&other_vs.root(), 30, 13, 3, &cfg, 2);
+        let e = load_widening_actor_input(&mut other_vs, &path).unwrap_err();
+        assert!(e.contains("critic.l0.weight"), "{e}");
+        // The same shapes load as they are.
+        let mut same_vs = nn::VarStore::new(tch::Device::Cpu);
+        let _same = ActorCritic::new(&same_vs.root(), 10, 12, 3, &cfg, 3);
+        assert_eq!(load_widening_actor_input(&mut same_vs, &path).unwrap(), 0);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

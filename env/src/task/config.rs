@@ -204,7 +204,15 @@ pub struct TaskConfig {
     /// them near standing still (default 0).
     #[serde(default)]
     pub zero_command_share: f64,
+    /// Previous actor frames the policy sees behind the current one, newest first
+    /// (`observations::history`; at most [`MAX_ACTOR_HISTORY`]). 0: the current frame
+    /// alone, the paper's actor (default).
+    #[serde(default)]
+    pub actor_history: usize,
 }
+
+/// The longest actor history a config may ask for (policy steps; 0.4 s at 50 Hz).
+pub const MAX_ACTOR_HISTORY: usize = 20;
 
 impl Default for TaskConfig {
     fn default() -> Self {
@@ -232,6 +240,7 @@ impl Default for TaskConfig {
             vx_rate_limit: None,
             min_pelvis_upright: 0.0,
             zero_command_share: 0.0,
+            actor_history: 0,
         }
     }
 }
@@ -239,6 +248,15 @@ impl Default for TaskConfig {
 impl TaskConfig {
     /// Checks ranges and shares; on error returns (key, message).
     pub fn validate(&self) -> Result<(), (String, String)> {
+        if self.actor_history > MAX_ACTOR_HISTORY {
+            return Err((
+                "task.actor_history".into(),
+                format!(
+                    "at most {MAX_ACTOR_HISTORY} frames, got {}",
+                    self.actor_history
+                ),
+            ));
+        }
         if let Some(v) = self.reset_gait_speed {
             if !(v.is_finite() && v >= 0.0) {
                 return Err((

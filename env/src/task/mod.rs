@@ -337,6 +337,31 @@ impl RunningTask {
         (total, failed, timeout && failed.is_none())
     }
 
+    /// Before a step, each environment's actor frame of the current state (the one
+    /// `observe` gave the policy: the same noise draws) goes in front of its history
+    /// (`task.actor_history`; nothing to do without one).
+    fn record_frames(&mut self) {
+        let history = self.config.actor_history;
+        if history == 0 {
+            return;
+        }
+        let mut tasks = std::mem::take(&mut self.tasks);
+        let this = &*self;
+        let (robot, dt, noise) = (this.sim.robot(), this.dt(), &this.config.noise);
+        this.sim.pool().install(|| {
+            tasks.par_iter_mut().enumerate().for_each(|(i, t)| {
+                let phi = t.phase(this.command_gait(t.command[0]), dt);
+                let d = this.sim.data(i);
+                let inputs = observations::ObsInputs::actor(robot, d, t.command, &t.action, phi);
+                let mut frame = [0.0f32; ACTOR_OBS];
+                let mut rng = observation_rng(i, t);
+                observations::write_observation(ACTOR_TERMS, &inputs, noise, &mut rng, &mut frame);
+                observations::history::push(&mut t.past_frames, &frame, history);
+            });
+        });
+        self.tasks = tasks;
+    }
+
     /// Between steps of a running episode: the command resample when due, the lateral P(D)
     /// and heading P control (their outputs are the observed command), and the stance latch.
     fn advance_commands(&mut self, i: usize) {
@@ -383,12 +408,18 @@ impl RunningTask {
     }
 }
 
+/// The observation noise stream of environment `i` at its current step (the actor's draws
+/// first, then the critic's): the same state gives the same noisy observation.
+fn observation_rng(i: usize, t: &EnvTask) -> rand_pcg::Pcg64Mcg {
+    rand_pcg::Pcg64Mcg::new((i as u128) << 64 | t.steps as u128)
+}
+
 impl VecEnv for RunningTask {
     fn num_envs(&self) -> usize {
         self.sim.num_envs()
     }
     fn obs_dim(&self) -> usize {
-        ACTOR_OBS
+        observations::history::stacked_size(ACTOR_OBS, self.config.actor_history)
     }
     fn critic_obs_dim(&self) -> usize {
         CRITIC_OBS
@@ -407,8 +438,9 @@ impl VecEnv for RunningTask {
         let this = &*self;
         let robot = this.sim.robot();
         let dt = this.dt();
+        let history = this.config.actor_history;
         this.sim.pool().install(|| {
-            obs.par_chunks_mut(ACTOR_OBS)
+            obs.par_chunks_mut(this.obs_dim())
                 .zip(critic_obs.par_chunks_mut(CRITIC_OBS))
                 .zip(this.tasks.par_iter())
                 .enumerate()
@@ -418,10 +450,12 @@ impl VecEnv for RunningTask {
                     // The outputs `step` computed for this state, else computed here.
                     let outputs = t.cache.clone().unwrap_or_else(|| this.fresh_outputs(i));
                     let inputs = observations::inputs(robot, d, t, phi, &outputs);
-                    let mut rng = rand_pcg::Pcg64Mcg::new((i as u128) << 64 | t.steps as u128);
+                    let mut rng = observation_rng(i, t);
                     let noise = &this.config.noise;
-                    observations::write_observation(ACTOR_TERMS, &inputs, noise, &mut rng, o);
+                    let (now, past) = o.split_at_mut(ACTOR_OBS);
+                    observations::write_observation(ACTOR_TERMS, &inputs, noise, &mut rng, now);
                     observations::write_observation(CRITIC_TERMS, &inputs, noise, &mut rng, co);
+                    observations::history::write_past(now, &t.past_frames, history, past);
                 });
         });
     }
@@ -431,6 +465,7 @@ impl VecEnv for RunningTask {
         let nj = robot.num_joints();
         let n = self.num_envs();
         let mut targets = vec![0.0; n * nj];
+        self.record_frames();
         for i in 0..n {
             let a: Vec<f64> = actions[i * nj..(i + 1) * nj]
                 .iter()

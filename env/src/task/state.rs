@@ -105,6 +105,11 @@ pub(crate) struct EnvTask {
     /// once reached, and always without a rate limit.
     #[serde(default)]
     pub vx_target: Option<f64>,
+    /// The actor frames of the previous policy steps, newest first, at most
+    /// `task.actor_history` of them (empty after a reset; see
+    /// [`super::observations::history`]).
+    #[serde(default)]
+    pub past_frames: Vec<f32>,
     /// Reference and actual outputs at the current state, computed by `step` for its
     /// rewards and reused by the next `observe` (None after a reset, a latch or a new
     /// command).

@@ -16,6 +16,7 @@ use crate::task::outputs::NUM_OUTPUT_COORDS;
 use mujoco_sys::Data;
 use rand::Rng;
 
+pub mod history;
 mod terms;
 pub use terms::{ACTOR_TERMS, COMMAND_SCALE, CRITIC_TERMS, JOINT_VELOCITY_SCALE, OUTPUT_RATE_CLIP};
 
