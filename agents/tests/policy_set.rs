@@ -238,3 +238,47 @@ fn table_one_starts_inside_the_command_range() {
     assert!((start([0.0, 3.7]) - 1.0).abs() < 1e-9);
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// With `down_hold_s` a brief dip of the command below the switch down keeps the running
+/// policy; a command that stays down hands over once the hold has passed.
+#[test]
+fn a_down_hold_keeps_the_running_policy_through_a_dip() {
+    let robot = Robot::load_default().unwrap();
+    let d = dir().join("hold");
+    std::fs::create_dir_all(&d).unwrap();
+    policy(&robot, &d.join("walking.pt"), [0.0, 1.1], 1.0, 1.5, "left");
+    policy(&robot, &d.join("running.pt"), [1.1, 3.7], 2.0, 0.6, "right");
+    let path = set_file(&d, 1.1);
+    let text = std::fs::read_to_string(&path).unwrap();
+    std::fs::write(&path, format!("{text}down_hold_s = [1.5]\n")).unwrap();
+    let set = PolicySet::load(&d, &robot).unwrap();
+    let schedule = parse_schedule("2.0:2.2,0.5:1.0,2.0:2.2,0.5:2.2").unwrap();
+    let r = run_startstop(
+        &set,
+        Arc::new(robot),
+        &schedule,
+        Start::Running,
+        2,
+        None,
+        1,
+        0,
+    )
+    .unwrap();
+    let names: Vec<&str> = r.segments.iter().map(|s| s.policy.as_str()).collect();
+    assert_eq!(
+        names,
+        ["running", "running", "running", "walking"],
+        "{names:?}"
+    );
+    assert_eq!(r.switches, 1);
+    // The handover came about 1.5 s into the last segment, not at its start.
+    let dt = set.policies[0].metadata.policy_dt;
+    let first_walking = r.trace.iter().position(|p| p.3 == 0).unwrap();
+    let last_start = ((2.2 + 1.0 + 2.2) / dt).round() as usize;
+    let wait = (first_walking - last_start) as f64 * dt;
+    assert!(
+        (1.4..1.7).contains(&wait),
+        "handed over {wait} s into the segment"
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -20,6 +20,8 @@
 //! down = [1.0]   # policy i + 1 -> i once it falls below down[i]
 //! down_speed = [1.5]  # optional: ... and the robot's forward speed is at most 1.5 m/s
 //! up_speed = [0.5]    # optional: i -> i + 1 only once it is at least 0.5 m/s
+//! down_hold_s = [0.5] # optional: ... and the command has stayed below down[i] 0.5 s,
+//! down_hold_vx = [0.4] # ... unless it is below 0.4 m/s (a stop switches at once)
 //! ```
 //!
 //! The speed gates make each handover happen in a state the receiving policy trained on:
@@ -27,6 +29,12 @@
 //! has slowed to `down_speed`, so the walking policy (trained from running resets on the
 //! slowest running gait) takes over a robot near that gait's speed rather than one still
 //! running at 2-3 m/s. They are judged per robot on its measured forward speed.
+//!
+//! The hold makes a switch down wait out a brief dip of the command: an avoidance stack
+//! brakes for a wall and accelerates again within a second, and a handover to walking in
+//! the dip hands the robot back to running moments later, in a state neither trained on.
+//! A command below `down_hold_vx` is a stop, not a dip: it switches without the hold, so
+//! that a robot told to stop starts to walk, and then stand, as early as before.
 //!
 //! Policies are listed by increasing speed; `down[i] < up[i]`, and both lie strictly
 //! between `vx[i].min` and `vx[i + 1].max`. The active policy sees the command clipped to
@@ -69,6 +77,14 @@ pub struct SwitchThresholds {
     /// forward speed is at least `up_speed[i]` (m/s); empty: no gate.
     #[serde(default)]
     pub up_speed: Vec<f64>,
+    /// Optional hold on the down switch: policy i + 1 -> i only once the command has
+    /// stayed below `down[i]` for `down_hold_s[i]` seconds without a break; empty: no hold.
+    #[serde(default)]
+    pub down_hold_s: Vec<f64>,
+    /// Optional floor of the hold: a command below `down_hold_vx[i]` (m/s) switches down
+    /// without waiting `down_hold_s[i]`; empty: the hold applies at every command.
+    #[serde(default)]
+    pub down_hold_vx: Vec<f64>,
 }
 
 /// `policies.toml`.
@@ -135,6 +151,8 @@ impl PolicySetFile {
         for (key, gate) in [
             ("switch.down_speed", &self.switch.down_speed),
             ("switch.up_speed", &self.switch.up_speed),
+            ("switch.down_hold_s", &self.switch.down_hold_s),
+            ("switch.down_hold_vx", &self.switch.down_hold_vx),
         ] {
             if !gate.is_empty() && gate.len() != n - 1 {
                 return Err((
@@ -147,7 +165,11 @@ impl PolicySetFile {
                 ));
             }
             if let Some(g) = gate.iter().find(|g| !(g.is_finite() && **g >= 0.0)) {
-                return Err((key.into(), format!("must be finite and >= 0 m/s, got {g}")));
+                let unit = if key.ends_with("_s") { "s" } else { "m/s" };
+                return Err((
+                    key.into(),
+                    format!("must be finite and >= 0 {unit}, got {g}"),
+                ));
             }
         }
         for i in 0..n - 1 {
@@ -167,8 +189,16 @@ impl PolicySetFile {
     }
 }
 
-/// The switch rule of [`PolicySet::select_gated`] over `n` policies.
-fn select_in(n: usize, sw: &SwitchThresholds, active: usize, vx: f64, speed: Option<f64>) -> usize {
+/// The switch rule of [`PolicySet::select_held`] over `n` policies: `below_s` is how long
+/// the command has stayed below the active policy's down threshold.
+fn select_in(
+    n: usize,
+    sw: &SwitchThresholds,
+    active: usize,
+    vx: f64,
+    speed: Option<f64>,
+    below_s: f64,
+) -> usize {
     // Whether `speed` passes gate `i` of `g` (no speed, or no gate: it passes).
     let passes = |g: &[f64], i: usize, up: bool| {
         speed.is_none_or(|u| {
@@ -180,7 +210,11 @@ fn select_in(n: usize, sw: &SwitchThresholds, active: usize, vx: f64, speed: Opt
     while a + 1 < n && vx > sw.up[a] && passes(&sw.up_speed, a, true) {
         a += 1;
     }
-    while a > 0 && vx < sw.down[a - 1] && passes(&sw.down_speed, a - 1, false) {
+    let held = |i: usize| {
+        sw.down_hold_s.get(i).is_none_or(|&h| below_s >= h)
+            || sw.down_hold_vx.get(i).is_some_and(|&floor| vx < floor)
+    };
+    while a > 0 && vx < sw.down[a - 1] && passes(&sw.down_speed, a - 1, false) && held(a - 1) {
         a -= 1;
     }
     a
@@ -328,7 +362,20 @@ impl PolicySet {
     /// speed gates, a switch down also needs `speed <= down_speed`, a switch up
     /// `speed >= up_speed` (`None`, or a set without gates: the command alone decides).
     pub fn select_gated(&self, active: usize, vx: f64, speed: Option<f64>) -> usize {
-        select_in(self.entries.len(), &self.switch, active, vx, speed)
+        self.select_held(active, vx, speed, f64::INFINITY)
+    }
+
+    /// [`PolicySet::select_gated`] for a command that has stayed below the active
+    /// policy's down threshold for `below_s` seconds: with the set's `down_hold_s`, a
+    /// switch down also needs `below_s >= down_hold_s`.
+    pub fn select_held(&self, active: usize, vx: f64, speed: Option<f64>, below_s: f64) -> usize {
+        select_in(self.entries.len(), &self.switch, active, vx, speed, below_s)
+    }
+
+    /// Whether `vx` lies below the down threshold of policy `active` (false for the
+    /// slowest): the condition whose duration [`PolicySet::select_held`] weighs.
+    pub fn below_down(&self, active: usize, vx: f64) -> bool {
+        active > 0 && self.switch.down.get(active - 1).is_some_and(|&d| vx < d)
     }
 
     /// The forward command the policy `i` sees for `vx`: clipped to its range.
@@ -419,7 +466,7 @@ mod tests {
     #[test]
     fn speed_gates_hold_a_switch_until_the_robot_has_slowed_or_sped_up() {
         let mut f = two();
-        let sw = |f: &PolicySetFile, a, vx, u| select_in(2, &f.switch, a, vx, u);
+        let sw = |f: &PolicySetFile, a, vx, u| select_in(2, &f.switch, a, vx, u, f64::INFINITY);
         // Without gates the command alone decides, with hysteresis.
         assert_eq!(sw(&f, 1, 0.5, Some(2.5)), 0);
         assert_eq!(sw(&f, 1, 1.1, Some(2.5)), 1);
@@ -438,6 +485,30 @@ mod tests {
         // The gates never switch on their own.
         assert_eq!(sw(&f, 1, 1.1, Some(0.0)), 1);
         assert_eq!(sw(&f, 0, 1.1, Some(3.0)), 0);
+    }
+
+    #[test]
+    fn a_down_hold_waits_out_a_brief_dip_of_the_command() {
+        let mut f = two();
+        f.switch.down_hold_s = vec![0.5];
+        f.validate().unwrap();
+        let sw = |a, vx, below| select_in(2, &f.switch, a, vx, Some(1.0), below);
+        assert_eq!(sw(1, 0.5, 0.2), 1);
+        assert_eq!(sw(1, 0.5, 0.5), 0);
+        // The hold never delays a switch up, nor switches on its own.
+        assert_eq!(sw(0, 1.3, 0.0), 1);
+        assert_eq!(sw(1, 1.1, 9.0), 1);
+        // Below the hold's floor a stop switches at once.
+        let mut g = f.clone();
+        g.switch.down_hold_vx = vec![0.4];
+        g.validate().unwrap();
+        assert_eq!(select_in(2, &g.switch, 1, 0.5, Some(1.0), 0.2), 1);
+        assert_eq!(select_in(2, &g.switch, 1, 0.3, Some(1.0), 0.2), 0);
+        let mut bad = two();
+        bad.switch.down_hold_s = vec![-1.0];
+        let (key, msg) = bad.validate().unwrap_err();
+        assert_eq!(key, "switch.down_hold_s");
+        assert!(msg.ends_with("s, got -1"), "{msg}");
     }
 
     /// Between the thresholds the active policy is kept (hysteresis); the command is

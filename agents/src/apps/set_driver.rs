@@ -37,6 +37,9 @@ pub struct SetDriver<'a> {
     pub switches: Vec<usize>,
     /// Each robot's forward command after the set's slew (`PolicySet::forward_rate_limit`).
     pub forward: Vec<f64>,
+    /// How long each robot's (slewed) forward command has stayed below its active
+    /// policy's down threshold (s; `switch.down_hold_s`).
+    below_s: Vec<f64>,
     dt: f64,
     buffers: PolicyStep,
 }
@@ -105,6 +108,7 @@ impl<'a> SetDriver<'a> {
             phi: vec![start.phase; envs],
             switches: vec![0; envs],
             forward: vec![first_vx; envs],
+            below_s: vec![0.0; envs],
             dt,
             buffers: PolicyStep::for_policies(envs, robot.num_joints(), &set.policies),
         };
@@ -183,9 +187,17 @@ impl<'a> SetDriver<'a> {
             let command = [self.forward[i], command[1], command[2]];
             let d = sim.data(i);
             let forward = heading_velocity(yaw_of(&d.qpos()[3..7]), d.qvel())[0];
-            let next = self
-                .set
-                .select_gated(self.active[i], command[0], Some(forward));
+            self.below_s[i] = if self.set.below_down(self.active[i], command[0]) {
+                self.below_s[i] + self.dt
+            } else {
+                0.0
+            };
+            let next =
+                self.set
+                    .select_held(self.active[i], command[0], Some(forward), self.below_s[i]);
+            if next != self.active[i] {
+                self.below_s[i] = 0.0;
+            }
             let c = self.command_for(next, command);
             let g = self.nearest(next, c[0]);
             if next != self.active[i] || g != self.gait[i] {
