@@ -83,6 +83,14 @@ pub struct LayeredConfig {
     pub odometry_pos_noise: f64,
     /// Odometry heading noise (rad, std).
     pub odometry_yaw_noise: f64,
+    /// For a robot driven by a policy set (the G1 with `--policy`): how long the forward
+    /// command must stay below the set's switch down before the set hands the robot to
+    /// its slower policy (s; it sets the set's `switch.down_hold_s`). This stack brakes
+    /// for a wall and accelerates again within a second or two, and a handover to walking
+    /// inside such a brake hands the robot back to running moments later. None: the
+    /// set's own hold (default); the stand-in ignores it.
+    #[serde(default)]
+    pub gait_switch_hold_s: Option<f64>,
 }
 
 impl Default for LayeredConfig {
@@ -95,6 +103,7 @@ impl Default for LayeredConfig {
             odometry_latency: 0.05,
             odometry_pos_noise: 0.02,
             odometry_yaw_noise: 0.01,
+            gait_switch_hold_s: None,
         }
     }
 }

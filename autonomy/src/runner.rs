@@ -571,6 +571,11 @@ impl StackConfig {
                 self.control.pursuit_lookahead,
                 "m",
             ),
+            (
+                "control.gait_switch_hold_s",
+                self.control.gait_switch_hold_s.unwrap_or(0.0),
+                "s",
+            ),
         ] {
             if !(value.is_finite() && value >= 0.0) {
                 return Err(bad(

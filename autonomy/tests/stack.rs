@@ -445,6 +445,39 @@ fn a_map_too_large_to_allocate_is_refused_by_key() {
     );
 }
 
+/// The G1 config asks the policy set for a hold on its switch down; a negative or
+/// non-finite hold is refused by key, and a config without the key has none.
+#[test]
+fn the_gait_switch_hold_is_read_and_checked() {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../configs/autonomy/g1.toml"
+    ))
+    .unwrap();
+    let g1 = StackConfig::parse(&text, "g1.toml").unwrap();
+    assert_eq!(g1.control.gait_switch_hold_s, Some(1.5));
+    for bad in ["-1.0", "nan"] {
+        let e = StackConfig::parse(
+            &text.replace(
+                "gait_switch_hold_s = 1.5",
+                &format!("gait_switch_hold_s = {bad}"),
+            ),
+            "g1.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("control.gait_switch_hold_s"), "{e}");
+    }
+    let without = text.replace("gait_switch_hold_s = 1.5\n", "");
+    assert_eq!(
+        StackConfig::parse(&without, "g1.toml")
+            .unwrap()
+            .control
+            .gait_switch_hold_s,
+        None
+    );
+}
+
 /// `filter.vx_accel_limit` bounds how fast the sent forward command rises (the trace holds
 /// every tenth tick: 0.1 s apart) while its falls pass at once, and the same course still
 /// runs without a collision; without the limit the command rises faster somewhere.

@@ -73,13 +73,16 @@ impl RobotArgs {
     /// speeds the set cannot run).
     fn load(&self) -> Result<(StackConfig, Option<G1Driver>)> {
         let stack = load_stack(self.config.as_deref(), self.policy.is_some())?;
-        let g1 = self
+        let mut g1 = self
             .policy
             .as_deref()
             .map(|p| G1Driver::load(p, &self.robot))
             .transpose()?;
-        if let Some(g1) = &g1 {
+        if let Some(g1) = &mut g1 {
             g1.warn_limits(&stack);
+            if let Some(hold) = stack.control.gait_switch_hold_s {
+                g1.set.hold_switches_down(hold);
+            }
         }
         Ok((stack, g1))
     }

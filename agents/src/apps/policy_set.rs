@@ -378,6 +378,13 @@ impl PolicySet {
         active > 0 && self.switch.down.get(active - 1).is_some_and(|&d| vx < d)
     }
 
+    /// Makes every switch down wait `hold_s` seconds of the command below its threshold
+    /// (`switch.down_hold_s` for each neighbouring pair), as a client whose brakes are
+    /// transient asks (`control.gait_switch_hold_s` of the autonomy stack).
+    pub fn hold_switches_down(&mut self, hold_s: f64) {
+        self.switch.down_hold_s = vec![hold_s; self.entries.len().saturating_sub(1)];
+    }
+
     /// The forward command the policy `i` sees for `vx`: clipped to its range.
     pub fn command_for(&self, i: usize, vx: f64) -> f64 {
         let [lo, hi] = self.entries[i].vx;
