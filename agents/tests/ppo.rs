@@ -40,6 +40,39 @@ fn gae_with_a_failure_and_a_timeout() {
     }
 }
 
+/// The rollout's values computed in one batch after it is stored are the per-step ones.
+#[test]
+fn batched_values_equal_the_per_step_values() {
+    tch::manual_seed(3);
+    let net = ActorCriticConfig {
+        actor_hidden: vec![16],
+        critic_hidden: vec![16, 8],
+        init_std: 1.0,
+        actor_output_scale: 1.0,
+    };
+    let ppo = Ppo::new(2, 5, 1, &net, PpoConfig::default());
+    let (steps, envs) = (4, 6);
+    let (mut per_step, mut batched) = (
+        RolloutStorage::new(steps, envs, 2, 5, 1),
+        RolloutStorage::new(steps, envs, 2, 5, 1),
+    );
+    let cpu = (Kind::Float, tch::Device::Cpu);
+    for _ in 0..steps {
+        let (o, co) = (Tensor::randn([envs, 2], cpu), Tensor::randn([envs, 5], cpu));
+        let (a, z) = (Tensor::zeros([envs, 1], cpu), Tensor::zeros([envs], cpu));
+        let v = tch::no_grad(|| ppo.model.value(&co));
+        per_step.push(&o, &co, &a, &z, &a, &v, &z, &z, &z);
+        batched.push_transition(&o, &co, &a, &z, &a, &z, &z, &z);
+    }
+    batched.values_from(|co| ppo.model.value(co));
+    let diff = (&per_step.values - &batched.values)
+        .abs()
+        .max()
+        .double_value(&[]);
+    assert!(diff < 1e-6, "{diff}");
+    assert!(per_step.values.abs().max().double_value(&[]) > 0.0);
+}
+
 #[test]
 fn ppo_learns_a_contextual_bandit() {
     tch::manual_seed(0);

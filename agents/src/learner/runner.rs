@@ -137,11 +137,7 @@ impl Runner {
                 tensor(&self.critic_obs, n, cd).to_device(dev),
             );
             let noise = tensor(&standard_normals(&mut rng, n * ad), n, ad).to_device(dev);
-            let (a, lp, mu, v) = tch::no_grad(|| {
-                let (a, lp, mu) = ppo.model.act(&o, &noise);
-                let v = ppo.model.value(&co);
-                (a, lp, mu, v)
-            });
+            let (a, lp, mu) = tch::no_grad(|| ppo.model.act(&o, &noise));
             a.to_kind(Kind::Float)
                 .to_device(tch::Device::Cpu)
                 .copy_data(&mut actions, n * ad);
@@ -161,7 +157,8 @@ impl Runner {
                     .collect::<Vec<_>>(),
             )
             .to_device(dev);
-            self.storage.push(&o, &co, &a, &lp, &mu, &v, &r, &d, &to);
+            self.storage
+                .push_transition(&o, &co, &a, &lp, &mu, &r, &d, &to);
             for i in 0..n {
                 reward_sum += out.rewards[i] as f64;
                 self.episode_return[i] += out.rewards[i] as f64;
@@ -175,6 +172,9 @@ impl Runner {
                 }
             }
         }
+        // The critic's values of the whole rollout in one batch, on every thread.
+        tch::set_num_threads(torch_threads);
+        self.storage.values_from(|co| ppo.model.value(co));
         env.observe(&mut self.obs, &mut self.critic_obs);
         let last_v = tch::no_grad(|| {
             ppo.model
@@ -183,7 +183,6 @@ impl Runner {
         self.storage
             .compute_returns(&last_v, ppo.config.gamma, ppo.config.lambda);
         let collect = t0.elapsed().as_secs_f64();
-        tch::set_num_threads(torch_threads);
         let t1 = Instant::now();
         let update = ppo.update(&self.storage, &mut rng);
         let learn = t1.elapsed().as_secs_f64();

@@ -91,17 +91,48 @@ impl RolloutStorage {
         timeouts: &Tensor,
     ) {
         assert!(self.step < self.steps(), "rollout storage is full");
+        self.values.get(self.step).copy_(values);
+        self.push_transition(
+            obs, critic_obs, actions, log_probs, means, rewards, dones, timeouts,
+        );
+    }
+
+    /// Stores one step without its values: [`RolloutStorage::values_from`] computes them
+    /// for the whole rollout once it is stored.
+    #[allow(clippy::too_many_arguments)]
+    pub fn push_transition(
+        &mut self,
+        obs: &Tensor,
+        critic_obs: &Tensor,
+        actions: &Tensor,
+        log_probs: &Tensor,
+        means: &Tensor,
+        rewards: &Tensor,
+        dones: &Tensor,
+        timeouts: &Tensor,
+    ) {
+        assert!(self.step < self.steps(), "rollout storage is full");
         let t = self.step;
         self.obs.get(t).copy_(obs);
         self.critic_obs.get(t).copy_(critic_obs);
         self.actions.get(t).copy_(actions);
         self.log_probs.get(t).copy_(log_probs);
         self.means.get(t).copy_(means);
-        self.values.get(t).copy_(values);
         self.rewards.get(t).copy_(rewards);
         self.dones.get(t).copy_(dones);
         self.timeouts.get(t).copy_(timeouts);
         self.step += 1;
+    }
+
+    /// The values of every stored step in one batch, `V = value(critic_obs)` over the
+    /// `T N` privileged observations (`value` maps `[T N, critic_obs]` to `[T N]`). The
+    /// critic does not change during a rollout, so this is the per-step value of
+    /// [`RolloutStorage::push`] computed as one large product instead of `T` small ones.
+    pub fn values_from(&mut self, value: impl Fn(&Tensor) -> Tensor) {
+        let _guard = tch::no_grad_guard();
+        let size = self.critic_obs.size();
+        let flat = self.critic_obs.view([size[0] * size[1], size[2]]);
+        self.values.copy_(&value(&flat).view([size[0], size[1]]));
     }
 
     /// Clears for the next rollout.
