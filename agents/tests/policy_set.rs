@@ -79,15 +79,41 @@ fn set_file(dir: &Path, walking_hi: f64) -> PathBuf {
     path
 }
 
+/// A walking (0-1.1 m/s, one 1.0 m/s gait) and a running (1.1-3.7 m/s, one 2.0 m/s gait)
+/// policy in their own folder under the tests' one (each test removes its folder at the
+/// end, and the others run beside it).
+fn walking_and_running(robot: &Robot, name: &str) -> PathBuf {
+    let d = dir().join(name);
+    std::fs::create_dir_all(&d).unwrap();
+    policy(robot, &d.join("walking.pt"), [0.0, 1.1], 1.0, 1.5, "left");
+    policy(robot, &d.join("running.pt"), [1.1, 3.7], 2.0, 0.6, "right");
+    d
+}
+
+/// Two robots run `schedule` from a running start.
+fn run_from_a_run(
+    set: &PolicySet,
+    robot: Robot,
+    schedule: &str,
+) -> chase_agents::startstop::StartStopResult {
+    let schedule = parse_schedule(schedule).unwrap();
+    run_startstop(
+        set,
+        Arc::new(robot),
+        &schedule,
+        Start::Running,
+        2,
+        None,
+        1,
+        0,
+    )
+    .unwrap()
+}
+
 #[test]
 fn a_set_switches_at_its_thresholds() {
     let robot = Robot::load_default().unwrap();
-    // Its own folder: the other tests of this binary run beside it in the shared one, and
-    // this test removes its folder at the end.
-    let d = dir().join("switch");
-    std::fs::create_dir_all(&d).unwrap();
-    policy(&robot, &d.join("walking.pt"), [0.0, 1.1], 1.0, 1.5, "left");
-    policy(&robot, &d.join("running.pt"), [1.1, 3.7], 2.0, 0.6, "right");
+    let d = walking_and_running(&robot, "switch");
     // A range beyond what the walking policy trained on is refused by key.
     set_file(&d, 1.5);
     let err = PolicySet::load(&d, &robot).unwrap_err().to_string();
@@ -105,18 +131,7 @@ fn a_set_switches_at_its_thresholds() {
     assert_eq!(single.policy_path(0), d.join("running.pt"));
     // 0.5 (walking) -> 1.15 (between walking's top and the switch up: still walking)
     // -> 2.0 (running) -> 1.05 (above the switch down: still running) -> 0.5 (walking).
-    let schedule = parse_schedule("0.5:2.2,1.15:2.2,2.0:2.2,1.05:2.2,0.5:2.2").unwrap();
-    let r = run_startstop(
-        &set,
-        Arc::new(robot),
-        &schedule,
-        Start::Running,
-        2,
-        None,
-        1,
-        0,
-    )
-    .unwrap();
+    let r = run_from_a_run(&set, robot, "0.5:2.2,1.15:2.2,2.0:2.2,1.05:2.2,0.5:2.2");
     let names: Vec<&str> = r.segments.iter().map(|s| s.policy.as_str()).collect();
     assert_eq!(
         names,
@@ -244,26 +259,12 @@ fn table_one_starts_inside_the_command_range() {
 #[test]
 fn a_down_hold_keeps_the_running_policy_through_a_dip() {
     let robot = Robot::load_default().unwrap();
-    let d = dir().join("hold");
-    std::fs::create_dir_all(&d).unwrap();
-    policy(&robot, &d.join("walking.pt"), [0.0, 1.1], 1.0, 1.5, "left");
-    policy(&robot, &d.join("running.pt"), [1.1, 3.7], 2.0, 0.6, "right");
+    let d = walking_and_running(&robot, "hold");
     let path = set_file(&d, 1.1);
     let text = std::fs::read_to_string(&path).unwrap();
     std::fs::write(&path, format!("{text}down_hold_s = [1.5]\n")).unwrap();
     let set = PolicySet::load(&d, &robot).unwrap();
-    let schedule = parse_schedule("2.0:2.2,0.5:1.0,2.0:2.2,0.5:2.2").unwrap();
-    let r = run_startstop(
-        &set,
-        Arc::new(robot),
-        &schedule,
-        Start::Running,
-        2,
-        None,
-        1,
-        0,
-    )
-    .unwrap();
+    let r = run_from_a_run(&set, robot, "2.0:2.2,0.5:1.0,2.0:2.2,0.5:2.2");
     let names: Vec<&str> = r.segments.iter().map(|s| s.policy.as_str()).collect();
     assert_eq!(
         names,

@@ -62,7 +62,7 @@ fn batched_values_equal_the_per_step_values() {
         let (a, z) = (Tensor::zeros([envs, 1], cpu), Tensor::zeros([envs], cpu));
         let v = tch::no_grad(|| ppo.model.value(&co));
         per_step.push(&o, &co, &a, &z, &a, &v, &z, &z, &z);
-        batched.push_transition(&o, &co, &a, &z, &a, &z, &z, &z);
+        batched.push(&o, &co, &a, &z, &a, &z, &z, &z, &z);
     }
     batched.values_from(|co| ppo.model.value(co));
     let diff = (&per_step.values - &batched.values)

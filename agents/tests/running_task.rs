@@ -22,17 +22,16 @@ fn fresh_dir(name: &str) -> std::path::PathBuf {
     dir
 }
 
-#[test]
-fn a_short_training_run_writes_metrics_and_a_checkpoint() {
+/// A tiny run on the one-gait library, saved into `dir`: 8 robots, 8 steps, `iterations`.
+fn tiny_run(dir: &std::path::Path, iterations: usize) -> chase_agents::train::TrainConfig {
     let (_, lib) = one_gait_library();
-    let out = fresh_dir("train");
-    let lib_path = out.join("lib.json");
+    let lib_path = dir.join("lib.json");
     lib.save(&lib_path).unwrap();
-    let cfg = chase_agents::train::TrainConfig {
+    chase_agents::train::TrainConfig {
         library: lib_path,
         num_envs: 8,
         steps_per_env: 8,
-        iterations: 2,
+        iterations,
         checkpoint_every: 1,
         network: chase_agents::ActorCriticConfig {
             actor_hidden: vec![32],
@@ -41,7 +40,13 @@ fn a_short_training_run_writes_metrics_and_a_checkpoint() {
             actor_output_scale: 1.0,
         },
         ..Default::default()
-    };
+    }
+}
+
+#[test]
+fn a_short_training_run_writes_metrics_and_a_checkpoint() {
+    let out = fresh_dir("train");
+    let cfg = tiny_run(&out, 2);
     let stats = chase_agents::train::train(&cfg, &out, false, |_| {}).unwrap();
     assert_eq!(stats.len(), 2);
     assert!(stats
@@ -106,24 +111,8 @@ fn a_short_training_run_writes_metrics_and_a_checkpoint() {
 /// reads, and that file runs from its metadata alone.
 #[test]
 fn a_policy_with_an_observation_history_trains_exports_and_deploys() {
-    let (_, lib) = one_gait_library();
     let base = fresh_dir("history-base");
-    let lib_path = base.join("lib.json");
-    lib.save(&lib_path).unwrap();
-    let cfg = chase_agents::train::TrainConfig {
-        library: lib_path,
-        num_envs: 8,
-        steps_per_env: 8,
-        iterations: 1,
-        checkpoint_every: 1,
-        network: chase_agents::ActorCriticConfig {
-            actor_hidden: vec![32],
-            critic_hidden: vec![32],
-            init_std: 1.0,
-            actor_output_scale: 1.0,
-        },
-        ..Default::default()
-    };
+    let cfg = tiny_run(&base, 1);
     chase_agents::train::train(&cfg, &base, false, |_| {}).unwrap();
     let out = fresh_dir("history");
     let mut cfg = cfg.clone();

@@ -125,6 +125,7 @@ impl Runner {
         let mut actions = vec![0.0f32; n * ad];
         let mut rng = iteration_rng(self.seed, self.iteration);
         let dev = ppo.device;
+        let no_values = Tensor::zeros([n as i64], (Kind::Float, dev));
         assert_eq!(
             self.storage.rewards.device(),
             dev,
@@ -157,8 +158,9 @@ impl Runner {
                     .collect::<Vec<_>>(),
             )
             .to_device(dev);
+            // The values come after the rollout, in one batch (`values_from`).
             self.storage
-                .push_transition(&o, &co, &a, &lp, &mu, &r, &d, &to);
+                .push(&o, &co, &a, &lp, &mu, &no_values, &r, &d, &to);
             for i in 0..n {
                 reward_sum += out.rewards[i] as f64;
                 self.episode_return[i] += out.rewards[i] as f64;

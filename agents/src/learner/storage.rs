@@ -76,7 +76,9 @@ impl RolloutStorage {
         self.step == 0
     }
 
-    /// Stores one step for all environments.
+    /// Stores one step for all environments. `values` are the critic's values of the step,
+    /// or anything (zeros) when [`RolloutStorage::values_from`] computes them for the whole
+    /// rollout once it is stored.
     #[allow(clippy::too_many_arguments)]
     pub fn push(
         &mut self,
@@ -91,33 +93,13 @@ impl RolloutStorage {
         timeouts: &Tensor,
     ) {
         assert!(self.step < self.steps(), "rollout storage is full");
-        self.values.get(self.step).copy_(values);
-        self.push_transition(
-            obs, critic_obs, actions, log_probs, means, rewards, dones, timeouts,
-        );
-    }
-
-    /// Stores one step without its values: [`RolloutStorage::values_from`] computes them
-    /// for the whole rollout once it is stored.
-    #[allow(clippy::too_many_arguments)]
-    pub fn push_transition(
-        &mut self,
-        obs: &Tensor,
-        critic_obs: &Tensor,
-        actions: &Tensor,
-        log_probs: &Tensor,
-        means: &Tensor,
-        rewards: &Tensor,
-        dones: &Tensor,
-        timeouts: &Tensor,
-    ) {
-        assert!(self.step < self.steps(), "rollout storage is full");
         let t = self.step;
         self.obs.get(t).copy_(obs);
         self.critic_obs.get(t).copy_(critic_obs);
         self.actions.get(t).copy_(actions);
         self.log_probs.get(t).copy_(log_probs);
         self.means.get(t).copy_(means);
+        self.values.get(t).copy_(values);
         self.rewards.get(t).copy_(rewards);
         self.dones.get(t).copy_(dones);
         self.timeouts.get(t).copy_(timeouts);
