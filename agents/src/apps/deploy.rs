@@ -172,10 +172,15 @@ pub struct PolicyStep {
 }
 
 impl PolicyStep {
-    /// Zeroed buffers for `envs` robots with `joints` actuated joints, keeping the
-    /// `history` past frames that the policies to run observe (the largest
-    /// `observation_history` among them).
-    pub fn new(envs: usize, joints: usize, history: usize) -> PolicyStep {
+    /// Zeroed buffers for `envs` robots with `joints` actuated joints driven by
+    /// `policies`, keeping as many past frames as the longest `observation_history` among
+    /// them.
+    pub fn for_policies(envs: usize, joints: usize, policies: &[Policy]) -> PolicyStep {
+        let history = policies
+            .iter()
+            .map(|p| p.metadata.observation_history)
+            .max()
+            .unwrap_or(0);
         PolicyStep {
             frames: vec![0.0; envs * ACTOR_OBS],
             history: FrameHistory::new(envs, ACTOR_OBS, history),
@@ -184,16 +189,6 @@ impl PolicyStep {
             targets: vec![0.0; envs * joints],
             no_rng: rand_pcg::Pcg64Mcg::new(0),
         }
-    }
-
-    /// Buffers for `envs` robots driven by `policies`.
-    pub fn for_policies(envs: usize, joints: usize, policies: &[Policy]) -> PolicyStep {
-        let history = policies
-            .iter()
-            .map(|p| p.metadata.observation_history)
-            .max()
-            .unwrap_or(0);
-        PolicyStep::new(envs, joints, history)
     }
 
     /// One policy step of every robot of `sim`: the actor observation (no noise) with

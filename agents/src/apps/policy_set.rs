@@ -20,8 +20,7 @@
 //! down = [1.0]   # policy i + 1 -> i once it falls below down[i]
 //! down_speed = [1.5]  # optional: ... and the robot's forward speed is at most 1.5 m/s
 //! up_speed = [0.5]    # optional: i -> i + 1 only once it is at least 0.5 m/s
-//! down_hold_s = [0.5] # optional: ... and the command has stayed below down[i] 0.5 s,
-//! down_hold_vx = [0.4] # ... unless it is below 0.4 m/s (a stop switches at once)
+//! down_hold_s = [0.5] # optional: ... and the command has stayed below down[i] 0.5 s
 //! ```
 //!
 //! The speed gates make each handover happen in a state the receiving policy trained on:
@@ -33,8 +32,7 @@
 //! The hold makes a switch down wait out a brief dip of the command: an avoidance stack
 //! brakes for a wall and accelerates again within a second, and a handover to walking in
 //! the dip hands the robot back to running moments later, in a state neither trained on.
-//! A command below `down_hold_vx` is a stop, not a dip: it switches without the hold, so
-//! that a robot told to stop starts to walk, and then stand, as early as before.
+//! The price is a later handover when the command is a stop.
 //!
 //! Policies are listed by increasing speed; `down[i] < up[i]`, and both lie strictly
 //! between `vx[i].min` and `vx[i + 1].max`. The active policy sees the command clipped to
@@ -81,10 +79,6 @@ pub struct SwitchThresholds {
     /// stayed below `down[i]` for `down_hold_s[i]` seconds without a break; empty: no hold.
     #[serde(default)]
     pub down_hold_s: Vec<f64>,
-    /// Optional floor of the hold: a command below `down_hold_vx[i]` (m/s) switches down
-    /// without waiting `down_hold_s[i]`; empty: the hold applies at every command.
-    #[serde(default)]
-    pub down_hold_vx: Vec<f64>,
 }
 
 /// `policies.toml`.
@@ -152,7 +146,6 @@ impl PolicySetFile {
             ("switch.down_speed", &self.switch.down_speed),
             ("switch.up_speed", &self.switch.up_speed),
             ("switch.down_hold_s", &self.switch.down_hold_s),
-            ("switch.down_hold_vx", &self.switch.down_hold_vx),
         ] {
             if !gate.is_empty() && gate.len() != n - 1 {
                 return Err((
@@ -210,10 +203,7 @@ fn select_in(
     while a + 1 < n && vx > sw.up[a] && passes(&sw.up_speed, a, true) {
         a += 1;
     }
-    let held = |i: usize| {
-        sw.down_hold_s.get(i).is_none_or(|&h| below_s >= h)
-            || sw.down_hold_vx.get(i).is_some_and(|&floor| vx < floor)
-    };
+    let held = |i: usize| sw.down_hold_s.get(i).is_none_or(|&h| below_s >= h);
     while a > 0 && vx < sw.down[a - 1] && passes(&sw.down_speed, a - 1, false) && held(a - 1) {
         a -= 1;
     }
@@ -505,12 +495,6 @@ mod tests {
         // The hold never delays a switch up, nor switches on its own.
         assert_eq!(sw(0, 1.3, 0.0), 1);
         assert_eq!(sw(1, 1.1, 9.0), 1);
-        // Below the hold's floor a stop switches at once.
-        let mut g = f.clone();
-        g.switch.down_hold_vx = vec![0.4];
-        g.validate().unwrap();
-        assert_eq!(select_in(2, &g.switch, 1, 0.5, Some(1.0), 0.2), 1);
-        assert_eq!(select_in(2, &g.switch, 1, 0.3, Some(1.0), 0.2), 0);
         let mut bad = two();
         bad.switch.down_hold_s = vec![-1.0];
         let (key, msg) = bad.validate().unwrap_err();

@@ -196,8 +196,9 @@ pub fn gaussian_log_prob(action: &Tensor, mean: &Tensor, log_std: &Tensor) -> Te
 /// (`actor.l0.weight`, `[hidden, obs]`) may be wider than the saved one: the saved
 /// columns fill the first ones and the new columns start at zero, so the widened actor
 /// computes exactly what the saved one did (an actor given an observation history, the
-/// task's `actor_history`, starts as the policy it fine-tunes, the new inputs weighted 0). Every other variable must match in shape. Returns the number
-/// of new input columns (0: a plain load).
+/// task's `actor_history`, starts as the policy it fine-tunes, the new inputs weighted 0).
+/// Every other variable must match in shape. Returns the number of new input columns (0:
+/// a plain load).
 pub fn load_widening_actor_input(
     vs: &mut nn::VarStore,
     path: &std::path::Path,
