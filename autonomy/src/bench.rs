@@ -50,12 +50,12 @@ pub struct SpeedSummary {
     pub failures: Vec<String>,
 }
 
-/// Runs `seeds` courses of `kind` at each speed with the kinematic stand-in, on the
-/// calling thread's rayon pool.
+/// Runs the courses of `kind` with the given seeds at each speed with the kinematic
+/// stand-in, on the calling thread's rayon pool.
 pub fn course_bench(
     stack: &StackConfig,
     speeds: &[f64],
-    seeds: u64,
+    seeds: std::ops::Range<u64>,
     kind: CourseKind,
     progress: impl Fn(&str),
 ) -> Result<Vec<SpeedSummary>, mujoco_sys::Error> {
@@ -74,7 +74,7 @@ pub fn course_bench(
 pub fn course_bench_with<E>(
     stack: &StackConfig,
     speeds: &[f64],
-    seeds: u64,
+    seeds: std::ops::Range<u64>,
     kind: CourseKind,
     progress: impl Fn(&str),
     run: impl Fn(&Course, f64, bool, u64) -> Result<RunResult, E>,
@@ -83,7 +83,7 @@ pub fn course_bench_with<E>(
     for &speed in speeds {
         let mut runs: Vec<RunResult> = vec![];
         let mut off_collisions = 0;
-        for seed in 0..seeds {
+        for seed in seeds.clone() {
             let course = Course::generate(kind, seed);
             let r = run(&course, speed, true, seed)?;
             let off = run(&course, speed, false, seed)?;

@@ -124,6 +124,10 @@ enum Command {
         /// Seeds per speed.
         #[arg(long, default_value_t = 50)]
         seeds: u64,
+        /// The first seed: the courses are seeds FIRST..FIRST+SEEDS (held-out seeds, or a
+        /// long bench split over processes).
+        #[arg(long, value_name = "FIRST", default_value_t = 0)]
+        first_seed: u64,
         /// Nominal speeds (m/s), comma separated.
         #[arg(long, default_value = "2.0,3.0", value_delimiter = ',')]
         speeds: Vec<f64>,
@@ -365,6 +369,7 @@ pub fn run(args: Args) -> Result<()> {
         }
         Command::Bench {
             seeds,
+            first_seed,
             speeds,
             kind,
             robot,
@@ -373,6 +378,12 @@ pub fn run(args: Args) -> Result<()> {
             for &v in &speeds {
                 anyhow::ensure!(v > 0.0 && v.is_finite(), "--speeds: {v} must be > 0");
             }
+            let range = first_seed
+                .checked_add(seeds)
+                .map(|end| first_seed..end)
+                .ok_or_else(|| {
+                    anyhow::anyhow!("--first-seed {first_seed} + --seeds {seeds} overflows")
+                })?;
             let (stack, g1) = robot.load()?;
             let kind = CourseKind::from(kind);
             let started = std::time::Instant::now();
@@ -390,7 +401,7 @@ pub fn run(args: Args) -> Result<()> {
                 Some(g1) => course_bench_with(
                     &stack,
                     &speeds,
-                    seeds,
+                    range.clone(),
                     kind,
                     progress,
                     |c, speed, safety, seed| {
@@ -398,7 +409,13 @@ pub fn run(args: Args) -> Result<()> {
                             .map(|(r, _)| r)
                     },
                 ),
-                None => Ok(course_bench(&stack, &speeds, seeds, kind, progress)?),
+                None => Ok(course_bench(
+                    &stack,
+                    &speeds,
+                    range.clone(),
+                    kind,
+                    progress,
+                )?),
             })?;
             let path_result = one_core(|| follow_path(&stack, zigzag_path(7), 3.0, 7))?;
             println!(
@@ -455,7 +472,7 @@ pub fn run(args: Args) -> Result<()> {
             std::fs::create_dir_all(&out)?;
             write_atomic(
                 &out.join("course_bench.json"),
-                serde_json::to_string_pretty(&serde_json::json!({"kind": kind, "seeds": seeds, "speeds": summary, "path_following": path_result}))?.as_bytes(),
+                serde_json::to_string_pretty(&serde_json::json!({"kind": kind, "seeds": seeds, "first_seed": first_seed, "speeds": summary, "path_following": path_result}))?.as_bytes(),
             )?;
             run_record(0, &stack, robot.policy.as_deref(), g1.as_ref())?.write(&out)?;
             println!("wrote {}/course_bench.json", out.display());

@@ -6,7 +6,7 @@ use crate::runner::Runner;
 use crate::train::{TrainConfig, TrainError};
 use chase_env::batch::{BatchConfig, BatchedSim};
 use chase_env::gait::GaitLibrary;
-use chase_env::{DomainRandomization, Robot};
+use chase_env::Robot;
 use serde::Serialize;
 use std::sync::Arc;
 
@@ -45,7 +45,7 @@ pub fn bench_train(
     let mut rows = vec![];
     for &t in threads {
         tch::set_num_threads(t as i32);
-        let dr = cfg.randomize.then(DomainRandomization::default);
+        let dr = cfg.domain_randomization();
         let (mut env, mut ppo) =
             crate::train::task_and_learner(cfg, robot.clone(), lib.clone(), t, cfg.seed, dr);
         let mut runner = Runner::new(&mut env, cfg.steps_per_env);
@@ -75,7 +75,7 @@ pub fn bench_train(
                 threads: t,
                 seed: cfg.seed,
             },
-            cfg.randomize.then(DomainRandomization::default),
+            cfg.domain_randomization(),
         );
         let targets: Vec<f64> = (0..cfg.num_envs)
             .flat_map(|_| robot.default_joint_pos.iter().copied())

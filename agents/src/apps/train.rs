@@ -46,6 +46,10 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Domain randomization on.
     pub randomize: bool,
+    /// The randomization's ranges (`[randomization]`, every key of
+    /// [`DomainRandomization`]); the authors' ranges when absent. Only with `randomize`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub randomization: Option<DomainRandomization>,
     /// The task.
     pub task: TaskConfig,
     /// Networks.
@@ -116,6 +120,7 @@ impl Default for TrainConfig {
             device: default_device(),
             seed: 1,
             randomize: true,
+            randomization: None,
             task: TaskConfig::default(),
             network: ActorCriticConfig::default(),
             ppo: PpoConfig::default(),
@@ -124,6 +129,13 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
+    /// The domain randomization of the run: `[randomization]`, or the authors' ranges
+    /// when it is absent; none when `randomize` is off.
+    pub fn domain_randomization(&self) -> Option<DomainRandomization> {
+        self.randomize
+            .then(|| self.randomization.clone().unwrap_or_default())
+    }
+
     /// Reads a config file.
     pub fn load(path: &Path) -> Result<TrainConfig, TrainError> {
         let text = std::fs::read_to_string(path).map_err(|e| TrainError::Config {
@@ -240,7 +252,7 @@ pub fn train(
         }
     };
     let robot = Arc::new(robot);
-    let dr = cfg.randomize.then(DomainRandomization::default);
+    let dr = cfg.domain_randomization();
     let env_seed = cfg.seed ^ (start as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
     let device = parse_device(&cfg.device).map_err(|message| TrainError::Config {
         path: out.join("run.json").display().to_string(),

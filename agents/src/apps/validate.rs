@@ -52,6 +52,21 @@ pub fn validate(c: &TrainConfig) -> Result<(), Invalid> {
     count(c.threads, 1, 256, "threads")?;
     crate::train::parse_device(&c.device).map_err(|m| ("device".to_string(), m))?;
     c.task.validate()?;
+    if let Some(dr) = &c.randomization {
+        check(
+            c.randomize,
+            "randomization",
+            "absent when randomize = false",
+            "a [randomization] table",
+        )?;
+        dr.validate(std::path::Path::new("<config>"))
+            .map_err(|e| match e {
+                chase_env::config::ConfigError::Invalid { key, message, .. } => {
+                    (format!("randomization.{key}"), message)
+                }
+                other => ("randomization".to_string(), other.to_string()),
+            })?;
+    }
     let t = &c.task;
     positive(t.episode_s, 3600.0, "task.episode_s")?;
     within(t.min_pelvis_height, 0.0, 1.0, "task.min_pelvis_height")?;
