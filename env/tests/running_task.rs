@@ -533,3 +533,119 @@ fn the_actor_history_holds_the_frames_the_policy_saw() {
     u.observe(&mut p, &mut cobs);
     assert_eq!(o, p);
 }
+
+/// The weave group: the observed lateral and yaw-rate commands follow one pursuit, so they
+/// share their sign, stay in the task's ranges, and flip when the target changes side
+/// (every 0.3 s here); the target and its timer are part of the state a resume restores;
+/// bad settings are refused by key.
+#[test]
+fn weaving_commands_pursue_a_target_that_changes_side() {
+    use chase_env::task::observations::{find_term, COMMAND_SCALE};
+    use chase_env::task::Weave;
+    let weave = Weave {
+        share: 1.0,
+        offset_m: [1.0, 1.0],
+        switch_s: [0.3, 0.3],
+        lookahead_m: 3.0,
+        heading_gain: 1.5,
+    };
+    let cfg = TaskConfig {
+        slowest_reset_share: 0.0,
+        weave: Some(weave),
+        ..TaskConfig::default()
+    };
+    cfg.validate().unwrap();
+    let (offset, _) = find_term(chase_env::task::ACTOR_TERMS, "command_vx_vy_yaw_rate").unwrap();
+    let n = 4;
+    let mut t = task_with(n, cfg.clone());
+    let (mut obs, mut cobs) = (vec![0.0f32; n * ACTOR_OBS], vec![0.0f32; n * CRITIC_OBS]);
+    let zero = vec![0.0f32; n * 21];
+    let mut last_sign = vec![0.0f64; n];
+    let (mut flips, mut checked) = (0, 0);
+    for k in 0..40 {
+        t.observe(&mut obs, &mut cobs);
+        for i in 0..n {
+            let c = |j: usize| obs[i * ACTOR_OBS + offset + j] as f64 / COMMAND_SCALE;
+            let (vy, wz) = (c(1), c(2));
+            assert!(
+                vy * wz >= -1e-9,
+                "step {k} env {i}: vy {vy} and wz {wz} differ in sign"
+            );
+            assert!(vy.abs() <= 0.75 + 1e-5 && wz.abs() <= 0.75 + 1e-5);
+            let sign = wz.signum();
+            if last_sign[i] != 0.0 && sign != last_sign[i] {
+                flips += 1;
+            }
+            last_sign[i] = sign;
+            checked += 1;
+        }
+        let out = t.step(&zero);
+        for (sign, &done) in last_sign.iter_mut().zip(&out.dones) {
+            if done {
+                *sign = 0.0;
+            }
+        }
+        if k == 20 {
+            // A resume continues the weave exactly.
+            let snap: chase_env::task::TaskSnapshot =
+                serde_json::from_str(&serde_json::to_string(&t.snapshot()).unwrap()).unwrap();
+            let mut u = task_with(n, cfg.clone());
+            u.restore(&snap).unwrap();
+            for _ in 0..10 {
+                let (mut a, mut b) = (vec![0.0f32; n * ACTOR_OBS], vec![0.0f32; n * ACTOR_OBS]);
+                t.observe(&mut a, &mut cobs);
+                u.observe(&mut b, &mut cobs);
+                assert_eq!(a, b);
+                t.step(&zero);
+                u.step(&zero);
+            }
+        }
+    }
+    // 0.8 s per env with a switch every 0.3 s: about 2 flips each.
+    assert!(checked == 40 * n && flips >= n, "{flips} flips");
+    for (bad, key) in [
+        (
+            Weave {
+                share: 1.5,
+                ..weave
+            },
+            "task.weave.share",
+        ),
+        (
+            Weave {
+                offset_m: [1.0, 0.5],
+                ..weave
+            },
+            "task.weave.offset_m",
+        ),
+        (
+            Weave {
+                switch_s: [0.0, 0.5],
+                ..weave
+            },
+            "task.weave.switch_s",
+        ),
+        (
+            Weave {
+                lookahead_m: 0.0,
+                ..weave
+            },
+            "task.weave.lookahead_m",
+        ),
+        (
+            Weave {
+                heading_gain: f64::NAN,
+                ..weave
+            },
+            "task.weave.heading_gain",
+        ),
+    ] {
+        let e = TaskConfig {
+            weave: Some(bad),
+            ..cfg.clone()
+        }
+        .validate()
+        .unwrap_err();
+        assert_eq!(e.0, key, "{e:?}");
+    }
+}

@@ -9,7 +9,8 @@
 //!
 //! With `vx_rate_limit` the forward speed is slewed toward each new draw at that rate
 //! ([`slew`]) instead of stepped.
-use crate::task::config::TaskConfig;
+use crate::task::config::{TaskConfig, Weave};
+use crate::task::state::WeaveState;
 use rand::Rng;
 
 /// A command drawn at reset.
@@ -21,6 +22,8 @@ pub struct CommandDraw {
     pub heading_control: bool,
     /// (target y, kp, kd) of the lateral-position P(D) group.
     pub lateral: Option<(f64, f64, f64)>,
+    /// The weave group's first target and switch ([`Weave`]).
+    pub weave: Option<WeaveState>,
 }
 
 /// Draws `(vx, vy, wz)` uniformly from the config's ranges, or, with probability
@@ -37,10 +40,22 @@ pub fn draw_velocity(cfg: &TaskConfig, rng: &mut impl Rng) -> [f64; 3] {
     ]
 }
 
-/// Draws a command and its group (`command_shares`: open loop, heading, heading +
-/// lateral).
+/// Draws a command and its group: with `weave` configured, the weave group with its share
+/// (drawn first, so configs without it draw what they drew before), else by
+/// `command_shares` (open loop, heading, heading + lateral).
 pub fn draw(cfg: &TaskConfig, rng: &mut impl Rng) -> CommandDraw {
     let command = draw_velocity(cfg, rng);
+    if let Some(w) = &cfg.weave {
+        if rng.random_bool(w.share) {
+            let side = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+            return CommandDraw {
+                command,
+                heading_control: false,
+                lateral: None,
+                weave: Some(weave_switch(w, side, 0.0, rng)),
+            };
+        }
+    }
     let group: f64 = rng.random();
     let heading_control = group >= cfg.command_shares[0];
     let lateral = (group >= cfg.command_shares[0] + cfg.command_shares[1]).then(|| {
@@ -54,7 +69,44 @@ pub fn draw(cfg: &TaskConfig, rng: &mut impl Rng) -> CommandDraw {
         command,
         heading_control,
         lateral,
+        weave: None,
     }
+}
+
+fn uniform(rng: &mut impl Rng, [lo, hi]: [f64; 2]) -> f64 {
+    if hi > lo {
+        rng.random_range(lo..hi)
+    } else {
+        lo
+    }
+}
+
+/// A new weave target on the side `side` (+1 or -1), `|y*|` from `offset_m`, and the
+/// switch after it, `switch_s` past `t_now`.
+pub fn weave_switch(w: &Weave, side: f64, t_now: f64, rng: &mut impl Rng) -> WeaveState {
+    WeaveState {
+        target_y: side * uniform(rng, w.offset_m),
+        next_switch: t_now + uniform(rng, w.switch_s),
+    }
+}
+
+/// The weave group's (vy, yaw rate) at world y `y` and heading `yaw`, forward command
+/// `vx`: pure pursuit of the line `target_y`, clipped to the task's ranges.
+pub fn weave_command(
+    cfg: &TaskConfig,
+    w: &Weave,
+    target_y: f64,
+    y: f64,
+    yaw: f64,
+    vx: f64,
+) -> [f64; 2] {
+    let bearing = (target_y - y).atan2(w.lookahead_m);
+    let rel = (bearing - yaw + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI)
+        - std::f64::consts::PI;
+    [
+        (vx * rel.sin()).clamp(cfg.vy[0], cfg.vy[1]),
+        (w.heading_gain * rel).clamp(cfg.wz[0], cfg.wz[1]),
+    ]
 }
 
 /// One step of a slew-rate limited command: `x + clip(target - x, -max_step, max_step)`

@@ -209,6 +209,38 @@ pub struct TaskConfig {
     /// alone, the paper's actor (default).
     #[serde(default)]
     pub actor_history: usize,
+    /// Weaving commands, as an avoidance stack's pure pursuit sends them ([`Weave`]);
+    /// None: no episode weaves (default).
+    #[serde(default)]
+    pub weave: Option<Weave>,
+}
+
+/// A command group that weaves like a course: the episode follows a target line `y*`
+/// (world y, the episode starting on y = 0) that changes side at random times, by pure
+/// pursuit at the commanded forward speed `v`:
+///
+/// `rel = wrap(atan2(y* - y, L) - psi)`, `vy = clip(v sin(rel))`, `wz = clip(k rel)`,
+///
+/// clipped to the task's vy and wz ranges, so that the lateral and yaw-rate commands share
+/// their sign and saturate together, and flip when the target does. At each switch the
+/// target moves to the other side, `|y*|` drawn from `offset_m`, and the next switch is
+/// `switch_s` seconds away. The stack of `configs/autonomy/g1.toml` sends such commands
+/// along a slalom (a side per post, twice a second at 3 m/s), which the other groups never
+/// draw.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Weave {
+    /// Share of episodes that weave, drawn at the reset before the other groups (which
+    /// share the rest as `command_shares` says).
+    pub share: f64,
+    /// Range of the target line's distance from y = 0 (m).
+    pub offset_m: [f64; 2],
+    /// Range of the time between switches (s).
+    pub switch_s: [f64; 2],
+    /// Pursuit look-ahead `L` (m).
+    pub lookahead_m: f64,
+    /// Heading gain `k` (1/s).
+    pub heading_gain: f64,
 }
 
 /// The longest actor history a config may ask for (policy steps; 0.4 s at 50 Hz).
@@ -238,6 +270,7 @@ impl Default for TaskConfig {
             max_lag_m: 0.0,
             max_lead_m: 0.0,
             vx_rate_limit: None,
+            weave: None,
             min_pelvis_upright: 0.0,
             zero_command_share: 0.0,
             actor_history: 0,
@@ -320,6 +353,38 @@ impl TaskConfig {
                     "task.lateral_steps".into(),
                     "shapes the adjust method: needs task.adjust_reference = true".into(),
                 ));
+            }
+        }
+        if let Some(w) = &self.weave {
+            let bad = |key: &str, message: String| Err((format!("task.weave.{key}"), message));
+            if !(0.0..=1.0).contains(&w.share) {
+                return bad("share", format!("must be in [0, 1], got {}", w.share));
+            }
+            let [lo, hi] = w.offset_m;
+            if !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo <= hi) {
+                return bad(
+                    "offset_m",
+                    format!("need 0 <= lo <= hi (m), got [{lo}, {hi}]"),
+                );
+            }
+            let [lo, hi] = w.switch_s;
+            if !(lo.is_finite() && hi.is_finite() && 0.0 < lo && lo <= hi) {
+                return bad(
+                    "switch_s",
+                    format!("need 0 < lo <= hi (s), got [{lo}, {hi}]"),
+                );
+            }
+            if !(w.lookahead_m.is_finite() && w.lookahead_m > 0.0) {
+                return bad(
+                    "lookahead_m",
+                    format!("must be finite and > 0 (m), got {}", w.lookahead_m),
+                );
+            }
+            if !(w.heading_gain.is_finite() && w.heading_gain >= 0.0) {
+                return bad(
+                    "heading_gain",
+                    format!("must be finite and >= 0 (1/s), got {}", w.heading_gain),
+                );
             }
         }
         let sum: f64 = self.command_shares.iter().sum();

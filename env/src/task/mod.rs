@@ -34,7 +34,7 @@ pub mod rewards;
 pub mod state;
 pub mod terminations;
 
-pub use config::{LateralSteps, RewardConfig, TaskConfig};
+pub use config::{LateralSteps, RewardConfig, TaskConfig, Weave};
 pub use observations::{ACTOR_OBS, ACTOR_TERMS, CRITIC_OBS, CRITIC_TERMS};
 pub use outputs::{adjust_reference, clf_p, clf_weights, mimic_errors, NUM_JOINTS, NUM_OUTPUTS};
 pub use rewards::{reward_term_names, REWARD_TERMS};
@@ -233,6 +233,7 @@ impl RunningTask {
         t.vx_target = None;
         t.heading_control = false;
         t.lateral = None;
+        t.weave = None;
         t.next_resample = f64::INFINITY;
         // The command picks the gait (and shapes an adjusted reference); the phase clock
         // carries over into it.
@@ -398,6 +399,7 @@ impl RunningTask {
             let vy = commands::lateral_velocity(&self.config, lateral, d.qpos()[1], d.qvel()[1]);
             self.tasks[i].command[1] = vy;
         }
+        self.weave_commands(i);
         if self.tasks[i].heading_control {
             // The heading P control's yaw rate is the command the policy sees (and the one
             // the goal term tracks).
@@ -405,6 +407,38 @@ impl RunningTask {
             self.tasks[i].command[2] = commands::yaw_rate_command(&self.config, true, yaw, 0.0);
         }
         self.latch(i, false);
+    }
+}
+
+impl RunningTask {
+    /// The weave group's switch when due and its pursuit's (vy, yaw rate), the command the
+    /// policy sees; nothing outside that group.
+    fn weave_commands(&mut self, i: usize) {
+        let (Some(w), Some(state)) = (self.config.weave, self.tasks[i].weave) else {
+            return;
+        };
+        let t_now = self.tasks[i].steps as f64 * self.dt();
+        let state = if t_now >= state.next_switch {
+            let side = if state.target_y > 0.0 { -1.0 } else { 1.0 };
+            let mut rng = self.sim_rng(i);
+            commands::weave_switch(&w, side, t_now, &mut rng)
+        } else {
+            state
+        };
+        let d = self.sim.data(i);
+        let yaw = yaw_of(&d.qpos()[3..7]);
+        let [vy, wz] = commands::weave_command(
+            &self.config,
+            &w,
+            state.target_y,
+            d.qpos()[1],
+            yaw,
+            self.tasks[i].command[0],
+        );
+        let t = &mut self.tasks[i];
+        t.weave = Some(state);
+        t.command[1] = vy;
+        t.command[2] = wz;
     }
 }
 

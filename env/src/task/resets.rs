@@ -84,6 +84,7 @@ impl RunningTask {
             command,
             heading_control: draw.heading_control,
             lateral: draw.lateral,
+            weave: draw.weave,
             next_resample: resample,
             prev_action: vec![0.0; robot.num_joints()],
             action: vec![0.0; robot.num_joints()],
@@ -93,6 +94,7 @@ impl RunningTask {
             vx_target,
             ..EnvTask::default()
         };
+        self.weave_commands(i);
         // The clock starts on the reset gait and carries over into the command's.
         self.sync_gait(i);
         self.latch(i, true);

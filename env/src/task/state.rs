@@ -110,11 +110,25 @@ pub(crate) struct EnvTask {
     /// [`super::observations::history`]).
     #[serde(default)]
     pub past_frames: Vec<f32>,
+    /// The weave group's target line and next switch ([`crate::task::config::Weave`]);
+    /// None outside that group.
+    #[serde(default)]
+    pub weave: Option<WeaveState>,
     /// Reference and actual outputs at the current state, computed by `step` for its
     /// rewards and reused by the next `observe` (None after a reset, a latch or a new
     /// command).
     #[serde(skip)]
     pub cache: Option<Outputs>,
+}
+
+/// Where a weaving episode is: its target line and when it next changes side.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WeaveState {
+    /// The target line `y*` (world y, m).
+    pub target_y: f64,
+    /// Episode time of the next switch (s).
+    pub next_switch: f64,
 }
 
 impl EnvTask {
