@@ -421,3 +421,49 @@ fn a_missing_library_leaves_no_run_folder() {
     );
     assert!(!out.exists(), "a run folder was written");
 }
+
+/// `chase course bench --first-seed N` runs the courses N..N+SEEDS (the stand-in here) and
+/// records the first seed; a range past the last seed is refused by its flags.
+#[test]
+fn a_course_bench_starts_at_its_first_seed() {
+    let dir = temp("bench-first-seed");
+    let out = dir.join("bench");
+    let (ok, _, stderr) = chase_out(&[
+        "course",
+        "bench",
+        "--seeds",
+        "2",
+        "--first-seed",
+        "7",
+        "--speeds",
+        "2.0",
+        "--kind",
+        "posts",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    assert!(
+        stderr.contains("seed 7:") && stderr.contains("seed 8:") && !stderr.contains("seed 0:"),
+        "{stderr}"
+    );
+    let bench: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("course_bench.json")).unwrap())
+            .unwrap();
+    assert_eq!(
+        (bench["first_seed"].as_u64(), bench["seeds"].as_u64()),
+        (Some(7), Some(2))
+    );
+    refused(
+        &[
+            "course",
+            "bench",
+            "--seeds",
+            "2",
+            "--first-seed",
+            "18446744073709551615",
+        ],
+        "--first-seed",
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
