@@ -468,6 +468,47 @@ fn the_forward_goal_term_narrows_with_its_sigma() {
     assert_eq!(term(0.0, 0.02), 0.0);
 }
 
+/// The narrow lateral-speed goal term (`goal_lateral`) is evaluated when weighted: it
+/// pays less under a narrower kernel for a lateral command the robot does not follow,
+/// nothing at weight 0, and a scale that is not finite and positive is refused by key.
+#[test]
+fn the_lateral_goal_term_narrows_with_its_sigma() {
+    let idx = chase_env::task::reward_term_names()
+        .iter()
+        .position(|n| *n == "goal_lateral")
+        .expect("a goal_lateral term");
+    let config = |weight: f64, sigma: f64| {
+        let mut cfg = TaskConfig {
+            slowest_reset_share: 0.0,
+            ..TaskConfig::default()
+        };
+        cfg.rewards.goal_lateral = weight;
+        cfg.rewards.goal_lateral_sigma = sigma;
+        cfg
+    };
+    let term = |weight: f64, sigma: f64| -> f64 {
+        let mut t = task_with(4, config(weight, sigma));
+        for i in 0..4 {
+            // A full lateral command the synthetic gaits do not answer in one step.
+            t.set_command(i, [1.0, 0.75, 0.0]);
+        }
+        let _ = t.step(&vec![0.0; 4 * 21]);
+        t.reward_terms()[idx]
+    };
+    let (narrow, wide) = (term(1.0, 0.1), term(1.0, 1e3));
+    assert!(
+        wide > 0.0 && narrow >= 0.0 && narrow < 0.5 * wide,
+        "{narrow} vs {wide}"
+    );
+    assert_eq!(term(0.0, 0.1), 0.0);
+    for sigma in [0.0, -0.1, f64::NAN] {
+        assert_eq!(
+            config(1.0, sigma).validate().unwrap_err().0,
+            "task.rewards.goal_lateral_sigma"
+        );
+    }
+}
+
 #[test]
 fn the_actor_history_holds_the_frames_the_policy_saw() {
     let h = 2;

@@ -72,10 +72,26 @@ pub struct RewardConfig {
     /// Scale of `goal_forward` ((m/s)^2; default 0.02).
     #[serde(default = "default_goal_forward_sigma")]
     pub goal_forward_sigma: f64,
+    /// exp(-(vy - vy_cmd)^2 / goal_lateral_sigma) on the filtered lateral speed in the
+    /// heading frame: the lateral counterpart of `goal_forward`. The running policies
+    /// answer Table I's 0.75 m/s lateral steps at 0.36-0.52 of the command, an error of
+    /// about 0.2-0.4 m/s. At 0.2 m/s the joint term (`goal_sigma = 0.25`) keeps 85 % with
+    /// a slope of 1.4 per m/s; with 0.1 here this term keeps 67 % with a slope of 2.7, so
+    /// weight 4 beside the joint term's 8 doubles the pull toward the lateral command
+    /// (default 0 = off).
+    #[serde(default)]
+    pub goal_lateral: f64,
+    /// Scale of `goal_lateral` ((m/s)^2; default 0.1).
+    #[serde(default = "default_goal_lateral_sigma")]
+    pub goal_lateral_sigma: f64,
 }
 
 fn default_goal_forward_sigma() -> f64 {
     0.02
+}
+
+fn default_goal_lateral_sigma() -> f64 {
+    0.1
 }
 
 fn default_mimic_sigma() -> [f64; 10] {
@@ -110,6 +126,8 @@ impl Default for RewardConfig {
             mimic_sigma: default_mimic_sigma(),
             goal_forward: 0.0,
             goal_forward_sigma: default_goal_forward_sigma(),
+            goal_lateral: 0.0,
+            goal_lateral_sigma: default_goal_lateral_sigma(),
         }
     }
 }
@@ -334,6 +352,10 @@ impl TaskConfig {
             (
                 "task.rewards.goal_forward_sigma",
                 self.rewards.goal_forward_sigma,
+            ),
+            (
+                "task.rewards.goal_lateral_sigma",
+                self.rewards.goal_lateral_sigma,
             ),
         ] {
             if !(sigma.is_finite() && sigma > 0.0) {

@@ -8,8 +8,9 @@
 //!
 //! - CLF tracking `exp(-V / sigma)` and CLF decay `clip((dV + alpha V) / M, 0, 1)`;
 //! - goal conditioning: `exp(-|v_xy - v_cmd|^2 / sigma_g)` in the heading frame and
-//!   `exp(-(w_z - w_cmd)^2 / sigma_g)`, and optionally a narrower forward-speed kernel
-//!   `exp(-(v_x - v_x,cmd)^2 / sigma_f)`;
+//!   `exp(-(w_z - w_cmd)^2 / sigma_g)`, and optionally narrower kernels on the forward
+//!   and lateral speeds alone, `exp(-(v_x - v_x,cmd)^2 / sigma_f)` and
+//!   `exp(-(v_y - v_y,cmd)^2 / sigma_l)`;
 //! - contact: the stance foot held where it touched down, `exp(-|p - p_td| / sigma_p)`
 //!   and `exp(-|v_foot| / sigma_v)` (single support only);
 //! - regularization: `sum tau^2`, `sum (a - a_prev)^2`, PD torques over the effort
@@ -78,6 +79,9 @@ fn goal_velocity(i: &RewardInputs) -> f64 {
 }
 fn goal_forward(i: &RewardInputs) -> f64 {
     (-(i.goal_measured[0] - i.command[0]).powi(2) / i.config.goal_forward_sigma).exp()
+}
+fn goal_lateral(i: &RewardInputs) -> f64 {
+    (-(i.goal_measured[1] - i.command[1]).powi(2) / i.config.goal_lateral_sigma).exp()
 }
 fn goal_yaw_rate(i: &RewardInputs) -> f64 {
     (-(i.goal_measured[2] - i.yaw_rate_command).powi(2) / i.config.goal_sigma).exp()
@@ -200,6 +204,11 @@ pub const REWARD_TERMS: &[RewardTerm] = &[
         name: "goal_forward",
         weight: |c| c.goal_forward,
         value: goal_forward,
+    },
+    RewardTerm {
+        name: "goal_lateral",
+        weight: |c| c.goal_lateral,
+        value: goal_lateral,
     },
     RewardTerm {
         name: "goal_yaw_rate",
