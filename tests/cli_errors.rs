@@ -122,6 +122,16 @@ fn bad_training_settings_are_named_and_nothing_is_written() {
             "min_pelvis_height = 5.0",
             "task.min_pelvis_height",
         ),
+        (
+            "\n[task.rewards]",
+            "\n[task.replay]\nshare = 0.3\nfile = \"no/such/commands.json\"\n[task.rewards]",
+            "task.replay.file: command recording",
+        ),
+        (
+            "\n[task.rewards]",
+            "\n[task.replay]\nshare = 1.5\nfile = \"no/such/commands.json\"\n[task.rewards]",
+            "task.replay.share",
+        ),
     ] {
         assert!(base.contains(from), "the config has no {from:?}");
         let cfg = dir.join("bad.toml");

@@ -156,12 +156,17 @@ fn a_set_switches_at_its_thresholds() {
 #[test]
 fn bad_schedules_are_named() {
     for (text, needle) in [
-        ("1.0", "expected [~]VX:SECONDS"),
+        ("1.0", "expected [~]VX[/VY/WZ]:SECONDS"),
         ("a:3", "not a number"),
         ("-1:3", "[0, 10]"),
-        ("1:0.5", "[1, 600]"),
+        ("1:0.05", "[0.1, 600]"),
         ("nan:3", "[0, 10]"),
         ("~nan:3", "[0, 10]"),
+        ("1/0.5:3", "expected VX or VX/VY/WZ"),
+        ("1/x/0:3", "lateral command \"x\" is not a number"),
+        ("1/2.5/0:3", "lateral command 2.5 must be in [-2, 2]"),
+        ("1/0/-5:3", "yaw-rate command -5 must be in [-4, 4]"),
+        ("1/0/nan:3", "yaw-rate command NaN"),
     ] {
         let e = parse_schedule(text).unwrap_err().to_string();
         assert!(e.contains(needle), "{text}: {e}");
@@ -171,6 +176,14 @@ fn bad_schedules_are_named() {
     let ramps: Vec<bool> = s.iter().map(|g| g.ramp).collect();
     assert_eq!(ramps, [false, true, false, true, false]);
     assert_eq!((s[1].vx, s[1].seconds), (3.2, 4.0));
+    assert!(s.iter().all(|g| g.vy == 0.0 && g.wz == 0.0));
+    // A segment may hold a lateral and a yaw-rate command, for a tenth of a second up.
+    let s = parse_schedule("3:2, ~1.1/-0.75/0.5:0.6").unwrap();
+    assert_eq!(
+        (s[1].vx, s[1].vy, s[1].wz, s[1].seconds),
+        (1.1, -0.75, 0.5, 0.6)
+    );
+    assert!(s[1].ramp && !s[0].ramp);
 }
 
 #[test]

@@ -690,3 +690,108 @@ fn weaving_commands_pursue_a_target_that_changes_side() {
         assert_eq!(e.0, key, "{e:?}");
     }
 }
+
+/// The replay group hears its recording from a random sample on, clipped to the command
+/// ranges, the forward command through the rate limit; when the sequence runs out the
+/// episode draws commands again; a resume continues a replay exactly; a bad share, a
+/// missing file and a bad recording are refused by name.
+#[test]
+fn a_replay_episode_hears_its_recording_then_draws_again() {
+    use chase_env::task::observations::{find_term, COMMAND_SCALE};
+    use chase_env::task::replay::CommandRecording;
+    use chase_env::task::Replay;
+    // Two sequences of 0.1 s samples; the second is clipped to vy, wz in +-0.75.
+    let rec = CommandRecording {
+        description: "test".into(),
+        dt: 0.1,
+        sequences: vec![
+            vec![[2.5, 0.5, -0.5]; 3],
+            vec![[3.0, -2.0, 2.0], [3.0, -2.0, 2.0]],
+        ],
+    };
+    let expected = [[2.5, 0.5, -0.5], [3.0, -0.75, 0.75]];
+    let cfg = TaskConfig {
+        slowest_reset_share: 0.0,
+        resample_s: [100.0, 101.0],
+        replay: Some(Replay {
+            share: 1.0,
+            file: "unused here".into(),
+        }),
+        ..TaskConfig::default()
+    };
+    cfg.validate().unwrap();
+    let (offset, _) = find_term(chase_env::task::ACTOR_TERMS, "command_vx_vy_yaw_rate").unwrap();
+    let n = 6;
+    let mut t = task_with(n, cfg.clone()).with_command_replay(rec.clone());
+    let (mut obs, mut cobs) = (vec![0.0f32; n * ACTOR_OBS], vec![0.0f32; n * CRITIC_OBS]);
+    let zero = vec![0.0f32; n * 21];
+    let command = |obs: &[f32], i: usize| -> [f64; 3] {
+        std::array::from_fn(|j| obs[i * ACTOR_OBS + offset + j] as f64 / COMMAND_SCALE)
+    };
+    let near = |a: [f64; 3], b: [f64; 3]| a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-4);
+    t.observe(&mut obs, &mut cobs);
+    for i in 0..n {
+        let c = command(&obs, i);
+        assert!(
+            expected.iter().any(|&e| near(c, e)),
+            "env {i} at the start: {c:?}"
+        );
+    }
+    // Past 0.3 s every sequence has run out: the episodes draw their own commands.
+    for _ in 0..16 {
+        t.step(&zero);
+    }
+    t.observe(&mut obs, &mut cobs);
+    for i in 0..n {
+        let c = command(&obs, i);
+        assert!(
+            !expected.iter().any(|&e| near(c, e)),
+            "env {i} still replays after its sequence: {c:?}"
+        );
+    }
+    // A resume in the middle of a replay continues it exactly.
+    let mut t = task_with(n, cfg.clone()).with_command_replay(rec.clone());
+    t.step(&zero);
+    let snap: chase_env::task::TaskSnapshot =
+        serde_json::from_str(&serde_json::to_string(&t.snapshot()).unwrap()).unwrap();
+    let mut u = task_with(n, cfg.clone()).with_command_replay(rec.clone());
+    u.restore(&snap).unwrap();
+    for _ in 0..10 {
+        let (mut a, mut b) = (vec![0.0f32; n * ACTOR_OBS], vec![0.0f32; n * ACTOR_OBS]);
+        t.observe(&mut a, &mut cobs);
+        u.observe(&mut b, &mut cobs);
+        assert_eq!(a, b);
+        t.step(&zero);
+        u.step(&zero);
+    }
+    // Refusals.
+    let mut bad = cfg.clone();
+    bad.replay.as_mut().unwrap().share = 1.5;
+    assert_eq!(bad.validate().unwrap_err().0, "task.replay.share");
+    let dir = std::env::temp_dir().join(format!("chase-replay-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let missing = dir.join("missing.json");
+    let e = CommandRecording::load(&missing).unwrap_err().to_string();
+    assert!(e.contains("missing.json"), "{e}");
+    for (text, needle) in [
+        ("{\"description\": \"x\", \"dt\": 0.1}", "sequences"),
+        (
+            "{\"description\": \"x\", \"dt\": 0.0, \"sequences\": [[[1, 0, 0]]]}",
+            "dt must be",
+        ),
+        (
+            "{\"description\": \"x\", \"dt\": 0.1, \"sequences\": [[]]}",
+            "sequence 0 is empty",
+        ),
+        (
+            "{\"description\": \"x\", \"dt\": 0.1, \"sequences\": [], \"extra\": 1}",
+            "unknown field",
+        ),
+    ] {
+        let path = dir.join("bad.json");
+        std::fs::write(&path, text).unwrap();
+        let e = CommandRecording::load(&path).unwrap_err().to_string();
+        assert!(e.contains("bad.json") && e.contains(needle), "{text}: {e}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -91,10 +91,10 @@ enum Command {
     Startstop {
         /// Policy set folder (policies.toml), policies.toml itself, or one exported policy.
         policy: PathBuf,
-        /// Commands as [~]VX:SECONDS,... (m/s, s; `~`: a linear ramp to VX over SECONDS
-        /// from the previous segment's speed, else VX held). The default is the headline
-        /// protocol: 0 for 2 s, a ramp to 3.2 m/s over 4 s, 4 s held, a ramp to 0 over 4 s,
-        /// 4 s held.
+        /// Commands as [~]VX[/VY/WZ]:SECONDS,... (m/s, rad/s, s; `~`: a linear ramp to VX
+        /// over SECONDS from the previous segment's speed, else VX held; VY and WZ, when
+        /// given, held over the segment). The default is the headline protocol: 0 for 2 s,
+        /// a ramp to 3.2 m/s over 4 s, 4 s held, a ramp to 0 over 4 s, 4 s held.
         #[arg(long, default_value = chase_agents::startstop::DEFAULT_SCHEDULE)]
         schedule: String,
         /// Start from the default standing pose at rest, or on the first policy's running

@@ -42,12 +42,20 @@ pub fn bench_train(
         &cfg.robot,
     ))?);
     let lib = GaitLibrary::load(&chase_env::config::resolve(&cfg.library), &robot)?;
+    let replay = crate::train::load_replay(cfg)?;
     let mut rows = vec![];
     for &t in threads {
         tch::set_num_threads(t as i32);
         let dr = cfg.domain_randomization();
-        let (mut env, mut ppo) =
-            crate::train::task_and_learner(cfg, robot.clone(), lib.clone(), t, cfg.seed, dr);
+        let (mut env, mut ppo) = crate::train::task_and_learner(
+            cfg,
+            robot.clone(),
+            lib.clone(),
+            replay.clone(),
+            t,
+            cfg.seed,
+            dr,
+        );
         let mut runner = Runner::new(&mut env, cfg.steps_per_env);
         runner.seed = cfg.seed;
         runner.iterate(&mut env, &mut ppo);

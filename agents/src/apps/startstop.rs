@@ -1,6 +1,7 @@
 //! The start / stop protocol (`chase eval startstop`): a policy set, run from its files
-//! alone as in [`crate::deploy`], through a schedule of forward-speed commands, switching
-//! policies with the set's hysteresis. The default schedule is the headline issue's: from
+//! alone as in [`crate::deploy`], through a schedule of forward-speed commands (each
+//! segment may hold a lateral and a yaw-rate command too), switching policies with the
+//! set's hysteresis. The default schedule is the headline issue's: from
 //! the default standing pose, 0 for 2 s, a ramp to 3.2 m/s over 4 s, 3.2 held for 4 s, a
 //! ramp to 0 over 4 s, 0 held for 4 s.
 //!
@@ -36,6 +37,10 @@ pub struct Segment {
     pub seconds: f64,
     /// A linear ramp from the previous segment's speed (0 before the first) to `vx`.
     pub ramp: bool,
+    /// Lateral command held over the segment (m/s; 0 unless given).
+    pub vy: f64,
+    /// Yaw-rate command held over the segment (rad/s; 0 unless given).
+    pub wz: f64,
 }
 
 /// The default schedule (the headline issue's): 0 for 2 s, a ramp to 3.2 m/s over 4 s,
@@ -59,8 +64,11 @@ pub enum Start {
     Running,
 }
 
-/// Parses `[~]VX:SECONDS,...` (`~`: a ramp to VX over SECONDS, else VX held); every speed
-/// finite in [0, 10] m/s, every duration in [1, 600] s, at most 100 segments.
+/// Parses `[~]VX[/VY/WZ]:SECONDS,...` (`~`: a ramp to VX over SECONDS, else VX held; VY
+/// and WZ, when given, are held over the segment as steps: what a pure pursuit sends along
+/// a slalom); every speed finite in [0, 10] m/s, every lateral command in [-2, 2] m/s,
+/// every yaw-rate command in [-4, 4] rad/s, every duration in [0.1, 600] s, at most 1000
+/// segments.
 pub fn parse_schedule(text: &str) -> Result<Vec<Segment>, TrainError> {
     let bad = |m: String| TrainError::Refused(format!("--schedule {text:?}: {m}"));
     let mut out = vec![];
@@ -70,31 +78,62 @@ pub fn parse_schedule(text: &str) -> Result<Vec<Segment>, TrainError> {
             Some(rest) => (true, rest),
             None => (false, part),
         };
-        let (v, s) = part
-            .split_once(':')
-            .ok_or_else(|| bad(format!("segment {i} ({part:?}): expected [~]VX:SECONDS")))?;
-        let vx: f64 = v
-            .trim()
-            .parse()
-            .map_err(|_| bad(format!("segment {i}: speed {v:?} is not a number")))?;
-        let seconds: f64 = s
-            .trim()
-            .parse()
-            .map_err(|_| bad(format!("segment {i}: duration {s:?} is not a number")))?;
-        if !(vx.is_finite() && (0.0..=10.0).contains(&vx)) {
+        let (v, s) = part.split_once(':').ok_or_else(|| {
+            bad(format!(
+                "segment {i} ({part:?}): expected [~]VX[/VY/WZ]:SECONDS"
+            ))
+        })?;
+        let number = |what: &str, text: &str| -> Result<f64, TrainError> {
+            text.trim()
+                .parse()
+                .map_err(|_| bad(format!("segment {i}: {what} {text:?} is not a number")))
+        };
+        let fields: Vec<&str> = v.split('/').collect();
+        let (vx, vy, wz) = match fields[..] {
+            [vx] => (number("speed", vx)?, 0.0, 0.0),
+            [vx, vy, wz] => (
+                number("speed", vx)?,
+                number("lateral command", vy)?,
+                number("yaw-rate command", wz)?,
+            ),
+            _ => {
+                return Err(bad(format!(
+                    "segment {i} ({part:?}): expected VX or VX/VY/WZ before the ':'"
+                )))
+            }
+        };
+        let seconds = number("duration", s)?;
+        for (what, value, limit, unit) in [
+            ("speed", vx, None, "m/s"),
+            ("lateral command", vy, Some(2.0), "m/s"),
+            ("yaw-rate command", wz, Some(4.0), "rad/s"),
+        ] {
+            let ok = match limit {
+                None => value.is_finite() && (0.0..=10.0).contains(&value),
+                Some(l) => value.is_finite() && value.abs() <= l,
+            };
+            if !ok {
+                let range = limit.map_or("[0, 10]".to_string(), |l| format!("[-{l}, {l}]"));
+                return Err(bad(format!(
+                    "segment {i}: {what} {value} must be in {range} {unit}"
+                )));
+            }
+        }
+        if !(seconds.is_finite() && (0.1..=600.0).contains(&seconds)) {
             return Err(bad(format!(
-                "segment {i}: speed {vx} must be in [0, 10] m/s"
+                "segment {i}: duration {seconds} must be in [0.1, 600] s"
             )));
         }
-        if !(seconds.is_finite() && (1.0..=600.0).contains(&seconds)) {
-            return Err(bad(format!(
-                "segment {i}: duration {seconds} must be in [1, 600] s"
-            )));
-        }
-        out.push(Segment { vx, seconds, ramp });
+        out.push(Segment {
+            vx,
+            seconds,
+            ramp,
+            vy,
+            wz,
+        });
     }
-    if out.len() > 100 {
-        return Err(bad(format!("{} segments: at most 100", out.len())));
+    if out.len() > 1000 {
+        return Err(bad(format!("{} segments: at most 1000", out.len())));
     }
     Ok(out)
 }
@@ -226,7 +265,7 @@ pub fn run_startstop(
             } else {
                 seg.vx
             };
-            driver.step(&robot, &mut sim, [vx, 0.0, 0.0]);
+            driver.step(&robot, &mut sim, [vx, seg.vy, seg.wz]);
             t += dt;
             step_index += 1;
             let (mut up_speed, mut up) = (0.0, 0usize);

@@ -5,6 +5,7 @@ use crate::runner::{IterationStats, Runner};
 use crate::{ActorCriticConfig, Ppo, PpoConfig};
 use chase_env::gait::GaitLibrary;
 use chase_env::provenance::{write_atomic, RunRecord};
+use chase_env::task::replay::CommandRecording;
 use chase_env::task::{episode_end_names, reward_term_names, RunningTask, TaskConfig};
 use chase_env::vec_env::VecEnv;
 use chase_env::{DomainRandomization, Robot};
@@ -213,6 +214,7 @@ pub fn train(
         None
     } else {
         let robot = Robot::from_config_file(&chase_env::config::resolve(&cfg.robot))?;
+        load_replay(cfg)?;
         let library = GaitLibrary::load(&chase_env::config::resolve(&cfg.library), &robot)?;
         if let Some(from) = &cfg.init_from {
             let model = chase_env::config::resolve(from).join("model.ot");
@@ -258,7 +260,9 @@ pub fn train(
         path: out.join("run.json").display().to_string(),
         message: format!("key `device`: {message}"),
     })?;
-    let (mut env, mut ppo) = task_and_learner(cfg, robot, library, cfg.threads, env_seed, dr);
+    let replay = load_replay(cfg)?;
+    let (mut env, mut ppo) =
+        task_and_learner(cfg, robot, library, replay, cfg.threads, env_seed, dr);
     ppo.to_device(device);
     if let (None, Some(from)) = (&info, &cfg.init_from) {
         let model = chase_env::config::resolve(from).join("model.ot");
@@ -430,13 +434,26 @@ pub fn stop_requested() -> bool {
     STOP.load(std::sync::atomic::Ordering::SeqCst)
 }
 
+/// The recording of the config's replay group (`task.replay.file`, resolved like the
+/// library), or None without one; a missing or bad file is refused naming it.
+pub fn load_replay(cfg: &TrainConfig) -> Result<Option<CommandRecording>, TrainError> {
+    let Some(r) = &cfg.task.replay else {
+        return Ok(None);
+    };
+    CommandRecording::load(&chase_env::config::resolve(&r.file))
+        .map(Some)
+        .map_err(|e| TrainError::Refused(format!("task.replay.file: {e}")))
+}
+
 /// The running task of `cfg` on `robot` and `library` (`threads` workers, environments
 /// seeded by `env_seed`, randomized by `dr`) and its PPO learner seeded by `cfg.seed`, with
 /// the mirror set when the config uses the symmetry loss or augmentation.
+#[allow(clippy::too_many_arguments)]
 pub fn task_and_learner(
     cfg: &TrainConfig,
     robot: Arc<Robot>,
     library: GaitLibrary,
+    replay: Option<CommandRecording>,
     threads: usize,
     env_seed: u64,
     dr: Option<DomainRandomization>,
@@ -450,6 +467,10 @@ pub fn task_and_learner(
         env_seed,
         dr,
     );
+    let env = match replay {
+        Some(recording) => env.with_command_replay(recording),
+        None => env,
+    };
     let mut ppo = Ppo::seeded(
         env.obs_dim() as i64,
         env.critic_obs_dim() as i64,

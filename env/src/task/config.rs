@@ -231,6 +231,23 @@ pub struct TaskConfig {
     /// None: no episode weaves (default).
     #[serde(default)]
     pub weave: Option<Weave>,
+    /// Commands replayed from a recording of the autonomy stack's ([`Replay`]); None: no
+    /// episode replays (default).
+    #[serde(default)]
+    pub replay: Option<Replay>,
+}
+
+/// The command-replay group (`super::replay`): a share of episodes hear a recorded
+/// sequence of the stack's commands, from a random sample on.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Replay {
+    /// Share of episodes that replay, drawn after the other groups' draws (so that a
+    /// config without it draws what it drew before).
+    pub share: f64,
+    /// The recording (`super::replay::CommandRecording`, JSON), relative to the working
+    /// directory like the gait library.
+    pub file: std::path::PathBuf,
 }
 
 /// A command group that weaves like a course: the episode follows a target line `y*`
@@ -289,6 +306,7 @@ impl Default for TaskConfig {
             max_lead_m: 0.0,
             vx_rate_limit: None,
             weave: None,
+            replay: None,
             min_pelvis_upright: 0.0,
             zero_command_share: 0.0,
             actor_history: 0,
@@ -407,6 +425,14 @@ impl TaskConfig {
                     "heading_gain",
                     format!("must be finite and >= 0 (1/s), got {}", w.heading_gain),
                 );
+            }
+        }
+        if let Some(r) = &self.replay {
+            if !(0.0..=1.0).contains(&r.share) {
+                return Err((
+                    "task.replay.share".into(),
+                    format!("must be in [0, 1], got {}", r.share),
+                ));
             }
         }
         let sum: f64 = self.command_shares.iter().sum();

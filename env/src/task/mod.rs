@@ -29,12 +29,13 @@ pub mod config;
 pub mod lateral;
 pub mod observations;
 pub mod outputs;
+pub mod replay;
 pub mod resets;
 pub mod rewards;
 pub mod state;
 pub mod terminations;
 
-pub use config::{LateralSteps, RewardConfig, TaskConfig, Weave};
+pub use config::{LateralSteps, Replay, RewardConfig, TaskConfig, Weave};
 pub use observations::{ACTOR_OBS, ACTOR_TERMS, CRITIC_OBS, CRITIC_TERMS};
 pub use outputs::{adjust_reference, clf_p, clf_weights, mimic_errors, NUM_JOINTS, NUM_OUTPUTS};
 pub use rewards::{reward_term_names, REWARD_TERMS};
@@ -69,6 +70,8 @@ pub struct RunningTask {
     non_foot_geoms: Vec<bool>,
     /// How the episodes ended since the last [`RunningTask::take_episode_ends`].
     ends: terminations::EpisodeEnds,
+    /// The replay group's recording (`task.replay`), once given.
+    recording: Option<Arc<replay::CommandRecording>>,
 }
 
 impl RunningTask {
@@ -123,9 +126,18 @@ impl RunningTask {
             roll_joints,
             non_foot_geoms,
             ends: terminations::EpisodeEnds::new(),
+            recording: None,
         };
         t.reset_all();
         t
+    }
+
+    /// The task with the replay group's recording (`task.replay`): every environment is
+    /// reset again so that the first episodes draw the group too.
+    pub fn with_command_replay(mut self, recording: replay::CommandRecording) -> RunningTask {
+        self.recording = Some(Arc::new(recording));
+        self.reset_all();
+        self
     }
 
     /// The batched simulation.
@@ -234,6 +246,7 @@ impl RunningTask {
         t.heading_control = false;
         t.lateral = None;
         t.weave = None;
+        t.replay = None;
         t.next_resample = f64::INFINITY;
         // The command picks the gait (and shapes an adjusted reference); the phase clock
         // carries over into it.
@@ -367,6 +380,7 @@ impl RunningTask {
     /// and heading P control (their outputs are the observed command), and the stance latch.
     fn advance_commands(&mut self, i: usize) {
         let t_now = self.tasks[i].steps as f64 * self.dt();
+        self.replay_commands(i, t_now);
         if t_now >= self.tasks[i].next_resample {
             let mut rng = self.sim_rng(i);
             let cmd = commands::draw_velocity(&self.config, &mut rng);
@@ -411,6 +425,33 @@ impl RunningTask {
 }
 
 impl RunningTask {
+    /// The replay group's command at episode time `t_now`: the recorded sample, clipped
+    /// to the command ranges, the forward one as the rate limit's target when there is
+    /// one; when the sequence has run out, the episode leaves the group and resamples at
+    /// once. Nothing outside the group.
+    pub(super) fn replay_commands(&mut self, i: usize, t_now: f64) {
+        let (Some(rec), Some(state)) = (&self.recording, self.tasks[i].replay) else {
+            return;
+        };
+        let sample = rec.at(state.sequence, state.start, t_now);
+        let cfg = &self.config;
+        let t = &mut self.tasks[i];
+        let Some([vx, vy, wz]) = sample else {
+            t.replay = None;
+            t.next_resample = t_now;
+            return;
+        };
+        let vx = vx.clamp(cfg.vx[0], cfg.vx[1]);
+        match cfg.vx_rate_limit {
+            Some(_) => t.vx_target = (t.command[0] != vx).then_some(vx),
+            None => t.command[0] = vx,
+        }
+        t.command[1] = vy.clamp(cfg.vy[0], cfg.vy[1]);
+        t.command[2] = wz.clamp(cfg.wz[0], cfg.wz[1]);
+        t.next_resample = f64::INFINITY;
+        self.sync_gait(i);
+    }
+
     /// The weave group's switch when due and its pursuit's (vy, yaw rate), the command the
     /// policy sees; nothing outside that group.
     fn weave_commands(&mut self, i: usize) {

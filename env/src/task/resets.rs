@@ -64,6 +64,15 @@ impl RunningTask {
             let t0 = g.nodes.t[node] + if mirrored { g.step_duration() } else { 0.0 };
             (q, v, t0)
         };
+        // The replay group, drawn after every other draw of the reset.
+        let replay = match (&self.config.replay, &self.recording) {
+            (Some(r), Some(rec)) if r.share > 0.0 && rng.random_bool(r.share) => {
+                let sequence = rng.random_range(0..rec.sequences.len());
+                let start = rng.random_range(0..rec.sequences[sequence].len());
+                Some(super::replay::ReplayState { sequence, start })
+            }
+            _ => None,
+        };
         self.sim.reset(i, &q, &v);
         let mut command = draw.command;
         // A transition reset with a rate limit starts its command at the reset gait's
@@ -76,15 +85,20 @@ impl RunningTask {
             }
             _ => None,
         };
-        if draw.heading_control {
+        let (heading_control, lateral, weave) = match replay {
+            Some(_) => (false, None, None),
+            None => (draw.heading_control, draw.lateral, draw.weave),
+        };
+        if heading_control {
             command[2] = commands::yaw_rate_command(&self.config, true, yaw_of(&q[3..7]), 0.0);
         }
         self.tasks[i] = EnvTask {
             phase_offset: t0,
             command,
-            heading_control: draw.heading_control,
-            lateral: draw.lateral,
-            weave: draw.weave,
+            heading_control,
+            lateral,
+            weave,
+            replay,
             next_resample: resample,
             prev_action: vec![0.0; robot.num_joints()],
             action: vec![0.0; robot.num_joints()],
@@ -95,6 +109,7 @@ impl RunningTask {
             ..EnvTask::default()
         };
         self.weave_commands(i);
+        self.replay_commands(i, 0.0);
         // The clock starts on the reset gait and carries over into the command's.
         self.sync_gait(i);
         self.latch(i, true);

@@ -114,6 +114,10 @@ pub(crate) struct EnvTask {
     /// None outside that group.
     #[serde(default)]
     pub weave: Option<WeaveState>,
+    /// The replay group's place in its recording ([`crate::task::config::Replay`]); None
+    /// outside that group and once its sequence has run out.
+    #[serde(default)]
+    pub replay: Option<crate::task::replay::ReplayState>,
     /// Reference and actual outputs at the current state, computed by `step` for its
     /// rewards and reused by the next `observe` (None after a reset, a latch or a new
     /// command).
