@@ -437,28 +437,40 @@ fn a_zero_command_share_draws_zero_commands() {
     assert!((0..50).all(|_| draw_velocity(&none, &mut rng) != [0.0; 3]));
 }
 
+/// A task whose rewards `set` has changed (weight, sigma of one term) on 4 robots, each
+/// sent `command`; the named term's total after one step.
+fn goal_term_after_a_step(
+    name: &str,
+    command: [f64; 3],
+    set: impl Fn(&mut chase_env::task::RewardConfig),
+) -> f64 {
+    let idx = chase_env::task::reward_term_names()
+        .iter()
+        .position(|n| *n == name)
+        .unwrap_or_else(|| panic!("a {name} term"));
+    let mut cfg = TaskConfig {
+        slowest_reset_share: 0.0,
+        ..TaskConfig::default()
+    };
+    set(&mut cfg.rewards);
+    let mut t = task_with(4, cfg);
+    for i in 0..4 {
+        t.set_command(i, command);
+    }
+    let _ = t.step(&vec![0.0; 4 * 21]);
+    t.reward_terms()[idx]
+}
+
 /// The narrow forward-speed goal term (`goal_forward`) is evaluated when weighted: it
 /// pays less under a narrower kernel for the same state, and nothing at weight 0.
 #[test]
 fn the_forward_goal_term_narrows_with_its_sigma() {
-    let idx = chase_env::task::reward_term_names()
-        .iter()
-        .position(|n| *n == "goal_forward")
-        .expect("a goal_forward term");
-    let term = |weight: f64, sigma: f64| -> f64 {
-        let mut cfg = TaskConfig {
-            slowest_reset_share: 0.0,
-            ..TaskConfig::default()
-        };
-        cfg.rewards.goal_forward = weight;
-        cfg.rewards.goal_forward_sigma = sigma;
-        let mut t = task_with(4, cfg);
-        for i in 0..4 {
-            // A command 1 m/s off every synthetic gait's speed.
-            t.set_command(i, [1.5, 0.0, 0.0]);
-        }
-        let _ = t.step(&vec![0.0; 4 * 21]);
-        t.reward_terms()[idx]
+    // A command 1 m/s off every synthetic gait's speed.
+    let term = |weight: f64, sigma: f64| {
+        goal_term_after_a_step("goal_forward", [1.5, 0.0, 0.0], |r| {
+            r.goal_forward = weight;
+            r.goal_forward_sigma = sigma;
+        })
     };
     let (narrow, wide) = (term(1.0, 0.02), term(1.0, 1e3));
     assert!(
@@ -473,27 +485,12 @@ fn the_forward_goal_term_narrows_with_its_sigma() {
 /// nothing at weight 0, and a scale that is not finite and positive is refused by key.
 #[test]
 fn the_lateral_goal_term_narrows_with_its_sigma() {
-    let idx = chase_env::task::reward_term_names()
-        .iter()
-        .position(|n| *n == "goal_lateral")
-        .expect("a goal_lateral term");
-    let config = |weight: f64, sigma: f64| {
-        let mut cfg = TaskConfig {
-            slowest_reset_share: 0.0,
-            ..TaskConfig::default()
-        };
-        cfg.rewards.goal_lateral = weight;
-        cfg.rewards.goal_lateral_sigma = sigma;
-        cfg
-    };
-    let term = |weight: f64, sigma: f64| -> f64 {
-        let mut t = task_with(4, config(weight, sigma));
-        for i in 0..4 {
-            // A full lateral command the synthetic gaits do not answer in one step.
-            t.set_command(i, [1.0, 0.75, 0.0]);
-        }
-        let _ = t.step(&vec![0.0; 4 * 21]);
-        t.reward_terms()[idx]
+    // A full lateral command the synthetic gaits do not answer in one step.
+    let term = |weight: f64, sigma: f64| {
+        goal_term_after_a_step("goal_lateral", [1.0, 0.75, 0.0], |r| {
+            r.goal_lateral = weight;
+            r.goal_lateral_sigma = sigma;
+        })
     };
     let (narrow, wide) = (term(1.0, 0.1), term(1.0, 1e3));
     assert!(
@@ -502,8 +499,10 @@ fn the_lateral_goal_term_narrows_with_its_sigma() {
     );
     assert_eq!(term(0.0, 0.1), 0.0);
     for sigma in [0.0, -0.1, f64::NAN] {
+        let mut cfg = TaskConfig::default();
+        cfg.rewards.goal_lateral_sigma = sigma;
         assert_eq!(
-            config(1.0, sigma).validate().unwrap_err().0,
+            cfg.validate().unwrap_err().0,
             "task.rewards.goal_lateral_sigma"
         );
     }
