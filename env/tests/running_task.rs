@@ -461,6 +461,17 @@ fn goal_term_after_a_step(
     t.reward_terms()[idx]
 }
 
+/// `term(weight, sigma)` pays less than half under `sigma` than under a very wide kernel,
+/// and nothing at weight 0.
+fn assert_narrows(term: impl Fn(f64, f64) -> f64, sigma: f64) {
+    let (narrow, wide) = (term(1.0, sigma), term(1.0, 1e3));
+    assert!(
+        wide > 0.0 && narrow >= 0.0 && narrow < 0.5 * wide,
+        "{narrow} vs {wide}"
+    );
+    assert_eq!(term(0.0, sigma), 0.0);
+}
+
 /// The narrow forward-speed goal term (`goal_forward`) is evaluated when weighted: it
 /// pays less under a narrower kernel for the same state, and nothing at weight 0.
 #[test]
@@ -472,12 +483,7 @@ fn the_forward_goal_term_narrows_with_its_sigma() {
             r.goal_forward_sigma = sigma;
         })
     };
-    let (narrow, wide) = (term(1.0, 0.02), term(1.0, 1e3));
-    assert!(
-        wide > 0.0 && narrow >= 0.0 && narrow < 0.5 * wide,
-        "{narrow} vs {wide}"
-    );
-    assert_eq!(term(0.0, 0.02), 0.0);
+    assert_narrows(term, 0.02);
 }
 
 /// The narrow lateral-speed goal term (`goal_lateral`) is evaluated when weighted: it
@@ -492,12 +498,7 @@ fn the_lateral_goal_term_narrows_with_its_sigma() {
             r.goal_lateral_sigma = sigma;
         })
     };
-    let (narrow, wide) = (term(1.0, 0.1), term(1.0, 1e3));
-    assert!(
-        wide > 0.0 && narrow >= 0.0 && narrow < 0.5 * wide,
-        "{narrow} vs {wide}"
-    );
-    assert_eq!(term(0.0, 0.1), 0.0);
+    assert_narrows(term, 0.1);
     for sigma in [0.0, -0.1, f64::NAN] {
         let mut cfg = TaskConfig::default();
         cfg.rewards.goal_lateral_sigma = sigma;
