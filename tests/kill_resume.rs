@@ -31,6 +31,7 @@ fn setup(dir: &Path, iterations: usize) -> PathBuf {
             critic_hidden: vec![32],
             init_std: 1.0,
             actor_output_scale: 1.0,
+            normalize_observations: false,
         },
         ..Default::default()
     };

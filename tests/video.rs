@@ -39,6 +39,7 @@ fn tiny_policy(dir: &Path) -> (PathBuf, PathBuf) {
             critic_hidden: vec![16],
             init_std: 1.0,
             actor_output_scale: 1.0,
+            normalize_observations: false,
         },
         ..Default::default()
     };

@@ -20,7 +20,7 @@ pub use apps::{
     sim2sim, startstop, train, validate,
 };
 pub use error::TrainError;
-pub use learner::{adam, model, ppo, runner, storage};
+pub use learner::{adam, model, normalizer, ppo, runner, storage};
 pub use model::{ActorCritic, ActorCriticConfig};
 pub use ppo::{Ppo, PpoConfig, UpdateStats};
 pub use runner::{IterationStats, Runner};

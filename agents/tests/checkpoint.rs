@@ -33,6 +33,7 @@ fn trained_run_seeded(
             critic_hidden: vec![16],
             init_std: 1.0,
             actor_output_scale: 1.0,
+            normalize_observations: false,
         },
         ..Default::default()
     };

@@ -3,6 +3,7 @@
 use chase_agents::export::{export, read_metadata, Policy, PolicyMetadata};
 use chase_agents::{ActorCriticConfig, Ppo, PpoConfig};
 use chase_env::Robot;
+use tch::nn::Module;
 use tch::{Kind, Tensor};
 
 fn setup() -> (Robot, Ppo, PolicyMetadata) {
@@ -13,6 +14,7 @@ fn setup() -> (Robot, Ppo, PolicyMetadata) {
         critic_hidden: vec![16],
         init_std: 1.0,
         actor_output_scale: 1.0,
+        normalize_observations: false,
     };
     let ppo = Ppo::new(74, 10, 21, &net, PpoConfig::default());
     let meta = PolicyMetadata::for_robot(&robot, 0.02, vec![(3.0, 0.6)], "{}");
@@ -45,6 +47,40 @@ fn exported_policy_matches_the_actor_mean() {
         .map(|(a, b)| (a - b).abs())
         .fold(0.0f32, f32::max);
     assert!(worst < 1e-5, "largest difference {worst}");
+}
+
+/// With observation normalization, the export takes the raw observation: the trace
+/// carries the input statistics, and it acts as the training actor on raw inputs, not as
+/// the bare network.
+#[test]
+fn an_exported_policy_carries_its_input_statistics() {
+    let (robot, _, meta) = setup();
+    let net = ActorCriticConfig {
+        actor_hidden: vec![64, 32],
+        critic_hidden: vec![16],
+        normalize_observations: true,
+        ..Default::default()
+    };
+    let mut ppo = Ppo::new(74, 10, 21, &net, PpoConfig::default());
+    let scale = Tensor::linspace(0.1, 20.0, 74, (Kind::Float, tch::Device::Cpu));
+    let seen = Tensor::randn([500, 74], (Kind::Float, tch::Device::Cpu)) * &scale + 3.0;
+    ppo.model.update_normalizers(
+        &seen,
+        &Tensor::zeros([500, 10], (Kind::Float, tch::Device::Cpu)),
+    );
+    let path = tmp("normalized.pt");
+    export(&mut ppo.vs, &ppo.model, &meta, &path).unwrap();
+    let policy = Policy::load(&path, &robot).unwrap();
+    let obs = Tensor::randn([8, 74], (Kind::Float, tch::Device::Cpu)) * &scale + 3.0;
+    let mut flat = vec![0.0f32; 8 * 74];
+    obs.copy_data(&mut flat, 8 * 74);
+    let got = Tensor::from_slice(&policy.act(&flat)).view([8, 21]);
+    let want = tch::no_grad(|| ppo.model.mean(&obs));
+    let bare = tch::no_grad(|| ppo.model.actor.forward(&obs));
+    let worst = (&got - &want).abs().max().double_value(&[]);
+    assert!(worst < 1e-5, "largest difference {worst}");
+    let apart = (&got - &bare).abs().max().double_value(&[]);
+    assert!(apart > 1e-2, "the export ignored the statistics ({apart})");
 }
 
 #[test]

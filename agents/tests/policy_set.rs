@@ -33,6 +33,7 @@ fn policy_on(robot: &Robot, path: &Path, vx: [f64; 2], gaits: &[(f64, f64)], foo
         critic_hidden: vec![16],
         init_std: 1.0,
         actor_output_scale: 0.01,
+        normalize_observations: false,
     };
     let mut ppo = Ppo::new(74, 10, 21, &net, PpoConfig::default());
     let mut meta = PolicyMetadata::for_robot(robot, 0.02, gaits.to_vec(), "{}");

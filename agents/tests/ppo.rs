@@ -49,6 +49,7 @@ fn batched_values_equal_the_per_step_values() {
         critic_hidden: vec![16, 8],
         init_std: 1.0,
         actor_output_scale: 1.0,
+        normalize_observations: false,
     };
     let ppo = Ppo::new(2, 5, 1, &net, PpoConfig::default());
     let (steps, envs) = (4, 6);
@@ -82,6 +83,7 @@ fn ppo_learns_a_contextual_bandit() {
         critic_hidden: vec![32, 32],
         init_std: 1.0,
         actor_output_scale: 1.0,
+        normalize_observations: false,
     };
     let mut ppo = Ppo::new(
         1,
@@ -137,6 +139,7 @@ fn adam_state_survives_a_save_and_load() {
         critic_hidden: vec![8],
         init_std: 1.0,
         actor_output_scale: 1.0,
+        normalize_observations: false,
     };
     let mut a = Ppo::new(3, 3, 2, &net, PpoConfig::default());
     let x = Tensor::randn([16, 3], (Kind::Float, tch::Device::Cpu));
@@ -171,6 +174,7 @@ fn the_symmetry_loss_makes_the_policy_mirror_symmetric() {
         critic_hidden: vec![16],
         init_std: 1.0,
         actor_output_scale: 1.0,
+        normalize_observations: false,
     };
     let mut ppo = Ppo::new(
         1,
@@ -246,6 +250,7 @@ fn symmetry_augmentation_teaches_the_mirrored_half() {
         critic_hidden: vec![32, 32],
         init_std: 1.0,
         actor_output_scale: 1.0,
+        normalize_observations: false,
     };
     let run = |augment: bool| {
         let mut ppo = Ppo::seeded(
@@ -313,6 +318,7 @@ fn std_bounds_hold_the_action_noise() {
         critic_hidden: vec![8],
         init_std: 1.0,
         actor_output_scale: 1.0,
+        normalize_observations: false,
     };
     let run = |bounds: Option<[f64; 2]>| {
         tch::manual_seed(3);

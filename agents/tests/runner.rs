@@ -94,6 +94,7 @@ fn the_runner_improves_the_return_on_a_point_mass() {
         critic_hidden: vec![64, 64],
         init_std: 1.0,
         actor_output_scale: 1.0,
+        normalize_observations: false,
     };
     let mut ppo = Ppo::new(2, 2, 1, &net, PpoConfig::default());
     let mut runner = Runner::new(&mut env, 24);

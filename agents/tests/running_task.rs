@@ -38,6 +38,7 @@ fn tiny_run(dir: &std::path::Path, iterations: usize) -> chase_agents::train::Tr
             critic_hidden: vec![32],
             init_std: 1.0,
             actor_output_scale: 1.0,
+            normalize_observations: false,
         },
         ..Default::default()
     }
@@ -140,10 +141,10 @@ fn a_policy_with_an_observation_history_trains_exports_and_deploys() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
-/// 4 iterations straight, and 2 + a resume for 2 more, with domain randomization and
-/// pushes on: the resumed iterations log the same numbers to the last digit (the
-/// environments, their randomization and RNGs, the episode statistics, the networks, Adam
-/// and the random streams are all restored).
+/// 4 iterations straight, and 2 + a resume for 2 more, with domain randomization,
+/// pushes and observation normalization on: the resumed iterations log the same numbers to the last digit (the
+/// environments, their randomization and RNGs, the episode statistics, the networks and
+/// their input statistics, Adam and the random streams are all restored).
 #[test]
 fn a_resumed_run_continues_bit_for_bit() {
     let (_, lib) = one_gait_library();
@@ -158,11 +159,13 @@ fn a_resumed_run_continues_bit_for_bit() {
         checkpoint_every: 2,
         threads: 2,
         randomize: true,
+        // With the input statistics on, so that they too resume exactly.
         network: chase_agents::ActorCriticConfig {
             actor_hidden: vec![32],
             critic_hidden: vec![32],
             init_std: 1.0,
             actor_output_scale: 1.0,
+            normalize_observations: true,
         },
         ..Default::default()
     };
@@ -241,6 +244,7 @@ fn the_learning_target_protocol_runs_an_exported_policy() {
         critic_hidden: vec![16],
         init_std: 1.0,
         actor_output_scale: 0.01,
+        normalize_observations: false,
     };
     let mut ppo = chase_agents::Ppo::new(
         chase_env::task::ACTOR_OBS as i64,
@@ -277,4 +281,42 @@ fn the_learning_target_protocol_runs_an_exported_policy() {
     .to_string();
     assert!(e.contains("none.toml"), "{e}");
     let _ = std::fs::remove_dir_all(&out);
+}
+
+/// `chase bench train`'s breakdown: every part of collection is measured, and the parts
+/// the runner times add up to no more than the collection time they split (the rest is
+/// the clock and the device copies).
+#[test]
+fn the_training_bench_splits_collection_into_its_parts() {
+    let dir = fresh_dir("bench-train");
+    let cfg = tiny_run(&dir, 1);
+    let rows = chase_agents::bench::bench_train(&cfg, &[1, 2], 2).unwrap();
+    assert_eq!(rows.iter().map(|r| r.threads).collect::<Vec<_>>(), [1, 2]);
+    for r in &rows {
+        let m = r.micros_per_sample;
+        let parts = [m.env_step, m.inference, m.observe, m.storage, m.returns];
+        assert!(
+            parts
+                .iter()
+                .chain([&m.physics_alone, &m.learning])
+                .all(|&x| x > 0.0),
+            "{m:?}"
+        );
+        let collect_us = 1e6 / r.collect_sps;
+        let sum: f64 = parts.iter().sum();
+        assert!(
+            sum <= collect_us * 1.001,
+            "parts {sum} us > collection {collect_us} us"
+        );
+        assert!(
+            sum >= 0.8 * collect_us,
+            "parts {sum} us cover little of {collect_us} us"
+        );
+        let total_us = 1e6 / r.total_sps;
+        assert!(
+            (total_us - collect_us - m.learning).abs() < 1e-6 * total_us,
+            "{r:?}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }

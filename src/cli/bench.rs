@@ -334,6 +334,36 @@ fn train(config: PathBuf, iterations: usize, out: PathBuf) -> Result<()> {
         );
     }
     println!(
+        "end to end / physics: {:.2} (1 thread), {:.2} (2 threads)",
+        rows[0].total_sps / rows[0].physics_sps,
+        rows[1].total_sps / rows[1].physics_sps
+    );
+    println!(
+        "{:>7} {:>14} {:>9} {:>10} {:>8} {:>8} {:>8} {:>9}   [us per sample]",
+        "threads",
+        "physics alone",
+        "env step",
+        "inference",
+        "observe",
+        "storage",
+        "returns",
+        "learning"
+    );
+    for r in &rows {
+        let m = r.micros_per_sample;
+        println!(
+            "{:>7} {:>14.1} {:>9.1} {:>10.1} {:>8.1} {:>8.1} {:>8.1} {:>9.1}",
+            r.threads,
+            m.physics_alone,
+            m.env_step,
+            m.inference,
+            m.observe,
+            m.storage,
+            m.returns,
+            m.learning
+        );
+    }
+    println!(
         "collection, 1 inference thread / all threads: {:.2}x (1 thread), {:.2}x (2 threads)",
         rows[0].collect_sps / rows[0].collect_sps_all_threads,
         rows[1].collect_sps / rows[1].collect_sps_all_threads

@@ -30,6 +30,30 @@ pub struct TrainBenchRow {
     pub learn_sps: f64,
     /// End-to-end samples per second.
     pub total_sps: f64,
+    /// Wall time per sample by part (microseconds), the parts of collection measured in
+    /// the runner (the scheme with one inference thread) beside the physics alone.
+    pub micros_per_sample: MicrosPerSample,
+}
+
+/// Wall time per sample (microseconds) of collection's parts, learning and the physics
+/// alone: `env_step - physics_alone` is what the task adds to the physics (rewards,
+/// terminations, resets, and the physics of running rather than standing robots).
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct MicrosPerSample {
+    /// The batched physics alone (the baseline).
+    pub physics_alone: f64,
+    /// `VecEnv::step` (physics and task).
+    pub env_step: f64,
+    /// The actor's forward pass on the inference thread.
+    pub inference: f64,
+    /// `VecEnv::observe`.
+    pub observe: f64,
+    /// Rollout storage and episode bookkeeping.
+    pub storage: f64,
+    /// The critic over the rollout and GAE.
+    pub returns: f64,
+    /// The PPO update.
+    pub learning: f64,
 }
 
 /// Measures `iterations` iterations (after one warm-up) for each thread count.
@@ -61,9 +85,17 @@ pub fn bench_train(
         runner.iterate(&mut env, &mut ppo);
         let (mut ct, mut lt, mut ct_all) = (0.0, 0.0, 0.0);
         let batch = (cfg.num_envs * cfg.steps_per_env) as f64;
+        let mut parts = crate::runner::CollectionTimes::default();
         for _ in 0..iterations {
             runner.inference_threads = 1;
+            runner.times = Default::default();
             let s = runner.iterate(&mut env, &mut ppo);
+            let p = runner.times;
+            parts.inference_s += p.inference_s;
+            parts.env_step_s += p.env_step_s;
+            parts.observe_s += p.observe_s;
+            parts.storage_s += p.storage_s;
+            parts.returns_s += p.returns_s;
             ct += batch / s.collect_sps;
             lt += batch / s.learn_sps;
             // On one thread the two schemes are the same: no second measurement.
@@ -94,7 +126,17 @@ pub fn bench_train(
             sim.step(&targets);
         }
         let physics = (steps * cfg.num_envs) as f64 / start.elapsed().as_secs_f64();
+        let us = |seconds: f64| seconds / n * 1e6;
         rows.push(TrainBenchRow {
+            micros_per_sample: MicrosPerSample {
+                physics_alone: 1e6 / physics,
+                env_step: us(parts.env_step_s),
+                inference: us(parts.inference_s),
+                observe: us(parts.observe_s),
+                storage: us(parts.storage_s),
+                returns: us(parts.returns_s),
+                learning: us(lt),
+            },
             threads: t,
             num_envs: cfg.num_envs,
             physics_sps: physics,

@@ -1,6 +1,7 @@
 //! The asymmetric actor-critic: an actor MLP on the actor observation with a
 //! state-independent log standard deviation, and a critic MLP on the privileged
 //! observation. ELU activations (authors: hidden sizes [512, 256, 128]).
+use crate::normalizer::Normalizer;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
@@ -22,6 +23,11 @@ pub struct ActorCriticConfig {
     /// value starts the policy at the default pose).
     #[serde(default = "one")]
     pub actor_output_scale: f64,
+    /// Normalize the actor's and the critic's inputs by the running mean and standard
+    /// deviation of the rollouts' observations ([`crate::normalizer`], updated after each
+    /// iteration's update). Off (the authors' setting) unless set.
+    #[serde(default)]
+    pub normalize_observations: bool,
 }
 
 fn one() -> f64 {
@@ -35,6 +41,7 @@ impl Default for ActorCriticConfig {
             critic_hidden: vec![512, 256, 128],
             init_std: 1.0,
             actor_output_scale: 1.0,
+            normalize_observations: false,
         }
     }
 }
@@ -110,6 +117,10 @@ pub struct ActorCritic {
     pub critic_obs_dim: i64,
     /// Action size.
     pub act_dim: i64,
+    /// The actor's input statistics (with `normalize_observations`).
+    pub actor_norm: Option<Normalizer>,
+    /// The critic's input statistics (with `normalize_observations`).
+    pub critic_norm: Option<Normalizer>,
 }
 
 impl ActorCritic {
@@ -140,7 +151,17 @@ impl ActorCritic {
             rng,
         );
         let log_std = p.var("log_std", &[act_dim], nn::Init::Const(cfg.init_std.ln()));
+        let (actor_norm, critic_norm) = if cfg.normalize_observations {
+            (
+                Some(Normalizer::new(&(p / "actor_norm"), obs_dim)),
+                Some(Normalizer::new(&(p / "critic_norm"), critic_obs_dim)),
+            )
+        } else {
+            (None, None)
+        };
         ActorCritic {
+            actor_norm,
+            critic_norm,
             actor,
             critic,
             log_std,
@@ -150,14 +171,32 @@ impl ActorCritic {
         }
     }
 
-    /// Action mean for a batch of observations.
+    /// Action mean for a batch of (raw) observations.
     pub fn mean(&self, obs: &Tensor) -> Tensor {
-        self.actor.forward(obs)
+        match &self.actor_norm {
+            Some(n) => self.actor.forward(&n.apply(obs)),
+            None => self.actor.forward(obs),
+        }
     }
 
-    /// State values for a batch of privileged observations, shape `[batch]`.
+    /// State values for a batch of (raw) privileged observations, shape `[batch]`.
     pub fn value(&self, critic_obs: &Tensor) -> Tensor {
-        self.critic.forward(critic_obs).squeeze_dim(-1)
+        let v = match &self.critic_norm {
+            Some(n) => self.critic.forward(&n.apply(critic_obs)),
+            None => self.critic.forward(critic_obs),
+        };
+        v.squeeze_dim(-1)
+    }
+
+    /// Merges a rollout's observations into the input statistics (nothing without
+    /// `normalize_observations`).
+    pub fn update_normalizers(&mut self, obs: &Tensor, critic_obs: &Tensor) {
+        if let Some(n) = self.actor_norm.as_mut() {
+            n.update(obs);
+        }
+        if let Some(n) = self.critic_norm.as_mut() {
+            n.update(critic_obs);
+        }
     }
 
     /// Samples actions a = mu + sigma * noise, with `noise` standard normal and shaped like

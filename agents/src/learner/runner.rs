@@ -30,6 +30,22 @@ pub struct IterationStats {
     pub update: UpdateStats,
 }
 
+/// Where collection's wall time went, summed over iterations (seconds; `chase bench
+/// train` reports it per sample).
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct CollectionTimes {
+    /// The actor's forward pass and the action draw (inference threads).
+    pub inference_s: f64,
+    /// `VecEnv::step`: the physics and the task's rewards, terminations and resets.
+    pub env_step_s: f64,
+    /// `VecEnv::observe`.
+    pub observe_s: f64,
+    /// The rollout storage, episode bookkeeping and tensor copies.
+    pub storage_s: f64,
+    /// The critic's values of the whole rollout and GAE, after the last step.
+    pub returns_s: f64,
+}
+
 /// Trains `ppo` on `env` with `steps` per environment per iteration.
 pub struct Runner {
     /// Steps per environment per iteration.
@@ -52,6 +68,8 @@ pub struct Runner {
     /// Seed of the per-iteration random streams (action noise, minibatch order): iteration
     /// k draws from `Pcg64Mcg(seed, k)` alone, so a resumed run draws what it would have.
     pub seed: u64,
+    /// Collection's wall time by part, summed over the iterations since it was last reset.
+    pub times: CollectionTimes,
 }
 
 /// The random stream of iteration `iteration` under `seed`.
@@ -107,6 +125,7 @@ impl Runner {
             samples: 0,
             seed: 0,
             inference_threads: 1,
+            times: CollectionTimes::default(),
         }
     }
 
@@ -131,8 +150,16 @@ impl Runner {
             dev,
             "the runner's storage and the learner are on different devices"
         );
+        let mut times = CollectionTimes::default();
+        let mut lap = Instant::now();
+        let mut clock = |slot: &mut f64| {
+            let now = Instant::now();
+            *slot += (now - lap).as_secs_f64();
+            lap = now;
+        };
         for _ in 0..self.steps {
             env.observe(&mut self.obs, &mut self.critic_obs);
+            clock(&mut times.observe_s);
             let (o, co) = (
                 tensor(&self.obs, n, od).to_device(dev),
                 tensor(&self.critic_obs, n, cd).to_device(dev),
@@ -142,7 +169,9 @@ impl Runner {
             a.to_kind(Kind::Float)
                 .to_device(tch::Device::Cpu)
                 .copy_data(&mut actions, n * ad);
+            clock(&mut times.inference_s);
             let out = env.step(&actions);
+            clock(&mut times.env_step_s);
             let r = Tensor::from_slice(&out.rewards).to_device(dev);
             let d = Tensor::from_slice(
                 &out.dones
@@ -173,6 +202,7 @@ impl Runner {
                     self.episode_length[i] = 0;
                 }
             }
+            clock(&mut times.storage_s);
         }
         // The critic's values of the whole rollout in one batch, on every thread.
         tch::set_num_threads(torch_threads);
@@ -184,9 +214,20 @@ impl Runner {
         });
         self.storage
             .compute_returns(&last_v, ppo.config.gamma, ppo.config.lambda);
+        clock(&mut times.returns_s);
+        let t = &mut self.times;
+        t.inference_s += times.inference_s;
+        t.env_step_s += times.env_step_s;
+        t.observe_s += times.observe_s;
+        t.storage_s += times.storage_s;
+        t.returns_s += times.returns_s;
         let collect = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
         let update = ppo.update(&self.storage, &mut rng);
+        // The input statistics move after the update, so that collection and update of
+        // one iteration see the same normalization (the probability ratios are exact).
+        ppo.model
+            .update_normalizers(&self.storage.obs, &self.storage.critic_obs);
         let learn = t1.elapsed().as_secs_f64();
         let batch = (n * self.steps) as f64;
         self.samples += batch as u64;
