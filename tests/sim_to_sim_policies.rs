@@ -23,6 +23,9 @@ use std::sync::Arc;
 /// - `running-36-honest` runs 3.86-3.94 m/s (worst robot 0.365): 0.45;
 /// - `running-36-symmetric` (its fine-tune with the termination on running ahead) runs
 ///   3.68-3.83 m/s (worst robot 0.262, on CG): 0.35;
+/// - `running-36-norm-symmetric` (the same task with observation normalization, and the
+///   same fine-tune) runs 3.60-3.69 m/s under pushes (`chase eval sim2sim`) but 3.70-3.77
+///   here without them (worst robot 0.228, on CG; 0.156-0.215 in the others): 0.28;
 /// - the headline set's running policy, `running-brake2`, at 2 and 3 m/s: 0.2 (its
 ///   predecessor running-clf5 had its worst robot at 0.126, CG at 2 m/s);
 /// - the headline set's walking policy, `walking-stop`, at 0.5 and 1 m/s: worst robot 0.173
@@ -30,6 +33,11 @@ use std::sync::Arc;
 const POLICIES: &[(&str, &[f64], f64)] = &[
     ("checkpoints/running-36-honest/policy.pt", &[3.6], 0.45),
     ("checkpoints/running-36-symmetric/policy.pt", &[3.6], 0.35),
+    (
+        "checkpoints/running-36-norm-symmetric/policy.pt",
+        &[3.6],
+        0.28,
+    ),
     ("checkpoints/running-brake2/policy.pt", &[2.0, 3.0], 0.2),
     ("checkpoints/walking-stop/policy.pt", &[0.5, 1.0], 0.25),
 ];
