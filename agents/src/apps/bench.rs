@@ -90,12 +90,7 @@ pub fn bench_train(
             runner.inference_threads = 1;
             runner.times = Default::default();
             let s = runner.iterate(&mut env, &mut ppo);
-            let p = runner.times;
-            parts.inference_s += p.inference_s;
-            parts.env_step_s += p.env_step_s;
-            parts.observe_s += p.observe_s;
-            parts.storage_s += p.storage_s;
-            parts.returns_s += p.returns_s;
+            parts += runner.times;
             ct += batch / s.collect_sps;
             lt += batch / s.learn_sps;
             // On one thread the two schemes are the same: no second measurement.

@@ -46,6 +46,16 @@ pub struct CollectionTimes {
     pub returns_s: f64,
 }
 
+impl std::ops::AddAssign for CollectionTimes {
+    fn add_assign(&mut self, o: CollectionTimes) {
+        self.inference_s += o.inference_s;
+        self.env_step_s += o.env_step_s;
+        self.observe_s += o.observe_s;
+        self.storage_s += o.storage_s;
+        self.returns_s += o.returns_s;
+    }
+}
+
 /// Trains `ppo` on `env` with `steps` per environment per iteration.
 pub struct Runner {
     /// Steps per environment per iteration.
@@ -150,7 +160,6 @@ impl Runner {
             dev,
             "the runner's storage and the learner are on different devices"
         );
-        let mut times = CollectionTimes::default();
         let mut lap = Instant::now();
         let mut clock = |slot: &mut f64| {
             let now = Instant::now();
@@ -159,7 +168,7 @@ impl Runner {
         };
         for _ in 0..self.steps {
             env.observe(&mut self.obs, &mut self.critic_obs);
-            clock(&mut times.observe_s);
+            clock(&mut self.times.observe_s);
             let (o, co) = (
                 tensor(&self.obs, n, od).to_device(dev),
                 tensor(&self.critic_obs, n, cd).to_device(dev),
@@ -169,9 +178,9 @@ impl Runner {
             a.to_kind(Kind::Float)
                 .to_device(tch::Device::Cpu)
                 .copy_data(&mut actions, n * ad);
-            clock(&mut times.inference_s);
+            clock(&mut self.times.inference_s);
             let out = env.step(&actions);
-            clock(&mut times.env_step_s);
+            clock(&mut self.times.env_step_s);
             let r = Tensor::from_slice(&out.rewards).to_device(dev);
             let d = Tensor::from_slice(
                 &out.dones
@@ -202,7 +211,7 @@ impl Runner {
                     self.episode_length[i] = 0;
                 }
             }
-            clock(&mut times.storage_s);
+            clock(&mut self.times.storage_s);
         }
         // The critic's values of the whole rollout in one batch, on every thread.
         tch::set_num_threads(torch_threads);
@@ -214,13 +223,7 @@ impl Runner {
         });
         self.storage
             .compute_returns(&last_v, ppo.config.gamma, ppo.config.lambda);
-        clock(&mut times.returns_s);
-        let t = &mut self.times;
-        t.inference_s += times.inference_s;
-        t.env_step_s += times.env_step_s;
-        t.observe_s += times.observe_s;
-        t.storage_s += times.storage_s;
-        t.returns_s += times.returns_s;
+        clock(&mut self.times.returns_s);
         let collect = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
         let update = ppo.update(&self.storage, &mut rng);
