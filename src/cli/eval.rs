@@ -578,10 +578,16 @@ pub fn run(args: Args) -> Result<()> {
                 );
             }
             println!("fell in: ramp 0-3 s / straight 3-6 s / lateral 6-10 s / yaw 10-14 s");
+            println!(
+                "step gains: mean avg/command over each 2 s step (a perfect follower: about 0.78, the {}-step average's own lag); settled: its last {} s",
+                eval::WINDOW,
+                eval::SETTLED_S
+            );
             for r in &res {
+                let g = r.step_gains;
                 println!(
-                    "{:.2} m/s: the lateral steps followed at {:.2} of the command, the yaw-rate steps at {:.2}",
-                    r.speed, r.step_gains.vy, r.step_gains.wz
+                    "{:.2} m/s: the lateral steps followed at {:.2} of the command ({:.2} settled), the yaw-rate steps at {:.2} ({:.2} settled); sideways slip in the turns {:+.3} m/s",
+                    r.speed, g.vy, g.vy_settled, g.wz, g.wz_settled, g.turn_slip
                 );
             }
             println!("errors by segment, e_vx / e_vy / e_wz: straight 3-6 s | lateral 6-10 s | yaw 10-14 s");

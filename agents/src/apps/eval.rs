@@ -97,6 +97,57 @@ pub struct SpeedResult {
     /// Table I error can be told apart: sway and bias on the straight, the answer to the
     /// steps in their own segments.
     pub errors_by_segment: SegmentErrors,
+    /// The mean response over the robots still up, step by step (written to
+    /// `velocity_trace.csv` and the response charts, not to the JSON).
+    #[serde(skip)]
+    pub trace: ResponseTrace,
+}
+
+/// The Table I protocol's mean response, one row per policy step: what was commanded and
+/// what the robots still up did on average, raw and as the [`WINDOW`]-step moving average
+/// the errors are measured on. It shows whether a step is answered late (a lag) or only in
+/// part (a gain), which one error figure cannot tell apart.
+#[derive(Debug, Clone, Default)]
+pub struct ResponseTrace {
+    /// Protocol time (s) at the end of each step.
+    pub t: Vec<f64>,
+    /// Commanded (vx, vy, yaw rate) during the step.
+    pub command: Vec<[f64; 3]>,
+    /// Mean body-frame (vx, vy, yaw rate) over the robots up after the step.
+    pub achieved: Vec<[f64; 3]>,
+    /// Mean of the robots' moving averages (NaN until the window is full).
+    pub moving_average: Vec<[f64; 3]>,
+    /// Robots up after the step.
+    pub up: Vec<usize>,
+}
+
+/// One up robot's step for [`ResponseTrace`]: its body-frame (vx, vy, yaw rate) and its
+/// moving average (NaN until the window is full).
+type RobotSample = ([f64; 3], [f64; 3]);
+
+impl ResponseTrace {
+    /// Appends one step: `samples` holds each up robot's (raw, moving average or NaN).
+    fn push(&mut self, t: f64, command: [f64; 3], samples: &[RobotSample]) {
+        let n = samples.len();
+        let mean = |pick: fn(&RobotSample) -> [f64; 3]| {
+            if n == 0 {
+                return [f64::NAN; 3];
+            }
+            let mut m = [0.0; 3];
+            for s in samples {
+                let v = pick(s);
+                for j in 0..3 {
+                    m[j] += v[j] / n as f64;
+                }
+            }
+            m
+        };
+        self.t.push(t);
+        self.command.push(command);
+        self.achieved.push(mean(|s| s.0));
+        self.moving_average.push(mean(|s| s.1));
+        self.up.push(n);
+    }
 }
 
 /// Mean errors over one segment's samples (m/s, m/s, rad/s).
@@ -142,12 +193,36 @@ impl SegmentErrors {
 }
 
 /// How much of the lateral and yaw-rate steps of [`command_at`] a policy follows.
+///
+/// `vy` and `wz` average over each whole 2 s step, so they mix how late a step is
+/// answered with how much of it: a perfect follower scores only about 0.78 on them, since
+/// the [`WINDOW`]-step average itself takes 0.6 s to follow a step (0.85 on the first
+/// step from 0, 0.70 on the reversal). The settled gains measure the last
+/// [`SETTLED_S`] of each step, where a follower that has caught up scores 1: a low step
+/// gain with a settled gain near 1 is a lag, not a partial answer.
 #[derive(Debug, Clone, Copy, Serialize)]
 pub struct StepGains {
     /// Lateral: mean of `avg(vy) sign(vy_cmd) / |vy_cmd|` over 6-10 s.
     pub vy: f64,
     /// Yaw rate: mean of `avg(wz) sign(wz_cmd) / |wz_cmd|` over 10-14 s.
     pub wz: f64,
+    /// Lateral, the last [`SETTLED_S`] of each lateral step (7.5-8 and 9.5-10 s).
+    pub vy_settled: f64,
+    /// Yaw rate, the last [`SETTLED_S`] of each yaw-rate step (11.5-12 and 13.5-14 s).
+    pub wz_settled: f64,
+    /// The sideways slip in the turns: mean of `-avg(vy) sign(wz_cmd)` (m/s) over the last
+    /// [`SETTLED_S`] of each yaw-rate step, where no lateral speed is commanded. Positive
+    /// when the heading turns ahead of the velocity (the robot crabs to the outside).
+    pub turn_slip: f64,
+}
+
+/// The end of each 2 s step that [`StepGains`]' settled figures measure (s).
+pub const SETTLED_S: f64 = 0.5;
+
+/// Whether protocol time `t` lies in the last [`SETTLED_S`] of one of [`command_at`]'s 2 s
+/// lateral or yaw-rate steps (6-14 s).
+fn settled(t: f64) -> bool {
+    (6.0..14.0).contains(&t) && (t - 6.0).rem_euclid(2.0) >= 2.0 - SETTLED_S
 }
 
 /// Failures of the Table I protocol by the segment of [`command_at`] they fell in.
@@ -253,6 +328,9 @@ pub fn velocity_tracking(
         let mut segments = FailureSegments::default();
         let mut by_segment = SegmentErrors::default();
         let (mut gain_vy, mut gain_wz) = (vec![], vec![]);
+        let (mut settled_vy, mut settled_wz, mut slip) = (vec![], vec![], vec![]);
+        let mut trace = ResponseTrace::default();
+        let mut step_samples = Vec::with_capacity(trials);
         for k in 0..steps {
             let t = k as f64 * dt;
             let cmd = command_at(t, v0, v);
@@ -263,6 +341,7 @@ pub fn velocity_tracking(
             let a = policy.act(&obs);
             let res = env.step(&a);
             clearance.record(&mut env, |i| alive[i] && !res.dones[i]);
+            step_samples.clear();
             for i in 0..trials {
                 if !alive[i] {
                     continue;
@@ -275,6 +354,15 @@ pub fn velocity_tracking(
                 hist[i].push(env.base_velocity(i));
                 let h = &hist[i];
                 let t_after = t + dt;
+                step_samples.push((
+                    h[h.len() - 1],
+                    if h.len() >= WINDOW {
+                        let w = &h[h.len() - WINDOW..];
+                        [0, 1, 2].map(|j| w.iter().map(|s| s[j]).sum::<f64>() / WINDOW as f64)
+                    } else {
+                        [f64::NAN; 3]
+                    },
+                ));
                 if h.len() >= WINDOW && t_after > 3.0 {
                     let c = command_at(t_after - dt, v0, v);
                     let w = &h[h.len() - WINDOW..];
@@ -284,17 +372,26 @@ pub fn velocity_tracking(
                     ey.push(e[1]);
                     ew.push(e[2]);
                     by_segment.add(t_after - dt, e);
+                    let t_c = t_after - dt;
                     if c[1] != 0.0 {
                         gain_vy.push(avg(1) / c[1]);
+                        if settled(t_c) {
+                            settled_vy.push(avg(1) / c[1]);
+                        }
                     }
                     if c[2] != 0.0 {
                         gain_wz.push(avg(2) / c[2]);
+                        if settled(t_c) {
+                            settled_wz.push(avg(2) / c[2]);
+                            slip.push(-avg(1) * c[2].signum());
+                        }
                     }
                     if (4.0..6.0).contains(&t_after) {
                         vx46.push(h[h.len() - 1][0]);
                     }
                 }
             }
+            trace.push(t + dt, cmd, &step_samples);
         }
         out.push(SpeedResult {
             speed: v,
@@ -309,8 +406,12 @@ pub fn velocity_tracking(
             step_gains: StepGains {
                 vy: mean_std(&gain_vy).mean,
                 wz: mean_std(&gain_wz).mean,
+                vy_settled: mean_std(&settled_vy).mean,
+                wz_settled: mean_std(&settled_wz).mean,
+                turn_slip: mean_std(&slip).mean,
             },
             errors_by_segment: by_segment,
+            trace,
         });
     }
     Ok(out)
@@ -321,8 +422,11 @@ pub fn velocity_tracking(
 pub const PAPER_TABLE_I_E_VX: [(f64, f64); 4] =
     [(1.4, 0.139), (2.0, 0.104), (2.6, 0.081), (3.2, 0.076)];
 
-/// Writes `velocity_tracking.json` (the results with `run`, the provenance record) and
-/// `e_vx.svg` (e_vx per target speed against [`PAPER_TABLE_I_E_VX`]) to `out`.
+/// Writes `velocity_tracking.json` (the results with `run`, the provenance record),
+/// `e_vx.svg` (e_vx per target speed against [`PAPER_TABLE_I_E_VX`]), `velocity_trace.csv`
+/// (each speed's [`ResponseTrace`]) and the step-response charts `vx_response.svg`,
+/// `vy_response.svg` and `yaw_rate_response.svg` (the command and each speed's mean moving
+/// average over time) to `out`.
 pub fn write_velocity_tracking(
     results: &[SpeedResult],
     run: &chase_env::provenance::RunRecord,
@@ -350,6 +454,88 @@ pub fn write_velocity_tracking(
             },
         ],
     )?;
+    write_response(results, out)
+}
+
+/// Writes `velocity_trace.csv` and the three step-response charts of
+/// [`write_velocity_tracking`].
+fn write_response(results: &[SpeedResult], out: &Path) -> Result<(), TrainError> {
+    use std::fmt::Write as _;
+    let mut csv = String::from("speed,t,up,vx_cmd,vy_cmd,wz_cmd,vx,vy,wz,vx_avg,vy_avg,wz_avg\n");
+    for r in results {
+        let tr = &r.trace;
+        for k in 0..tr.t.len() {
+            let (c, a, m) = (tr.command[k], tr.achieved[k], tr.moving_average[k]);
+            let _ = writeln!(
+                csv,
+                "{},{:.3},{},{:.4},{:.4},{:.4},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5}",
+                r.speed, tr.t[k], tr.up[k], c[0], c[1], c[2], a[0], a[1], a[2], m[0], m[1], m[2]
+            );
+        }
+    }
+    let path = out.join("velocity_trace.csv");
+    chase_env::provenance::write_atomic(&path, csv.as_bytes()).map_err(TrainError::io(&path))?;
+    let axes = [
+        ("vx_response.svg", "forward speed", "vx [m/s]"),
+        ("vy_response.svg", "lateral speed", "vy [m/s]"),
+        ("yaw_rate_response.svg", "yaw rate", "yaw rate [rad/s]"),
+    ];
+    for (j, (file, what, unit)) in axes.into_iter().enumerate() {
+        let labels: Vec<String> = results
+            .iter()
+            .map(|r| format!("{:.1} m/s, {WINDOW}-step average", r.speed))
+            .collect();
+        let mut series = vec![];
+        // One command line per distinct forward target for vx; the lateral and yaw-rate
+        // commands are the same at every speed.
+        let commands = if j == 0 {
+            results.len()
+        } else {
+            results.len().min(1)
+        };
+        let command_labels: Vec<String> = results
+            .iter()
+            .map(|r| {
+                if j == 0 {
+                    format!("command, {:.1} m/s", r.speed)
+                } else {
+                    "command".to_string()
+                }
+            })
+            .collect();
+        for (r, label) in results.iter().zip(&command_labels).take(commands) {
+            series.push(chase_env::plot::Series {
+                label,
+                points: r
+                    .trace
+                    .t
+                    .iter()
+                    .zip(&r.trace.command)
+                    .map(|(&t, c)| (t, c[j]))
+                    .collect(),
+            });
+        }
+        for (r, label) in results.iter().zip(&labels) {
+            series.push(chase_env::plot::Series {
+                label,
+                points: r
+                    .trace
+                    .t
+                    .iter()
+                    .zip(&r.trace.moving_average)
+                    .filter(|(_, m)| m[j].is_finite())
+                    .map(|(&t, m)| (t, m[j]))
+                    .collect(),
+            });
+        }
+        chase_env::plot::line_chart(
+            &out.join(file),
+            &format!("{what}: command and mean response (Table I protocol)"),
+            "protocol time [s]",
+            unit,
+            &series,
+        )?;
+    }
     Ok(())
 }
 
@@ -896,6 +1082,83 @@ pub fn write_running_target(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_settled_windows_are_the_last_half_second_of_each_step() {
+        for t in [7.5, 7.99, 9.6, 11.5, 13.99] {
+            assert!(settled(t), "{t}");
+        }
+        for t in [3.0, 5.9, 6.0, 7.49, 8.0, 9.2, 10.0, 12.1, 14.0] {
+            assert!(!settled(t), "{t}");
+        }
+    }
+
+    #[test]
+    fn the_response_trace_averages_the_robots_up_and_is_written_with_its_charts() {
+        let mut tr = ResponseTrace::default();
+        tr.push(
+            0.02,
+            [1.0, 0.0, 0.0],
+            &[
+                ([1.0, 0.2, 0.0], [f64::NAN; 3]),
+                ([3.0, 0.4, 0.2], [f64::NAN; 3]),
+            ],
+        );
+        tr.push(
+            0.04,
+            [1.0, -0.75, 0.0],
+            &[([2.0, -0.5, 0.1], [1.5, -0.1, 0.0])],
+        );
+        tr.push(0.06, [1.0, -0.75, 0.0], &[]);
+        assert_eq!(tr.up, vec![2, 1, 0]);
+        assert!((tr.achieved[0][0] - 2.0).abs() < 1e-12 && (tr.achieved[0][1] - 0.3).abs() < 1e-12);
+        assert!(tr.moving_average[0][0].is_nan() && tr.moving_average[1][1] == -0.1);
+        assert!(tr.achieved[2][0].is_nan());
+        let r = SpeedResult {
+            speed: 2.0,
+            trials: 2,
+            failures: 1,
+            e_vx: MeanStd::default(),
+            e_vy: MeanStd::default(),
+            e_wz: MeanStd::default(),
+            vx_4_6s: 2.0,
+            leg_clearance: ClearanceStats {
+                min_m: 0.03,
+                share_below_5mm: 0.0,
+                samples: 3,
+            },
+            failures_by_segment: FailureSegments::default(),
+            step_gains: StepGains {
+                vy: 0.5,
+                wz: 0.5,
+                vy_settled: 1.0,
+                wz_settled: 1.0,
+                turn_slip: 0.0,
+            },
+            errors_by_segment: SegmentErrors::default(),
+            trace: tr,
+        };
+        let dir = std::env::temp_dir().join(format!("chase-trace-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        write_response(&[r], &dir).unwrap();
+        let csv = std::fs::read_to_string(dir.join("velocity_trace.csv")).unwrap();
+        let lines: Vec<&str> = csv.lines().collect();
+        assert_eq!(lines.len(), 4);
+        assert!(lines[0].starts_with("speed,t,up,") && lines[2].starts_with("2,0.040,1,"));
+        for f in [
+            "vx_response.svg",
+            "vy_response.svg",
+            "yaw_rate_response.svg",
+        ] {
+            assert!(
+                std::fs::read_to_string(dir.join(f))
+                    .unwrap()
+                    .contains("<svg"),
+                "{f}"
+            );
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn errors_are_split_by_the_segment_they_were_measured_in() {
