@@ -250,6 +250,13 @@ impl FailureSegments {
     }
 }
 
+/// The mean of the last [`WINDOW`] samples of a robot's (vx, vy, yaw rate) history, once
+/// it holds that many.
+fn moving_average(h: &[[f64; 3]]) -> Option<[f64; 3]> {
+    let w = h.get(h.len().checked_sub(WINDOW)?..)?;
+    Some([0, 1, 2].map(|j| w.iter().map(|s| s[j]).sum::<f64>() / WINDOW as f64))
+}
+
 /// The segments of [`command_at`]'s schedule.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Segment {
@@ -354,36 +361,27 @@ pub fn velocity_tracking(
                 hist[i].push(env.base_velocity(i));
                 let h = &hist[i];
                 let t_after = t + dt;
-                step_samples.push((
-                    h[h.len() - 1],
-                    if h.len() >= WINDOW {
-                        let w = &h[h.len() - WINDOW..];
-                        [0, 1, 2].map(|j| w.iter().map(|s| s[j]).sum::<f64>() / WINDOW as f64)
-                    } else {
-                        [f64::NAN; 3]
-                    },
-                ));
-                if h.len() >= WINDOW && t_after > 3.0 {
-                    let c = command_at(t_after - dt, v0, v);
-                    let w = &h[h.len() - WINDOW..];
-                    let avg = |j: usize| w.iter().map(|s| s[j]).sum::<f64>() / WINDOW as f64;
-                    let e = [0, 1, 2].map(|j| (avg(j) - c[j]).abs());
+                let avg = moving_average(h);
+                step_samples.push((h[h.len() - 1], avg.unwrap_or([f64::NAN; 3])));
+                if let (Some(avg), true) = (avg, t_after > 3.0) {
+                    let t_c = t_after - dt;
+                    let c = command_at(t_c, v0, v);
+                    let e = [0, 1, 2].map(|j| (avg[j] - c[j]).abs());
                     ex.push(e[0]);
                     ey.push(e[1]);
                     ew.push(e[2]);
-                    by_segment.add(t_after - dt, e);
-                    let t_c = t_after - dt;
+                    by_segment.add(t_c, e);
                     if c[1] != 0.0 {
-                        gain_vy.push(avg(1) / c[1]);
+                        gain_vy.push(avg[1] / c[1]);
                         if settled(t_c) {
-                            settled_vy.push(avg(1) / c[1]);
+                            settled_vy.push(avg[1] / c[1]);
                         }
                     }
                     if c[2] != 0.0 {
-                        gain_wz.push(avg(2) / c[2]);
+                        gain_wz.push(avg[2] / c[2]);
                         if settled(t_c) {
-                            settled_wz.push(avg(2) / c[2]);
-                            slip.push(-avg(1) * c[2].signum());
+                            settled_wz.push(avg[2] / c[2]);
+                            slip.push(-avg[1] * c[2].signum());
                         }
                     }
                     if (4.0..6.0).contains(&t_after) {
@@ -481,53 +479,39 @@ fn write_response(results: &[SpeedResult], out: &Path) -> Result<(), TrainError>
         ("yaw_rate_response.svg", "yaw rate", "yaw rate [rad/s]"),
     ];
     for (j, (file, what, unit)) in axes.into_iter().enumerate() {
-        let labels: Vec<String> = results
+        // One command line per target speed for vx; the lateral and yaw-rate commands are
+        // the same at every speed, so one line.
+        let commands = if j == 0 { results.len() } else { 1 };
+        let lines: Vec<(String, &SpeedResult, &[[f64; 3]])> = results
             .iter()
-            .map(|r| format!("{:.1} m/s, {WINDOW}-step average", r.speed))
-            .collect();
-        let mut series = vec![];
-        // One command line per distinct forward target for vx; the lateral and yaw-rate
-        // commands are the same at every speed.
-        let commands = if j == 0 {
-            results.len()
-        } else {
-            results.len().min(1)
-        };
-        let command_labels: Vec<String> = results
-            .iter()
+            .take(commands)
             .map(|r| {
-                if j == 0 {
+                let label = if j == 0 {
                     format!("command, {:.1} m/s", r.speed)
                 } else {
                     "command".to_string()
-                }
+                };
+                (label, r, r.trace.command.as_slice())
+            })
+            .chain(results.iter().map(|r| {
+                let label = format!("{:.1} m/s, {WINDOW}-step average", r.speed);
+                (label, r, r.trace.moving_average.as_slice())
+            }))
+            .collect();
+        let series: Vec<chase_env::plot::Series> = lines
+            .iter()
+            .map(|(label, r, values)| chase_env::plot::Series {
+                label,
+                points: r
+                    .trace
+                    .t
+                    .iter()
+                    .zip(values.iter())
+                    .filter(|(_, v)| v[j].is_finite())
+                    .map(|(&t, v)| (t, v[j]))
+                    .collect(),
             })
             .collect();
-        for (r, label) in results.iter().zip(&command_labels).take(commands) {
-            series.push(chase_env::plot::Series {
-                label,
-                points: r
-                    .trace
-                    .t
-                    .iter()
-                    .zip(&r.trace.command)
-                    .map(|(&t, c)| (t, c[j]))
-                    .collect(),
-            });
-        }
-        for (r, label) in results.iter().zip(&labels) {
-            series.push(chase_env::plot::Series {
-                label,
-                points: r
-                    .trace
-                    .t
-                    .iter()
-                    .zip(&r.trace.moving_average)
-                    .filter(|(_, m)| m[j].is_finite())
-                    .map(|(&t, m)| (t, m[j]))
-                    .collect(),
-            });
-        }
         chase_env::plot::line_chart(
             &out.join(file),
             &format!("{what}: command and mean response (Table I protocol)"),
