@@ -25,5 +25,6 @@ pub mod lidar;
 pub mod map;
 pub mod mpc;
 pub mod poisson;
+pub mod replay;
 pub mod report;
 pub mod runner;

@@ -352,6 +352,14 @@ pub fn run(args: Args) -> Result<()> {
             report::top_view(&out.join("top_view.svg"), &c, &r).map_err(anyhow::Error::msg)?;
             report::commands(&out.join("commands.svg"), &r).map_err(anyhow::Error::msg)?;
             write_atomic(&out.join("trace.csv"), report::trace_csv(&r).as_bytes())?;
+            let footprint = stack
+                .poisson
+                .footprint_length
+                .max(stack.poisson.footprint_width);
+            write_atomic(
+                &out.join("replay.html"),
+                chase_autonomy::replay::replay_html(&c, &r, footprint).as_bytes(),
+            )?;
             write_atomic(&out.join("course.toml"), c.to_toml().as_bytes())?;
             write_atomic(
                 &out.join("summary.json"),
@@ -362,7 +370,7 @@ pub fn run(args: Args) -> Result<()> {
             )?;
             run_record(seed, &stack, robot.policy.as_deref(), g1.as_ref())?.write(&out)?;
             println!(
-                "wrote {}/top_view.svg, commands.svg, trace.csv, course.toml, summary.json, run.json",
+                "wrote {}/top_view.svg, commands.svg, trace.csv, replay.html (open it in a browser), course.toml, summary.json, run.json",
                 out.display()
             );
             Ok(())
