@@ -20,7 +20,11 @@
 //!        b(h) = rho h,  rho = exp(-w_n dt), or with a braking limit a
 //!        b(h) = max(rho h, h - dt sqrt(2 a h))  (h > 0)
 //!        s >= 0                                                   (L1 slack: always feasible)
-//!        R(psi_k)^T u_k within the policy's body-frame velocity limits.
+//!        R(psi_k)^T u_k within the policy's body-frame velocity limits,
+//!        |yaw rate_k| <= min(w_max, a_turn / v_k)                   (turning envelope)
+//!
+//! with v_k the larger of the linearization input's forward speed and the model's
+//! forward speed left after k + 1 steps of the lag, |v_{-1}| beta^{k+1}.
 //!
 //! The CBF rows are linearized at the previous iterate; each SQP iteration is one clarabel
 //! QP, followed by a line search on the linearization point that maximizes
@@ -395,7 +399,8 @@ impl CbfMpc {
                 None => {
                     out.qps += 1;
                     out.solved = false;
-                    let sat = self.config.limits.saturate(nominal);
+                    let speed = BodyCommand::from_world(v0, x0.yaw).vx;
+                    let sat = self.config.limits.saturate_at(nominal, speed);
                     out.u0 = sat.to_world(x0.yaw);
                     break;
                 }
@@ -493,17 +498,25 @@ impl CbfMpc {
             b.push(0.0);
             row += 1;
         }
-        // Body-frame box at the linearization headings.
+        // Body-frame box at the linearization headings; the yaw rate within the turning
+        // envelope at the larger of the linearization input's forward speed and the model
+        // speed left after k + 1 steps of the lag.
         let lim = self.config.limits;
+        let beta = self.config.response.beta(self.config.dt);
+        let v0 = BodyCommand::from_world(self.v_model, xbar[0][2]).vx.abs();
         for k in 0..n {
             let (s, c) = xbar[k][2].sin_cos();
+            let speed = (c * ubar[k][0] + s * ubar[k][1])
+                .abs()
+                .max(v0 * beta.powi(k as i32 + 1));
+            let wz = lim.wz_max(speed);
             let rows: [([f64; 3], f64); 6] = [
                 ([c, s, 0.0], lim.vx[1]),
                 ([-c, -s, 0.0], -lim.vx[0]),
                 ([-s, c, 0.0], lim.vy),
                 ([s, -c, 0.0], lim.vy),
-                ([0.0, 0.0, 1.0], lim.wz),
-                ([0.0, 0.0, -1.0], lim.wz),
+                ([0.0, 0.0, 1.0], wz),
+                ([0.0, 0.0, -1.0], wz),
             ];
             for (ri, (a, bound)) in rows.into_iter().enumerate() {
                 // Fixed pattern: x-y entries for the first four rows, yaw for the last two.

@@ -325,12 +325,18 @@ pub fn run_course_on<R: CourseRobot>(
         // The layered command within what the running policy can follow.
         // The final approach heads for the goal itself: a detour offset held to the end
         // would pass the goal beside it.
-        let nominal = stack.mpc.limits.saturate(match ctrl.odometry() {
-            Some(odo) if odo.x >= course.length - 2.0 * stack.detour.lookahead => {
-                toward(odo, [course.length, 0.0], speed, stack.control.heading_gain)
-            }
-            _ => ctrl.command(speed, offset),
-        });
+        // The speed the robot still has, for the turning envelope: the response model's
+        // forward velocity from the commands sent.
+        let model_speed = BodyCommand::from_world(mpc.model_velocity(), truth.yaw).vx;
+        let nominal = stack.mpc.limits.saturate_at(
+            match ctrl.odometry() {
+                Some(odo) if odo.x >= course.length - 2.0 * stack.detour.lookahead => {
+                    toward(odo, [course.length, 0.0], speed, stack.control.heading_gain)
+                }
+                _ => ctrl.command(speed, offset),
+            },
+            model_speed,
+        );
         let cmd = if safety && have_map {
             let t0 = Instant::now();
             let out = mpc.solve(&safety_fn, truth, nominal);
@@ -352,7 +358,7 @@ pub fn run_course_on<R: CourseRobot>(
             let mut c = stack
                 .mpc
                 .limits
-                .saturate(BodyCommand::from_world(u, truth.yaw));
+                .saturate_at(BodyCommand::from_world(u, truth.yaw), model_speed);
             if stack.filter.lowpass_rad_s > 0.0 {
                 let a = 1.0 - (-stack.filter.lowpass_rad_s * dt).exp();
                 c = BodyCommand {
@@ -591,6 +597,7 @@ impl StackConfig {
             .response
             .check()
             .map_err(|m| bad("mpc.response", m))?;
+        self.mpc.limits.check().map_err(|m| bad("mpc.limits", m))?;
         if !(self.control_hz > 0.0
             && self.lidar.rate_hz > 0.0
             && self.lidar.rate_hz <= self.control_hz)

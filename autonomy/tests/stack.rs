@@ -243,6 +243,7 @@ fn an_infeasible_start_still_returns_a_command() {
         vx: [-0.01, 0.01],
         vy: 0.01,
         wz: 0.01,
+        turn_accel: 0.0,
     };
     let mut mpc = CbfMpc::new(cfg);
     let out = mpc.solve(
@@ -447,6 +448,54 @@ fn a_map_too_large_to_allocate_is_refused_by_key() {
 
 /// The G1 config asks the policy set for a hold on its switch down; a negative or
 /// non-finite hold is refused by key, and a config without the key has none.
+/// With the turning envelope the MPC's yaw rate stays within `turn_accel / v` in open
+/// space, at the nominal's speed and, while the lag still carries a run, after a brake.
+#[test]
+fn the_mpc_turns_within_the_turning_envelope() {
+    let c = course(vec![], 10.0);
+    let (map, _) = sensed_map(&c, 2);
+    let stack = StackConfig::default();
+    let mut h = PoissonSafety::new(stack.poisson.clone(), map.frame);
+    h.solve(&map, Forcing::AverageFlux);
+    let mut cfg = stack.mpc.clone();
+    cfg.limits.wz = 0.75;
+    cfg.limits.turn_accel = 1.5;
+    cfg.response.lag_s = 0.5;
+    let run = BodyCommand {
+        vx: 3.0,
+        vy: 0.0,
+        wz: 0.75,
+    };
+    let mut mpc = CbfMpc::new(cfg.clone());
+    let out = mpc.solve(&h, Pose2::default(), run);
+    assert!(out.solved);
+    assert!((out.u0[2] - 0.5).abs() < 1e-3, "{:?}", out.u0);
+    // The same MPC after 3 s at 3 m/s: a brake to 0.5 m/s still turns at 0.5 rad/s.
+    for _ in 0..300 {
+        mpc.observe_sent(BodyCommand { wz: 0.0, ..run }, 0.0, 0.01);
+    }
+    let brake = BodyCommand { vx: 0.5, ..run };
+    let out = mpc.solve(&h, Pose2::default(), brake);
+    assert!(out.solved && out.u0[2] <= 0.5 + 1e-3, "{:?}", out.u0);
+    // Standing still the brake turns at the yaw-rate limit.
+    let mut still = CbfMpc::new(cfg.clone());
+    let out = still.solve(&h, Pose2::default(), brake);
+    assert!((out.u0[2] - 0.75).abs() < 1e-2, "{:?}", out.u0);
+    // Without the envelope the run turns at 0.75.
+    cfg.limits.turn_accel = 0.0;
+    let out = CbfMpc::new(cfg).solve(&h, Pose2::default(), run);
+    assert!((out.u0[2] - 0.75).abs() < 1e-2, "{:?}", out.u0);
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../configs/autonomy/g1.toml"
+    ))
+    .unwrap();
+    let e = StackConfig::parse(&text.replace("turn_accel = ", "turn_accel = -1"), "g1.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("mpc.limits"), "{e}");
+}
+
 #[test]
 fn the_gait_switch_hold_is_read_and_checked() {
     let text = std::fs::read_to_string(concat!(
