@@ -28,8 +28,11 @@ use std::sync::Arc;
 ///   here without them (worst robot 0.228, on CG; 0.156-0.215 in the others): 0.28;
 /// - the headline set's running policy, `running-brake2`, at 2 and 3 m/s: 0.2 (its
 ///   predecessor running-clf5 had its worst robot at 0.126, CG at 2 m/s);
-/// - the headline set's walking policy, `walking-stop`, at 0.5 and 1 m/s: worst robot 0.173
-///   (mjlab full collision, 0.5 m/s; it walks 0.34-0.45 m/s at a 0.5 command): 0.25.
+/// - the headline set's walking policy until session 14, `walking-stop`, at 0.5 and 1 m/s:
+///   worst robot 0.173 (mjlab full collision, 0.5 m/s; it walks 0.34-0.45 m/s at a 0.5
+///   command): 0.25;
+/// - the headline set's walking policy since session 14, `walking-stop-forward-std05`, at
+///   0.5 and 1 m/s: worst robot 0.102 (RK4 and CG, 1 m/s): the 0.15.
 const POLICIES: &[(&str, &[f64], f64)] = &[
     ("checkpoints/running-36-honest/policy.pt", &[3.6], 0.45),
     ("checkpoints/running-36-symmetric/policy.pt", &[3.6], 0.35),
@@ -40,6 +43,11 @@ const POLICIES: &[(&str, &[f64], f64)] = &[
     ),
     ("checkpoints/running-brake2/policy.pt", &[2.0, 3.0], 0.2),
     ("checkpoints/walking-stop/policy.pt", &[0.5, 1.0], 0.25),
+    (
+        "checkpoints/walking-stop-forward-std05/policy.pt",
+        &[0.5, 1.0],
+        0.15,
+    ),
 ];
 
 /// What a variant is held to.
