@@ -292,6 +292,12 @@ impl CbfMpc {
         self.v_model
     }
 
+    /// The response model's forward speed at heading `yaw` (m/s): the speed the robot
+    /// still has, for the turning envelope.
+    pub fn model_forward_speed(&self, yaw: f64) -> f64 {
+        BodyCommand::from_world(self.v_model, yaw).vx
+    }
+
     /// The gradient of `h` as seen by a command at heading `yaw`: `G(yaw)^T grad`, so that
     /// `grad . (G u)` (the steady-state rate of h) is `(G^T grad) . u`.
     pub fn command_gradient(&self, grad: [f64; 3], yaw: f64) -> [f64; 3] {
@@ -399,8 +405,10 @@ impl CbfMpc {
                 None => {
                     out.qps += 1;
                     out.solved = false;
-                    let speed = BodyCommand::from_world(v0, x0.yaw).vx;
-                    let sat = self.config.limits.saturate_at(nominal, speed);
+                    let sat = self
+                        .config
+                        .limits
+                        .saturate_at(nominal, self.model_forward_speed(x0.yaw));
                     out.u0 = sat.to_world(x0.yaw);
                     break;
                 }
@@ -503,7 +511,7 @@ impl CbfMpc {
         // speed left after k + 1 steps of the lag.
         let lim = self.config.limits;
         let beta = self.config.response.beta(self.config.dt);
-        let v0 = BodyCommand::from_world(self.v_model, xbar[0][2]).vx.abs();
+        let v0 = self.model_forward_speed(xbar[0][2]).abs();
         for k in 0..n {
             let (s, c) = xbar[k][2].sin_cos();
             let speed = (c * ubar[k][0] + s * ubar[k][1])

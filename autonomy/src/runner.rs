@@ -325,9 +325,8 @@ pub fn run_course_on<R: CourseRobot>(
         // The layered command within what the running policy can follow.
         // The final approach heads for the goal itself: a detour offset held to the end
         // would pass the goal beside it.
-        // The speed the robot still has, for the turning envelope: the response model's
-        // forward velocity from the commands sent.
-        let model_speed = BodyCommand::from_world(mpc.model_velocity(), truth.yaw).vx;
+        // The speed the robot still has, for the turning envelope.
+        let model_speed = mpc.model_forward_speed(truth.yaw);
         let nominal = stack.mpc.limits.saturate_at(
             match ctrl.odometry() {
                 Some(odo) if odo.x >= course.length - 2.0 * stack.detour.lookahead => {
