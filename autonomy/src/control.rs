@@ -91,6 +91,87 @@ pub struct LayeredConfig {
     /// set's own hold (default); the stand-in ignores it.
     #[serde(default)]
     pub gait_switch_hold_s: Option<f64>,
+    /// The forward speed's cap on the final approach ([`GoalApproach`]); None: the
+    /// course speed to the goal (default).
+    #[serde(default)]
+    pub goal_approach: Option<GoalApproach>,
+}
+
+/// The forward speed's cap on the final approach to the goal region: the smaller of a
+/// braking profile and the speed at which the arc to the goal lies inside the turning
+/// envelope.
+///
+/// - Braking: `v_brake(d) = sqrt(v_arrive^2 + 2 a d)`, with `d` the odometry's distance to
+///   the goal, so that a robot braking at `a` from the course speed reaches the goal at
+///   `v_arrive`.
+/// - Turning: the circle tangent to the heading through the goal has radius
+///   `R = d / (2 |sin e|)` (`e` the bearing error; `R = d / 2` once the goal is abeam or
+///   behind). Running it at `v` takes the yaw rate `v / R`; within a share `s` of the
+///   limits (`|wz| <= wz_max`, `|wz| v <= a_turn`, [`VelocityLimits`]) the speed is at most
+///   `v_arc = min(s wz_max R, sqrt(s a_turn R))`.
+///
+/// A robot that turns late (the G1's yaw answer lags its command by about 0.5 s, and at
+/// 3 m/s it turns at most about 1.5 m/s^2) otherwise passes beside the goal region and
+/// has to come back round to it.
+///
+/// [`VelocityLimits`]: crate::geometry::VelocityLimits
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct GoalApproach {
+    /// Speed at the goal, `v_arrive` (m/s, > 0).
+    pub arrival_speed: f64,
+    /// Braking rate of the profile, `a` (m/s^2, > 0).
+    pub decel: f64,
+    /// Share `s` of the turning limits the arc to the goal may use (in (0, 1]; 0: no
+    /// turning cap).
+    pub turn_share: f64,
+}
+
+impl GoalApproach {
+    /// `min(speed, v_brake(d), v_arc(d, e))` at distance `distance` (m) from the goal and
+    /// bearing error `bearing_error` (rad), within `limits`.
+    pub fn cap(
+        &self,
+        speed: f64,
+        distance: f64,
+        bearing_error: f64,
+        limits: &crate::geometry::VelocityLimits,
+    ) -> f64 {
+        let d = distance.max(0.0);
+        let brake = (self.arrival_speed.powi(2) + 2.0 * self.decel * d).sqrt();
+        let mut v = speed.min(brake);
+        if self.turn_share > 0.0 {
+            let sin = if bearing_error.abs() >= std::f64::consts::FRAC_PI_2 {
+                1.0
+            } else {
+                bearing_error.sin().abs()
+            };
+            if sin > 0.0 {
+                let r = d / (2.0 * sin);
+                v = v.min(self.turn_share * limits.wz * r);
+                if limits.turn_accel > 0.0 {
+                    v = v.min((self.turn_share * limits.turn_accel * r).sqrt());
+                }
+            }
+        }
+        v
+    }
+
+    /// Refuses a profile that would stop the robot short of the goal or never brake.
+    pub fn check(&self) -> Result<(), String> {
+        for (name, v) in [("arrival_speed", self.arrival_speed), ("decel", self.decel)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{name} must be finite and > 0, got {v}"));
+            }
+        }
+        if !(self.turn_share >= 0.0 && self.turn_share <= 1.0) {
+            return Err(format!(
+                "turn_share must be in [0, 1] (0: off), got {}",
+                self.turn_share
+            ));
+        }
+        Ok(())
+    }
 }
 
 impl Default for LayeredConfig {
@@ -104,6 +185,7 @@ impl Default for LayeredConfig {
             odometry_pos_noise: 0.02,
             odometry_yaw_noise: 0.01,
             gait_switch_hold_s: None,
+            goal_approach: None,
         }
     }
 }
@@ -302,6 +384,71 @@ impl Detour {
 mod tests {
     use super::*;
     use rand::SeedableRng;
+
+    /// The goal approach's cap: the braking profile straight ahead, the arc's speed off
+    /// it (the arc at the capped speed asks at most the share of the turning envelope),
+    /// the tightest arc once the goal is abeam or behind, and the course speed far out.
+    #[test]
+    fn the_goal_approach_caps_by_braking_and_by_the_arc_to_the_goal() {
+        let limits = crate::geometry::VelocityLimits {
+            vx: [0.0, 3.5],
+            vy: 0.75,
+            wz: 0.75,
+            turn_accel: 1.5,
+        };
+        let g = GoalApproach {
+            arrival_speed: 1.5,
+            decel: 1.0,
+            turn_share: 0.7,
+        };
+        assert!((g.cap(3.0, 2.0, 0.0, &limits) - 2.5).abs() < 1e-12);
+        assert_eq!(g.cap(3.0, 30.0, 0.0, &limits), 3.0);
+        assert!((g.cap(3.0, 0.0, 0.0, &limits) - 1.5).abs() < 1e-12);
+        for (d, e) in [(2.0, 0.5), (6.0, 0.3), (6.0, -0.1), (1.0, 2.5), (3.0, -1.7)] {
+            let v = g.cap(3.0, d, e, &limits);
+            let sin = if f64::abs(e) >= std::f64::consts::FRAC_PI_2 {
+                1.0
+            } else {
+                f64::abs(f64::sin(e))
+            };
+            let r = d / (2.0 * sin);
+            assert!(v / r <= 0.7 * limits.wz_max(v) + 1e-9, "d {d} e {e}: v {v}");
+            assert!(v <= g.cap(3.0, d, 0.0, &limits));
+        }
+        // 2 m off at 0.5 rad: R = 2.086 m, the yaw-rate limit binds (0.7 * 0.75 * R).
+        let v = g.cap(3.0, 2.0, 0.5, &limits);
+        assert!((v - 0.7 * 0.75 * 1.0 / f64::sin(0.5)).abs() < 1e-9, "{v}");
+        // Behind: R = d / 2 whatever the error.
+        assert_eq!(
+            g.cap(3.0, 1.0, 2.0, &limits),
+            g.cap(3.0, 1.0, -3.0, &limits)
+        );
+        let off = GoalApproach {
+            turn_share: 0.0,
+            ..g
+        };
+        assert_eq!(
+            off.cap(3.0, 2.0, 1.0, &limits),
+            off.cap(3.0, 2.0, 0.0, &limits)
+        );
+        for bad in [
+            GoalApproach {
+                arrival_speed: 0.0,
+                ..g
+            },
+            GoalApproach {
+                decel: f64::NAN,
+                ..g
+            },
+            GoalApproach {
+                turn_share: 1.5,
+                ..g
+            },
+        ] {
+            assert!(bad.check().is_err(), "{bad:?}");
+        }
+        assert!(g.check().is_ok());
+    }
 
     /// A noise-free controller on the straight path whose odometry reads `pose`.
     fn at(pose: Pose2, pursuit: f64) -> LayeredController {

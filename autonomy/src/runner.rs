@@ -330,7 +330,20 @@ pub fn run_course_on<R: CourseRobot>(
         let nominal = stack.mpc.limits.saturate_at(
             match ctrl.odometry() {
                 Some(odo) if odo.x >= course.length - 2.0 * stack.detour.lookahead => {
-                    toward(odo, [course.length, 0.0], speed, stack.control.heading_gain)
+                    let approach = match &stack.control.goal_approach {
+                        Some(g) => {
+                            let (dx, dy) = (course.length - odo.x, -odo.y);
+                            let err = crate::geometry::wrap_angle(dy.atan2(dx) - odo.yaw);
+                            g.cap(speed, dx.hypot(dy), err, &stack.mpc.limits)
+                        }
+                        None => speed,
+                    };
+                    toward(
+                        odo,
+                        [course.length, 0.0],
+                        approach,
+                        stack.control.heading_gain,
+                    )
                 }
                 _ => ctrl.command(speed, offset),
             },
@@ -597,6 +610,9 @@ impl StackConfig {
             .check()
             .map_err(|m| bad("mpc.response", m))?;
         self.mpc.limits.check().map_err(|m| bad("mpc.limits", m))?;
+        if let Some(g) = &self.control.goal_approach {
+            g.check().map_err(|m| bad("control.goal_approach", m))?;
+        }
         if !(self.control_hz > 0.0
             && self.lidar.rate_hz > 0.0
             && self.lidar.rate_hz <= self.control_hz)

@@ -446,8 +446,6 @@ fn a_map_too_large_to_allocate_is_refused_by_key() {
     );
 }
 
-/// The G1 config asks the policy set for a hold on its switch down; a negative or
-/// non-finite hold is refused by key, and a config without the key has none.
 /// With the turning envelope the MPC's yaw rate stays within `turn_accel / v` in open
 /// space, at the nominal's speed and, while the lag still carries a run, after a brake.
 #[test]
@@ -496,6 +494,8 @@ fn the_mpc_turns_within_the_turning_envelope() {
     assert!(e.contains("mpc.limits"), "{e}");
 }
 
+/// The G1 config asks the policy set for a hold on its switch down; a negative or
+/// non-finite hold is refused by key, and a config without the key has none.
 #[test]
 fn the_gait_switch_hold_is_read_and_checked() {
     let text = std::fs::read_to_string(concat!(
@@ -586,4 +586,76 @@ fn the_braking_limit_holds_the_approach_to_what_the_robot_can_shed() {
     assert_eq!(chase_autonomy::mpc::class_k(4.0, 2.0, 1.0), 8f64.sqrt());
     assert_eq!(chase_autonomy::mpc::class_k(0.2, 2.0, 1.0), 0.4);
     assert_eq!(chase_autonomy::mpc::class_k(-0.2, 2.0, 1.0), -0.4);
+}
+
+/// With `control.goal_approach` the sent forward command on the final approach stays under
+/// `sqrt(v_arrive^2 + 2 a d)` (d the true distance to the goal, plus the odometry's lag and
+/// noise), the open course still reaches its goal, and later than without the profile;
+/// the G1 config carries a profile, and a zero or non-finite one is refused by key.
+#[test]
+fn the_goal_approach_brakes_into_the_goal_region() {
+    use chase_autonomy::control::GoalApproach;
+    let c = course(vec![], 30.0);
+    let mut stack = StackConfig::default();
+    let free = run_course(&c, &stack, 3.0, true, 0, true).unwrap();
+    let g = GoalApproach {
+        arrival_speed: 1.0,
+        decel: 1.0,
+        turn_share: 0.0,
+    };
+    stack.control.goal_approach = Some(g);
+    let braked = run_course(&c, &stack, 3.0, true, 0, true).unwrap();
+    assert!(
+        free.success && braked.success,
+        "{:?} {:?}",
+        free.failure,
+        braked.failure
+    );
+    let mut near_goal = 0;
+    for s in &braked.trace {
+        let d = (s.pose.x - c.length).hypot(s.pose.y);
+        // One odometry period at the sent speed, plus the noise, of slack.
+        assert!(
+            s.sent.vx <= g.cap(3.0, d + 0.35, 0.0, &stack.mpc.limits) + 1e-3,
+            "at {:.2} m from the goal: {}",
+            d,
+            s.sent.vx
+        );
+        near_goal += usize::from(d < 2.0);
+    }
+    assert!(near_goal > 0);
+    let last = braked.trace.last().unwrap();
+    // Within the goal radius plus one trace period (0.3 m at 3 m/s) and the odometry slack.
+    let arrival = g.cap(3.0, c.goal_radius + 0.3 + 0.35, 0.0, &stack.mpc.limits);
+    assert!(
+        last.sent.vx <= arrival + 1e-3,
+        "arrived at {}",
+        last.sent.vx
+    );
+    assert!(free.trace.last().unwrap().sent.vx > 2.9);
+    assert!(
+        braked.time > free.time + 0.2,
+        "{} vs {}",
+        braked.time,
+        free.time
+    );
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../configs/autonomy/g1.toml"
+    ))
+    .unwrap();
+    let g1 = StackConfig::parse(&text, "g1.toml").unwrap();
+    assert!(g1.control.goal_approach.is_some());
+    for bad in ["0.0", "nan"] {
+        let e = StackConfig::parse(
+            &text.replace("arrival_speed = ", &format!("arrival_speed = {bad} #")),
+            "g1.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("control.goal_approach") && e.contains("arrival_speed"),
+            "{e}"
+        );
+    }
 }
