@@ -29,8 +29,26 @@ enum Command {
     Course(cli::course::Args),
 }
 
-fn main() -> Result<()> {
-    match Cli::parse().command {
+/// Runs the verb; an error prints as one `Error:` line with its causes (`{:#}`), never a
+/// backtrace (one set in `RUST_BACKTRACE` is for panics), and exits 1, or 130 (the
+/// shell's code for SIGINT) for a training run stopped by an interrupt after its
+/// checkpoint.
+fn main() -> std::process::ExitCode {
+    match dispatch(Cli::parse().command) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("Error: {e:#}");
+            let interrupted = matches!(
+                e.downcast_ref::<chase_agents::error::TrainError>(),
+                Some(chase_agents::error::TrainError::Interrupted { .. })
+            );
+            std::process::ExitCode::from(if interrupted { 130 } else { 1 })
+        }
+    }
+}
+
+fn dispatch(command: Command) -> Result<()> {
+    match command {
         Command::Sim(args) => cli::sim::run(args),
         Command::Robot(args) => cli::robot::run(args),
         Command::Bench(args) => cli::bench::run(args),

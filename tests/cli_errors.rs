@@ -477,3 +477,26 @@ fn a_course_bench_starts_at_its_first_seed() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// With `RUST_BACKTRACE=1` in the environment an error still prints as its `Error:` line
+/// with the causes and no backtrace, and exits 1.
+#[test]
+fn an_error_prints_no_backtrace_even_with_rust_backtrace_set() {
+    let out = Command::new(env!("CARGO_BIN_EXE_chase"))
+        .args([
+            "train",
+            "configs/train/no-such-config.toml",
+            "--out",
+            "/nonexistent/x",
+        ])
+        .current_dir(root())
+        .env("RUST_BACKTRACE", "1")
+        .output()
+        .expect("the chase binary runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.starts_with("Error: "), "{stderr}");
+    assert!(stderr.contains("no-such-config.toml"), "{stderr}");
+    assert!(!stderr.to_lowercase().contains("backtrace"), "{stderr}");
+    assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
+}

@@ -247,9 +247,10 @@ fn an_interrupted_run_checkpoints_and_resumes_bit_for_bit() {
     assert!(sent.success());
     let out = child.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        !out.status.success(),
-        "an interrupted run exits non-zero: {err}"
+    assert_eq!(
+        out.status.code(),
+        Some(130),
+        "an interrupted run exits 130 (SIGINT's code): {err}"
     );
     assert!(
         err.contains("interrupted: checkpoint of iteration"),
