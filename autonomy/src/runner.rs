@@ -1,10 +1,10 @@
 //! Runs a course end to end: odometry + layered control -> (lidar -> map -> Poisson at
 //! 10 Hz) -> CBF-MPC + real-time filter at 100 Hz -> the robot, with per-stage timing and
 //! the safety metrics.
-use crate::control::{Detour, DetourConfig, LayeredConfig, LayeredController, Path};
+use crate::control::{Detour, DetourConfig, GoalApproach, LayeredConfig, LayeredController, Path};
 use crate::course::{Course, KinematicRobot};
 use crate::course_robot::CourseRobot;
-use crate::geometry::{BodyCommand, Pose2};
+use crate::geometry::{BodyCommand, Pose2, VelocityLimits};
 use crate::lidar::{Lidar, LidarConfig};
 use crate::map::{MapConfig, OccupancyMap};
 use crate::mpc::{class_k, realtime_filter, CbfMpc, MpcConfig};
@@ -329,22 +329,17 @@ pub fn run_course_on<R: CourseRobot>(
         let model_speed = mpc.model_forward_speed(truth.yaw);
         let nominal = stack.mpc.limits.saturate_at(
             match ctrl.odometry() {
-                Some(odo) if odo.x >= course.length - 2.0 * stack.detour.lookahead => {
-                    let approach = match &stack.control.goal_approach {
-                        Some(g) => {
-                            let (dx, dy) = (course.length - odo.x, -odo.y);
-                            let err = crate::geometry::wrap_angle(dy.atan2(dx) - odo.yaw);
-                            g.cap(speed, dx.hypot(dy), err, &stack.mpc.limits)
-                        }
-                        None => speed,
-                    };
-                    toward(
-                        odo,
-                        [course.length, 0.0],
-                        approach,
-                        stack.control.heading_gain,
-                    )
-                }
+                Some(odo) if odo.x >= course.length - 2.0 * stack.detour.lookahead => toward(
+                    odo,
+                    [course.length, 0.0],
+                    speed,
+                    stack.control.heading_gain,
+                    stack
+                        .control
+                        .goal_approach
+                        .as_ref()
+                        .map(|g| (g, &stack.mpc.limits)),
+                ),
                 _ => ctrl.command(speed, offset),
             },
             model_speed,
@@ -480,10 +475,22 @@ pub fn run_course_on<R: CourseRobot>(
 }
 
 /// The body command at `speed` toward `goal` from `pose`, turning at `gain` times the
-/// bearing error (forward speed falls off with the cosine of the error, never backwards).
-fn toward(pose: Pose2, goal: [f64; 2], speed: f64, gain: f64) -> BodyCommand {
-    let bearing = (goal[1] - pose.y).atan2(goal[0] - pose.x);
-    let err = crate::geometry::wrap_angle(bearing - pose.yaw);
+/// bearing error (forward speed falls off with the cosine of the error, never backwards);
+/// with a goal approach, `speed` first capped by it at the goal's distance and bearing
+/// error within `limits` ([`GoalApproach::cap`]).
+fn toward(
+    pose: Pose2,
+    goal: [f64; 2],
+    speed: f64,
+    gain: f64,
+    approach: Option<(&GoalApproach, &VelocityLimits)>,
+) -> BodyCommand {
+    let (dx, dy) = (goal[0] - pose.x, goal[1] - pose.y);
+    let err = crate::geometry::wrap_angle(dy.atan2(dx) - pose.yaw);
+    let speed = match approach {
+        Some((g, limits)) => g.cap(speed, dx.hypot(dy), err, limits),
+        None => speed,
+    };
     BodyCommand {
         vx: speed * err.cos().max(0.0),
         vy: 0.0,
