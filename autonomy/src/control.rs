@@ -300,6 +300,15 @@ pub struct DetourConfig {
     /// seconds ahead (0 = the fixed distance; default 0). The map must see that far.
     #[serde(default)]
     pub lookahead_s: f64,
+    /// The final approach (the last `2 lookahead` m of the path, where the robot heads for
+    /// the goal itself instead of the detour's line) takes over only while the straight
+    /// line from the robot to the goal is clear: h along it, as far as the map reaches,
+    /// stays above this value. Until then the detour keeps steering, so that an obstacle
+    /// between the robot and the goal is passed on the detour's side rather than met head
+    /// on and left to the safety layer. 0: the final approach takes over at once (the
+    /// behaviour before; default).
+    #[serde(default)]
+    pub goal_line_h: f64,
 }
 
 impl Default for DetourConfig {
@@ -311,6 +320,7 @@ impl Default for DetourConfig {
             step: 0.1,
             hysteresis: 0.8,
             lookahead_s: 0.0,
+            goal_line_h: 0.0,
         }
     }
 }

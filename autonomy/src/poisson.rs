@@ -17,6 +17,11 @@ use crate::map::{GridFrame, OccupancyMap};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+/// The band along the grid's edge (m) where h is held down by the border's h = 0 (it
+/// rises from the edge at about 1 m/m, like the distance it stands for): the detour and
+/// the final approach's goal line look no further than this inside the edge.
+pub const BORDER_BAND_M: f64 = 1.0;
+
 /// Solver settings.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -274,6 +279,35 @@ impl PoissonSafety {
         let q0 = (q0 as i64).rem_euclid(q as i64) as usize;
         let q1 = (q0 + 1) % q;
         (1.0 - t) * self.bilinear(q0, ci, cj) + t * self.bilinear(q1, ci, cj)
+    }
+
+    /// Whether (x, y) lies at least [`BORDER_BAND_M`] inside the grid's edge, where h
+    /// tells of the obstacles rather than of the border's h = 0.
+    pub fn in_reach(&self, x: f64, y: f64) -> bool {
+        let (ci, cj) = self.frame.to_cell(x, y);
+        let band = BORDER_BAND_M / self.frame.res;
+        let hi = self.frame.n as f64 - 1.0 - band;
+        ci >= band && cj >= band && ci <= hi && cj <= hi
+    }
+
+    /// The smallest h on the segment from `a` to `b` at heading `yaw`, sampled every grid
+    /// cell from `a` and only as far as the map reaches ([`PoissonSafety::in_reach`]: past
+    /// it h falls to the border's 0, and off the grid [`PoissonSafety::value`] reads
+    /// negative); `INFINITY` when no sample is in reach.
+    pub fn min_along(&self, a: [f64; 2], b: [f64; 2], yaw: f64) -> f64 {
+        let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+        let len = dx.hypot(dy);
+        let steps = (len / self.frame.res).ceil().max(1.0) as usize;
+        let mut m = f64::INFINITY;
+        for k in 0..=steps {
+            let s = k as f64 / steps as f64;
+            let (x, y) = (a[0] + s * dx, a[1] + s * dy);
+            if !self.in_reach(x, y) {
+                break;
+            }
+            m = m.min(self.value(x, y, yaw));
+        }
+        m
     }
 
     /// h and its gradient (dh/dx, dh/dy, dh/dyaw) at a world pose; central differences of

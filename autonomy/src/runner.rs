@@ -288,6 +288,8 @@ pub fn run_course_on<R: CourseRobot>(
         ..BodyCommand::default()
     };
     let mut have_map = false;
+    // Whether the final approach may head for the goal (`detour.goal_line_h`).
+    let mut goal_line_clear = true;
     let mut trace = vec![];
     let (mut reached, mut fell) = (false, false);
     let mut k = 0usize;
@@ -320,26 +322,37 @@ pub fn run_course_on<R: CourseRobot>(
                     let (x, y) = (base[0] + c * along - s * lat, base[1] + s * along + c * lat);
                     safety_fn.value(x, y, g.heading)
                 });
+                goal_line_clear = goal_line_is_clear(
+                    &safety_fn,
+                    [odo.x, odo.y],
+                    [course.length, 0.0],
+                    stack.detour.goal_line_h,
+                );
             }
         }
         // The layered command within what the running policy can follow.
         // The final approach heads for the goal itself: a detour offset held to the end
-        // would pass the goal beside it.
+        // would pass the goal beside it. With `detour.goal_line_h` it waits until the line
+        // to the goal is clear, so that an obstacle on it is passed on the detour's side.
         // The speed the robot still has, for the turning envelope.
         let model_speed = mpc.model_forward_speed(truth.yaw);
         let nominal = stack.mpc.limits.saturate_at(
             match ctrl.odometry() {
-                Some(odo) if odo.x >= course.length - 2.0 * stack.detour.lookahead => toward(
-                    odo,
-                    [course.length, 0.0],
-                    speed,
-                    stack.control.heading_gain,
-                    stack
-                        .control
-                        .goal_approach
-                        .as_ref()
-                        .map(|g| (g, &stack.mpc.limits)),
-                ),
+                Some(odo)
+                    if odo.x >= course.length - 2.0 * stack.detour.lookahead && goal_line_clear =>
+                {
+                    toward(
+                        odo,
+                        [course.length, 0.0],
+                        speed,
+                        stack.control.heading_gain,
+                        stack
+                            .control
+                            .goal_approach
+                            .as_ref()
+                            .map(|g| (g, &stack.mpc.limits)),
+                    )
+                }
                 _ => ctrl.command(speed, offset),
             },
             model_speed,
@@ -474,6 +487,23 @@ pub fn run_course_on<R: CourseRobot>(
     Ok((result, video))
 }
 
+/// Whether the straight line from `from` to `goal` is clear for the final approach: h
+/// along it, from half a metre ahead and as far as the map reaches, above `min_h` (always
+/// with `min_h` 0, `detour.goal_line_h` off). The first half metre is left out since the
+/// robot's own h is low wherever it passes close by an obstacle.
+fn goal_line_is_clear(safety: &PoissonSafety, from: [f64; 2], goal: [f64; 2], min_h: f64) -> bool {
+    if min_h <= 0.0 {
+        return true;
+    }
+    let (dx, dy) = (goal[0] - from[0], goal[1] - from[1]);
+    let d = dx.hypot(dy);
+    if d <= 0.5 {
+        return true;
+    }
+    let start = [from[0] + 0.5 * dx / d, from[1] + 0.5 * dy / d];
+    safety.min_along(start, goal, dy.atan2(dx)) > min_h
+}
+
 /// The body command at `speed` toward `goal` from `pose`, turning at `gain` times the
 /// bearing error (forward speed falls off with the cosine of the error, never backwards);
 /// with a goal approach, `speed` first capped by it at the goal's distance and bearing
@@ -591,6 +621,7 @@ impl StackConfig {
             ("filter.vx_accel_limit", self.filter.vx_accel_limit, "m/s^2"),
             ("mpc.braking_decel", self.mpc.braking_decel, "m/s^2"),
             ("detour.lookahead_s", self.detour.lookahead_s, "s"),
+            ("detour.goal_line_h", self.detour.goal_line_h, "m"),
             (
                 "control.pursuit_lookahead",
                 self.control.pursuit_lookahead,

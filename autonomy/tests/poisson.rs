@@ -148,3 +148,24 @@ fn warm_start_converges_in_fewer_sweeps_than_cold() {
         "warm {warm} vs cold {cold}"
     );
 }
+
+/// The smallest h along a segment: negative through an obstacle, positive beside it, and
+/// only as far as the map reaches (the 6 m map ends 3 m from its centre, and h falls to the
+/// border's 0 over the last metre; off the grid `value` reads negative): neither counts
+/// as an obstacle.
+#[test]
+fn the_smallest_h_along_a_segment_sees_what_lies_on_it_inside_the_map() {
+    let map = map_with(|x, y| ((x - 1.0).powi(2) + y * y).sqrt() < 0.3);
+    let mut p = PoissonSafety::new(point_robot(20_000), map.frame);
+    p.solve(&map, Forcing::AverageFlux);
+    let through = p.min_along([-1.0, 0.0], [2.0, 0.0], 0.0);
+    assert!(through < 0.0, "a segment through the post: {through}");
+    let beside = p.min_along([-1.0, 1.0], [2.0, 1.0], 0.0);
+    assert!(beside > 0.3, "a segment 0.7 m beside the post: {beside}");
+    // Out to 10 m, 8 m of it in the border band or off the grid: as the part in reach.
+    let long = p.min_along([-1.0, 1.0], [10.0, 1.0], 0.0);
+    assert!(long > 0.3, "the part off the map counted: {long}");
+    assert!(p.value(5.0, 1.0, 0.0) < 0.0 && p.value(2.95, 1.0, 0.0) < 0.1);
+    assert!(p.in_reach(1.9, 1.0) && !p.in_reach(2.1, 1.0));
+    assert_eq!(p.min_along([5.0, 5.0], [6.0, 5.0], 0.0), f64::INFINITY);
+}

@@ -659,3 +659,66 @@ fn the_goal_approach_brakes_into_the_goal_region() {
         );
     }
 }
+
+/// With `detour.goal_line_h` the final approach waits for a clear line to the goal: on a
+/// course whose last wall stands across the straight line to the goal, the nominal command
+/// keeps the detour's side until the robot is past the wall's end, where without it the
+/// final approach turns the robot back toward the goal, into the wall, and leaves the
+/// rest to the safety layer (more deviation from the nominal command, a lower h). The G1
+/// config waits, and a negative or non-finite threshold is refused by key.
+#[test]
+fn the_final_approach_waits_for_a_clear_line_to_the_goal() {
+    let c = course(
+        vec![Obstacle::Wall {
+            from: [9.0, -5.0],
+            to: [9.0, 0.4],
+            thickness: 0.2,
+        }],
+        12.0,
+    );
+    let mut stack = StackConfig::default();
+    let before = run_course(&c, &stack, 2.0, true, 0, true).unwrap();
+    stack.detour.goal_line_h = 0.2;
+    let waits = run_course(&c, &stack, 2.0, true, 0, true).unwrap();
+    assert!(before.success && waits.success);
+    // The final approach starts 2 lookaheads (5 m) before the goal, 2 m before the wall.
+    let zone = |r: &chase_autonomy::runner::RunResult| {
+        let s: Vec<_> = r
+            .trace
+            .iter()
+            .filter(|s| (7.2..8.6).contains(&s.pose.x))
+            .collect();
+        assert!(!s.is_empty());
+        s.iter().map(|s| s.nominal.wz).sum::<f64>() / s.len() as f64
+    };
+    let (wz_before, wz_waits) = (zone(&before), zone(&waits));
+    println!(
+        "nominal yaw rate before the wall: {wz_before:.3} / {wz_waits:.3}; deviation {:.3} / {:.3}; min h {:.3} / {:.3}",
+        before.mean_deviation, waits.mean_deviation, before.min_h, waits.min_h
+    );
+    assert!(wz_waits > wz_before, "the detour kept its side");
+    assert!(
+        waits.mean_deviation < 0.5 * before.mean_deviation,
+        "the safety layer steered as much"
+    );
+    assert!(
+        waits.min_h > before.min_h + 0.2,
+        "it passed the wall as close"
+    );
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../configs/autonomy/g1.toml"
+    ))
+    .unwrap();
+    let g1 = StackConfig::parse(&text, "g1.toml").unwrap();
+    assert!(g1.detour.goal_line_h > 0.0);
+    for bad in ["-1.0", "nan"] {
+        let e = StackConfig::parse(
+            &text.replace("goal_line_h = ", &format!("goal_line_h = {bad} #")),
+            "g1.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("detour.goal_line_h"), "{e}");
+    }
+}
