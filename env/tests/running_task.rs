@@ -437,6 +437,64 @@ fn a_zero_command_share_draws_zero_commands() {
     assert!((0..50).all(|_| draw_velocity(&none, &mut rng) != [0.0; 3]));
 }
 
+/// `task.sidestep`: its share of the draws asks for a forward speed at the bottom of the
+/// range and a lateral one of at least `vy_min` on either side, about as often as its
+/// share says; a bad value is refused by its key.
+#[test]
+fn a_sidestep_share_draws_slow_forward_and_large_lateral_commands() {
+    use chase_env::task::commands::draw_velocity;
+    use chase_env::task::config::Sidestep;
+    use rand::SeedableRng;
+    let plain = TaskConfig {
+        vx: [0.0, 1.1],
+        vy: [-0.4, 0.4],
+        ..TaskConfig::default()
+    };
+    let s = Sidestep {
+        share: 1.0,
+        vx_span: 0.2,
+        vy_min: 0.2,
+    };
+    let all = TaskConfig {
+        sidestep: Some(s),
+        ..plain.clone()
+    };
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(3);
+    let draws: Vec<_> = (0..400).map(|_| draw_velocity(&all, &mut rng)).collect();
+    assert!(draws
+        .iter()
+        .all(|c| (0.0..=0.2).contains(&c[0]) && (0.2..=0.4).contains(&c[1].abs())));
+    let left = draws.iter().filter(|c| c[1] > 0.0).count();
+    assert!((150..250).contains(&left), "{left} of 400 to the left");
+    let some = TaskConfig {
+        sidestep: Some(Sidestep { share: 0.25, ..s }),
+        ..plain.clone()
+    };
+    let steps = (0..2000)
+        .map(|_| draw_velocity(&some, &mut rng))
+        .filter(|c| c[0] <= 0.2 && c[1].abs() >= 0.2)
+        .count();
+    // 25 % sidesteps, plus the uniform draws that land there (18 % x 50 % of the rest).
+    assert!((550..850).contains(&steps), "{steps} of 2000");
+    for (key, bad) in [
+        ("task.sidestep.share", Sidestep { share: 1.5, ..s }),
+        (
+            "task.sidestep.vx_span",
+            Sidestep {
+                vx_span: f64::NAN,
+                ..s
+            },
+        ),
+        ("task.sidestep.vy_min", Sidestep { vy_min: 0.4, ..s }),
+    ] {
+        let cfg = TaskConfig {
+            sidestep: Some(bad),
+            ..plain.clone()
+        };
+        assert_eq!(cfg.validate().unwrap_err().0, key);
+    }
+}
+
 /// A task whose rewards `set` has changed (weight, sigma of one term) on 4 robots, each
 /// sent `command`; the named term's total after one step.
 fn goal_term_after_a_step(

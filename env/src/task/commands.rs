@@ -28,10 +28,22 @@ pub struct CommandDraw {
 
 /// Draws `(vx, vy, wz)` uniformly from the config's ranges, or, with probability
 /// `zero_command_share` (drawn only when above 0, so configs without it draw what they
-/// drew before), the zero command.
+/// drew before), the zero command, or with `sidestep`'s share a sidestep
+/// ([`crate::task::config::Sidestep`]; drawn only when configured).
 pub fn draw_velocity(cfg: &TaskConfig, rng: &mut impl Rng) -> [f64; 3] {
     if cfg.zero_command_share > 0.0 && rng.random_bool(cfg.zero_command_share) {
         return [0.0; 3];
+    }
+    if let Some(s) = &cfg.sidestep {
+        if rng.random_bool(s.share) {
+            let vx = uniform(rng, [cfg.vx[0], (cfg.vx[0] + s.vx_span).min(cfg.vx[1])]);
+            let vy = if rng.random_bool(0.5) {
+                uniform(rng, [s.vy_min, cfg.vy[1]])
+            } else {
+                -uniform(rng, [s.vy_min, -cfg.vy[0]])
+            };
+            return [vx, vy, uniform(rng, cfg.wz)];
+        }
     }
     [
         rng.random_range(cfg.vx[0]..cfg.vx[1]),

@@ -235,6 +235,32 @@ pub struct TaskConfig {
     /// episode replays (default).
     #[serde(default)]
     pub replay: Option<Replay>,
+    /// Sidestep commands at the bottom of the forward range ([`Sidestep`]); None: the
+    /// uniform draw alone (default).
+    #[serde(default)]
+    pub sidestep: Option<Sidestep>,
+}
+
+/// Sidesteps for a walking policy: a share of the velocity draws (at resets and at each
+/// resample, after the zero command) asks for little forward speed and a large lateral
+/// one,
+///
+/// `vx ~ U(vx_lo, vx_lo + vx_span)`, `|vy| ~ U(vy_min, vy_max)` on a random side, `wz`
+/// uniform,
+///
+/// where the uniform draw gives `|vy| >= vy_min` at `vx < vx_lo + vx_span` to a few per
+/// cent of the draws. An avoidance stack asks exactly this of a robot standing next to a
+/// wall. The lateral P(D) group still sets its own vy, so the sidesteps are heard in the
+/// open-loop and heading groups.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sidestep {
+    /// Share of the velocity draws that are sidesteps.
+    pub share: f64,
+    /// Width of the forward range above the bottom of `vx` (m/s).
+    pub vx_span: f64,
+    /// Smallest lateral speed (m/s), below the vy range's end on either side.
+    pub vy_min: f64,
 }
 
 /// The command-replay group (`super::replay`): a share of episodes hear a recorded
@@ -307,6 +333,7 @@ impl Default for TaskConfig {
             vx_rate_limit: None,
             weave: None,
             replay: None,
+            sidestep: None,
             min_pelvis_upright: 0.0,
             zero_command_share: 0.0,
             actor_history: 0,
@@ -424,6 +451,28 @@ impl TaskConfig {
                 return bad(
                     "heading_gain",
                     format!("must be finite and >= 0 (1/s), got {}", w.heading_gain),
+                );
+            }
+        }
+        if let Some(st) = &self.sidestep {
+            let bad = |key: &str, message: String| Err((format!("task.sidestep.{key}"), message));
+            if !(0.0..=1.0).contains(&st.share) {
+                return bad("share", format!("must be in [0, 1], got {}", st.share));
+            }
+            if !(st.vx_span.is_finite() && st.vx_span >= 0.0) {
+                return bad(
+                    "vx_span",
+                    format!("must be finite and >= 0 (m/s), got {}", st.vx_span),
+                );
+            }
+            let reach = (-self.vy[0]).min(self.vy[1]);
+            if !(st.vy_min.is_finite() && st.vy_min >= 0.0 && st.vy_min < reach) {
+                return bad(
+                    "vy_min",
+                    format!(
+                        "must be >= 0 and below the vy range's end on both sides ({reach} m/s), got {}",
+                        st.vy_min
+                    ),
                 );
             }
         }

@@ -35,7 +35,7 @@ pub mod rewards;
 pub mod state;
 pub mod terminations;
 
-pub use config::{LateralSteps, Replay, RewardConfig, TaskConfig, Weave};
+pub use config::{LateralSteps, Replay, RewardConfig, Sidestep, TaskConfig, Weave};
 pub use observations::{ACTOR_OBS, ACTOR_TERMS, CRITIC_OBS, CRITIC_TERMS};
 pub use outputs::{adjust_reference, clf_p, clf_weights, mimic_errors, NUM_JOINTS, NUM_OUTPUTS};
 pub use rewards::{reward_term_names, REWARD_TERMS};
