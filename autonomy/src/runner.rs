@@ -288,7 +288,9 @@ pub fn run_course_on<R: CourseRobot>(
         ..BodyCommand::default()
     };
     let mut have_map = false;
-    // Whether the final approach may head for the goal (`detour.goal_line_h`).
+    // The final approach: from here on the robot heads for the goal itself, once the line
+    // to it is clear (`detour.goal_line_h`).
+    let final_approach_from = course.length - 2.0 * stack.detour.lookahead;
     let mut goal_line_clear = true;
     let mut trace = vec![];
     let (mut reached, mut fell) = (false, false);
@@ -338,21 +340,17 @@ pub fn run_course_on<R: CourseRobot>(
         let model_speed = mpc.model_forward_speed(truth.yaw);
         let nominal = stack.mpc.limits.saturate_at(
             match ctrl.odometry() {
-                Some(odo)
-                    if odo.x >= course.length - 2.0 * stack.detour.lookahead && goal_line_clear =>
-                {
-                    toward(
-                        odo,
-                        [course.length, 0.0],
-                        speed,
-                        stack.control.heading_gain,
-                        stack
-                            .control
-                            .goal_approach
-                            .as_ref()
-                            .map(|g| (g, &stack.mpc.limits)),
-                    )
-                }
+                Some(odo) if odo.x >= final_approach_from && goal_line_clear => toward(
+                    odo,
+                    [course.length, 0.0],
+                    speed,
+                    stack.control.heading_gain,
+                    stack
+                        .control
+                        .goal_approach
+                        .as_ref()
+                        .map(|g| (g, &stack.mpc.limits)),
+                ),
                 _ => ctrl.command(speed, offset),
             },
             model_speed,

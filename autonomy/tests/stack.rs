@@ -21,6 +21,24 @@ fn course(obstacles: Vec<Obstacle>, length: f64) -> Course {
     }
 }
 
+/// The G1 stack config's text (`configs/autonomy/g1.toml`).
+fn g1_text() -> String {
+    std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../configs/autonomy/g1.toml"
+    ))
+    .unwrap()
+}
+
+/// The error of g1.toml with the value of its one `key = ...` line replaced by `bad` (the
+/// old value left behind a comment mark).
+fn g1_refusal(key: &str, bad: &str) -> String {
+    let text = g1_text().replace(&format!("{key} = "), &format!("{key} = {bad} #"));
+    StackConfig::parse(&text, "g1.toml")
+        .unwrap_err()
+        .to_string()
+}
+
 /// Lidar frames folded into a map with the robot at the origin.
 fn sensed_map(c: &Course, frames: usize) -> (OccupancyMap, KinematicRobot) {
     let stack = StackConfig::default();
@@ -483,11 +501,7 @@ fn the_mpc_turns_within_the_turning_envelope() {
     cfg.limits.turn_accel = 0.0;
     let out = CbfMpc::new(cfg).solve(&h, Pose2::default(), run);
     assert!((out.u0[2] - 0.75).abs() < 1e-2, "{:?}", out.u0);
-    let text = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../configs/autonomy/g1.toml"
-    ))
-    .unwrap();
+    let text = g1_text();
     let e = StackConfig::parse(&text.replace("turn_accel = ", "turn_accel = -1"), "g1.toml")
         .unwrap_err()
         .to_string();
@@ -498,11 +512,7 @@ fn the_mpc_turns_within_the_turning_envelope() {
 /// non-finite hold is refused by key, and a config without the key has none.
 #[test]
 fn the_gait_switch_hold_is_read_and_checked() {
-    let text = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../configs/autonomy/g1.toml"
-    ))
-    .unwrap();
+    let text = g1_text();
     let g1 = StackConfig::parse(&text, "g1.toml").unwrap();
     assert_eq!(g1.control.gait_switch_hold_s, Some(1.5));
     for bad in ["-1.0", "nan"] {
@@ -639,20 +649,11 @@ fn the_goal_approach_brakes_into_the_goal_region() {
         braked.time,
         free.time
     );
-    let text = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../configs/autonomy/g1.toml"
-    ))
-    .unwrap();
+    let text = g1_text();
     let g1 = StackConfig::parse(&text, "g1.toml").unwrap();
     assert!(g1.control.goal_approach.is_some());
     for bad in ["0.0", "nan"] {
-        let e = StackConfig::parse(
-            &text.replace("arrival_speed = ", &format!("arrival_speed = {bad} #")),
-            "g1.toml",
-        )
-        .unwrap_err()
-        .to_string();
+        let e = g1_refusal("arrival_speed", bad);
         assert!(
             e.contains("control.goal_approach") && e.contains("arrival_speed"),
             "{e}"
@@ -705,20 +706,11 @@ fn the_final_approach_waits_for_a_clear_line_to_the_goal() {
         waits.min_h > before.min_h + 0.2,
         "it passed the wall as close"
     );
-    let text = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../configs/autonomy/g1.toml"
-    ))
-    .unwrap();
+    let text = g1_text();
     let g1 = StackConfig::parse(&text, "g1.toml").unwrap();
     assert!(g1.detour.goal_line_h > 0.0);
     for bad in ["-1.0", "nan"] {
-        let e = StackConfig::parse(
-            &text.replace("goal_line_h = ", &format!("goal_line_h = {bad} #")),
-            "g1.toml",
-        )
-        .unwrap_err()
-        .to_string();
+        let e = g1_refusal("goal_line_h", bad);
         assert!(e.contains("detour.goal_line_h"), "{e}");
     }
 }
