@@ -853,3 +853,54 @@ fn a_replay_episode_hears_its_recording_then_draws_again() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The self-penetration term (`self_penetration`) pays `weight` per metre of the robot's
+/// own geoms pressed into each other: with both hips driven inward the legs press
+/// together, and the term is at least as deep as the legs' clearance measured on its own
+/// (`chase_env::clearance`); at weight 0 it is 0.
+#[test]
+fn the_self_penetration_term_is_as_deep_as_the_legs_press() {
+    use chase_env::clearance::LegClearance;
+    let idx = chase_env::task::reward_term_names()
+        .iter()
+        .position(|n| *n == "self_penetration")
+        .expect("a self_penetration term");
+    let run = |weight: f64| {
+        let mut cfg = TaskConfig {
+            slowest_reset_share: 0.0,
+            ..TaskConfig::default()
+        };
+        cfg.rewards.self_penetration = weight;
+        let mut t = task_with(4, cfg);
+        let clearance = LegClearance::new(&Robot::load_default().unwrap());
+        // Left hip roll (action 1) and right hip roll (action 7) toward their inward limits.
+        let mut action = vec![0.0; 4 * 21];
+        for i in 0..4 {
+            action[i * 21 + 1] = -20.0;
+            action[i * 21 + 7] = 20.0;
+        }
+        let (mut deepest, mut pressed) = (0.0_f64, 0.0_f64);
+        for _ in 0..25 {
+            let _ = t.step(&action);
+            let term = t.reward_terms()[idx];
+            let legs: f64 = t
+                .leg_clearances(&clearance)
+                .iter()
+                .map(|c| (-c).max(0.0))
+                .sum::<f64>()
+                / 4.0;
+            if legs > pressed {
+                pressed = legs;
+                deepest = term;
+            }
+        }
+        (deepest, pressed)
+    };
+    let (term, legs) = run(-1.0);
+    assert!(legs > 0.003, "the legs press {legs} m together");
+    assert!(
+        term <= -legs + 1e-6,
+        "term {term} for legs pressed {legs} m"
+    );
+    assert_eq!(run(0.0).0, 0.0);
+}

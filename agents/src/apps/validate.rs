@@ -88,6 +88,9 @@ pub fn validate(c: &TrainConfig) -> Result<(), Invalid> {
         ("torque_limit", r.torque_limit),
         ("joint_limit", r.joint_limit),
         ("undesired_contact", r.undesired_contact),
+        ("self_penetration", r.self_penetration),
+        ("goal_forward", r.goal_forward),
+        ("goal_lateral", r.goal_lateral),
         ("mimic", r.mimic),
     ] {
         within(w, -1e6, 1e6, &format!("task.rewards.{key}"))?;

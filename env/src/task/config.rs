@@ -39,8 +39,18 @@ pub struct RewardConfig {
     pub torque_limit: f64,
     /// sum of violations of the soft joint limits (rad).
     pub joint_limit: f64,
-    /// Contacts of non-foot geoms with the floor.
+    /// Contacts of non-foot geoms with the floor or with the robot's other geoms (a count).
     pub undesired_contact: f64,
+    /// `sum max(0, -dist)` (m) over the contacts between two of the robot's own geoms: how
+    /// deep one leg presses into the other (or an arm into the torso). `undesired_contact`
+    /// counts such a contact the same at 0.1 mm and at 20 mm, and not at all between the
+    /// feet's corner spheres; this term grows with the depth, so a policy that already
+    /// touches its legs together is pulled apart by how far it presses. Leg clearance
+    /// (`chase_env::clearance`) is the same quantity measured between the legs' geoms,
+    /// contact or not. Weight per metre, e.g. -200: a 10 mm press costs 2 a second
+    /// (default 0 = off).
+    #[serde(default)]
+    pub self_penetration: f64,
     /// Weight of each of the 10 mimic groups exp(-||z - z_d||^2 / sigma_z) (the paper's
     /// mimic ablation: 1.5 each with the CLF terms at 0) (default 0 = off).
     #[serde(default)]
@@ -122,6 +132,7 @@ impl Default for RewardConfig {
             torque_limit: -1.0,
             joint_limit: -1.0,
             undesired_contact: -0.1,
+            self_penetration: 0.0,
             mimic: 0.0,
             mimic_sigma: default_mimic_sigma(),
             goal_forward: 0.0,

@@ -68,6 +68,7 @@ pub struct RunningTask {
     clf: Clf,
     tasks: Vec<EnvTask>,
     non_foot_geoms: Vec<bool>,
+    robot_geoms: Vec<bool>,
     /// How the episodes ended since the last [`RunningTask::take_episode_ends`].
     ends: terminations::EpisodeEnds,
     /// The replay group's recording (`task.replay`), once given.
@@ -113,6 +114,9 @@ impl RunningTask {
         let non_foot_geoms = (0..robot.model.ngeom())
             .map(|g| robot.model.geom_conaffinity()[g] != 0 && !feet.contains(&g))
             .collect();
+        let robot_geoms = (0..robot.model.ngeom())
+            .map(|g| robot.model.geom_bodyid()[g] != 0)
+            .collect();
         let frame_partners = library.frame_partners();
         let roll_joints = lateral::RollJoints::of(&robot);
         let mut t = RunningTask {
@@ -125,6 +129,7 @@ impl RunningTask {
             frame_partners,
             roll_joints,
             non_foot_geoms,
+            robot_geoms,
             ends: terminations::EpisodeEnds::new(),
             recording: None,
         };
@@ -336,6 +341,7 @@ impl RunningTask {
             prev_action: &t.prev_action,
             foot_touchdown: t.foot_touchdown,
             non_foot_geoms: &self.non_foot_geoms,
+            robot_geoms: &self.robot_geoms,
         };
         let mut terms = std::mem::take(&mut t.reward_terms);
         let total = rewards::evaluate(&inputs, &mut terms) * dt;

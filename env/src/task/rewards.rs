@@ -53,6 +53,8 @@ pub struct RewardInputs<'a> {
     pub foot_touchdown: [f64; 3],
     /// Per geom: a non-foot geom that collides.
     pub non_foot_geoms: &'a [bool],
+    /// Per geom: one of the robot's own (not on the world body).
+    pub robot_geoms: &'a [bool],
 }
 
 /// One reward term: `weight(config) * value(inputs)`.
@@ -175,6 +177,16 @@ fn undesired_contact(i: &RewardInputs) -> f64 {
         .filter(|ct| nf[ct.geom[0] as usize] || nf[ct.geom[1] as usize])
         .count() as f64
 }
+/// `sum max(0, -dist)` over the contacts whose two geoms are both the robot's.
+fn self_penetration(i: &RewardInputs) -> f64 {
+    let robot = i.robot_geoms;
+    i.data
+        .contacts()
+        .iter()
+        .filter(|ct| robot[ct.geom[0] as usize] && robot[ct.geom[1] as usize])
+        .map(|ct| (-ct.dist).max(0.0))
+        .sum()
+}
 fn mimic(i: &RewardInputs) -> f64 {
     mimic_errors(i.eta)
         .iter()
@@ -249,6 +261,11 @@ pub const REWARD_TERMS: &[RewardTerm] = &[
         name: "undesired_contact",
         weight: |c| c.undesired_contact,
         value: undesired_contact,
+    },
+    RewardTerm {
+        name: "self_penetration",
+        weight: |c| c.self_penetration,
+        value: self_penetration,
     },
     RewardTerm {
         name: "mimic",
