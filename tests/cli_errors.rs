@@ -500,3 +500,80 @@ fn an_error_prints_no_backtrace_even_with_rust_backtrace_set() {
     assert!(!stderr.to_lowercase().contains("backtrace"), "{stderr}");
     assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
 }
+
+/// Session 17's bad-input probe: values that hung, panicked or wrote NaN are refused by
+/// key or flag before any work, an unusable `--out` costs nothing, and files that are not
+/// the command's own kind are not replaced.
+#[test]
+fn stack_values_that_hung_or_wrote_nan_are_refused_by_key_and_other_files_are_kept() {
+    let d = temp("probe17");
+    let stack = std::fs::read_to_string(root().join("configs/autonomy/stack.toml")).unwrap();
+    for (line, key) in [
+        ("step = ", "detour.step"),
+        ("blur_sigma_cells = ", "map.blur_sigma_cells"),
+        ("control_hz = ", "control_hz"),
+        ("sigma = ", "filter.sigma"),
+    ] {
+        let spoiled: String = stack
+            .lines()
+            .map(|l| {
+                if l.starts_with(line) {
+                    format!(
+                        "{line}{}",
+                        if key == "filter.sigma" {
+                            "-1.0"
+                        } else {
+                            "1e308"
+                        }
+                    )
+                } else {
+                    l.to_string()
+                }
+            })
+            .collect::<Vec<_>>()
+            .join("\n");
+        assert_ne!(spoiled, stack, "{line} is in stack.toml");
+        let cfg = d.join(format!("{key}.toml"));
+        std::fs::write(&cfg, spoiled).unwrap();
+        let out = d.join(format!("out-{key}"));
+        refused(
+            &[
+                "course",
+                "run",
+                "--config",
+                cfg.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ],
+            key,
+        );
+    }
+    refused(&["course", "bench", "--seeds", "0"], "--seeds");
+    refused(&["bench", "sim", "--seconds", "0"], "--seconds");
+    refused(&["bench", "sim", "--decimation", "1000000"], "--decimation");
+    // An --out that is a file is refused before the run, and the file is kept.
+    let file = d.join("a-file");
+    std::fs::write(&file, "keep me").unwrap();
+    refused(
+        &[
+            "course",
+            "run",
+            "--seed",
+            "1",
+            "--out",
+            file.to_str().unwrap(),
+        ],
+        "--out",
+    );
+    refused(
+        &[
+            "export",
+            "checkpoints/running-brake2",
+            "--out",
+            file.to_str().unwrap(),
+        ],
+        "not replaced",
+    );
+    refused(&["course", "write", file.to_str().unwrap()], "not replaced");
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "keep me");
+}

@@ -28,3 +28,4 @@ pub mod poisson;
 pub mod replay;
 pub mod report;
 pub mod runner;
+pub mod stack_ranges;

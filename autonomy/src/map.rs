@@ -58,6 +58,9 @@ pub struct ConfigValueError {
     pub message: String,
 }
 
+/// Largest Gaussian blur sigma (cells).
+pub const MAX_BLUR_SIGMA_CELLS: f64 = 10.0;
+
 /// Largest map side in cells (a million cells; the Poisson grid is as large per slice).
 pub const MAX_CELLS_PER_SIDE: usize = 1000;
 
@@ -106,8 +109,20 @@ impl MapConfig {
                 "need 0 < occupied_off <= occupied_on < 1".into(),
             ));
         }
-        if self.blur_sigma_cells < 0.0 || self.beta_up <= 0.0 || self.beta_down <= 0.0 {
-            return Err(bad("beta_up", "rates must be > 0 and sigma >= 0".into()));
+        // The blur kernel spans +-2 sigma cells: a bound keeps it a few dozen taps.
+        if !(0.0..=MAX_BLUR_SIGMA_CELLS).contains(&self.blur_sigma_cells) {
+            return Err(bad(
+                "blur_sigma_cells",
+                format!(
+                    "must be in [0, {MAX_BLUR_SIGMA_CELLS}], got {}",
+                    self.blur_sigma_cells
+                ),
+            ));
+        }
+        for (key, rate) in [("beta_up", self.beta_up), ("beta_down", self.beta_down)] {
+            if !(rate.is_finite() && rate > 0.0) {
+                return Err(bad(key, format!("must be finite and > 0, got {rate}")));
+            }
         }
         Ok(())
     }

@@ -142,7 +142,9 @@ pub struct RunResult {
     /// stand-in.
     pub leg_clearance: Option<f64>,
     /// Why the run failed: "goal unreachable" (no free way for the body into the goal
-    /// region), "fall", "timeout" (the goal region not reached in time) or "collision";
+    /// region), "non-finite state" (the stack's command or the robot's pose stopped being
+    /// finite numbers), "fall", "timeout" (the goal region not reached in time) or
+    /// "collision";
     /// `None` on success.
     pub failure: Option<String>,
     /// Control ticks with at least one robot-obstacle contact.
@@ -293,7 +295,7 @@ pub fn run_course_on<R: CourseRobot>(
     let final_approach_from = course.length - 2.0 * stack.detour.lookahead;
     let mut goal_line_clear = true;
     let mut trace = vec![];
-    let (mut reached, mut fell) = (false, false);
+    let (mut reached, mut fell, mut diverged) = (false, false, false);
     let mut k = 0usize;
     while robot.time() < time_limit {
         let truth = robot.pose();
@@ -434,11 +436,19 @@ pub fn run_course_on<R: CourseRobot>(
         if video.is_some() {
             robot.capture(&course_markers(course, &points))?;
         }
+        let p = robot.pose();
+        if ![p.x, p.y, p.yaw, cmd.vx, cmd.vy, cmd.wz]
+            .iter()
+            .all(|v| v.is_finite())
+        {
+            // Not a timeout: the run cannot go on, and its figures would be NaN.
+            diverged = true;
+            break;
+        }
         if robot.fallen() {
             fell = true;
             break;
         }
-        let p = robot.pose();
         if (p.x - course.length).hypot(p.y) <= course.goal_radius {
             reached = true;
             break;
@@ -449,6 +459,8 @@ pub fn run_course_on<R: CourseRobot>(
     // through an obstacle.
     let failure = if !course.goal_reachable() {
         Some("goal unreachable")
+    } else if diverged {
+        Some("non-finite state")
     } else if fell {
         Some("fall")
     } else if !reached {
@@ -595,6 +607,7 @@ impl StackConfig {
             key: key.to_string(),
             message,
         };
+        crate::stack_ranges::check(self).map_err(|(key, message)| bad(&key, message))?;
         self.map.validate().map_err(|e| bad(&e.key, e.message))?;
         let p = &self.poisson;
         if p.yaw_slices == 0 || p.yaw_slices > 72 {

@@ -408,18 +408,24 @@ impl RobotConfig {
             key: key.to_string(),
             message,
         };
-        let positive = |key: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
+        // Each number is positive and below a bound no robot of this kind comes near (a
+        // 1e308 gain is an inf stiffness, a 1e308 base height a robot out of the world).
+        let within = |key: &str, v: f64, hi: f64| {
+            if v.is_finite() && v > 0.0 && v <= hi {
                 Ok(())
             } else {
-                Err(bad(key, format!("must be a positive number, got {v}")))
+                Err(bad(key, format!("must be in (0, {hi}], got {v:e}")))
             }
         };
-        positive("base_height", self.base_height)?;
-        positive("pd.natural_frequency_hz", self.pd.natural_frequency_hz)?;
-        positive("pd.damping_ratio", self.pd.damping_ratio)?;
-        positive("pd.gain_scale", self.pd.gain_scale)?;
-        positive("pd.action_scale_factor", self.pd.action_scale_factor)?;
+        within("base_height", self.base_height, 5.0)?;
+        within(
+            "pd.natural_frequency_hz",
+            self.pd.natural_frequency_hz,
+            100.0,
+        )?;
+        within("pd.damping_ratio", self.pd.damping_ratio, 100.0)?;
+        within("pd.gain_scale", self.pd.gain_scale, 100.0)?;
+        within("pd.action_scale_factor", self.pd.action_scale_factor, 100.0)?;
         if self.pd.groups.is_empty() {
             return Err(bad(
                 "pd.groups",
@@ -427,9 +433,13 @@ impl RobotConfig {
             ));
         }
         for (i, g) in self.pd.groups.iter().enumerate() {
-            positive(&format!("pd.groups[{i}].armature"), g.armature)?;
-            positive(&format!("pd.groups[{i}].effort"), g.effort)?;
-            positive(&format!("pd.groups[{i}].velocity_limit"), g.velocity_limit)?;
+            within(&format!("pd.groups[{i}].armature"), g.armature, 10.0)?;
+            within(&format!("pd.groups[{i}].effort"), g.effort, 1e4)?;
+            within(
+                &format!("pd.groups[{i}].velocity_limit"),
+                g.velocity_limit,
+                1e3,
+            )?;
             if g.joints.is_empty() {
                 return Err(bad(&format!("pd.groups[{i}].joints"), "empty".into()));
             }
@@ -473,8 +483,8 @@ impl RobotConfig {
                 "needs at least 3 corners".into(),
             ));
         }
-        positive("collision.corner_radius", c.corner_radius)?;
-        positive("collision.foot_friction", c.foot_friction)?;
+        within("collision.corner_radius", c.corner_radius, 0.2)?;
+        within("collision.foot_friction", c.foot_friction, 10.0)?;
         self.sim
             .validate()
             .map_err(|(k, m)| bad(&format!("sim.{k}"), m))?;
@@ -485,10 +495,20 @@ impl RobotConfig {
 impl SimOptions {
     /// Checks ranges; on error returns (key, message).
     pub fn validate(&self) -> Result<(), (String, String)> {
-        if !(self.timestep.is_finite() && self.timestep > 0.0 && self.timestep <= 0.05) {
+        // Below 10 us a second of simulation is over 100 000 steps (a run that never ends).
+        if !(self.timestep.is_finite() && self.timestep >= 1e-5 && self.timestep <= 0.05) {
             return Err((
                 "timestep".into(),
-                format!("must lie in (0, 0.05] s, got {}", self.timestep),
+                format!("must lie in [1e-5, 0.05] s, got {:e}", self.timestep),
+            ));
+        }
+        if self.iterations > 10_000 || self.ls_iterations > 10_000 {
+            return Err((
+                "iterations".into(),
+                format!(
+                    "iterations and ls_iterations must be at most 10000, got {} and {}",
+                    self.iterations, self.ls_iterations
+                ),
             ));
         }
         if self.iterations < 1 {

@@ -90,8 +90,12 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
         }
         _ => {}
     }
+    // Every error names the path it is about (an io::Error alone names none).
+    fn about(p: &Path) -> impl Fn(std::io::Error) -> std::io::Error + '_ {
+        move |e| std::io::Error::new(e.kind(), format!("{}: {e}", p.display()))
+    }
     if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent)?;
+        std::fs::create_dir_all(parent).map_err(about(parent))?;
     }
     let name = path
         .file_name()
@@ -111,7 +115,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
     }
-    result
+    result.map_err(about(path))
 }
 
 /// The first non-finite number of `value` (as its dotted key and the value), if any: JSON

@@ -304,6 +304,11 @@ fn retarget(
 }
 
 fn train(config: PathBuf, iterations: usize, out: PathBuf) -> Result<()> {
+    anyhow::ensure!(
+        (1..=10_000).contains(&iterations),
+        "--iterations must be in [1, 10000], got {iterations}"
+    );
+    crate::cli::output_folder(&out)?;
     let cfg = chase_agents::train::TrainConfig::load(&crate::cli::input_or_default(
         &config,
         crate::cli::TRAIN_CONFIG,
@@ -391,10 +396,21 @@ fn sim(
     reps: usize,
     out: PathBuf,
 ) -> Result<()> {
+    for (flag, v, hi) in [
+        ("--reps", reps, 1000),
+        ("--envs", envs, 4096),
+        ("--decimation", decimation, 100),
+    ] {
+        anyhow::ensure!(
+            (1..=hi).contains(&v),
+            "{flag} must be in [1, {hi}], got {v}"
+        );
+    }
     anyhow::ensure!(
-        reps >= 1 && envs >= 1 && decimation >= 1,
-        "--reps, --envs and --decimation must be >= 1"
+        seconds.is_finite() && seconds > 0.0 && seconds <= 3600.0,
+        "--seconds must be in (0, 3600], got {seconds}"
     );
+    crate::cli::output_folder(&out)?;
     let robot_path = crate::cli::input_or_default(&robot_path, crate::cli::ROBOT);
     let mut cfg = RobotConfig::load(&robot_path)?;
     cfg.sim.timestep = 0.02 / decimation as f64;

@@ -260,6 +260,15 @@ pub fn run(args: Args) -> Result<()> {
     match args.which {
         Command::Write { kind, seed, file } => {
             let c = Course::generate(kind.into(), seed);
+            // A course file may be replaced by another; any other file is left alone.
+            if file.is_file() {
+                Course::load(&file).map_err(|e| {
+                    anyhow::anyhow!(
+                        "{} is there and is not a course file ({e}); not replaced",
+                        file.display()
+                    )
+                })?;
+            }
             write_atomic(&file, c.to_toml().as_bytes())?;
             println!(
                 "wrote {} ({} obstacles, {} m)",
@@ -279,6 +288,7 @@ pub fn run(args: Args) -> Result<()> {
             out,
             video,
         } => {
+            crate::cli::output_folder(&out)?;
             anyhow::ensure!(
                 speed > 0.0 && speed.is_finite(),
                 "--speed must be > 0, got {speed}"
@@ -383,6 +393,9 @@ pub fn run(args: Args) -> Result<()> {
             robot,
             out,
         } => {
+            crate::cli::output_folder(&out)?;
+            anyhow::ensure!(seeds >= 1, "--seeds: at least 1 course a speed, got 0");
+            anyhow::ensure!(!speeds.is_empty(), "--speeds: at least one speed");
             for &v in &speeds {
                 anyhow::ensure!(v > 0.0 && v.is_finite(), "--speeds: {v} must be > 0");
             }

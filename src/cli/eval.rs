@@ -264,6 +264,7 @@ pub fn run(args: Args) -> Result<()> {
             seed,
             out,
         } => {
+            crate::cli::output_folder(&out)?;
             let segments = chase_agents::startstop::parse_schedule(&schedule)?;
             let robot = std::sync::Arc::new(chase_env::Robot::from_config_file(
                 &input_or_default(&robot, crate::cli::ROBOT),
@@ -417,6 +418,7 @@ pub fn run(args: Args) -> Result<()> {
             robot,
             out,
         } => {
+            crate::cli::output_folder(&out)?;
             let r = eval::running_target(
                 &policy_for(&policy, speed, &input_or_default(&robot, crate::cli::ROBOT))?,
                 &input_or_default(&library, crate::cli::LIBRARY),
@@ -462,6 +464,7 @@ pub fn run(args: Args) -> Result<()> {
             seed,
             out,
         } => {
+            crate::cli::output_folder(&out)?;
             let configs = sim2sim::variants(&input_or_default(&variants, crate::cli::SIM2SIM))?;
             println!(
                 "{:<22} {:>9} {:>13} {:>6} {:>22} {:>10} {:>11}",
@@ -541,6 +544,7 @@ pub fn run(args: Args) -> Result<()> {
             seed,
             out,
         } => {
+            crate::cli::output_folder(&out)?;
             anyhow::ensure!(trials > 0, "--trials must be >= 1");
             // Each speed on the policy of the set that runs it (one file: that policy).
             let mut res = vec![];

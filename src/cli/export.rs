@@ -22,6 +22,19 @@ pub struct Args {
 /// before the file is moved into place.
 pub fn run(args: Args) -> Result<()> {
     let out = args.out.unwrap_or_else(|| args.run.join("policy.pt"));
+    // Replacing an earlier export is what --out is for; replacing some other file is not.
+    for (flag, path, ext) in [
+        ("--out", Some(&out), "pt"),
+        ("--samples", args.samples.as_ref(), "json"),
+    ] {
+        if let Some(p) = path.filter(|p| p.is_file()) {
+            anyhow::ensure!(
+                p.extension().is_some_and(|e| e == ext),
+                "{flag} {}: a file that is not a .{ext} is there; not replaced",
+                p.display()
+            );
+        }
+    }
     let (meta, agreement) = export_run(&crate::cli::input(&args.run), &out)?;
     println!(
         "wrote {} ({} joints, {} observations, config {}); reloaded, its actions on {} \

@@ -27,6 +27,23 @@ pub fn input_or_default(path: &Path, default: &str) -> std::path::PathBuf {
     chase_env::config::cli_path(path, Some(default))
 }
 
+/// Makes sure `--out` names a folder this process can write, before any work is done, so a
+/// bad `--out` costs nothing: creates it (and its parents), then writes and removes a
+/// probe file in it.
+pub fn output_folder(out: &Path) -> anyhow::Result<()> {
+    use anyhow::Context;
+    if out.exists() && !out.is_dir() {
+        anyhow::bail!("--out {}: exists and is not a folder", out.display());
+    }
+    std::fs::create_dir_all(out)
+        .with_context(|| format!("--out {}: cannot create the folder", out.display()))?;
+    let probe = out.join(format!(".chase-write-probe.{}", std::process::id()));
+    std::fs::write(&probe, b"")
+        .with_context(|| format!("--out {}: cannot write into the folder", out.display()))?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
+}
+
 pub mod bench;
 pub mod course;
 pub mod eval;

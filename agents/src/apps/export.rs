@@ -13,6 +13,9 @@ use tch::{nn, CModule, Kind, Tensor};
 /// Name of the metadata record inside the archive.
 pub const METADATA_FILE: &str = "chase_metadata.json";
 
+/// The newest metadata format this chase writes and reads (3: the observation history).
+pub const METADATA_FORMAT: u32 = 3;
+
 /// Everything a client needs to run the policy with nothing else.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -349,6 +352,51 @@ impl PolicyMetadata {
         }
         if !close(&self.kp, &robot.kp) || !close(&self.kd, &robot.kd) {
             return Err(bad("PD gains differ".into()));
+        }
+        if !(1..=METADATA_FORMAT).contains(&self.format) {
+            return Err(bad(format!(
+                "metadata format {} (this chase reads formats 1 to {METADATA_FORMAT})",
+                self.format
+            )));
+        }
+        for (key, dt) in [
+            ("physics_dt", self.physics_dt),
+            ("policy_dt", self.policy_dt),
+        ] {
+            if !(dt.is_finite() && dt > 0.0 && dt <= 1.0) {
+                return Err(bad(format!("{key} = {dt}: must be in (0, 1] s")));
+            }
+        }
+        let scale = chase_env::task::observations::COMMAND_SCALE;
+        if self.command_scale != [scale; 3] {
+            return Err(bad(format!(
+                "command_scale {:?}: the observation scales commands by {scale}",
+                self.command_scale
+            )));
+        }
+        // The deployment record is what an outside client runs from: it must be the
+        // robot's, or a client and chase would run two different robots.
+        if let Some(d) = &self.deployment {
+            for (key, ours, robots) in [
+                ("effort_limit", &d.effort_limit, &robot.effort),
+                ("armature", &d.armature, &robot.armature),
+                ("velocity_limit", &d.velocity_limit, &robot.velocity_limit),
+            ] {
+                if !close(ours, robots) {
+                    let j = ours
+                        .iter()
+                        .zip(robots.iter())
+                        .position(|(a, b)| (a - b).abs() > 1e-9 * (1.0 + b.abs()))
+                        .unwrap_or(ours.len().min(robots.len()));
+                    return Err(bad(format!(
+                        "deployment.{key} differs from the robot's at joint {j} ({:?} against {:?}; {} values against {})",
+                        ours.get(j),
+                        robots.get(j),
+                        ours.len(),
+                        robots.len()
+                    )));
+                }
+            }
         }
         if self.observation != running_observation_layout() {
             return Err(bad(format!(

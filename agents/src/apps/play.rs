@@ -119,7 +119,7 @@ fn export_checked(
         &config_json,
     );
     meta.config_hash = fnv_hash(&config_json);
-    meta.format = 3;
+    meta.format = crate::export::METADATA_FORMAT;
     meta.observation_history = cfg.task.actor_history;
     meta.deployment = Some(deployment(&robot, &lib, &trained, &cfg)?);
     meta.training = Some(training_record(run_dir, &record, &cfg)?);

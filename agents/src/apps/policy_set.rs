@@ -120,6 +120,17 @@ impl PolicySetFile {
                     "policies must be listed by increasing speed".into(),
                 ));
             }
+            // No speed between two policies' ranges that neither trained on.
+            if i > 0 && lo > self.policy[i - 1].vx[1] {
+                return Err((
+                    format!("policy[{i}].vx"),
+                    format!(
+                        "starts at {lo} m/s, above policy[{}]'s end {}: the ranges must meet or overlap",
+                        i - 1,
+                        self.policy[i - 1].vx[1]
+                    ),
+                ));
+            }
         }
         if let Some(r) = self.forward_rate_limit {
             if !(r.is_finite() && r > 0.0) {
@@ -436,6 +447,13 @@ mod tests {
         let mut bad = two();
         bad.policy[1].vx = [0.0, 0.5];
         assert!(bad.validate().unwrap_err().0.starts_with("policy[1]"));
+        let mut bad = two();
+        bad.policy[0].vx = [0.0, 0.9];
+        let (key, msg) = bad.validate().unwrap_err();
+        assert!(
+            key == "policy[1].vx" && msg.contains("meet"),
+            "{key}: {msg}"
+        );
         let mut bad = two();
         bad.policy[0].vx = [f64::NAN, 1.0];
         assert_eq!(bad.validate().unwrap_err().0, "policy[0].vx");

@@ -502,17 +502,28 @@ impl TaskConfig {
                 format!("must be >= 0 and sum to 1, got {sum}"),
             ));
         }
-        for (k, r) in [
-            ("task.vx", self.vx),
-            ("task.vy", self.vy),
-            ("task.wz", self.wz),
-            ("task.resample_s", self.resample_s),
-            ("task.lateral_kp", self.lateral_kp),
-            ("task.lateral_kd", self.lateral_kd),
-            ("task.lateral_target", self.lateral_target),
+        // Each range inside a bound no command of a humanoid comes near: a 1e308 m/s
+        // command makes every reward term NaN on the first step.
+        for (k, r, bound) in [
+            ("task.vx", self.vx, 20.0),
+            ("task.vy", self.vy, 20.0),
+            ("task.wz", self.wz, 20.0),
+            ("task.resample_s", self.resample_s, 3600.0),
+            ("task.lateral_kp", self.lateral_kp, 100.0),
+            ("task.lateral_kd", self.lateral_kd, 100.0),
+            ("task.lateral_target", self.lateral_target, 100.0),
         ] {
             if r[0].is_nan() || r[1].is_nan() || r[0] >= r[1] {
                 return Err((k.into(), format!("need lo < hi, got [{}, {}]", r[0], r[1])));
+            }
+            if r[0] < -bound || r[1] > bound {
+                return Err((
+                    k.into(),
+                    format!(
+                        "must lie in [-{bound}, {bound}], got [{:e}, {:e}]",
+                        r[0], r[1]
+                    ),
+                ));
             }
         }
         if self.decimation == 0 || self.episode_s <= 0.0 {
