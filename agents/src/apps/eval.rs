@@ -293,6 +293,11 @@ pub fn velocity_tracking(
     threads: usize,
     seed: u64,
 ) -> Result<Vec<SpeedResult>, TrainError> {
+    if !(1..=4096).contains(&trials) {
+        return Err(TrainError::Refused(format!(
+            "--trials {trials}: must be in [1, 4096]"
+        )));
+    }
     check_run_size(trials, 14.0, threads)?;
     let robot = Arc::new(Robot::from_config_file(robot_config)?);
     let (policy, lib) = policy_and_library(policy_path, library, &robot, speeds)?;

@@ -325,6 +325,13 @@ impl PolicyMetadata {
             path: path.to_string(),
             message,
         };
+        if self.joint_names.len() != robot.joint_names.len() {
+            return Err(bad(format!(
+                "the policy drives {} joints, the robot has {}",
+                self.joint_names.len(),
+                robot.joint_names.len()
+            )));
+        }
         if self.joint_names != robot.joint_names {
             let i = self
                 .joint_names
