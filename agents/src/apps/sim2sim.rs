@@ -33,6 +33,11 @@ pub fn variants(dir: &Path) -> Result<Vec<(String, PathBuf)>, TrainError> {
         .filter(|p| p.extension().and_then(|x| x.to_str()) == Some("toml"))
         .collect();
     found.sort();
+    // Every variant is read and checked before the first row runs, so a bad one costs
+    // nothing.
+    for p in &found {
+        RobotConfig::load(p).map_err(|e| TrainError::Refused(format!("variant {e}")))?;
+    }
     Ok(
         std::iter::once((TRAINING_LABEL.to_string(), RobotConfig::default_path()))
             .chain(found.into_iter().map(|p| {
