@@ -86,6 +86,8 @@ pub enum CourseError {
 
 /// Largest obstacle coordinate and course length accepted (m).
 pub const MAX_COORDINATE: f64 = 1000.0;
+/// Shortest wall (m): MuJoCo cannot build a box of zero length.
+pub const MIN_WALL_LENGTH: f64 = 0.01;
 
 /// Radius of the start area that must stay free (m).
 pub const START_CLEARANCE: f64 = 0.6;
@@ -183,10 +185,14 @@ impl Course {
         }
         if !(self.goal_radius.is_finite()
             && self.goal_radius > 0.0
+            && self.goal_radius < 0.5 * self.length
             && self.obstacle_height.is_finite()
             && self.obstacle_height > 0.0)
         {
-            return Err(bad("goal_radius and obstacle_height must be > 0".into()));
+            return Err(bad(format!(
+                "goal_radius must be in (0, length / 2) and obstacle_height > 0, got {} and {}",
+                self.goal_radius, self.obstacle_height
+            )));
         }
         for (i, o) in self.obstacles.iter().enumerate() {
             let coords: Vec<(&str, f64)> = match o {
@@ -209,10 +215,18 @@ impl Course {
                 Obstacle::Post { radius, .. } => *radius,
                 Obstacle::Wall { thickness, .. } => *thickness,
             };
-            if !(size.is_finite() && size > 0.0) {
+            if !(size.is_finite() && size > 0.0 && size <= MAX_COORDINATE) {
                 return Err(bad(format!(
-                    "obstacles[{i}]: radius/thickness must be > 0, got {size}"
+                    "obstacles[{i}]: radius/thickness must be in (0, {MAX_COORDINATE}] m, got {size}"
                 )));
+            }
+            if let Obstacle::Wall { from, to, .. } = o {
+                let len = (to[0] - from[0]).hypot(to[1] - from[1]);
+                if len < MIN_WALL_LENGTH {
+                    return Err(bad(format!(
+                        "obstacles[{i}]: a wall from {from:?} to {to:?} is {len:.3} m long, at least {MIN_WALL_LENGTH} m"
+                    )));
+                }
             }
             let d = o.distance(0.0, 0.0);
             if d < START_CLEARANCE {

@@ -441,6 +441,17 @@ fn a_course_with_a_non_finite_or_far_obstacle_is_refused_by_key() {
             "{x}: {e}"
         );
     }
+    // A wall of no length (MuJoCo cannot build it) and a goal region wider than the
+    // course (success at the start) are refused by what they are.
+    let wall = "format = 1\nname = \"t\"\nlength = 10.0\ngoal_radius = 0.5\nobstacle_height = 1.0\n\n[[obstacles]]\nkind = \"wall\"\nfrom = [5.0, 1.0]\nto = [5.0, 1.0]\nthickness = 0.2\n";
+    let e = Course::parse(wall, "c.toml").unwrap_err().to_string();
+    assert!(
+        e.contains("c.toml") && e.contains("obstacles[0]: a wall"),
+        "{e}"
+    );
+    let wide = text("5.0").replace("goal_radius = 0.5", "goal_radius = 1e308");
+    let e = Course::parse(&wide, "c.toml").unwrap_err().to_string();
+    assert!(e.contains("goal_radius"), "{e}");
 }
 
 #[test]
