@@ -375,9 +375,21 @@ impl RobotConfig {
         let table = load_overlay(path, 0)?;
         check_finite(&table, path)?;
         let cfg = RobotConfig::deserialize(toml::Value::Table(table)).map_err(|e| {
+            // A file without a base is its own document: parsed from its text, the error
+            // points at the line and column (a merged overlay has no text to point into).
+            let from_text = std::fs::read_to_string(path)
+                .ok()
+                .filter(|t| {
+                    !parse_toml::<toml::Table>(t, path).is_ok_and(|t| t.contains_key("base"))
+                })
+                .and_then(|t| toml::from_str::<RobotConfig>(&t).err());
             ConfigError::Parse {
                 path: path.to_path_buf(),
-                message: e.to_string().trim_end().to_string(),
+                message: from_text
+                    .map(|e| e.to_string())
+                    .unwrap_or_else(|| e.to_string())
+                    .trim_end()
+                    .to_string(),
             }
         })?;
         cfg.validate(path)?;
