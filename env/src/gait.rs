@@ -397,21 +397,48 @@ impl GaitLibrary {
             if g.stance > 1 {
                 return Err(bad(format!("gaits[{i}]: stance {} (0 or 1)", g.stance)));
             }
-            if g.domains.is_empty()
-                || g.domains.iter().any(|d| {
-                    !d.duration.is_finite()
-                        || d.duration <= 0.0
-                        || d.joints.len() != self.joint_names.len()
-                        || d.joint_vel.len() != self.joint_names.len()
-                        || d.frames.len() != self.frames.len()
-                        || !d.joints.iter().chain(&d.joint_vel).all(curve_ok)
-                        || !d.frames.iter().all(frame_ok)
-                })
-            {
-                return Err(bad(format!(
-                    "gaits[{i}] ({} m/s): malformed domains",
-                    g.speed
-                )));
+            if g.domains.is_empty() {
+                return Err(bad(format!("gaits[{i}] ({} m/s): no domains", g.speed)));
+            }
+            let (nj, nf) = (self.joint_names.len(), self.frames.len());
+            for (k, d) in g.domains.iter().enumerate() {
+                let problem = if !(d.duration.is_finite() && d.duration > 0.0) {
+                    Some(format!("duration {}", d.duration))
+                } else if d.joints.len() != nj || d.joint_vel.len() != nj {
+                    Some(format!(
+                        "{} joint and {} joint-velocity curves for {nj} joints",
+                        d.joints.len(),
+                        d.joint_vel.len()
+                    ))
+                } else if d.frames.len() != nf {
+                    Some(format!("{} frames for {nf}", d.frames.len()))
+                } else if let Some(j) = d
+                    .joints
+                    .iter()
+                    .chain(&d.joint_vel)
+                    .position(|c| !curve_ok(c))
+                {
+                    let (what, j) = if j < nj {
+                        ("joints", j)
+                    } else {
+                        ("joint_vel", j - nj)
+                    };
+                    Some(format!(
+                        "{what}[{j}] ({}) is not a finite curve",
+                        self.joint_names[j]
+                    ))
+                } else {
+                    d.frames
+                        .iter()
+                        .position(|f| !frame_ok(f))
+                        .map(|f| format!("frames[{f}] ({}) is not finite", self.frames[f]))
+                };
+                if let Some(p) = problem {
+                    return Err(bad(format!(
+                        "gaits[{i}] ({} m/s) domains[{k}]: {p}",
+                        g.speed
+                    )));
+                }
             }
         }
         if self.gaits.windows(2).any(|w| w[0].speed > w[1].speed) {
