@@ -27,19 +27,36 @@ pub fn input_or_default(path: &Path, default: &str) -> std::path::PathBuf {
     chase_env::config::cli_path(path, Some(default))
 }
 
-/// Makes sure `--out` names a folder this process can write, before any work is done, so a
-/// bad `--out` costs nothing: creates it (and its parents), then writes and removes a
-/// probe file in it.
+/// Makes sure `--out` names a folder this process can make and write, before any work is
+/// done, so a bad `--out` costs nothing and a refused command leaves nothing behind: `out`
+/// is a folder, or its nearest existing ancestor is, and a probe file can be written
+/// there (and is removed at once).
 pub fn output_folder(out: &Path) -> anyhow::Result<()> {
     use anyhow::Context;
     if out.exists() && !out.is_dir() {
         anyhow::bail!("--out {}: exists and is not a folder", out.display());
     }
-    std::fs::create_dir_all(out)
-        .with_context(|| format!("--out {}: cannot create the folder", out.display()))?;
-    let probe = out.join(format!(".chase-write-probe.{}", std::process::id()));
-    std::fs::write(&probe, b"")
-        .with_context(|| format!("--out {}: cannot write into the folder", out.display()))?;
+    let absolute = std::path::absolute(out)
+        .with_context(|| format!("--out {}: not a usable path", out.display()))?;
+    let existing = absolute
+        .ancestors()
+        .find(|p| p.exists())
+        .ok_or_else(|| anyhow::anyhow!("--out {}: no part of it exists", out.display()))?;
+    if !existing.is_dir() {
+        anyhow::bail!(
+            "--out {}: {} is not a folder",
+            out.display(),
+            existing.display()
+        );
+    }
+    let probe = existing.join(format!(".chase-write-probe.{}", std::process::id()));
+    std::fs::write(&probe, b"").with_context(|| {
+        format!(
+            "--out {}: cannot write into {}",
+            out.display(),
+            existing.display()
+        )
+    })?;
     let _ = std::fs::remove_file(&probe);
     Ok(())
 }
