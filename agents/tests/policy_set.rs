@@ -37,10 +37,9 @@ fn policy_on(robot: &Robot, path: &Path, vx: [f64; 2], gaits: &[(f64, f64)], foo
     };
     let mut ppo = Ppo::new(74, 10, 21, &net, PpoConfig::default());
     let mut meta = PolicyMetadata::for_robot(robot, 0.02, gaits.to_vec(), "{}");
-    let nj = robot.num_joints();
     meta.deployment = Some(Deployment {
         effort_limit: robot.effort.clone(),
-        armature: vec![0.0; nj],
+        armature: robot.armature.clone(),
         velocity_limit: robot.velocity_limit.clone(),
         pd_law: PD_LAW.into(),
         phase_convention: PHASE_CONVENTION.into(),
