@@ -549,6 +549,19 @@ fn stack_values_that_hung_or_wrote_nan_are_refused_by_key_and_other_files_are_ke
         );
     }
     refused(&["course", "bench", "--seeds", "0"], "--seeds");
+    let run = d.join("run");
+    refused(
+        &[
+            "train",
+            "configs/train/running_brake2.toml",
+            "--device",
+            "bogus",
+            "--out",
+            run.to_str().unwrap(),
+        ],
+        "--device \"bogus\"",
+    );
+    assert!(!run.exists(), "a refused run wrote {}", run.display());
     refused(&["bench", "sim", "--seconds", "0"], "--seconds");
     refused(&["bench", "sim", "--decimation", "1000000"], "--decimation");
     // An --out that is a file is refused before the run, and the file is kept.

@@ -69,6 +69,8 @@ pub fn run(args: Args) -> Result<()> {
         }
     };
     if let Some(d) = args.device {
+        // A flag's error names the flag, not a config file.
+        chase_agents::train::parse_device(&d).map_err(|e| anyhow::anyhow!("--device {e}"))?;
         cfg.device = d;
     }
     if let Some(n) = args.iterations {
