@@ -508,24 +508,17 @@ fn an_error_prints_no_backtrace_even_with_rust_backtrace_set() {
 fn stack_values_that_hung_or_wrote_nan_are_refused_by_key_and_other_files_are_kept() {
     let d = temp("probe17");
     let stack = std::fs::read_to_string(root().join("configs/autonomy/stack.toml")).unwrap();
-    for (line, key) in [
-        ("step = ", "detour.step"),
-        ("blur_sigma_cells = ", "map.blur_sigma_cells"),
-        ("control_hz = ", "control_hz"),
-        ("sigma = ", "filter.sigma"),
+    for (line, value, key) in [
+        ("step = ", "1e308", "detour.step"),
+        ("blur_sigma_cells = ", "1e308", "map.blur_sigma_cells"),
+        ("control_hz = ", "1e308", "control_hz"),
+        ("sigma = ", "-1.0", "filter.sigma"),
     ] {
         let spoiled: String = stack
             .lines()
             .map(|l| {
                 if l.starts_with(line) {
-                    format!(
-                        "{line}{}",
-                        if key == "filter.sigma" {
-                            "-1.0"
-                        } else {
-                            "1e308"
-                        }
-                    )
+                    format!("{line}{value}")
                 } else {
                     l.to_string()
                 }

@@ -607,6 +607,8 @@ impl StackConfig {
             key: key.to_string(),
             message,
         };
+        // Every number's interval; what follows checks the rest (shares, relations, the
+        // parts' own checks).
         crate::stack_ranges::check(self).map_err(|(key, message)| bad(&key, message))?;
         self.map.validate().map_err(|e| bad(&e.key, e.message))?;
         let p = &self.poisson;
@@ -620,12 +622,6 @@ impl StackConfig {
             return Err(bad(
                 "poisson.omega",
                 format!("SOR needs 0 < omega < 2, got {}", p.omega),
-            ));
-        }
-        if !(p.footprint_length > 0.0 && p.footprint_width > 0.0 && p.inflation >= 1.0) {
-            return Err(bad(
-                "poisson.footprint_length",
-                "footprint must be positive, inflation >= 1".into(),
             ));
         }
         for (key, value, unit) in [
@@ -651,9 +647,6 @@ impl StackConfig {
                 ));
             }
         }
-        if self.mpc.steps == 0 || self.mpc.dt.is_nan() || self.mpc.dt <= 0.0 {
-            return Err(bad("mpc.steps", "need steps >= 1 and dt > 0".into()));
-        }
         self.mpc
             .response
             .check()
@@ -661,25 +654,6 @@ impl StackConfig {
         self.mpc.limits.check().map_err(|m| bad("mpc.limits", m))?;
         if let Some(g) = &self.control.goal_approach {
             g.check().map_err(|m| bad("control.goal_approach", m))?;
-        }
-        if !(self.control_hz > 0.0
-            && self.lidar.rate_hz > 0.0
-            && self.lidar.rate_hz <= self.control_hz)
-        {
-            return Err(bad(
-                "control_hz",
-                "need 0 < lidar.rate_hz <= control_hz".into(),
-            ));
-        }
-        if self.lidar.azimuths == 0
-            || self.lidar.elevations == 0
-            || self.lidar.max_range.is_nan()
-            || self.lidar.max_range <= 0.0
-        {
-            return Err(bad(
-                "lidar.azimuths",
-                "need rays and a positive range".into(),
-            ));
         }
         Ok(())
     }

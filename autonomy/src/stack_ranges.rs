@@ -87,7 +87,12 @@ pub fn check(c: &StackConfig) -> Result<(), (String, String)> {
         above("lidar.rate_hz", l.rate_hz, 0.0, c.control_hz),
         closed("map.height_band[0]", m.height_band[0], -10.0, 10.0),
         closed("map.height_band[1]", m.height_band[1], -10.0, 10.0),
-        closed("map.blur_sigma_cells", m.blur_sigma_cells, 0.0, 10.0),
+        closed(
+            "map.blur_sigma_cells",
+            m.blur_sigma_cells,
+            0.0,
+            crate::map::MAX_BLUR_SIGMA_CELLS,
+        ),
         closed("map.seen_threshold", m.seen_threshold, 0.0, 1e3),
         above("map.beta_up", m.beta_up, 0.0, 1e3),
         above("map.beta_down", m.beta_down, 0.0, 1e3),

@@ -345,12 +345,9 @@ impl PolicyMetadata {
                 robot.joint_names.get(i)
             )));
         }
-        let close = |a: &[f64], b: &[f64]| {
-            a.len() == b.len()
-                && a.iter()
-                    .zip(b)
-                    .all(|(x, y)| (x - y).abs() <= 1e-9 * (1.0 + y.abs()))
-        };
+        let same = |x: &f64, y: &f64| (x - y).abs() <= 1e-9 * (1.0 + y.abs());
+        let close =
+            |a: &[f64], b: &[f64]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| same(x, y));
         if !close(&self.default_joint_pos, &robot.default_joint_pos) {
             return Err(bad("default pose differs".into()));
         }
@@ -393,7 +390,7 @@ impl PolicyMetadata {
                     let j = ours
                         .iter()
                         .zip(robots.iter())
-                        .position(|(a, b)| (a - b).abs() > 1e-9 * (1.0 + b.abs()))
+                        .position(|(a, b)| !same(a, b))
                         .unwrap_or(ours.len().min(robots.len()));
                     return Err(bad(format!(
                         "deployment.{key} differs from the robot's at joint {j} ({:?} against {:?}; {} values against {})",
