@@ -261,6 +261,7 @@ mod tests {
                 },
                 h: if k == 0 { f64::NAN } else { 1.0 },
                 clearance: 0.4,
+                detour_offset: if k >= 20 { -1.5 } else { 0.0 },
             })
             .collect();
         let run = RunResult {
@@ -297,6 +298,16 @@ mod tests {
         assert_eq!(v["course"]["name"], "a </script><b>course");
         assert_eq!(v["course"]["obstacles"][1]["kind"], "wall");
         assert_eq!(v["columns"].as_array().unwrap().len(), 12);
+        // The CSV of the same run: the achieved velocity is the pose's finite difference
+        // (0.2 m per 0.1 s), the last row has none, the detour's target is the last column.
+        let csv = crate::report::trace_csv(&run);
+        let rows: Vec<Vec<&str>> = csv.lines().map(|l| l.split(',').collect()).collect();
+        assert_eq!(rows.len(), 31);
+        assert_eq!(rows[0].last(), Some(&"detour_offset"));
+        assert!(rows.iter().all(|r| r.len() == rows[0].len()));
+        assert_eq!(rows[1][10], "2.0000");
+        assert_eq!((rows[20][15], rows[21][15]), ("0.00", "-1.50"));
+        assert_eq!(rows[30][10], "");
         assert!(page.contains("<title>a &lt;/script&gt;&lt;b&gt;course at"));
     }
 }

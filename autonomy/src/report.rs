@@ -176,14 +176,14 @@ pub fn commands(path: &Path, run: &RunResult) -> Result<(), PlotError> {
 
 /// The recorded run as CSV text, one row per trace sample: time, true pose, the nominal
 /// and sent body commands, the robot's achieved body velocity, the safety function and
-/// the true clearance. The achieved velocity is the finite difference of the true pose to
+/// the true clearance, and the detour's lateral target. The achieved velocity is the finite difference of the true pose to
 /// the next sample, rotated into the body frame at the sample:
 /// `v_body = R(-yaw_k) (p_{k+1} - p_k) / (t_{k+1} - t_k)`, `wz = wrap(yaw_{k+1} - yaw_k) / dt`
 /// (empty in the last row).
 pub fn trace_csv(run: &RunResult) -> String {
     let mut s = String::from(
         "t,x,y,yaw,nominal_vx,nominal_vy,nominal_wz,sent_vx,sent_vy,sent_wz,\
-         achieved_vx,achieved_vy,achieved_wz,h,clearance\n",
+         achieved_vx,achieved_vy,achieved_wz,h,clearance,detour_offset\n",
     );
     let tr = &run.trace;
     for (k, p) in tr.iter().enumerate() {
@@ -207,7 +207,7 @@ pub fn trace_csv(run: &RunResult) -> String {
             |a| format!("{:.4},{:.4},{:.4}", a[0], a[1], a[2]),
         );
         s.push_str(&format!(
-            "{:.3},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{a},{:.4},{:.4}\n",
+            "{:.3},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{a},{:.4},{:.4},{:.2}\n",
             p.t,
             p.pose.x,
             p.pose.y,
@@ -219,7 +219,8 @@ pub fn trace_csv(run: &RunResult) -> String {
             p.sent.vy,
             p.sent.wz,
             p.h,
-            p.clearance
+            p.clearance,
+            p.detour_offset
         ));
     }
     s

@@ -121,6 +121,9 @@ pub struct TraceSample {
     pub h: f64,
     /// True clearance (m).
     pub clearance: f64,
+    /// The detour's lateral target relative to the path (m; 0 = the path itself). On the
+    /// final approach, once it heads for the goal, the last target is kept here.
+    pub detour_offset: f64,
 }
 
 /// The outcome of one run.
@@ -430,6 +433,7 @@ pub fn run_course_on<R: CourseRobot>(
                     f64::NAN
                 },
                 clearance: clear,
+                detour_offset: offset,
             });
         }
         k += 1;
