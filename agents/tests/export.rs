@@ -146,3 +146,44 @@ fn a_libtorch_error_is_one_line() {
     assert!(!e.contains('\n') && !e.contains("frame #"), "{e}");
     assert!(e.contains("corrupt_pickle.pt"), "{e}");
 }
+
+/// A module that passes every metadata check but cannot drive the robot is refused when
+/// it loads, not in the middle of a run: a forward that fails on the metadata's
+/// observation size, an output that is not one action per joint, non-finite actions.
+#[test]
+fn a_module_that_cannot_drive_the_robot_is_refused_at_load() {
+    let (robot, _, meta) = setup();
+    let net = |scale: f64| ActorCriticConfig {
+        actor_hidden: vec![16],
+        critic_hidden: vec![16],
+        init_std: 1.0,
+        actor_output_scale: scale,
+        normalize_observations: false,
+    };
+    for (name, obs, actions, scale, wanted) in [
+        (
+            "narrow_input.pt",
+            60,
+            21,
+            1.0,
+            "its forward fails on zero observations of 74",
+        ),
+        (
+            "few_actions.pt",
+            74,
+            5,
+            1.0,
+            "returns shape [2, 5] for 2 observations",
+        ),
+        ("inf_actions.pt", 74, 21, 1e300, "non-finite actions"),
+    ] {
+        let mut ppo = Ppo::new(obs, 10, actions, &net(scale), PpoConfig::default());
+        let path = tmp(name);
+        export(&mut ppo.vs, &ppo.model, &meta, &path).unwrap();
+        let e = match Policy::load(&path, &robot) {
+            Ok(_) => panic!("{name} loaded"),
+            Err(e) => e.to_string(),
+        };
+        assert!(e.contains(wanted) && e.contains(name), "{name}: {e}");
+    }
+}

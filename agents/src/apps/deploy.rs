@@ -169,9 +169,16 @@ pub struct PolicyStep {
     actions: Vec<f64>,
     targets: Vec<f64>,
     no_rng: rand_pcg::Pcg64Mcg,
+    non_finite: bool,
 }
 
 impl PolicyStep {
+    /// Whether a policy has returned a non-finite action since these buffers were made
+    /// (the PD targets then carry it into the physics).
+    pub fn non_finite_actions(&self) -> bool {
+        self.non_finite
+    }
+
     /// Zeroed buffers for `envs` robots with `joints` actuated joints driven by
     /// `policies`, keeping as many past frames as the longest `observation_history` among
     /// them.
@@ -188,6 +195,7 @@ impl PolicyStep {
             actions: vec![0.0; envs * joints],
             targets: vec![0.0; envs * joints],
             no_rng: rand_pcg::Pcg64Mcg::new(0),
+            non_finite: false,
         }
     }
 
@@ -263,6 +271,7 @@ impl PolicyStep {
                     .stack(i, frame, h, &mut self.obs[i * d..(i + 1) * d]);
             }
             let out = policy.act(&self.obs);
+            self.non_finite |= out.iter().any(|a| !a.is_finite());
             for i in (0..sim.num_envs()).filter(|&i| which[i] == p) {
                 for j in 0..nj {
                     self.actions[i * nj + j] = out[i * nj + j] as f64;
@@ -346,6 +355,12 @@ pub fn run_deployed_video(
     for k in 0..steps {
         let phi = ((k as f64 * dt + start.phase * gait.period) / gait.period).rem_euclid(1.0);
         buffers.step(policy, &robot, &mut sim, command, phi);
+        if buffers.non_finite_actions() {
+            return Err(TrainError::Refused(format!(
+                "the policy returned a non-finite action at t = {:.2} s: its results would be NaN",
+                k as f64 * dt
+            )));
+        }
         for i in 0..envs {
             if fell[i] {
                 continue;

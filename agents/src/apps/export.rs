@@ -112,6 +112,10 @@ pub struct Deployment {
     pub qpos_joint_names: Vec<String>,
 }
 
+/// The largest magnitude of a running start's `qpos` / `qvel` entry a policy file may carry
+/// (metres, radians, their rates): far past any state of a running G1.
+pub const MAX_START_VALUE: f64 = 1e3;
+
 /// One gait of the training library.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -401,6 +405,31 @@ impl PolicyMetadata {
                     )));
                 }
             }
+            // The clock and the starts a client runs from: a period of 0 or a start off in
+            // the numbers would run it on NaN.
+            for (k, g) in d.gaits.iter().enumerate() {
+                if !(g.speed.is_finite() && g.period.is_finite() && g.period > 0.0) {
+                    return Err(bad(format!(
+                        "deployment.gaits[{k}]: speed {} m/s, period {} s (a finite speed and a period > 0 needed)",
+                        crate::eval::short_number(g.speed),
+                        crate::eval::short_number(g.period)
+                    )));
+                }
+            }
+            for (k, st) in d.running_starts.iter().enumerate() {
+                let in_reach = |v: &f64| v.is_finite() && v.abs() <= MAX_START_VALUE;
+                if !(st.speed.is_finite()
+                    && (0.0..1.0).contains(&st.phase)
+                    && st.qpos.iter().all(in_reach)
+                    && st.qvel.iter().all(in_reach))
+                {
+                    return Err(bad(format!(
+                        "deployment.running_starts[{k}]: speed {}, phase {} (in [0, 1)), qpos and qvel must be finite and within +-{MAX_START_VALUE}",
+                        crate::eval::short_number(st.speed),
+                        crate::eval::short_number(st.phase)
+                    )));
+                }
+            }
         }
         if self.observation != running_observation_layout() {
             return Err(bad(format!(
@@ -512,7 +541,45 @@ impl Policy {
             path: path.display().to_string(),
             message: crate::error::first_line(&e.to_string()),
         })?;
-        Ok(Policy { metadata, module })
+        let policy = Policy { metadata, module };
+        policy.probe(path, robot.num_joints())?;
+        Ok(policy)
+    }
+
+    /// Runs the module once on two rows of zero observations: its forward must run and
+    /// return two rows of `joints` finite actions. A module edited inside its archive
+    /// passes every metadata check; without the probe a forward that fails panics in the
+    /// middle of a run, and a wider output hands each robot another robot's actions.
+    fn probe(&self, path: &Path, joints: usize) -> Result<(), PolicyError> {
+        let d = self.metadata.obs_dim() as i64;
+        let x = Tensor::zeros([2, d], (Kind::Float, tch::Device::Cpu));
+        let file = |message: String| PolicyError::File {
+            path: path.display().to_string(),
+            message,
+        };
+        let y = tch::no_grad(|| self.module.forward_ts(&[x])).map_err(|e| {
+            file(format!(
+                "its forward fails on zero observations of {d} numbers: {}",
+                crate::error::first_line(&e.to_string())
+            ))
+        })?;
+        if y.size() != [2, joints as i64] {
+            return Err(PolicyError::Mismatch {
+                path: path.display().to_string(),
+                message: format!(
+                    "its forward returns shape {:?} for 2 observations, the robot needs [2, {joints}] actions",
+                    y.size()
+                ),
+            });
+        }
+        let mut out = vec![0.0f32; 2 * joints];
+        y.to_kind(Kind::Float).copy_data(&mut out, 2 * joints);
+        if !out.iter().all(|v| v.is_finite()) {
+            return Err(file(
+                "its forward returns non-finite actions for zero observations".into(),
+            ));
+        }
+        Ok(())
     }
 
     /// Actions for a batch of observations (rows of `obs_dim`).
@@ -520,6 +587,8 @@ impl Policy {
         let d = self.metadata.obs_dim();
         assert_eq!(obs.len() % d, 0, "observations must be rows of {d}");
         let x = Tensor::from_slice(obs).view([(obs.len() / d) as i64, d as i64]);
+        // `load` ran the forward once (`probe`); a module that fails only on other inputs
+        // is not one `export` writes.
         let y = tch::no_grad(|| self.module.forward_ts(&[x])).expect("policy forward");
         let n = y.numel();
         let mut out = vec![0.0f32; n];
