@@ -400,6 +400,23 @@ impl GaitLibrary {
             if g.domains.is_empty() {
                 return Err(bad(format!("gaits[{i}] ({} m/s): no domains", g.speed)));
             }
+            // A gait's speed is its step over the step's time: the library is looked up by
+            // speed, so a speed that disagrees would hand out another gait.
+            let step_s = g.step_duration();
+            if step_s.is_finite() && step_s > 0.0 {
+                let implied = g.step_length / step_s;
+                if g.speed < -1e-9 || (g.speed - implied).abs() > 0.01 + 0.01 * implied.abs() {
+                    let speed = if g.speed.abs() < 1e6 {
+                        format!("{:.3}", g.speed)
+                    } else {
+                        format!("{:e}", g.speed)
+                    };
+                    return Err(bad(format!(
+                        "gaits[{i}]: speed {speed} m/s, but its step is {:.3} m in {step_s:.3} s ({implied:.3} m/s)",
+                        g.step_length
+                    )));
+                }
+            }
             let (nj, nf) = (self.joint_names.len(), self.frames.len());
             for (k, d) in g.domains.iter().enumerate() {
                 let problem = if !(d.duration.is_finite() && d.duration > 0.0) {
@@ -444,6 +461,13 @@ impl GaitLibrary {
         if self.gaits.windows(2).any(|w| w[0].speed > w[1].speed) {
             return Err(bad("gaits are not sorted by speed".into()));
         }
+        if let Some(w) = self
+            .gaits
+            .windows(2)
+            .find(|w| w[1].speed - w[0].speed < 1e-6)
+        {
+            return Err(bad(format!("two gaits at {:.3} m/s", w[0].speed)));
+        }
         Ok(())
     }
 
@@ -470,7 +494,8 @@ impl GaitLibrary {
                 message: "no libraries to merge".into(),
             });
         };
-        let mut gaits = vec![];
+        // Each gait with the library it came from, so a clash names both.
+        let mut gaits: Vec<(Gait, &str)> = vec![];
         let mut provenance = serde_json::Map::new();
         for (origin, lib) in &parts {
             let bad = |message: String| GaitError::Invalid {
@@ -492,18 +517,22 @@ impl GaitLibrary {
                 )));
             }
             provenance.insert(origin.clone(), lib.provenance.clone());
-            gaits.extend(lib.gaits.iter().cloned());
+            gaits.extend(lib.gaits.iter().map(|g| (g.clone(), origin.as_str())));
         }
-        gaits.sort_by(|a, b| a.speed.total_cmp(&b.speed));
+        gaits.sort_by(|a, b| a.0.speed.total_cmp(&b.0.speed));
         if let Some(w) = gaits
             .windows(2)
-            .find(|w| (w[1].speed - w[0].speed).abs() < 1e-6)
+            .find(|w| (w[1].0.speed - w[0].0.speed).abs() < 1e-6)
         {
             return Err(GaitError::Invalid {
                 path: "(merge)".into(),
-                message: format!("two gaits at {:.3} m/s", w[0].speed),
+                message: format!(
+                    "two gaits at {:.3} m/s (from {} and {})",
+                    w[0].0.speed, w[0].1, w[1].1
+                ),
             });
         }
+        let gaits = gaits.into_iter().map(|(g, _)| g).collect();
         Ok(GaitLibrary {
             format: first.format,
             reference_type: first.reference_type,

@@ -173,6 +173,7 @@ fn retarget(
     new_only: bool,
     out: PathBuf,
 ) -> Result<()> {
+    crate::cli::output_folder(&out)?;
     let robot = chase_env::Robot::load_default()?;
     let library = crate::cli::input_or_default(&library, "cache/retarget/dynamic");
     let load = |speed: f64| -> Result<SolvedGait> {
@@ -406,9 +407,11 @@ fn sim(
             "{flag} must be in [1, {hi}], got {v}"
         );
     }
+    // Below a tenth of a second a repetition is a handful of steps: the per-step figures
+    // would be noise, and under one step they divided by zero.
     anyhow::ensure!(
-        seconds.is_finite() && seconds > 0.0 && seconds <= 3600.0,
-        "--seconds must be in (0, 3600], got {seconds}"
+        seconds.is_finite() && (0.1..=3600.0).contains(&seconds),
+        "--seconds must be in [0.1, 3600], got {seconds}"
     );
     crate::cli::output_folder(&out)?;
     let robot_path = crate::cli::input_or_default(&robot_path, crate::cli::ROBOT);

@@ -35,6 +35,19 @@ pub fn run(args: Args) -> Result<()> {
             );
         }
     }
+    // An existing --samples file is replaced only when it is an earlier samples file (a
+    // run's own run.json or checkpoint.json is a .json too).
+    if let Some(p) = args.samples.as_ref().filter(|p| p.is_file()) {
+        let earlier = std::fs::read_to_string(p)
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+            .is_some_and(|v| v.get("rows").is_some() && v.get("max_abs_diff").is_some());
+        anyhow::ensure!(
+            earlier,
+            "--samples {}: a file that is not an earlier samples file is there; not replaced",
+            p.display()
+        );
+    }
     let (meta, agreement) = export_run(&crate::cli::input(&args.run), &out)?;
     println!(
         "wrote {} ({} joints, {} observations, config {}); reloaded, its actions on {} \

@@ -27,14 +27,26 @@ pub fn input_or_default(path: &Path, default: &str) -> std::path::PathBuf {
     chase_env::config::cli_path(path, Some(default))
 }
 
+/// Files that mark a folder as a training run's (`chase train` writes them).
+pub const TRAINING_RUN_FILES: [&str; 3] = ["checkpoint.json", "model.ot", "env_state.json"];
+
 /// Makes sure `--out` names a folder this process can make and write, before any work is
 /// done, so a bad `--out` costs nothing and a refused command leaves nothing behind: `out`
-/// is a folder, or its nearest existing ancestor is, and a probe file can be written
-/// there (and is removed at once).
+/// is a folder that holds no training run ([`TRAINING_RUN_FILES`]), or its nearest
+/// existing ancestor is a folder, and a probe file can be written there (and is removed
+/// at once).
 pub fn output_folder(out: &Path) -> anyhow::Result<()> {
     use anyhow::Context;
     if out.exists() && !out.is_dir() {
         anyhow::bail!("--out {}: exists and is not a folder", out.display());
+    }
+    // A training run's folder: its run.json is the run's config, which every other verb
+    // would replace with its own record (and the run could no longer resume or export).
+    if let Some(file) = TRAINING_RUN_FILES.iter().find(|f| out.join(f).exists()) {
+        anyhow::bail!(
+            "--out {}: holds a training run ({file}), whose run.json this would replace; write elsewhere",
+            out.display()
+        );
     }
     let absolute = std::path::absolute(out)
         .with_context(|| format!("--out {}: not a usable path", out.display()))?;

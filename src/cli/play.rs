@@ -48,6 +48,7 @@ pub fn run(args: Args) -> Result<()> {
         out,
         video,
     } = args;
+    crate::cli::output_folder(&out)?;
     let video_cfg = VideoConfig::default();
     let run = play(
         &crate::cli::eval::policy_for(&policy, speed, &chase_env::RobotConfig::default_path())?,

@@ -508,6 +508,25 @@ pub fn run(args: Args) -> Result<()> {
         }
         Command::Merge { libraries, out } => {
             let robot = Robot::load_default()?;
+            // --out replaces an earlier gait library, never an input or another file.
+            for path in &libraries {
+                let same = match (std::fs::canonicalize(path), std::fs::canonicalize(&out)) {
+                    (Ok(a), Ok(b)) => a == b,
+                    _ => false,
+                };
+                anyhow::ensure!(
+                    !same,
+                    "--out {}: is one of the libraries to merge; not replaced",
+                    out.display()
+                );
+            }
+            if out.exists() {
+                anyhow::ensure!(
+                    out.is_file() && GaitLibrary::load(&out, &robot).is_ok(),
+                    "--out {}: something that is not a gait library is there; not replaced",
+                    out.display()
+                );
+            }
             let mut parts = vec![];
             for path in &libraries {
                 parts.push((

@@ -18,6 +18,14 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
+    // --xml replaces an earlier scene, never the config or another file.
+    if args.xml.is_file() {
+        anyhow::ensure!(
+            args.xml.extension().is_some_and(|e| e == "xml"),
+            "--xml {}: a file that is not an .xml is there; not replaced",
+            args.xml.display()
+        );
+    }
     let robot = Robot::from_config_file(&crate::cli::input_or_default(
         &args.robot,
         crate::cli::ROBOT,

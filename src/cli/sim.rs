@@ -32,6 +32,7 @@ pub fn run(args: Args) -> Result<()> {
         gain_scale,
         out,
     } = args;
+    crate::cli::output_folder(&out)?;
     let robot_path = crate::cli::input_or_default(&robot_path, crate::cli::ROBOT);
     let mut cfg = RobotConfig::load(&robot_path)?;
     anyhow::ensure!(

@@ -31,8 +31,27 @@ pub struct Args {
     force: bool,
 }
 
+/// The most iterations `--iterations` asks for (the config's own bound).
+const MAX_ITERATIONS: usize = 10_000_000;
+
 /// Trains (or resumes) a run and prints where it went.
 pub fn run(args: Args) -> Result<()> {
+    // Every flag is checked before anything on disk moves: a refused command leaves a run
+    // where it was.
+    let device = match &args.device {
+        // A flag's error names the flag, not a config file.
+        Some(d) => {
+            chase_agents::train::parse_device(d).map_err(|e| anyhow::anyhow!("--device {e}"))?;
+            Some(d.clone())
+        }
+        None => None,
+    };
+    if let Some(n) = args.iterations {
+        anyhow::ensure!(
+            (1..=MAX_ITERATIONS).contains(&n),
+            "--iterations must be in [1, {MAX_ITERATIONS}], got {n}"
+        );
+    }
     let (mut cfg, out, resuming) = match args.resume {
         Some(run) => {
             let cfg = run_config(&crate::cli::input(&run))?;
@@ -62,19 +81,22 @@ pub fn run(args: Args) -> Result<()> {
                     .map(|d| d.as_secs())
                     .unwrap_or(0);
                 let aside = PathBuf::from(format!("{}.replaced-{t}", out.display()));
-                std::fs::rename(&out, &aside)?;
+                std::fs::rename(&out, &aside).map_err(|e| {
+                    anyhow::anyhow!(
+                        "--force: cannot move {} to {}: {e}",
+                        out.display(),
+                        aside.display()
+                    )
+                })?;
                 eprintln!("moved the run in {} to {}", out.display(), aside.display());
             }
             (cfg, out, false)
         }
     };
-    if let Some(d) = args.device {
-        // A flag's error names the flag, not a config file.
-        chase_agents::train::parse_device(&d).map_err(|e| anyhow::anyhow!("--device {e}"))?;
+    if let Some(d) = device {
         cfg.device = d;
     }
     if let Some(n) = args.iterations {
-        anyhow::ensure!(n >= 1, "--iterations must be >= 1, got {n}");
         cfg.iterations = n;
     }
     // SIGINT (Ctrl-C) stops at the end of the current iteration with a checkpoint and the
