@@ -80,7 +80,7 @@ fn bad_numbers_are_named() {
     refused(&["eval", "target", POLICY, "--threads", "0"], "--threads 0");
     refused(
         &["eval", "target", POLICY, "--seconds=1e9"],
-        "--seconds 1000000000",
+        "--seconds 1e9",
     );
     refused(&["eval", "deployed", POLICY, "--envs", "0"], "--envs 0");
     refused(&["eval", "deployed", POLICY, "--speed=nan"], "speed NaN");
@@ -174,6 +174,171 @@ fn an_existing_run_is_not_overwritten() {
     assert_eq!(
         std::fs::read_to_string(run.join("metrics.csv")).unwrap(),
         "kept\n"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Session 18's sweep: files the user did not name as outputs (a robot config, a training
+/// run's run.json, an input library, a run moved aside by --force) are never replaced,
+/// and flag values that ran on NaN are refused by name.
+#[test]
+fn files_the_user_did_not_name_as_outputs_are_kept() {
+    let dir = temp("kept");
+    let s = |p: &std::path::Path| p.to_str().unwrap().to_string();
+    let keep = |p: &std::path::Path, text: &str| std::fs::write(p, text).unwrap();
+    let kept = |p: &std::path::Path, text: &str| {
+        assert_eq!(
+            std::fs::read_to_string(p).unwrap(),
+            text,
+            "{} changed",
+            p.display()
+        )
+    };
+    // A training run's folder: its run.json is its config.
+    let run = dir.join("run");
+    std::fs::create_dir_all(&run).unwrap();
+    keep(&run.join("run.json"), "{\"config\": 1}");
+    keep(&run.join("checkpoint.json"), "{}");
+    for args in [
+        vec![
+            "course",
+            "run",
+            "--seed",
+            "1",
+            "--kind",
+            "posts",
+            "--out",
+            &s(&run),
+        ],
+        vec!["sim", "--seconds", "0.1", "--out", &s(&run)],
+        vec![
+            "bench",
+            "sim",
+            "--envs",
+            "1",
+            "--seconds",
+            "0.1",
+            "--reps",
+            "1",
+            "--out",
+            &s(&run),
+        ],
+    ] {
+        refused(&args, "holds a training run (checkpoint.json)");
+    }
+    let samples = s(&run.join("run.json"));
+    refused(
+        &[
+            "export",
+            &s(&run),
+            "--out",
+            &s(&dir.join("p.pt")),
+            "--samples",
+            &samples,
+        ],
+        "not an earlier samples file",
+    );
+    kept(&run.join("run.json"), "{\"config\": 1}");
+    // --xml replaces a scene, not a config.
+    let toml = dir.join("robot.toml");
+    keep(&toml, "kept");
+    refused(&["robot", "--xml", &s(&toml)], "not an .xml");
+    kept(&toml, "kept");
+    // merge --out: never an input, never a file that is not a library.
+    let input = dir.join("a.json");
+    keep(&input, "{}");
+    let other = s(&dir.join("b.json"));
+    refused(
+        &["retarget", "merge", &other, &s(&input), "--out", &s(&input)],
+        "is one of the libraries to merge",
+    );
+    let text = dir.join("notes.txt");
+    keep(&text, "notes");
+    refused(
+        &["retarget", "merge", &other, &s(&input), "--out", &s(&text)],
+        "not a gait library",
+    );
+    kept(&input, "{}");
+    kept(&text, "notes");
+    // --force moves a run aside only once every flag is good.
+    let old = dir.join("old");
+    std::fs::create_dir_all(&old).unwrap();
+    keep(&old.join("run.json"), "{}");
+    for (flag, value) in [("--iterations", "0"), ("--device", "bogus")] {
+        refused(
+            &[
+                "train",
+                "configs/train/running_36_honest.toml",
+                "--force",
+                flag,
+                value,
+                "--out",
+                &s(&old),
+            ],
+            flag,
+        );
+        kept(&old.join("run.json"), "{}");
+    }
+    let aside = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .file_name()
+                .to_string_lossy()
+                .contains("replaced")
+        })
+        .count();
+    assert_eq!(aside, 0, "a refused --force moved the run aside");
+    // Values that ran on NaN or past the stack's limits.
+    refused(
+        &[
+            "eval",
+            "startstop",
+            POLICY,
+            "--schedule",
+            "0:1",
+            "--out",
+            &s(&dir.join("ss")),
+        ],
+        "must last more than 1 s",
+    );
+    refused(
+        &[
+            "course",
+            "run",
+            "--speed",
+            "1e308",
+            "--out",
+            &s(&dir.join("c")),
+        ],
+        "--speed 1e308",
+    );
+    let course = dir.join("tall.toml");
+    let (ok, err) = chase(&[
+        "course",
+        "write",
+        &s(&course),
+        "--kind",
+        "posts",
+        "--seed",
+        "1",
+    ]);
+    assert!(ok, "{err}");
+    let text = std::fs::read_to_string(&course).unwrap();
+    let tall = text.replace("obstacle_height = 1.6", "obstacle_height = 1e20");
+    assert_ne!(tall, text, "the course file has no obstacle_height line");
+    keep(&course, &tall);
+    refused(
+        &[
+            "course",
+            "run",
+            "--course",
+            &s(&course),
+            "--out",
+            &s(&dir.join("c")),
+        ],
+        "obstacle_height in (0, 10]",
     );
     let _ = std::fs::remove_dir_all(&dir);
 }

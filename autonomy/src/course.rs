@@ -88,6 +88,10 @@ pub enum CourseError {
 pub const MAX_COORDINATE: f64 = 1000.0;
 /// Shortest wall (m): MuJoCo cannot build a box of zero length.
 pub const MIN_WALL_LENGTH: f64 = 0.01;
+/// The tallest obstacle a course may ask for (m). The obstacles are MuJoCo boxes and
+/// cylinders of this height: at 1e308 m the robot ran through a post and the run reported
+/// success, at 1e20 m the measured clearance was already wrong.
+pub const MAX_OBSTACLE_HEIGHT: f64 = 10.0;
 
 /// Radius of the start area that must stay free (m).
 pub const START_CLEARANCE: f64 = 0.6;
@@ -187,10 +191,11 @@ impl Course {
             && self.goal_radius > 0.0
             && self.goal_radius < 0.5 * self.length
             && self.obstacle_height.is_finite()
-            && self.obstacle_height > 0.0)
+            && self.obstacle_height > 0.0
+            && self.obstacle_height <= MAX_OBSTACLE_HEIGHT)
         {
             return Err(bad(format!(
-                "goal_radius must be in (0, length / 2) and obstacle_height > 0, got {} and {}",
+                "goal_radius must be in (0, length / 2) and obstacle_height in (0, {MAX_OBSTACLE_HEIGHT}], got {:?} and {:?}",
                 self.goal_radius, self.obstacle_height
             )));
         }

@@ -38,6 +38,21 @@ fn the_library_is_valid_and_survives_a_round_trip() {
     let path = std::env::temp_dir().join(format!("chase-synth-{}.json", std::process::id()));
     lib.save(&path).unwrap();
     assert_eq!(GaitLibrary::load(&path, &robot).unwrap(), lib);
+    // The lookup is by speed: a speed its step does not make, a negative one and a second
+    // gait at the same speed are refused by gait.
+    for speed in [2.0, -1e308] {
+        let mut bad = lib.clone();
+        bad.gaits[0].speed = speed;
+        let e = bad.check(&robot, "spoiled").unwrap_err().to_string();
+        assert!(
+            e.contains("gaits[0]: speed") && e.contains("spoiled"),
+            "{e}"
+        );
+    }
+    let mut twice = lib.clone();
+    twice.gaits[1] = twice.gaits[0].clone();
+    let e = twice.check(&robot, "spoiled").unwrap_err().to_string();
+    assert!(e.contains("two gaits at 2.500"), "{e}");
     let _ = std::fs::remove_file(&path);
     for g in &lib.gaits {
         println!(

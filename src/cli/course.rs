@@ -155,6 +155,18 @@ enum Command {
 
 /// The course camera: higher and farther than play's, so the obstacles ahead and the
 /// lidar hits show.
+/// A course speed within the stack's forward limit (the MPC clips every command to it, so
+/// a faster nominal speed would only stretch the course's time budget).
+fn check_course_speed(flag: &str, speed: f64, stack: &StackConfig) -> Result<()> {
+    let top = stack.mpc.limits.vx[1];
+    anyhow::ensure!(
+        speed <= top,
+        "{flag} {}: above the stack's forward limit (mpc.limits.vx[1] = {top} m/s)",
+        chase_agents::eval::short_number(speed)
+    );
+    Ok(())
+}
+
 fn course_video_config() -> VideoConfig {
     VideoConfig {
         distance: 6.0,
@@ -294,6 +306,7 @@ pub fn run(args: Args) -> Result<()> {
                 "--speed must be > 0, got {speed}"
             );
             let (stack, g1) = robot.load()?;
+            check_course_speed("--speed", speed, &stack)?;
             let c = match course {
                 Some(p) => Course::load(&crate::cli::input(&p))?,
                 None => Course::generate(kind.into(), seed),
@@ -406,6 +419,9 @@ pub fn run(args: Args) -> Result<()> {
                     anyhow::anyhow!("--first-seed {first_seed} + --seeds {seeds} overflows")
                 })?;
             let (stack, g1) = robot.load()?;
+            for &v in &speeds {
+                check_course_speed("--speeds", v, &stack)?;
+            }
             let kind = CourseKind::from(kind);
             let started = std::time::Instant::now();
             let total = seeds as usize * speeds.len();

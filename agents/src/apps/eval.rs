@@ -639,12 +639,26 @@ pub fn check_run_size(envs: usize, seconds: f64, threads: usize) -> Result<(), T
             "--threads {threads}: must be in [1, 256]"
         )));
     }
-    if !(seconds.is_finite() && seconds > 0.0 && seconds <= 3600.0) {
+    if !(seconds.is_finite() && (MIN_RUN_SECONDS..=3600.0).contains(&seconds)) {
         return Err(TrainError::Refused(format!(
-            "--seconds {seconds}: must be in (0, 3600]"
+            "--seconds {}: must be in [{MIN_RUN_SECONDS}, 3600]",
+            short_number(seconds)
         )));
     }
     Ok(())
+}
+
+/// The shortest run a protocol accepts (s): five policy steps. Under one step the
+/// averages of a run divided by zero.
+pub const MIN_RUN_SECONDS: f64 = 0.1;
+
+/// A number short enough for an error message (`1e308`, not 309 digits).
+pub fn short_number(v: f64) -> String {
+    if v.is_finite() && v.abs() >= 1e6 {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
 }
 
 /// Refuses a forward speed that is not finite and non-negative (0 is stepping in place,

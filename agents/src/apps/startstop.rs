@@ -135,6 +135,13 @@ pub fn parse_schedule(text: &str) -> Result<Vec<Segment>, TrainError> {
     if out.len() > 1000 {
         return Err(bad(format!("{} segments: at most 1000", out.len())));
     }
+    // The final stop is judged on the net speed over the last second.
+    let total: f64 = out.iter().map(|s| s.seconds).sum();
+    if total <= 1.0 {
+        return Err(bad(format!(
+            "{total} s in all: the schedule must last more than 1 s (the final stop is judged over the last second)"
+        )));
+    }
     Ok(out)
 }
 

@@ -68,7 +68,9 @@ pub fn validate(c: &TrainConfig) -> Result<(), Invalid> {
             })?;
     }
     let t = &c.task;
-    positive(t.episode_s, 3600.0, "task.episode_s")?;
+    // At least a second: shorter episodes end before the first resample and teach a
+    // policy nothing but its start (0.001 s trained on 0.02 s episodes).
+    within(t.episode_s, 1.0, 3600.0, "task.episode_s")?;
     within(t.min_pelvis_height, 0.0, 1.0, "task.min_pelvis_height")?;
     within(t.slowest_reset_share, 0.0, 1.0, "task.slowest_reset_share")?;
     count(t.decimation, 1, 1000, "task.decimation")?;
