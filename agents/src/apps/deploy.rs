@@ -83,18 +83,22 @@ impl DeployStart {
         let meta = &policy.metadata;
         let dep = meta.deployment.as_ref().ok_or_else(|| {
             TrainError::Refused(format!(
-                "the policy's metadata (format {}) has no deployment record: export it again",
-                meta.format
+                "policy {}: its metadata (format {}) has no deployment record: export it again",
+                policy.path, meta.format
             ))
         })?;
         // The gait and start the command picks inside the policy's forward range.
         let range = dep.command_ranges[0];
         let gait = chase_env::gait::nearest_within(&dep.gaits, speed, range, |g| g.speed)
             .map(|i| &dep.gaits[i])
-            .ok_or_else(|| TrainError::Refused("the policy lists no trained gait".into()))?;
+            .ok_or_else(|| {
+                TrainError::Refused(format!("policy {}: lists no trained gait", policy.path))
+            })?;
         let start = chase_env::gait::nearest_within(&dep.running_starts, speed, range, |s| s.speed)
             .map(|i| &dep.running_starts[i])
-            .ok_or_else(|| TrainError::Refused("the policy lists no running start".into()))?;
+            .ok_or_else(|| {
+                TrainError::Refused(format!("policy {}: lists no running start", policy.path))
+            })?;
         let physics_dt = robot.model.timestep();
         let ratio = meta.policy_dt / physics_dt;
         let decimation = ratio.round() as usize;
@@ -106,7 +110,8 @@ impl DeployStart {
         }
         if start.qpos.len() != robot.model.nq() || start.qvel.len() != robot.model.nv() {
             return Err(TrainError::Refused(format!(
-                "the running start has {} / {} numbers, the robot needs nq {} / nv {}",
+                "policy {}: the running start has {} / {} numbers, the robot needs nq {} / nv {}",
+                policy.path,
                 start.qpos.len(),
                 start.qvel.len(),
                 robot.model.nq(),
@@ -357,7 +362,8 @@ pub fn run_deployed_video(
         buffers.step(policy, &robot, &mut sim, command, phi);
         if buffers.non_finite_actions() {
             return Err(TrainError::Refused(format!(
-                "the policy returned a non-finite action at t = {:.2} s: its results would be NaN",
+                "policy {}: returned a non-finite action at t = {:.2} s: its results would be NaN",
+                policy.path,
                 k as f64 * dt
             )));
         }

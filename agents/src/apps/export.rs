@@ -529,6 +529,8 @@ pub fn read_metadata(path: &Path) -> Result<PolicyMetadata, PolicyError> {
 pub struct Policy {
     /// The metadata.
     pub metadata: PolicyMetadata,
+    /// The file it was loaded from, for messages.
+    pub path: String,
     module: CModule,
 }
 
@@ -541,7 +543,11 @@ impl Policy {
             path: path.display().to_string(),
             message: crate::error::first_line(&e.to_string()),
         })?;
-        let policy = Policy { metadata, module };
+        let policy = Policy {
+            metadata,
+            path: path.display().to_string(),
+            module,
+        };
         policy.probe(path, robot.num_joints())?;
         Ok(policy)
     }
