@@ -121,6 +121,14 @@ fn load_overlay(path: &Path, depth: usize) -> Result<toml::Table, ConfigError> {
         return Err(invalid("more than 8 nested bases (a cycle?)".into()));
     }
     let base_path = path.parent().unwrap_or(Path::new(".")).join(base);
+    // The base must be a file: "" or a folder named the overlay's folder (an I/O error
+    // on a directory, naming neither the overlay nor its key).
+    if !base_path.is_file() {
+        return Err(invalid(format!(
+            "{base:?} ({}) is not a file",
+            base_path.display()
+        )));
+    }
     let mut merged = load_overlay(&base_path, depth + 1)?;
     merge_tables(&mut merged, table);
     Ok(merged)

@@ -124,5 +124,12 @@ fn an_overlay_is_its_base_with_its_changes() {
     std::fs::write(&over, "base = \"over.toml\"\n").unwrap();
     let e = RobotConfig::load(&over).unwrap_err().to_string();
     assert!(e.contains("base"), "{e}");
+    // A base that is no file (empty: the overlay's own folder) is named by the key.
+    std::fs::write(&over, "base = \"\"\n").unwrap();
+    let e = RobotConfig::load(&over).unwrap_err().to_string();
+    assert!(
+        e.contains("key `base`") && e.contains("is not a file"),
+        "{e}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
