@@ -30,17 +30,13 @@ impl Range {
         let lo = if self.open_lo { "(" } else { "[" };
         Err((
             self.key.clone(),
-            format!("must be in {lo}{}, {}], got {}", self.lo, self.hi, short(v)),
+            format!(
+                "must be in {lo}{}, {}], got {}",
+                self.lo,
+                self.hi,
+                chase_env::config::short_number(v)
+            ),
         ))
-    }
-}
-
-/// `v` as a reader would write it (`1e308`, not three hundred digits).
-fn short(v: f64) -> String {
-    if v.is_finite() && (v.abs() >= 1e6 || (v != 0.0 && v.abs() < 1e-4)) {
-        format!("{v:e}")
-    } else {
-        format!("{v}")
     }
 }
 

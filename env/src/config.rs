@@ -37,6 +37,16 @@ pub enum ConfigError {
     },
 }
 
+/// `v` as a reader would write it in a message: `1e308`, not three hundred digits, and
+/// `1e-6` for the very small.
+pub fn short_number(v: f64) -> String {
+    if v.is_finite() && (v.abs() >= 1e6 || (v != 0.0 && v.abs() < 1e-4)) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
 /// Reads a TOML file into `T`, naming the file in any error.
 pub fn load_toml<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T, ConfigError> {
     let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {

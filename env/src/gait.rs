@@ -406,13 +406,9 @@ impl GaitLibrary {
             if step_s.is_finite() && step_s > 0.0 {
                 let implied = g.step_length / step_s;
                 if g.speed < -1e-9 || (g.speed - implied).abs() > 0.01 + 0.01 * implied.abs() {
-                    let speed = if g.speed.abs() < 1e6 {
-                        format!("{:.3}", g.speed)
-                    } else {
-                        format!("{:e}", g.speed)
-                    };
                     return Err(bad(format!(
-                        "gaits[{i}]: speed {speed} m/s, but its step is {:.3} m in {step_s:.3} s ({implied:.3} m/s)",
+                        "gaits[{i}]: speed {} m/s, but its step is {:.3} m in {step_s:.3} s ({implied:.3} m/s)",
+                        crate::config::short_number(g.speed),
                         g.step_length
                     )));
                 }

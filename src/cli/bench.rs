@@ -407,11 +407,11 @@ fn sim(
             "{flag} must be in [1, {hi}], got {v}"
         );
     }
-    // Below a tenth of a second a repetition is a handful of steps: the per-step figures
-    // would be noise, and under one step they divided by zero.
+    // As the protocols' floor: under one step the per-step figures divided by zero.
+    let min = chase_agents::eval::MIN_RUN_SECONDS;
     anyhow::ensure!(
-        seconds.is_finite() && (0.1..=3600.0).contains(&seconds),
-        "--seconds must be in [0.1, 3600], got {seconds}"
+        seconds.is_finite() && (min..=3600.0).contains(&seconds),
+        "--seconds must be in [{min}, 3600], got {seconds}"
     );
     crate::cli::output_folder(&out)?;
     let robot_path = crate::cli::input_or_default(&robot_path, crate::cli::ROBOT);

@@ -153,8 +153,6 @@ enum Command {
     },
 }
 
-/// The course camera: higher and farther than play's, so the obstacles ahead and the
-/// lidar hits show.
 /// A course speed within the stack's forward limit (the MPC clips every command to it, so
 /// a faster nominal speed would only stretch the course's time budget).
 fn check_course_speed(flag: &str, speed: f64, stack: &StackConfig) -> Result<()> {
@@ -162,11 +160,13 @@ fn check_course_speed(flag: &str, speed: f64, stack: &StackConfig) -> Result<()>
     anyhow::ensure!(
         speed <= top,
         "{flag} {}: above the stack's forward limit (mpc.limits.vx[1] = {top} m/s)",
-        chase_agents::eval::short_number(speed)
+        chase_env::config::short_number(speed)
     );
     Ok(())
 }
 
+/// The course camera: higher and farther than play's, so the obstacles ahead and the
+/// lidar hits show.
 fn course_video_config() -> VideoConfig {
     VideoConfig {
         distance: 6.0,

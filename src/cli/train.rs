@@ -1,6 +1,7 @@
 //! `chase train`: PPO on the running task.
 use anyhow::Result;
 use chase_agents::train::{run_config, train, TrainConfig};
+use chase_agents::validate::MAX_ITERATIONS;
 use std::path::PathBuf;
 
 /// Train the running policy with PPO (config: configs/train/*.toml).
@@ -30,9 +31,6 @@ pub struct Args {
     #[arg(long, conflicts_with = "resume")]
     force: bool,
 }
-
-/// The most iterations `--iterations` asks for (the config's own bound).
-const MAX_ITERATIONS: usize = 10_000_000;
 
 /// Trains (or resumes) a run and prints where it went.
 pub fn run(args: Args) -> Result<()> {

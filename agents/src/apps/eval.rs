@@ -642,7 +642,7 @@ pub fn check_run_size(envs: usize, seconds: f64, threads: usize) -> Result<(), T
     if !(seconds.is_finite() && (MIN_RUN_SECONDS..=3600.0).contains(&seconds)) {
         return Err(TrainError::Refused(format!(
             "--seconds {}: must be in [{MIN_RUN_SECONDS}, 3600]",
-            short_number(seconds)
+            chase_env::config::short_number(seconds)
         )));
     }
     Ok(())
@@ -651,15 +651,6 @@ pub fn check_run_size(envs: usize, seconds: f64, threads: usize) -> Result<(), T
 /// The shortest run a protocol accepts (s): five policy steps. Under one step the
 /// averages of a run divided by zero.
 pub const MIN_RUN_SECONDS: f64 = 0.1;
-
-/// A number short enough for an error message (`1e308`, not 309 digits).
-pub fn short_number(v: f64) -> String {
-    if v.is_finite() && v.abs() >= 1e6 {
-        format!("{v:e}")
-    } else {
-        format!("{v}")
-    }
-}
 
 /// Refuses a forward speed that is not finite and non-negative (0 is stepping in place,
 /// for a policy that trained on it; the trained range is [`check_speed_range`]'s).

@@ -411,8 +411,8 @@ impl PolicyMetadata {
                 if !(g.speed.is_finite() && g.period.is_finite() && g.period > 0.0) {
                     return Err(bad(format!(
                         "deployment.gaits[{k}]: speed {} m/s, period {} s (a finite speed and a period > 0 needed)",
-                        crate::eval::short_number(g.speed),
-                        crate::eval::short_number(g.period)
+                        chase_env::config::short_number(g.speed),
+                        chase_env::config::short_number(g.period)
                     )));
                 }
             }
@@ -425,8 +425,8 @@ impl PolicyMetadata {
                 {
                     return Err(bad(format!(
                         "deployment.running_starts[{k}]: speed {}, phase {} (in [0, 1)), qpos and qvel must be finite and within +-{MAX_START_VALUE}",
-                        crate::eval::short_number(st.speed),
-                        crate::eval::short_number(st.phase)
+                        chase_env::config::short_number(st.speed),
+                        chase_env::config::short_number(st.phase)
                     )));
                 }
             }
@@ -548,7 +548,7 @@ impl Policy {
             path: path.display().to_string(),
             module,
         };
-        policy.probe(path, robot.num_joints())?;
+        policy.probe(robot.num_joints())?;
         Ok(policy)
     }
 
@@ -556,11 +556,11 @@ impl Policy {
     /// return two rows of `joints` finite actions. A module edited inside its archive
     /// passes every metadata check; without the probe a forward that fails panics in the
     /// middle of a run, and a wider output hands each robot another robot's actions.
-    fn probe(&self, path: &Path, joints: usize) -> Result<(), PolicyError> {
+    fn probe(&self, joints: usize) -> Result<(), PolicyError> {
         let d = self.metadata.obs_dim() as i64;
         let x = Tensor::zeros([2, d], (Kind::Float, tch::Device::Cpu));
         let file = |message: String| PolicyError::File {
-            path: path.display().to_string(),
+            path: self.path.clone(),
             message,
         };
         let y = tch::no_grad(|| self.module.forward_ts(&[x])).map_err(|e| {
@@ -571,7 +571,7 @@ impl Policy {
         })?;
         if y.size() != [2, joints as i64] {
             return Err(PolicyError::Mismatch {
-                path: path.display().to_string(),
+                path: self.path.clone(),
                 message: format!(
                     "its forward returns shape {:?} for 2 observations, the robot needs [2, {joints}] actions",
                     y.size()

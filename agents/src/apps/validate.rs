@@ -14,6 +14,10 @@ fn check(ok: bool, key: &str, allowed: &str, got: impl std::fmt::Display) -> Res
     }
 }
 
+/// The most iterations a run may ask for (the config's `iterations`, `chase train
+/// --iterations`).
+pub const MAX_ITERATIONS: usize = 10_000_000;
+
 /// `lo <= x <= hi`, finite.
 fn within(x: f64, lo: f64, hi: f64, key: &str) -> Result<(), Invalid> {
     check(
@@ -47,7 +51,7 @@ pub fn validate(c: &TrainConfig) -> Result<(), Invalid> {
     }
     count(c.num_envs, 1, 65_536, "num_envs")?;
     count(c.steps_per_env, 1, 10_000, "steps_per_env")?;
-    count(c.iterations, 1, 10_000_000, "iterations")?;
+    count(c.iterations, 1, MAX_ITERATIONS, "iterations")?;
     count(c.checkpoint_every, 1, 10_000_000, "checkpoint_every")?;
     count(c.threads, 1, 256, "threads")?;
     crate::train::parse_device(&c.device).map_err(|m| ("device".to_string(), m))?;
