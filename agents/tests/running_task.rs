@@ -147,10 +147,70 @@ fn a_policy_with_an_observation_history_trains_exports_and_deploys() {
 /// their input statistics, Adam and the random streams are all restored).
 #[test]
 fn a_resumed_run_continues_bit_for_bit() {
+    resumes_bit_for_bit("resume", None);
+}
+
+/// With half the robots driven by the G1's autonomy stack on virtual courses (closed loop,
+/// `[stack_drive]`), a resumed run is still the straight run: the drives restart at each
+/// checkpoint in both. The drives' commands reach the robots: a driven robot hears the
+/// course speed's forward command, not the resample schedule's draws.
+#[test]
+fn a_run_driven_by_the_stack_resumes_bit_for_bit() {
+    let drive = chase_autonomy::drive::StackDriveConfig {
+        share: 0.5,
+        stack: "configs/autonomy/g1.toml".into(),
+        speed: [2.5, 2.5],
+        kind: chase_autonomy::course::CourseKind::Mixed,
+    };
+    let root = resumes_bit_for_bit("resume-drive", Some(drive.clone()));
+    let saved = root.join("split").join(chase_agents::train::STACK_FILE);
+    assert!(saved.is_file(), "the run keeps the stack it drove with");
+    let _ = std::fs::remove_dir_all(&root);
+    // A share out of range and speeds past the stack's forward limit are refused by key.
     let (_, lib) = one_gait_library();
-    let root = fresh_dir("resume");
+    let dir = fresh_dir("drive-bad");
+    let lib_path = dir.join("lib.json");
+    lib.save(&lib_path).unwrap();
+    for (bad, key) in [
+        (
+            chase_autonomy::drive::StackDriveConfig {
+                share: 1.5,
+                ..drive.clone()
+            },
+            "stack_drive.share",
+        ),
+        (
+            chase_autonomy::drive::StackDriveConfig {
+                speed: [2.0, 9.0],
+                ..drive.clone()
+            },
+            "stack_drive.speed",
+        ),
+    ] {
+        let cfg = chase_agents::train::TrainConfig {
+            library: lib_path.clone(),
+            stack_drive: Some(bad),
+            ..Default::default()
+        };
+        let out = dir.join("run");
+        let e = chase_agents::train::train(&cfg, &out, false, |_| {}).unwrap_err();
+        assert!(e.to_string().contains(key), "{e}");
+        assert!(!out.exists(), "a refused config writes no run folder");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A run of 4 iterations against the same run stopped after 2 and resumed; returns the
+/// root folder of both (removed when `drive` is None).
+fn resumes_bit_for_bit(
+    name: &str,
+    drive: Option<chase_autonomy::drive::StackDriveConfig>,
+) -> std::path::PathBuf {
+    let (_, lib) = one_gait_library();
+    let root = fresh_dir(name);
     let lib_path = root.join("lib.json");
     lib.save(&lib_path).unwrap();
+    let driven = drive.is_some();
     let mut cfg = chase_agents::train::TrainConfig {
         library: lib_path,
         num_envs: 6,
@@ -159,6 +219,7 @@ fn a_resumed_run_continues_bit_for_bit() {
         checkpoint_every: 2,
         threads: 2,
         randomize: true,
+        stack_drive: drive,
         // With the input statistics on, so that they too resume exactly.
         network: chase_agents::ActorCriticConfig {
             actor_hidden: vec![32],
@@ -206,7 +267,10 @@ fn a_resumed_run_continues_bit_for_bit() {
         .map(|l| l.split(',').next().unwrap())
         .collect();
     assert_eq!(its, ["0", "1", "2", "3"]);
-    let _ = std::fs::remove_dir_all(&root);
+    if !driven {
+        let _ = std::fs::remove_dir_all(&root);
+    }
+    root
 }
 
 /// A policy is refused a library whose gait for the commanded speed it never trained on.

@@ -470,8 +470,11 @@ pub fn scene_xml(course: &Course) -> String {
     )
 }
 
-/// A body that moves exactly with the commanded planar velocity (the kinematic stand-in).
-pub struct KinematicRobot {
+/// The stand-in's scene and body: a body that moves exactly with the commanded planar
+/// velocity, its lidar site, the course's obstacles. [`KinematicRobot`] is this with a
+/// video; alone it is the shadow a training drive places where the G1 is
+/// ([`crate::drive`]).
+pub struct StandInScene {
     /// The scene.
     pub model: Model,
     /// Its state (qpos = x, y, yaw).
@@ -485,19 +488,18 @@ pub struct KinematicRobot {
     /// Obstacle geom ids.
     pub obstacle_geoms: Vec<usize>,
     cmd: BodyCommand,
-    video: Option<Recorder>,
 }
 
-impl KinematicRobot {
+impl StandInScene {
     /// Builds the scene of `course` with the robot at the origin.
-    pub fn new(course: &Course) -> Result<KinematicRobot, mujoco_sys::Error> {
+    pub fn new(course: &Course) -> Result<StandInScene, mujoco_sys::Error> {
         let model = Model::from_xml_string(&scene_xml(course))?;
         let mut data = Data::new(&model);
         data.forward(&model);
         let obstacle_geoms = (0..course.obstacles.len())
             .map(|i| model.require_id(ObjType::Geom, &format!("obstacle{i}")))
             .collect::<Result<_, _>>()?;
-        Ok(KinematicRobot {
+        Ok(StandInScene {
             body: model.require_id(ObjType::Body, "robot")?,
             geom: model.require_id(ObjType::Geom, "robot")?,
             lidar_site: model.require_id(ObjType::Site, "lidar")?,
@@ -505,12 +507,11 @@ impl KinematicRobot {
             model,
             data,
             cmd: BodyCommand::default(),
-            video: None,
         })
     }
 
     /// Number of MuJoCo contacts between the robot and an obstacle.
-    fn count_obstacle_contacts(&self) -> usize {
+    pub fn obstacle_contacts(&self) -> usize {
         self.data
             .contacts()
             .iter()
@@ -524,12 +525,25 @@ impl KinematicRobot {
 
     /// Smallest true distance between the robot body and any obstacle (m), searched up to
     /// `within`.
-    fn obstacle_distance(&mut self, within: f64) -> f64 {
+    pub fn obstacle_distance(&mut self, within: f64) -> f64 {
         let mut best = within;
         for &g in &self.obstacle_geoms {
             best = best.min(self.data.geom_distance(&self.model, self.geom, g, within));
         }
         best
+    }
+
+    /// Puts the body at `pose` moving with the body-frame `velocity` at time `time`
+    /// (contacts and the lidar site follow): the shadow of another robot.
+    pub fn place(&mut self, pose: Pose2, velocity: BodyCommand, time: f64) {
+        self.cmd = velocity;
+        self.data
+            .qpos_mut()
+            .copy_from_slice(&[pose.x, pose.y, pose.yaw]);
+        let v = velocity.to_world(pose.yaw);
+        self.data.qvel_mut().copy_from_slice(&v);
+        self.data.set_time(time);
+        self.data.forward(&self.model);
     }
 
     /// Lidar origin and orientation (row-major, sensor to world).
@@ -539,42 +553,21 @@ impl KinematicRobot {
         let r = &self.data.site_xmat()[9 * s..9 * s + 9];
         ([p[0], p[1], p[2]], r.try_into().unwrap())
     }
-}
 
-impl CourseRobot for KinematicRobot {
-    fn scan(&mut self, lidar: &mut Lidar, rng: &mut rand_pcg::Pcg64Mcg, out: &mut Vec<[f64; 3]>) {
+    /// Casts one frame of `lidar` from the site, the body excluded.
+    pub fn scan(
+        &mut self,
+        lidar: &mut Lidar,
+        rng: &mut rand_pcg::Pcg64Mcg,
+        out: &mut Vec<[f64; 3]>,
+    ) {
         let (origin, rot) = self.lidar_frame();
         let body = self.body as i32;
         lidar.scan(&self.model, &mut self.data, origin, rot, body, rng, out);
     }
-
-    fn obstacle_contacts(&self) -> usize {
-        self.count_obstacle_contacts()
-    }
-
-    fn clearance(&mut self, within: f64) -> f64 {
-        self.obstacle_distance(within)
-    }
-
-    fn start_video(&mut self, path: &FsPath, cfg: &VideoConfig) -> Result<(), VideoError> {
-        self.video = Some(Recorder::new(&self.model, self.body, path, cfg)?);
-        Ok(())
-    }
-
-    fn capture(&mut self, markers: &[Marker]) -> Result<(), VideoError> {
-        let t = self.data.time();
-        if let Some(r) = self.video.as_mut().filter(|r| r.due(t)) {
-            r.capture(&self.model, &mut self.data, t, markers)?;
-        }
-        Ok(())
-    }
-
-    fn finish_video(&mut self) -> Result<Option<VideoSummary>, VideoError> {
-        self.video.take().map(Recorder::finish).transpose()
-    }
 }
 
-impl VelocityDriven for KinematicRobot {
+impl VelocityDriven for StandInScene {
     fn command(&mut self, cmd: BodyCommand) {
         self.cmd = cmd;
     }
@@ -619,5 +612,77 @@ impl VelocityDriven for KinematicRobot {
 
     fn time(&self) -> f64 {
         self.data.time()
+    }
+}
+
+/// The kinematic stand-in on a course: its [`StandInScene`] and a video of the run.
+pub struct KinematicRobot {
+    /// The scene and body.
+    pub scene: StandInScene,
+    video: Option<Recorder>,
+}
+
+impl KinematicRobot {
+    /// Builds the scene of `course` with the robot at the origin.
+    pub fn new(course: &Course) -> Result<KinematicRobot, mujoco_sys::Error> {
+        Ok(KinematicRobot {
+            scene: StandInScene::new(course)?,
+            video: None,
+        })
+    }
+}
+
+impl CourseRobot for KinematicRobot {
+    fn scan(&mut self, lidar: &mut Lidar, rng: &mut rand_pcg::Pcg64Mcg, out: &mut Vec<[f64; 3]>) {
+        self.scene.scan(lidar, rng, out);
+    }
+
+    fn obstacle_contacts(&self) -> usize {
+        self.scene.obstacle_contacts()
+    }
+
+    fn clearance(&mut self, within: f64) -> f64 {
+        self.scene.obstacle_distance(within)
+    }
+
+    fn start_video(&mut self, path: &FsPath, cfg: &VideoConfig) -> Result<(), VideoError> {
+        let s = &self.scene;
+        self.video = Some(Recorder::new(&s.model, s.body, path, cfg)?);
+        Ok(())
+    }
+
+    fn capture(&mut self, markers: &[Marker]) -> Result<(), VideoError> {
+        let s = &mut self.scene;
+        let t = s.data.time();
+        if let Some(r) = self.video.as_mut().filter(|r| r.due(t)) {
+            r.capture(&s.model, &mut s.data, t, markers)?;
+        }
+        Ok(())
+    }
+
+    fn finish_video(&mut self) -> Result<Option<VideoSummary>, VideoError> {
+        self.video.take().map(Recorder::finish).transpose()
+    }
+}
+
+impl VelocityDriven for KinematicRobot {
+    fn command(&mut self, cmd: BodyCommand) {
+        self.scene.command(cmd);
+    }
+
+    fn advance(&mut self, dt: f64) {
+        self.scene.advance(dt);
+    }
+
+    fn pose(&self) -> Pose2 {
+        self.scene.pose()
+    }
+
+    fn velocity(&self) -> BodyCommand {
+        self.scene.velocity()
+    }
+
+    fn time(&self) -> f64 {
+        self.scene.time()
     }
 }

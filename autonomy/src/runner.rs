@@ -1,17 +1,17 @@
 //! Runs a course end to end: odometry + layered control -> (lidar -> map -> Poisson at
 //! 10 Hz) -> CBF-MPC + real-time filter at 100 Hz -> the robot, with per-stage timing and
 //! the safety metrics.
-use crate::control::{Detour, DetourConfig, GoalApproach, LayeredConfig, LayeredController, Path};
+use crate::control::{DetourConfig, LayeredConfig};
 use crate::course::{Course, KinematicRobot};
 use crate::course_robot::CourseRobot;
-use crate::geometry::{BodyCommand, Pose2, VelocityLimits};
-use crate::lidar::{Lidar, LidarConfig};
+use crate::geometry::{BodyCommand, Pose2};
+use crate::lidar::LidarConfig;
 use crate::map::{MapConfig, OccupancyMap};
-use crate::mpc::{class_k, realtime_filter, CbfMpc, MpcConfig};
-use crate::poisson::{Forcing, PoissonConfig, PoissonSafety};
+use crate::mpc::MpcConfig;
+use crate::poisson::{PoissonConfig, PoissonSafety};
+use crate::stack::{StackRun, Tick};
 use chase_env::video::{VideoConfig, VideoError, VideoSummary};
 use mujoco_sys::{Marker, MarkerShape};
-use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
@@ -266,147 +266,20 @@ pub fn run_course_on<R: CourseRobot>(
         robot.start_video(path, cfg)?;
         robot.capture(&course_markers(course, &[]))?;
     }
-    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed);
-    let mut ctrl = LayeredController::new(stack.control.clone(), Path::straight(course.length));
-    let mut lidar = Lidar::new(stack.lidar.clone());
-    let mut map = OccupancyMap::new(stack.map.clone(), 0.0, 0.0)
-        .map_err(|e| mujoco_sys::Error::Spec(e.to_string()))?;
-    let mut safety_fn = PoissonSafety::new(stack.poisson.clone(), map.frame);
-    let mut mpc = CbfMpc::new(stack.mpc.clone());
-    let mut detour = Detour::for_speed(stack.detour.clone(), speed);
-    let mut offset = 0.0;
+    let mut run = StackRun::new(course, stack, speed, safety, seed)?;
     let dt = 1.0 / stack.control_hz;
-    let frame_every = (stack.control_hz / stack.lidar.rate_hz).round().max(1.0) as usize;
     let time_limit = course.length / speed.max(0.1) * 2.0 + 10.0;
-    let mut times = StageTimes::default();
-    let mut points = Vec::new();
-    let (mut collision_ticks, mut min_clear, mut min_h) = (0usize, f64::INFINITY, f64::INFINITY);
-    let (mut dev_sum, mut ticks, mut mpc_failures) = (0.0, 0usize, 0usize);
-    let (mut sor_sweeps, mut sor_update) = (0usize, 0.0f64);
-    // With the forward rise limit the run starts as if the course speed had been sent.
-    let mut sent = BodyCommand {
-        vx: if stack.filter.vx_accel_limit > 0.0 {
-            speed
-        } else {
-            0.0
-        },
-        ..BodyCommand::default()
-    };
-    let mut have_map = false;
-    // The final approach: from here on the robot heads for the goal itself, once the line
-    // to it is clear (`detour.goal_line_h`).
-    let final_approach_from = course.length - 2.0 * stack.detour.lookahead;
-    let mut goal_line_clear = true;
+    let (mut collision_ticks, mut min_clear) = (0usize, f64::INFINITY);
+    let (mut dev_sum, mut ticks) = (0.0, 0usize);
     let mut trace = vec![];
     let (mut reached, mut fell, mut diverged) = (false, false, false);
-    let mut k = 0usize;
     while robot.time() < time_limit {
-        let truth = robot.pose();
-        ctrl.observe(robot.time(), truth, &mut rng);
-        if safety && k.is_multiple_of(frame_every) {
-            let t0 = Instant::now();
-            robot.scan(&mut lidar, &mut rng, &mut points);
-            let t1 = Instant::now();
-            map.recentre(truth.x, truth.y);
-            map.update(&points, 1.0 / stack.lidar.rate_hz);
-            let t2 = Instant::now();
-            let st = safety_fn.solve(&map, Forcing::AverageFlux);
-            let t3 = Instant::now();
-            times.lidar += (t1 - t0).as_secs_f64();
-            times.map += (t2 - t1).as_secs_f64();
-            times.poisson += (t3 - t2).as_secs_f64();
-            sor_sweeps = sor_sweeps.max(st.max_sweeps);
-            sor_update = sor_update.max(st.final_update);
-            have_map = true;
-            if let Some(odo) = ctrl.odometry() {
-                let f = ctrl.path.locate(odo.x, odo.y);
-                let path = &ctrl.path;
-                offset = detour.update(f.along, f.lateral, |along, lat| {
-                    let g = path.locate(along.min(f.length), 0.0);
-                    let (s, c) = g.heading.sin_cos();
-                    let base = path.points[0];
-                    // Straight-path coordinates: along the heading, lateral to its left.
-                    let (x, y) = (base[0] + c * along - s * lat, base[1] + s * along + c * lat);
-                    safety_fn.value(x, y, g.heading)
-                });
-                goal_line_clear = goal_line_is_clear(
-                    &safety_fn,
-                    [odo.x, odo.y],
-                    [course.length, 0.0],
-                    stack.detour.goal_line_h,
-                );
-            }
-        }
-        // The layered command within what the running policy can follow.
-        // The final approach heads for the goal itself: a detour offset held to the end
-        // would pass the goal beside it. With `detour.goal_line_h` it waits until the line
-        // to the goal is clear, so that an obstacle on it is passed on the detour's side.
-        // The speed the robot still has, for the turning envelope.
-        let model_speed = mpc.model_forward_speed(truth.yaw);
-        let nominal = stack.mpc.limits.saturate_at(
-            match ctrl.odometry() {
-                Some(odo) if odo.x >= final_approach_from && goal_line_clear => toward(
-                    odo,
-                    [course.length, 0.0],
-                    speed,
-                    stack.control.heading_gain,
-                    stack
-                        .control
-                        .goal_approach
-                        .as_ref()
-                        .map(|g| (g, &stack.mpc.limits)),
-                ),
-                _ => ctrl.command(speed, offset),
-            },
-            model_speed,
-        );
-        let cmd = if safety && have_map {
-            let t0 = Instant::now();
-            let out = mpc.solve(&safety_fn, truth, nominal);
-            if !out.solved {
-                mpc_failures += 1;
-            }
-            let t1 = Instant::now();
-            let mut u = out.u0;
-            let (hv, g) = safety_fn.value_and_gradient(truth.x, truth.y, truth.yaw);
-            if stack.filter.enabled {
-                u = realtime_filter(
-                    u,
-                    class_k(hv, stack.filter.rate, stack.mpc.braking_decel),
-                    mpc.command_gradient(g, truth.yaw),
-                    stack.mpc.weights,
-                    stack.filter.sigma,
-                );
-            }
-            let mut c = stack
-                .mpc
-                .limits
-                .saturate_at(BodyCommand::from_world(u, truth.yaw), model_speed);
-            if stack.filter.lowpass_rad_s > 0.0 {
-                let a = 1.0 - (-stack.filter.lowpass_rad_s * dt).exp();
-                c = BodyCommand {
-                    vx: sent.vx + a * (c.vx - sent.vx),
-                    vy: sent.vy + a * (c.vy - sent.vy),
-                    wz: sent.wz + a * (c.wz - sent.wz),
-                };
-            }
-            times.mpc += (t1 - t0).as_secs_f64();
-            times.filter += t1.elapsed().as_secs_f64();
-            min_h = min_h.min(hv);
-            c
-        } else {
-            nominal
-        };
-        let cmd = if stack.filter.vx_accel_limit > 0.0 {
-            BodyCommand {
-                vx: cmd.vx.min(sent.vx + stack.filter.vx_accel_limit * dt),
-                ..cmd
-            }
-        } else {
-            cmd
-        };
-        sent = cmd;
-        mpc.observe_sent(cmd, truth.yaw, dt);
+        let Tick {
+            truth,
+            nominal,
+            sent: cmd,
+            frame,
+        } = run.tick(robot, stack);
         dev_sum += ((cmd.vx - nominal.vx).powi(2)
             + (cmd.vy - nominal.vy).powi(2)
             + (cmd.wz - nominal.wz).powi(2))
@@ -415,30 +288,25 @@ pub fn run_course_on<R: CourseRobot>(
         let t0 = Instant::now();
         robot.command(cmd);
         robot.advance(dt);
-        times.robot += t0.elapsed().as_secs_f64();
+        run.times.robot += t0.elapsed().as_secs_f64();
         if robot.obstacle_contacts() > 0 {
             collision_ticks += 1;
         }
         let clear = robot.clearance(2.0);
         min_clear = min_clear.min(clear);
-        if record && k.is_multiple_of(frame_every) {
+        if record && frame {
             trace.push(TraceSample {
                 t: robot.time(),
                 pose: robot.pose(),
                 nominal,
                 sent: cmd,
-                h: if have_map {
-                    safety_fn.value(truth.x, truth.y, truth.yaw)
-                } else {
-                    f64::NAN
-                },
+                h: run.h_at(truth),
                 clearance: clear,
-                detour_offset: offset,
+                detour_offset: run.offset,
             });
         }
-        k += 1;
         if video.is_some() {
-            robot.capture(&course_markers(course, &points))?;
+            robot.capture(&course_markers(course, &run.points))?;
         }
         let p = robot.pose();
         if ![p.x, p.y, p.yaw, cmd.vx, cmd.vy, cmd.wz]
@@ -486,60 +354,19 @@ pub fn run_course_on<R: CourseRobot>(
         failure: failure.map(str::to_string),
         collision_ticks,
         min_clearance: min_clear,
-        min_h,
+        min_h: run.min_h,
         mean_speed: robot.pose().x / time.max(1e-9),
         mean_deviation: dev_sum / ticks.max(1) as f64,
         time,
         sim_time: time,
-        stage_seconds: times,
-        sor_max_sweeps: sor_sweeps,
-        sor_final_update: sor_update,
-        mpc_failures,
+        stage_seconds: run.times,
+        sor_max_sweeps: run.sor_max_sweeps,
+        sor_final_update: run.sor_final_update,
+        mpc_failures: run.mpc_failures,
         trace,
-        snapshot: record.then_some((map, safety_fn)),
+        snapshot: record.then_some((run.map, run.safety_fn)),
     };
     Ok((result, video))
-}
-
-/// Whether the straight line from `from` to `goal` is clear for the final approach: h
-/// along it, from half a metre ahead and as far as the map reaches, above `min_h` (always
-/// with `min_h` 0, `detour.goal_line_h` off). The first half metre is left out since the
-/// robot's own h is low wherever it passes close by an obstacle.
-fn goal_line_is_clear(safety: &PoissonSafety, from: [f64; 2], goal: [f64; 2], min_h: f64) -> bool {
-    if min_h <= 0.0 {
-        return true;
-    }
-    let (dx, dy) = (goal[0] - from[0], goal[1] - from[1]);
-    let d = dx.hypot(dy);
-    if d <= 0.5 {
-        return true;
-    }
-    let start = [from[0] + 0.5 * dx / d, from[1] + 0.5 * dy / d];
-    safety.min_along(start, goal, dy.atan2(dx)) > min_h
-}
-
-/// The body command at `speed` toward `goal` from `pose`, turning at `gain` times the
-/// bearing error (forward speed falls off with the cosine of the error, never backwards);
-/// with a goal approach, `speed` first capped by it at the goal's distance and bearing
-/// error within `limits` ([`GoalApproach::cap`]).
-fn toward(
-    pose: Pose2,
-    goal: [f64; 2],
-    speed: f64,
-    gain: f64,
-    approach: Option<(&GoalApproach, &VelocityLimits)>,
-) -> BodyCommand {
-    let (dx, dy) = (goal[0] - pose.x, goal[1] - pose.y);
-    let err = crate::geometry::wrap_angle(dy.atan2(dx) - pose.yaw);
-    let speed = match approach {
-        Some((g, limits)) => g.cap(speed, dx.hypot(dy), err, limits),
-        None => speed,
-    };
-    BodyCommand {
-        vx: speed * err.cos().max(0.0),
-        vy: 0.0,
-        wz: gain * err,
-    }
 }
 
 /// Errors of the stack configuration.

@@ -48,13 +48,13 @@ fn sensed_map(c: &Course, frames: usize) -> (OccupancyMap, KinematicRobot) {
     let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(1);
     let mut pts = vec![];
     for _ in 0..frames {
-        let (o, r) = robot.lidar_frame();
+        let (o, r) = robot.scene.lidar_frame();
         lidar.scan(
-            &robot.model,
-            &mut robot.data,
+            &robot.scene.model,
+            &mut robot.scene.data,
             o,
             r,
-            robot.body as i32,
+            robot.scene.body as i32,
             &mut rng,
             &mut pts,
         );

@@ -67,11 +67,12 @@ pub fn bench_train(
     ))?);
     let lib = GaitLibrary::load(&chase_env::config::resolve(&cfg.library), &robot)?;
     let replay = crate::train::load_replay(cfg)?;
+    let stack = crate::train::load_stack(cfg, None)?;
     let mut rows = vec![];
     for &t in threads {
         tch::set_num_threads(t as i32);
         let dr = cfg.domain_randomization();
-        let (mut env, mut ppo) = crate::train::task_and_learner(
+        let (env, mut ppo) = crate::train::task_and_learner(
             cfg,
             robot.clone(),
             lib.clone(),
@@ -80,6 +81,7 @@ pub fn bench_train(
             cfg.seed,
             dr,
         );
+        let (mut env, _) = crate::train::with_stack_drive(env, cfg, stack.clone());
         let mut runner = Runner::new(&mut env, cfg.steps_per_env);
         runner.seed = cfg.seed;
         runner.iterate(&mut env, &mut ppo);

@@ -3,6 +3,8 @@ pub use crate::error::TrainError;
 use crate::metrics::{MetricsCsv, MetricsTable};
 use crate::runner::{IterationStats, Runner};
 use crate::{ActorCriticConfig, Ppo, PpoConfig};
+use chase_autonomy::drive::{StackDrive, StackDriveConfig};
+use chase_autonomy::runner::StackConfig;
 use chase_env::gait::GaitLibrary;
 use chase_env::provenance::{write_atomic, RunRecord};
 use chase_env::task::replay::CommandRecording;
@@ -53,6 +55,11 @@ pub struct TrainConfig {
     pub randomization: Option<DomainRandomization>,
     /// The task.
     pub task: TaskConfig,
+    /// The autonomy stack driving a share of the environments on virtual obstacle
+    /// courses, closed loop (`[stack_drive]`, [`chase_autonomy::drive`]); None: no
+    /// environment is driven (default).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stack_drive: Option<StackDriveConfig>,
     /// Networks.
     pub network: ActorCriticConfig,
     /// PPO.
@@ -107,6 +114,64 @@ pub fn run_robot(run: &Path, cfg: &TrainConfig) -> Result<Robot, TrainError> {
 /// The robot config a run trained on, in its folder.
 pub const ROBOT_FILE: &str = "robot.json";
 
+/// The stack config a run's `[stack_drive]` read, in its folder.
+pub const STACK_FILE: &str = "stack.json";
+
+/// The stack of the config's `[stack_drive]`, or None without one: with `run`, the
+/// config the run saved (`stack.json` in its folder, what a resume drives with), else
+/// `stack_drive.stack` read and checked (a missing or bad file is refused naming it).
+/// Either way the section's share and speeds are checked against it.
+pub fn load_stack(
+    cfg: &TrainConfig,
+    run: Option<&Path>,
+) -> Result<Option<StackConfig>, TrainError> {
+    let Some(d) = &cfg.stack_drive else {
+        return Ok(None);
+    };
+    let (stack, origin) = match run.map(|r| r.join(STACK_FILE)) {
+        Some(saved) => {
+            let text = std::fs::read_to_string(&saved).map_err(TrainError::io(&saved))?;
+            let stack: StackConfig =
+                serde_json::from_str(&text).map_err(TrainError::format(&saved))?;
+            (stack, saved.display().to_string())
+        }
+        None => {
+            let path = chase_env::config::resolve(&d.stack);
+            let stack = StackConfig::load(&path)
+                .map_err(|e| TrainError::Refused(format!("stack_drive.stack: {e}")))?;
+            (stack, path.display().to_string())
+        }
+    };
+    d.check(&stack)
+        .map_err(|(key, message)| TrainError::Config {
+            path: origin,
+            message: format!("key `stack_drive.{key}`: {message}"),
+        })?;
+    Ok(Some(stack))
+}
+
+/// `env` with the config's stack drive (`stack` from [`load_stack`]) and the drive, to
+/// read its outcomes; `env` unchanged without one.
+pub fn with_stack_drive(
+    env: RunningTask,
+    cfg: &TrainConfig,
+    stack: Option<StackConfig>,
+) -> (RunningTask, Option<Arc<StackDrive>>) {
+    match (&cfg.stack_drive, stack) {
+        (Some(d), Some(stack)) => {
+            let drive = Arc::new(StackDrive::new(
+                d.clone(),
+                stack,
+                cfg.num_envs,
+                env.dt(),
+                cfg.seed,
+            ));
+            (env.with_command_drive(drive.clone()), Some(drive))
+        }
+        _ => (env, None),
+    }
+}
+
 impl Default for TrainConfig {
     fn default() -> Self {
         TrainConfig {
@@ -123,6 +188,7 @@ impl Default for TrainConfig {
             randomize: true,
             randomization: None,
             task: TaskConfig::default(),
+            stack_drive: None,
             network: ActorCriticConfig::default(),
             ppo: PpoConfig::default(),
         }
@@ -215,6 +281,7 @@ pub fn train(
     } else {
         let robot = Robot::from_config_file(&chase_env::config::resolve(&cfg.robot))?;
         load_replay(cfg)?;
+        load_stack(cfg, None)?;
         let library = GaitLibrary::load(&chase_env::config::resolve(&cfg.library), &robot)?;
         if let Some(from) = &cfg.init_from {
             let model = chase_env::config::resolve(from).join("model.ot");
@@ -245,6 +312,12 @@ pub fn train(
             let text =
                 serde_json::to_string_pretty(&robot.config).map_err(TrainError::format(&path))?;
             write_atomic(&path, text.as_bytes()).map_err(TrainError::io(&path))?;
+            if let Some(stack) = load_stack(cfg, None)? {
+                let path = out.join(STACK_FILE);
+                let text =
+                    serde_json::to_string_pretty(&stack).map_err(TrainError::format(&path))?;
+                write_atomic(&path, text.as_bytes()).map_err(TrainError::io(&path))?;
+            }
             (robot, library)
         }
         None => {
@@ -261,8 +334,9 @@ pub fn train(
         message: format!("key `device`: {message}"),
     })?;
     let replay = load_replay(cfg)?;
-    let (mut env, mut ppo) =
-        task_and_learner(cfg, robot, library, replay, cfg.threads, env_seed, dr);
+    let stack = load_stack(cfg, Some(out))?;
+    let (env, mut ppo) = task_and_learner(cfg, robot, library, replay, cfg.threads, env_seed, dr);
+    let (mut env, drive) = with_stack_drive(env, cfg, stack);
     ppo.to_device(device);
     if let (None, Some(from)) = (&info, &cfg.init_from) {
         let model = chase_env::config::resolve(from).join("model.ot");
@@ -317,6 +391,8 @@ pub fn train(
                     })?;
                 runner.episode_return = saved.episode_return;
                 runner.episode_length = saved.episode_length;
+                // The drives of the uninterrupted run restarted at this checkpoint too.
+                env.restart_drives(info.iteration as u64);
             } else {
                 // An interrupted checkpoint write: the environments start fresh episodes.
                 progress(&format!(
@@ -406,6 +482,16 @@ pub fn train(
                     files: vec![],
                 },
             )?;
+            // The drives' state is not in the snapshot: they start anew here, as they do
+            // after a resume from this checkpoint.
+            env.restart_drives((it + 1) as u64);
+            if let Some(d) = &drive {
+                let o = d.outcomes();
+                progress(&format!(
+                    "stack drives so far: {} courses begun, {} goals, {} collisions, {} timeouts, {} cut by a reset",
+                    o.begun, o.goals, o.collisions, o.timeouts, o.cut
+                ));
+            }
         }
         if stopping {
             learning_curve(out)?;

@@ -26,6 +26,7 @@ use std::sync::Arc;
 
 pub mod commands;
 pub mod config;
+pub mod drive;
 pub mod lateral;
 pub mod observations;
 pub mod outputs;
@@ -73,6 +74,8 @@ pub struct RunningTask {
     ends: terminations::EpisodeEnds,
     /// The replay group's recording (`task.replay`), once given.
     recording: Option<Arc<replay::CommandRecording>>,
+    /// The closed-loop command source of the driven environments, once given.
+    drive: Option<Arc<dyn drive::CommandDrive>>,
 }
 
 impl RunningTask {
@@ -132,6 +135,7 @@ impl RunningTask {
             robot_geoms,
             ends: terminations::EpisodeEnds::new(),
             recording: None,
+            drive: None,
         };
         t.reset_all();
         t
@@ -567,6 +571,11 @@ impl VecEnv for RunningTask {
                 .collect()
         });
         self.tasks = tasks;
+        let going_on: Vec<bool> = results
+            .iter()
+            .map(|(_, failed, timeout)| failed.is_none() && !timeout)
+            .collect();
+        let driven = self.drive_commands(&going_on);
         let mut out = StepOutput {
             rewards: vec![0.0; n],
             dones: vec![false; n],
@@ -584,6 +593,9 @@ impl VecEnv for RunningTask {
             if out.dones[i] {
                 self.reset_env(i);
             } else {
+                if let Some(c) = driven[i] {
+                    self.hear_drive(i, c);
+                }
                 self.advance_commands(i);
             }
         }

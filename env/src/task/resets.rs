@@ -113,6 +113,7 @@ impl RunningTask {
         // The clock starts on the reset gait and carries over into the command's.
         self.sync_gait(i);
         self.latch(i, true);
+        self.start_drive(i);
     }
 
     /// Carries the phase clock over when the command picks another gait than the one the
