@@ -152,8 +152,8 @@ fn a_resumed_run_continues_bit_for_bit() {
 
 /// With half the robots driven by the G1's autonomy stack on virtual courses (closed loop,
 /// `[stack_drive]`), a resumed run is still the straight run: the drives restart at each
-/// checkpoint in both. The drives' commands reach the robots: a driven robot hears the
-/// course speed's forward command, not the resample schedule's draws.
+/// checkpoint in both (and without that restart at the resume it is not: the drives'
+/// commands reach the robots).
 #[test]
 fn a_run_driven_by_the_stack_resumes_bit_for_bit() {
     let drive = chase_autonomy::drive::StackDriveConfig {

@@ -15,13 +15,23 @@
 //! command of the tick its policy step falls on).
 //!
 //! A course ends at its goal, when the shadow's body touches an obstacle (the robot would
-//! have hit it), at the course's time limit (`2 length / speed + 10 s`), or when the
-//! environment resets; the next command begins the next course from where the robot is.
+//! have hit it), at the course's time limit (`2 length / speed + 10 s`), when the stack's
+//! command stops being finite, when the environment resets, or at a restart; the policy
+//! step that ends it still hears its command, and the next one begins the next course
+//! from where the robot is.
+//!
+//! What the robot hears is the task's clip of the stack's command: a running policy's
+//! `task.vx` starts at 1.1 m/s, so a brake to a stop reaches it as 1.1 m/s, as on a
+//! course, where the policy set's running policy hears its own range's clip until the
+//! walking policy takes over (`control.gait_switch_hold_s`); the shadow then runs on into
+//! the obstacle and the course ends as a collision.
 //!
 //! Seeds: course `c` of environment `i` after the restart under epoch `e` is generated
-//! from `mix(seed, e, i, c)`, and the stack's sensor noise from the same number, so the
-//! drives depend only on the run's seed, the epoch and the environments' states (see
-//! [`chase_env::task::drive`] for why a training run restarts them at checkpoints).
+//! from `z = mix(seed, e, i, c)` (a 64-bit hash, so the benched course seeds 0-199 come up
+//! with negligible odds), its speed drawn from `z` and the stack's sensor noise seeded by
+//! `z ^ 0x5EED`: the drives depend only on the run's seed, the epoch and the environments'
+//! states (see [`chase_env::task::drive`] for why a training run restarts them at its
+//! checkpoints).
 use crate::command::VelocityDriven;
 use crate::course::{Course, CourseKind, StandInScene};
 use crate::course_robot::CourseRobot;
@@ -61,13 +71,20 @@ fn mixed() -> CourseKind {
 }
 
 impl StackDriveConfig {
-    /// The share in (0, 1] and the speed range inside (0, the stack's forward limit]
-    /// (`Err((key, message))`, the key relative to `[stack_drive]`).
-    pub fn check(&self, stack: &StackConfig) -> Result<(), (String, String)> {
+    /// The share in (0, 1] and driving at least one of `num_envs` environments, the speed
+    /// range inside (0, the stack's forward limit] (`Err((key, message))`, the key
+    /// relative to `[stack_drive]`).
+    pub fn check(&self, stack: &StackConfig, num_envs: usize) -> Result<(), (String, String)> {
         if !(self.share > 0.0 && self.share <= 1.0) {
             return Err((
                 "share".into(),
                 format!("must be in (0, 1], got {}", self.share),
+            ));
+        }
+        if !(0..num_envs).any(|i| self.drives(i)) {
+            return Err((
+                "share".into(),
+                format!("{} drives none of the {num_envs} environments", self.share),
             ));
         }
         let [lo, hi] = self.speed;
@@ -102,6 +119,10 @@ pub struct DriveOutcomes {
     pub timeouts: usize,
     /// The environment reset (a fall or the episode's time limit) inside a course.
     pub cut: usize,
+    /// A restart ([`CommandDrive::restart`]) ended the course.
+    pub restarted: usize,
+    /// The stack's command stopped being finite (the robot heard zeros).
+    pub non_finite: usize,
 }
 
 /// One course in progress.
@@ -138,6 +159,8 @@ pub struct StackDrive {
     collisions: AtomicUsize,
     timeouts: AtomicUsize,
     cut: AtomicUsize,
+    restarted: AtomicUsize,
+    non_finite: AtomicUsize,
 }
 
 /// A 64-bit mix of the drive's seed, epoch, environment and course count (SplitMix64's
@@ -154,16 +177,25 @@ fn mix(seed: u64, epoch: u64, env: usize, count: u64) -> u64 {
 
 impl StackDrive {
     /// The drive of `num_envs` environments stepping every `policy_dt` seconds, seeded by
-    /// `seed`, under epoch 0.
+    /// `seed`, under epoch 0. Refused when the stack's control rate is not a whole
+    /// multiple of the policy's (the shadow's clock would drift from the robot's).
     pub fn new(
         config: StackDriveConfig,
         stack: StackConfig,
         num_envs: usize,
         policy_dt: f64,
         seed: u64,
-    ) -> StackDrive {
-        StackDrive {
-            ticks_per_step: (stack.control_hz * policy_dt).round().max(1.0) as usize,
+    ) -> Result<StackDrive, String> {
+        let ratio = stack.control_hz * policy_dt;
+        if !(ratio >= 1.0 - 1e-9 && (ratio - ratio.round()).abs() < 1e-6) {
+            return Err(format!(
+                "control_hz {} is not a whole multiple of the policy's rate {} Hz",
+                stack.control_hz,
+                1.0 / policy_dt
+            ));
+        }
+        Ok(StackDrive {
+            ticks_per_step: ratio.round() as usize,
             config,
             stack,
             seed,
@@ -174,7 +206,9 @@ impl StackDrive {
             collisions: AtomicUsize::new(0),
             timeouts: AtomicUsize::new(0),
             cut: AtomicUsize::new(0),
-        }
+            restarted: AtomicUsize::new(0),
+            non_finite: AtomicUsize::new(0),
+        })
     }
 
     /// How the courses ended since the drive was made.
@@ -185,6 +219,8 @@ impl StackDrive {
             collisions: self.collisions.load(Ordering::Relaxed),
             timeouts: self.timeouts.load(Ordering::Relaxed),
             cut: self.cut.load(Ordering::Relaxed),
+            restarted: self.restarted.load(Ordering::Relaxed),
+            non_finite: self.non_finite.load(Ordering::Relaxed),
         }
     }
 
@@ -333,6 +369,7 @@ impl CommandDrive for StackDrive {
             counter.fetch_add(1, Ordering::Relaxed);
             slot.active = None;
         } else if !finite {
+            self.non_finite.fetch_add(1, Ordering::Relaxed);
             slot.active = None;
         }
         if finite {
@@ -345,7 +382,11 @@ impl CommandDrive for StackDrive {
     fn restart(&self, epoch: u64) {
         self.epoch.store(epoch, Ordering::Relaxed);
         for s in &self.slots {
-            *s.lock().expect("drive slot") = Slot::default();
+            let mut slot = s.lock().expect("drive slot");
+            if slot.active.is_some() {
+                self.restarted.fetch_add(1, Ordering::Relaxed);
+            }
+            *slot = Slot::default();
         }
     }
 }

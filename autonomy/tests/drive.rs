@@ -1,7 +1,8 @@
 //! The stack as a training drive (`chase_autonomy::drive`): a robot that moves exactly as
-//! the drive commands, started anywhere and facing anywhere, runs the drive's course to
-//! its goal without touching an obstacle, as the stand-in runs the same course; the
-//! driven environments spread over the batch; a restart begins the same courses again.
+//! the drive commands (the stand-in's motion, at the policy's 50 Hz), started anywhere and
+//! facing anywhere, runs the drive's course to its goal without touching an obstacle; one
+//! that ignores it hits one; the driven environments spread over the batch; a restart
+//! begins the same courses again.
 use chase_autonomy::course::CourseKind;
 use chase_autonomy::drive::{StackDrive, StackDriveConfig};
 use chase_autonomy::runner::StackConfig;
@@ -72,7 +73,7 @@ fn follow(drive: &StackDrive, start: [f64; 3], seconds: f64) -> Vec<[f64; 3]> {
 #[test]
 fn a_robot_that_follows_the_drive_reaches_its_goal_from_any_start() {
     for (start, seed) in [([0.0, 0.0, 0.0], 1), ([12.0, -40.0, 2.3], 7)] {
-        let drive = StackDrive::new(config(1.0), g1_stack(), 1, 0.02, seed);
+        let drive = StackDrive::new(config(1.0), g1_stack(), 1, 0.02, seed).unwrap();
         let heard = follow(&drive, start, 60.0);
         let o = drive.outcomes();
         assert_eq!((o.goals, o.collisions, o.timeouts), (1, 0, 0), "{o:?}");
@@ -96,7 +97,7 @@ fn a_robot_that_follows_the_drive_reaches_its_goal_from_any_start() {
 fn a_robot_that_ignores_the_drive_ends_its_course_at_an_obstacle() {
     // Straight on at 2 m/s whatever it hears: a mixed course has a wall or posts on the
     // path, and the shadow touches one.
-    let drive = StackDrive::new(config(1.0), g1_stack(), 1, 0.02, 3);
+    let drive = StackDrive::new(config(1.0), g1_stack(), 1, 0.02, 3).unwrap();
     let (mut pose, dt) = ([0.0, 0.0, 0.0], 0.02);
     drive.start(0);
     for k in 0..2000 {
@@ -122,11 +123,16 @@ fn the_driven_environments_spread_over_the_batch() {
     assert_eq!(driven, [3, 7, 11, 15]);
     assert!((0..10).all(|i| config(1.0).drives(i)));
     let stack = g1_stack();
-    assert!(config(0.25).check(&stack).is_ok());
-    assert_eq!(config(0.0).check(&stack).unwrap_err().0, "share");
+    assert!(config(0.25).check(&stack, 4).is_ok());
+    assert_eq!(config(0.0).check(&stack, 4).unwrap_err().0, "share");
+    // 0.25 of 3 environments is none of them.
+    assert_eq!(config(0.25).check(&stack, 3).unwrap_err().0, "share");
     let fast = StackDriveConfig {
         speed: [2.0, 4.0],
         ..config(0.5)
     };
-    assert_eq!(fast.check(&stack).unwrap_err().0, "speed");
+    assert_eq!(fast.check(&stack, 4).unwrap_err().0, "speed");
+    // 100 Hz control over a 30 Hz policy: the shadow's clock would drift.
+    assert!(StackDrive::new(config(1.0), stack.clone(), 1, 1.0 / 30.0, 1).is_err());
+    assert!(StackDrive::new(config(1.0), stack, 1, 0.02, 1).is_ok());
 }

@@ -81,7 +81,7 @@ pub fn bench_train(
             cfg.seed,
             dr,
         );
-        let (mut env, _) = crate::train::with_stack_drive(env, cfg, stack.clone());
+        let (mut env, _) = crate::train::with_stack_drive(env, cfg, stack.clone())?;
         let mut runner = Runner::new(&mut env, cfg.steps_per_env);
         runner.seed = cfg.seed;
         runner.iterate(&mut env, &mut ppo);

@@ -133,7 +133,11 @@ pub fn load_stack(
             let text = std::fs::read_to_string(&saved).map_err(TrainError::io(&saved))?;
             let stack: StackConfig =
                 serde_json::from_str(&text).map_err(TrainError::format(&saved))?;
-            (stack, saved.display().to_string())
+            let origin = saved.display().to_string();
+            stack
+                .validate(&origin)
+                .map_err(|e| TrainError::Refused(e.to_string()))?;
+            (stack, origin)
         }
         None => {
             let path = chase_env::config::resolve(&d.stack);
@@ -142,7 +146,7 @@ pub fn load_stack(
             (stack, path.display().to_string())
         }
     };
-    d.check(&stack)
+    d.check(&stack, cfg.num_envs)
         .map_err(|(key, message)| TrainError::Config {
             path: origin,
             message: format!("key `stack_drive.{key}`: {message}"),
@@ -151,24 +155,21 @@ pub fn load_stack(
 }
 
 /// `env` with the config's stack drive (`stack` from [`load_stack`]) and the drive, to
-/// read its outcomes; `env` unchanged without one.
+/// read its outcomes; `env` unchanged without one. Refused when the stack's control rate
+/// is not a whole multiple of the policy's.
 pub fn with_stack_drive(
     env: RunningTask,
     cfg: &TrainConfig,
     stack: Option<StackConfig>,
-) -> (RunningTask, Option<Arc<StackDrive>>) {
+) -> Result<(RunningTask, Option<Arc<StackDrive>>), TrainError> {
     match (&cfg.stack_drive, stack) {
         (Some(d), Some(stack)) => {
-            let drive = Arc::new(StackDrive::new(
-                d.clone(),
-                stack,
-                cfg.num_envs,
-                env.dt(),
-                cfg.seed,
-            ));
-            (env.with_command_drive(drive.clone()), Some(drive))
+            let drive = StackDrive::new(d.clone(), stack, cfg.num_envs, env.dt(), cfg.seed)
+                .map_err(|message| TrainError::Refused(format!("stack_drive.stack: {message}")))?;
+            let drive = Arc::new(drive);
+            Ok((env.with_command_drive(drive.clone()), Some(drive)))
         }
-        _ => (env, None),
+        _ => Ok((env, None)),
     }
 }
 
@@ -336,7 +337,7 @@ pub fn train(
     let replay = load_replay(cfg)?;
     let stack = load_stack(cfg, Some(out))?;
     let (env, mut ppo) = task_and_learner(cfg, robot, library, replay, cfg.threads, env_seed, dr);
-    let (mut env, drive) = with_stack_drive(env, cfg, stack);
+    let (mut env, drive) = with_stack_drive(env, cfg, stack)?;
     ppo.to_device(device);
     if let (None, Some(from)) = (&info, &cfg.init_from) {
         let model = chase_env::config::resolve(from).join("model.ot");
@@ -391,8 +392,17 @@ pub fn train(
                     })?;
                 runner.episode_return = saved.episode_return;
                 runner.episode_length = saved.episode_length;
-                // The drives of the uninterrupted run restarted at this checkpoint too.
+                // The drives' courses are not in the snapshot: they start anew at the
+                // restored states, as the uninterrupted run's did at a checkpoint on the
+                // schedule. At one off it (a stop, or the end of a run now extended) the
+                // uninterrupted run drove on through its courses.
                 env.restart_drives(info.iteration as u64);
+                if cfg.stack_drive.is_some() && info.iteration % cfg.checkpoint_every.max(1) != 0 {
+                    progress(&format!(
+                        "iteration {} is off the checkpoint schedule (every {}): the stack drives start fresh courses here, so this resume differs from an uninterrupted run",
+                        info.iteration, cfg.checkpoint_every
+                    ));
+                }
             } else {
                 // An interrupted checkpoint write: the environments start fresh episodes.
                 progress(&format!(
@@ -482,14 +492,16 @@ pub fn train(
                     files: vec![],
                 },
             )?;
-            // The drives' state is not in the snapshot: they start anew here, as they do
-            // after a resume from this checkpoint.
-            env.restart_drives((it + 1) as u64);
+            // The drives' state is not in the snapshot: at a checkpoint on the schedule
+            // they start anew, as they do after a resume from it.
+            if (it + 1) % cfg.checkpoint_every.max(1) == 0 {
+                env.restart_drives((it + 1) as u64);
+            }
             if let Some(d) = &drive {
                 let o = d.outcomes();
                 progress(&format!(
-                    "stack drives so far: {} courses begun, {} goals, {} collisions, {} timeouts, {} cut by a reset",
-                    o.begun, o.goals, o.collisions, o.timeouts, o.cut
+                    "stack drives since this process started: {} courses begun, {} goals, {} collisions, {} timeouts, {} cut by a reset, {} by a restart, {} by a non-finite command",
+                    o.begun, o.goals, o.collisions, o.timeouts, o.cut, o.restarted, o.non_finite
                 ));
             }
         }

@@ -3,7 +3,7 @@
 //! course (`chase_autonomy::drive` runs the stack on virtual courses beside each driven
 //! robot). The open-loop groups and the command replay (`super::replay`) hear commands that
 //! ignore the robot; a driven environment hears the brake for a wall it is running into
-//! and the sidestep back when it drifted out.
+//! (down to the task's `vx` range) and the sidestep back when it drifted out.
 //!
 //! Each policy step, after the physics and before the next observation, every driven
 //! environment that goes on is asked for its command in parallel ([`CommandDrive::command`],
@@ -14,7 +14,9 @@
 //!
 //! A drive's state is not part of the task's snapshot: [`CommandDrive::restart`] starts
 //! every drive anew under an epoch number, and a training run restarts them at each
-//! checkpoint (and after restoring one), so that a resumed run goes on bit for bit.
+//! checkpoint of its schedule (`checkpoint_every`) and after restoring any checkpoint, so
+//! that a run resumed from a checkpoint of the schedule goes on bit for bit (from a stop
+//! between them it drives fresh courses, and says so).
 
 /// A driven environment's planar state after a physics step.
 #[derive(Debug, Clone, Copy, PartialEq)]
