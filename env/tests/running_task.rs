@@ -904,3 +904,66 @@ fn the_self_penetration_term_is_as_deep_as_the_legs_press() {
     );
     assert_eq!(run(0.0).0, 0.0);
 }
+
+/// A drive (`task.drive`'s hook, the autonomy stack in training) reaches only the
+/// environments it drives: each step they hear its command for their state, clipped to the
+/// command ranges, with no resample over it; a reset starts a new drive.
+#[test]
+fn a_driven_environment_hears_its_drive_and_the_others_do_not() {
+    use chase_env::task::drive::{CommandDrive, DriveState};
+    use chase_env::task::observations::{find_term, COMMAND_SCALE};
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    /// Drives the even environments: forward 3.0, lateral 2.0 (over the range), a yaw
+    /// rate that grows with the episode time.
+    struct Even {
+        starts: AtomicUsize,
+    }
+    impl CommandDrive for Even {
+        fn drives(&self, env: usize) -> bool {
+            env % 2 == 0
+        }
+        fn start(&self, _: usize) {
+            self.starts.fetch_add(1, Ordering::Relaxed);
+        }
+        fn command(&self, _: usize, state: &DriveState) -> [f64; 3] {
+            assert!(state.pose.iter().chain(&state.velocity).all(|v| v.is_finite()));
+            [3.0, 2.0, 0.1 * state.time]
+        }
+        fn restart(&self, _: u64) {}
+    }
+    let cfg = TaskConfig {
+        slowest_reset_share: 0.0,
+        resample_s: [0.1, 0.2],
+        ..TaskConfig::default()
+    };
+    let n = 4;
+    let drive = Arc::new(Even {
+        starts: AtomicUsize::new(0),
+    });
+    let mut t = task_with(n, cfg).with_command_drive(drive.clone());
+    assert_eq!(drive.starts.load(Ordering::Relaxed), 2, "one drive per driven reset");
+    let (offset, _) = find_term(chase_env::task::ACTOR_TERMS, "command_vx_vy_yaw_rate").unwrap();
+    let (mut obs, mut cobs) = (vec![0.0f32; n * ACTOR_OBS], vec![0.0f32; n * CRITIC_OBS]);
+    let zero = vec![0.0f32; n * 21];
+    let command = |obs: &[f32], i: usize| -> [f64; 3] {
+        std::array::from_fn(|j| obs[i * ACTOR_OBS + offset + j] as f64 / COMMAND_SCALE)
+    };
+    // Past several resample times (0.1-0.2 s): the driven ones still hear the drive.
+    for k in 1..=15 {
+        t.step(&zero);
+        t.observe(&mut obs, &mut cobs);
+        let time = k as f64 * t.dt();
+        for i in (0..n).step_by(2) {
+            let c = command(&obs, i);
+            let want = [3.0, 0.75, 0.1 * time];
+            assert!(
+                c.iter().zip(&want).all(|(a, b)| (a - b).abs() < 1e-4),
+                "env {i} at {time} s: {c:?}"
+            );
+        }
+    }
+    for i in (1..n).step_by(2) {
+        let c = command(&obs, i);
+        assert!((c[1] - 0.75).abs() > 1e-3, "env {i} heard the drive: {c:?}");
+    }
+}
