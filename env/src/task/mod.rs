@@ -6,6 +6,9 @@
 //! - [`observations`]: the declared actor and critic observation terms;
 //! - [`rewards`]: the declared reward terms;
 //! - [`commands`]: command draws, resampling, heading and lateral P control;
+//! - [`replay`]: recorded stack commands for a share of the episodes, open loop;
+//! - [`drive`]: closed-loop commands for a share of the environments (the autonomy
+//!   stack on virtual courses, `chase_autonomy::drive`);
 //! - [`terminations`]: failures and the time limit;
 //! - [`state`]: the per-environment state and the snapshot of an exact resume.
 //!
