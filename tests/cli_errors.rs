@@ -132,6 +132,21 @@ fn bad_training_settings_are_named_and_nothing_is_written() {
             "\n[task.replay]\nshare = 1.5\nfile = \"no/such/commands.json\"\n[task.rewards]",
             "task.replay.share",
         ),
+        (
+            "\n[network]",
+            "\n[stack_drive]\nshare = 0.25\nstack = \"no/such/stack.toml\"\nspeed = [2.0, 3.0]\n[network]",
+            "stack_drive.stack: config",
+        ),
+        (
+            "\n[network]",
+            "\n[stack_drive]\nshare = 0.25\nstack = \"configs/autonomy/g1.toml\"\nspeed = [2.0, 5.0]\n[network]",
+            "stack_drive.speed`: must be [lo, hi] with 0 < lo <= hi <= 3.5",
+        ),
+        (
+            "\n[network]",
+            "\n[stack_drive]\nshare = 0.001\nstack = \"configs/autonomy/g1.toml\"\nspeed = [2.0, 3.0]\n[network]",
+            "drives none of the",
+        ),
     ] {
         assert!(base.contains(from), "the config has no {from:?}");
         let cfg = dir.join("bad.toml");

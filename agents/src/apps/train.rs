@@ -146,11 +146,12 @@ pub fn load_stack(
             (stack, path.display().to_string())
         }
     };
-    d.check(&stack, cfg.num_envs)
-        .map_err(|(key, message)| TrainError::Config {
-            path: origin,
-            message: format!("key `stack_drive.{key}`: {message}"),
-        })?;
+    // The key is the training config's; the stack it was checked against is named.
+    d.check(&stack, cfg.num_envs).map_err(|(key, message)| {
+        TrainError::Refused(format!(
+            "key `stack_drive.{key}`: {message} (the stack: {origin})"
+        ))
+    })?;
     Ok(Some(stack))
 }
 
@@ -217,6 +218,11 @@ impl TrainConfig {
         crate::validate::validate(&c).map_err(|(key, message)| TrainError::Config {
             path: path.display().to_string(),
             message: format!("key `{key}`: {message}"),
+        })?;
+        // `[stack_drive]`'s stack file and its share and speeds against it.
+        load_stack(&c, None).map_err(|e| TrainError::Config {
+            path: path.display().to_string(),
+            message: e.to_string(),
         })?;
         Ok(c)
     }
