@@ -920,13 +920,17 @@ fn a_driven_environment_hears_its_drive_and_the_others_do_not() {
     }
     impl CommandDrive for Even {
         fn drives(&self, env: usize) -> bool {
-            env % 2 == 0
+            env.is_multiple_of(2)
         }
         fn start(&self, _: usize) {
             self.starts.fetch_add(1, Ordering::Relaxed);
         }
         fn command(&self, _: usize, state: &DriveState) -> [f64; 3] {
-            assert!(state.pose.iter().chain(&state.velocity).all(|v| v.is_finite()));
+            assert!(state
+                .pose
+                .iter()
+                .chain(&state.velocity)
+                .all(|v| v.is_finite()));
             [3.0, 2.0, 0.1 * state.time]
         }
         fn restart(&self, _: u64) {}
@@ -941,7 +945,11 @@ fn a_driven_environment_hears_its_drive_and_the_others_do_not() {
         starts: AtomicUsize::new(0),
     });
     let mut t = task_with(n, cfg).with_command_drive(drive.clone());
-    assert_eq!(drive.starts.load(Ordering::Relaxed), 2, "one drive per driven reset");
+    assert_eq!(
+        drive.starts.load(Ordering::Relaxed),
+        2,
+        "one drive per driven reset"
+    );
     let (offset, _) = find_term(chase_env::task::ACTOR_TERMS, "command_vx_vy_yaw_rate").unwrap();
     let (mut obs, mut cobs) = (vec![0.0f32; n * ACTOR_OBS], vec![0.0f32; n * CRITIC_OBS]);
     let zero = vec![0.0f32; n * 21];
