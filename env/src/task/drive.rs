@@ -82,23 +82,12 @@ impl super::RunningTask {
     /// Environment `i` hears the drive's `command`: clipped to the command ranges, the
     /// forward one as the rate limit's target when there is one, no group's P control and
     /// no resample after it.
-    pub(super) fn hear_drive(&mut self, i: usize, [vx, vy, wz]: [f64; 3]) {
-        let cfg = &self.config;
+    pub(super) fn hear_drive(&mut self, i: usize, command: [f64; 3]) {
         let t = &mut self.tasks[i];
-        let vx = vx.clamp(cfg.vx[0], cfg.vx[1]);
-        match cfg.vx_rate_limit {
-            Some(_) => t.vx_target = (t.command[0] != vx).then_some(vx),
-            None => t.command[0] = vx,
-        }
-        t.command[1] = vy.clamp(cfg.vy[0], cfg.vy[1]);
-        t.command[2] = wz.clamp(cfg.wz[0], cfg.wz[1]);
-        t.heading_control = false;
-        t.lateral = None;
-        t.weave = None;
-        t.replay = None;
-        t.next_resample = f64::INFINITY;
+        t.leave_command_groups();
+        // The command shapes the (adjusted) reference the cached outputs were made with.
         t.cache = None;
-        self.sync_gait(i);
+        self.hear_command(i, command);
     }
 
     /// A reset environment's new drive and its first command (nothing when `i` is not

@@ -255,10 +255,7 @@ impl RunningTask {
         let t = &mut self.tasks[i];
         t.command = command;
         t.vx_target = None;
-        t.heading_control = false;
-        t.lateral = None;
-        t.weave = None;
-        t.replay = None;
+        t.leave_command_groups();
         t.next_resample = f64::INFINITY;
         // The command picks the gait (and shapes an adjusted reference); the phase clock
         // carries over into it.
@@ -447,13 +444,21 @@ impl RunningTask {
             return;
         };
         let sample = rec.at(state.sequence, state.start, t_now);
-        let cfg = &self.config;
-        let t = &mut self.tasks[i];
         let Some([vx, vy, wz]) = sample else {
+            let t = &mut self.tasks[i];
             t.replay = None;
             t.next_resample = t_now;
             return;
         };
+        self.hear_command(i, [vx, vy, wz]);
+    }
+
+    /// Environment `i` hears an outside `command` (a replayed sample, a drive's answer):
+    /// each component clipped to the command ranges, the forward one as the rate limit's
+    /// target when there is one, and no resample after it.
+    pub(super) fn hear_command(&mut self, i: usize, [vx, vy, wz]: [f64; 3]) {
+        let cfg = &self.config;
+        let t = &mut self.tasks[i];
         let vx = vx.clamp(cfg.vx[0], cfg.vx[1]);
         match cfg.vx_rate_limit {
             Some(_) => t.vx_target = (t.command[0] != vx).then_some(vx),

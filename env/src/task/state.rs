@@ -136,6 +136,15 @@ pub struct WeaveState {
 }
 
 impl EnvTask {
+    /// Out of every command group (heading and lateral P control, weave, replay): the
+    /// command is set from outside from now on.
+    pub(crate) fn leave_command_groups(&mut self) {
+        self.heading_control = false;
+        self.lateral = None;
+        self.weave = None;
+        self.replay = None;
+    }
+
     /// Gait phase in [0, 1) over the full two-step cycle of `g` after `steps` policy steps
     /// of `dt`.
     pub fn phase(&self, g: &Gait, dt: f64) -> f64 {
