@@ -288,7 +288,7 @@ pub fn train(
     } else {
         let robot = Robot::from_config_file(&chase_env::config::resolve(&cfg.robot))?;
         load_replay(cfg)?;
-        load_stack(cfg, None)?;
+        let stack = load_stack(cfg, None)?;
         let library = GaitLibrary::load(&chase_env::config::resolve(&cfg.library), &robot)?;
         if let Some(from) = &cfg.init_from {
             let model = chase_env::config::resolve(from).join("model.ot");
@@ -299,7 +299,7 @@ pub fn train(
                 )));
             }
         }
-        Some((robot, library))
+        Some((robot, library, stack))
     };
     std::fs::create_dir_all(out).map_err(TrainError::io(out))?;
     let info: Option<CheckpointInfo> = if resume {
@@ -314,12 +314,12 @@ pub fn train(
     };
     let start = info.as_ref().map_or(0, |i| i.iteration);
     let (robot, library) = match fresh_inputs {
-        Some((robot, library)) => {
+        Some((robot, library, stack)) => {
             let path = out.join(ROBOT_FILE);
             let text =
                 serde_json::to_string_pretty(&robot.config).map_err(TrainError::format(&path))?;
             write_atomic(&path, text.as_bytes()).map_err(TrainError::io(&path))?;
-            if let Some(stack) = load_stack(cfg, None)? {
+            if let Some(stack) = stack {
                 let path = out.join(STACK_FILE);
                 let text =
                     serde_json::to_string_pretty(&stack).map_err(TrainError::format(&path))?;
