@@ -193,6 +193,37 @@ fn an_existing_run_is_not_overwritten() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// `--until` off the config's checkpoint schedule or past its last iteration is refused
+/// by flag before `--force` moves the old run aside.
+#[test]
+fn a_stop_off_the_checkpoint_schedule_is_refused_before_anything_moves() {
+    let dir = temp("until");
+    let run = dir.join("run");
+    std::fs::create_dir_all(&run).unwrap();
+    std::fs::write(run.join("run.json"), "{}").unwrap();
+    // running_36_honest.toml checkpoints every 50 of its iterations.
+    for (until, says) in [
+        ("75", "--until 75 is off the checkpoint schedule (every 50"),
+        ("0", "--until 0: outside the run's iterations"),
+        ("1000000", "--until 1000000: outside the run's iterations"),
+    ] {
+        refused(
+            &[
+                "train",
+                "configs/train/running_36_honest.toml",
+                "--out",
+                run.to_str().unwrap(),
+                "--force",
+                "--until",
+                until,
+            ],
+            says,
+        );
+        assert_eq!(std::fs::read_to_string(run.join("run.json")).unwrap(), "{}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// Session 18's sweep: files the user did not name as outputs (a robot config, a training
 /// run's run.json, an input library, a run moved aside by --force) are never replaced,
 /// and flag values that ran on NaN are refused by name.

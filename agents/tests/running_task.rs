@@ -211,7 +211,7 @@ fn resumes_bit_for_bit(
     let lib_path = root.join("lib.json");
     lib.save(&lib_path).unwrap();
     let driven = drive.is_some();
-    let mut cfg = chase_agents::train::TrainConfig {
+    let cfg = chase_agents::train::TrainConfig {
         library: lib_path,
         num_envs: 6,
         steps_per_env: 40,
@@ -231,11 +231,24 @@ fn resumes_bit_for_bit(
         ..Default::default()
     };
     let straight = chase_agents::train::train(&cfg, &root.join("straight"), false, |_| {}).unwrap();
-    cfg.iterations = 2;
+    // Stopped by `--until` at the checkpoint of iteration 2, the config untouched.
     let split = root.join("split");
-    chase_agents::train::train(&cfg, &split, false, |_| {}).unwrap();
+    let first = chase_agents::train::train_until(&cfg, &split, false, Some(2), |_| {}).unwrap();
+    assert_eq!(first.len(), 2);
     assert!(split.join("env_state.json").is_file());
-    cfg.iterations = 4;
+    // Not past where the run stands, and not off its checkpoint schedule.
+    for (n, says) in [
+        (2, "at iteration 2 already"),
+        (3, "off the checkpoint schedule"),
+    ] {
+        let e = chase_agents::train::train_until(&cfg, &split, true, Some(n), |_| {})
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains(&format!("--until {n}")) && e.contains(says),
+            "{e}"
+        );
+    }
     let resumed = chase_agents::train::train(&cfg, &split, true, |_| {}).unwrap();
     assert_eq!(resumed.len(), 2);
     // 40 steps of 6 robots with the untrained policy: some episodes ended.

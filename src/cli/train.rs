@@ -1,6 +1,6 @@
 //! `chase train`: PPO on the running task.
 use anyhow::Result;
-use chase_agents::train::{run_config, train, TrainConfig};
+use chase_agents::train::{check_until, run_config, train_until, TrainConfig};
 use chase_agents::validate::MAX_ITERATIONS;
 use std::path::PathBuf;
 
@@ -30,6 +30,11 @@ pub struct Args {
     /// `<out>.replaced-<unix time>` first (never deleted).
     #[arg(long, conflicts_with = "resume")]
     force: bool,
+    /// Stop after the checkpoint of this iteration (a multiple of the config's
+    /// `checkpoint_every`, or its last iteration), so that a later --resume continues bit
+    /// for bit; the run's config is not changed.
+    #[arg(long)]
+    until: Option<usize>,
 }
 
 /// Trains (or resumes) a run and prints where it went.
@@ -56,10 +61,17 @@ pub fn run(args: Args) -> Result<()> {
             (cfg, run, true)
         }
         None => {
-            let cfg = TrainConfig::load(&crate::cli::input_or_default(
+            let mut cfg = TrainConfig::load(&crate::cli::input_or_default(
                 &args.config,
                 crate::cli::TRAIN_CONFIG,
             ))?;
+            // --iterations and --until are checked before --force moves a run aside.
+            if let Some(n) = args.iterations {
+                cfg.iterations = n;
+            }
+            if let Some(n) = args.until {
+                check_until(&cfg, n)?;
+            }
             let out = args.out.unwrap_or_else(|| {
                 let t = std::time::SystemTime::now()
                     .duration_since(std::time::UNIX_EPOCH)
@@ -109,7 +121,7 @@ pub fn run(args: Args) -> Result<()> {
         );
     })
     .map_err(|e| anyhow::anyhow!("cannot install the SIGINT handler: {e}"))?;
-    let stats = train(&cfg, &out, resuming, |line| eprintln!("{line}"))?;
+    let stats = train_until(&cfg, &out, resuming, args.until, |line| eprintln!("{line}"))?;
     let last = stats.last().map(|s| s.mean_reward).unwrap_or(f64::NAN);
     println!(
         "trained {} iterations, last reward/step {last:.4}; wrote {}/metrics.csv, learning_curve.svg, model.ot, run.json",

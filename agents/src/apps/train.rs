@@ -271,10 +271,38 @@ pub fn train(
     resume: bool,
     progress: impl Fn(&str),
 ) -> Result<Vec<IterationStats>, TrainError> {
+    train_until(cfg, out, resume, None, progress)
+}
+
+/// [`train`], stopping after the checkpoint of iteration `until` when it is given (the
+/// CLI's `--until`): a run longer than one sitting ends each sitting at a checkpoint of its
+/// schedule (a multiple of `checkpoint_every`, or the run's last iteration), so that the
+/// next `--resume` continues bit for bit. The run's config, `iterations` included, is not
+/// changed. Refused before anything is written: an `until` off the schedule, past the
+/// run's last iteration, or not past the iteration a resume starts from.
+pub fn train_until(
+    cfg: &TrainConfig,
+    out: &Path,
+    resume: bool,
+    until: Option<usize>,
+    progress: impl Fn(&str),
+) -> Result<Vec<IterationStats>, TrainError> {
     crate::validate::validate(cfg).map_err(|(key, message)| TrainError::Config {
         path: out.join("run.json").display().to_string(),
         message: format!("key `{key}`: {message}"),
     })?;
+    if let Some(n) = until {
+        check_until(cfg, n)?;
+        if resume {
+            // Read-only: the iteration the checkpoint holds, before recovery touches a file.
+            if let Some(at) = info_iteration(out).filter(|&at| n <= at) {
+                return Err(TrainError::Refused(format!(
+                    "--until {n}: {} is at iteration {at} already",
+                    out.display()
+                )));
+            }
+        }
+    }
     if !resume && out.join("run.json").exists() {
         return Err(TrainError::Refused(format!(
             "{} holds a run already (run.json): resume it or train into another folder",
@@ -437,7 +465,15 @@ pub fn train(
     let dt = env.dt();
     let started = std::time::Instant::now();
     let mut all = vec![];
-    for it in start..cfg.iterations {
+    let end = until.unwrap_or(cfg.iterations);
+    if end <= start {
+        // A checkpoint at or past `until` (a stop inside the recovery's roll-forward).
+        return Err(TrainError::Refused(format!(
+            "--until {end}: {} is at iteration {start} already",
+            out.display()
+        )));
+    }
+    for it in start..end {
         let s = runner.iterate(&mut env, &mut ppo);
         let stopping = stop_requested();
         if let Some(what) = non_finite(&s, &ppo) {
@@ -454,7 +490,7 @@ pub fn train(
         csv.append(&s, dt, &row)?;
         let el = started.elapsed().as_secs_f64();
         let done_here = (it + 1 - start) as f64;
-        let eta = el / done_here * (cfg.iterations - it - 1) as f64;
+        let eta = el / done_here * (end - it - 1) as f64;
         let total_sps = done_here * (cfg.num_envs * cfg.steps_per_env) as f64 / el;
         progress(&format!(
             "it {:>5}/{} | {:>6.0} samples/s (collect {:>6.0}, learn {:>6.0}) | reward/step {:>7.4} | return {:>8.2} | episode {:>5.2} s | ETA {:>6.0} s",
@@ -469,7 +505,7 @@ pub fn train(
             eta
         ));
         all.push(s);
-        if (it + 1) % cfg.checkpoint_every.max(1) == 0 || it + 1 == cfg.iterations || stopping {
+        if (it + 1) % cfg.checkpoint_every.max(1) == 0 || it + 1 == end || stopping {
             // Staged files, then checkpoint.json with their hashes (the commit point), then
             // the renames: a kill anywhere leaves the old checkpoint or the new one.
             use crate::checkpoint::staged;
@@ -520,6 +556,13 @@ pub fn train(
         }
     }
     learning_curve(out)?;
+    if end < cfg.iterations {
+        progress(&format!(
+            "stopped after the checkpoint of iteration {end} of {} (--until); `chase train --resume {}` continues it bit for bit",
+            cfg.iterations,
+            out.display()
+        ));
+    }
     Ok(all)
 }
 
@@ -617,6 +660,26 @@ fn non_finite(s: &IterationStats, ppo: &Ppo) -> Option<String> {
         }
     }
     None
+}
+
+/// Whether a run of `cfg` can stop after iteration `n` (`--until`) and resume bit for bit:
+/// `n` is one of its iterations and on its checkpoint schedule (a multiple of
+/// `checkpoint_every`, or the last iteration).
+pub fn check_until(cfg: &TrainConfig, n: usize) -> Result<(), TrainError> {
+    let every = cfg.checkpoint_every.max(1);
+    if n == 0 || n > cfg.iterations {
+        return Err(TrainError::Refused(format!(
+            "--until {n}: outside the run's iterations 1..={}",
+            cfg.iterations
+        )));
+    }
+    if !n.is_multiple_of(every) && n != cfg.iterations {
+        return Err(TrainError::Refused(format!(
+            "--until {n} is off the checkpoint schedule (every {every} iterations): stop at a multiple of it or at the run's last iteration ({}), so that a resume continues bit for bit",
+            cfg.iterations
+        )));
+    }
+    Ok(())
 }
 
 /// The iteration of the checkpoint in `out`, if any.
