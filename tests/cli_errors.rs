@@ -794,3 +794,172 @@ fn stack_values_that_hung_or_wrote_nan_are_refused_by_key_and_other_files_are_ke
     refused(&["course", "write", file.to_str().unwrap()], "not replaced");
     assert_eq!(std::fs::read_to_string(&file).unwrap(), "keep me");
 }
+
+/// Session 20's audit: checks that ran after minutes of work now run first, a refused
+/// resume leaves its folder byte for byte, and outputs never land on inputs.
+#[test]
+fn the_session_20_audit_is_refused_up_front_and_keeps_its_inputs() {
+    let dir = temp("audit20");
+    let s = |p: &std::path::Path| p.to_str().unwrap().to_string();
+    // A finished run (800 of 800): refused before metrics.csv is touched.
+    let run = dir.join("finished");
+    std::fs::create_dir_all(&run).unwrap();
+    for f in ["run.json", "checkpoint.json", "metrics.csv"] {
+        std::fs::copy(
+            root().join("checkpoints/running-brake2").join(f),
+            run.join(f),
+        )
+        .unwrap();
+    }
+    let metrics = std::fs::read(run.join("metrics.csv")).unwrap();
+    refused(
+        &["train", "--resume", &s(&run)],
+        "is complete: iteration 800 of its 800",
+    );
+    assert_eq!(std::fs::read(run.join("metrics.csv")).unwrap(), metrics);
+    // A folder with a model but no run.json is a run too.
+    let half = dir.join("half");
+    std::fs::create_dir_all(&half).unwrap();
+    std::fs::write(half.join("model.ot"), "kept").unwrap();
+    refused(
+        &[
+            "train",
+            "configs/train/running_36_honest.toml",
+            "--out",
+            &s(&half),
+        ],
+        "holds a run (model.ot)",
+    );
+    assert_eq!(
+        std::fs::read_to_string(half.join("model.ot")).unwrap(),
+        "kept"
+    );
+    // Table I checks every speed before the first one runs.
+    let out = dir.join("eval");
+    refused(
+        &[
+            "eval",
+            "velocity",
+            "checkpoints/running-brake2/policy.pt",
+            "--library",
+            "cache/retarget/walking-running.json",
+            "--speeds",
+            "2.0,9",
+            "--trials",
+            "50",
+            "--out",
+            &s(&out),
+        ],
+        "speed 9",
+    );
+    assert!(!out.exists());
+    // Sim-to-sim checks every variant's timestep against the policy first.
+    let variants = dir.join("variants");
+    std::fs::create_dir_all(&variants).unwrap();
+    let g1 = s(&root().join("configs/robot/g1.toml"));
+    std::fs::write(
+        variants.join("a-fine.toml"),
+        format!("base = {g1:?}\n[sim]\ntimestep = 0.001\n"),
+    )
+    .unwrap();
+    std::fs::write(
+        variants.join("z-odd.toml"),
+        format!("base = {g1:?}\n[sim]\ntimestep = 0.003\n"),
+    )
+    .unwrap();
+    refused(
+        &[
+            "eval",
+            "sim2sim",
+            "checkpoints/running-brake2/policy.pt",
+            "--library",
+            "cache/retarget/walking-running.json",
+            "--speed",
+            "3.0",
+            "--variants",
+            &s(&variants),
+            "--out",
+            &s(&out),
+        ],
+        "z-odd.toml: physics timestep 0.003 s does not divide",
+    );
+    assert!(!out.exists());
+    let empty = dir.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    refused(
+        &[
+            "eval",
+            "sim2sim",
+            "checkpoints/running-brake2/policy.pt",
+            "--variants",
+            &s(&empty),
+            "--out",
+            &s(&out),
+        ],
+        "holds no robot config",
+    );
+    // The course bench's count is bounded (it wrapped past u64 before).
+    refused(
+        &[
+            "course",
+            "bench",
+            "--seeds",
+            "18446744073709551615",
+            "--out",
+            &s(&out),
+        ],
+        "--seeds: 1 to 100000",
+    );
+    // Export: the samples never overwrite the policy, and a policy is a .pt.
+    let same = s(&dir.join("same.pt"));
+    refused(
+        &[
+            "export",
+            "checkpoints/running-brake2",
+            "--out",
+            &same,
+            "--samples",
+            &same,
+        ],
+        "the same file as the policy",
+    );
+    refused(
+        &[
+            "export",
+            "checkpoints/running-brake2",
+            "--out",
+            &s(&dir.join("p.json")),
+        ],
+        "TorchScript .pt",
+    );
+    // A retargeting bench warm start names its flag and value.
+    refused(
+        &["bench", "retarget", "--warm", "a:3.4", "--out", &s(&out)],
+        "--warm a:3.4: \"a\" is not a speed",
+    );
+    // A course read from the output folder is not rewritten (its comments stay).
+    let course_dir = dir.join("course");
+    let (ok, err) = chase(&[
+        "course",
+        "write",
+        &s(&course_dir.join("course.toml")),
+        "--seed",
+        "1",
+    ]);
+    assert!(ok, "{err}");
+    let course = course_dir.join("course.toml");
+    let text = format!("# my notes\n{}", std::fs::read_to_string(&course).unwrap());
+    std::fs::write(&course, &text).unwrap();
+    let (ok, err) = chase(&[
+        "course",
+        "run",
+        "--course",
+        &s(&course),
+        "--out",
+        &s(&course_dir),
+    ]);
+    assert!(ok, "{err}");
+    assert_eq!(std::fs::read_to_string(&course).unwrap(), text);
+    assert!(course_dir.join("summary.json").is_file());
+    let _ = std::fs::remove_dir_all(&dir);
+}

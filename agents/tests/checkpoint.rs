@@ -67,7 +67,9 @@ fn a_checkpoint_is_verified_rolled_forward_or_refused() {
     std::fs::write(&model, b"garbage").unwrap();
     let e = recover(&out).unwrap_err().to_string();
     assert!(e.contains("model.ot") && e.contains("torn"), "{e}");
-    let cfg = chase_agents::train::run_config(&out).unwrap();
+    let mut cfg = chase_agents::train::run_config(&out).unwrap();
+    // Extended by one iteration (a finished run is refused as complete first).
+    cfg.iterations = 3;
     let e = chase_agents::train::train(&cfg, &out, true, |_| {})
         .expect_err("a torn checkpoint does not resume")
         .to_string();
@@ -123,5 +125,24 @@ fn an_export_that_fails_its_check_leaves_nothing_at_the_destination() {
     chase_agents::play::export_run(&out, &fresh).unwrap();
     let robot = Robot::load_default().unwrap();
     chase_agents::export::Policy::load(&fresh, &robot).unwrap();
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn a_run_folder_is_written_by_one_process_at_a_time() {
+    let (out, mut cfg) = trained_run_seeded("locked", 1);
+    cfg.iterations = 3;
+    // Another trainer holds the folder: a resume is refused and changes nothing.
+    let held = chase_agents::train::lock_run_folder(&out).unwrap();
+    let metrics = std::fs::read(out.join("metrics.csv")).unwrap();
+    let e = chase_agents::train::train(&cfg, &out, true, |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("another `chase train`"), "{e}");
+    assert_eq!(std::fs::read(out.join("metrics.csv")).unwrap(), metrics);
+    // Released (as at that process's exit), the same resume runs.
+    drop(held);
+    let more = chase_agents::train::train(&cfg, &out, true, |_| {}).unwrap();
+    assert_eq!(more.len(), 1);
     let _ = std::fs::remove_dir_all(&out);
 }

@@ -131,16 +131,18 @@ fn merge(value: &mut serde_json::Value, patch: &serde_json::Value) {
 }
 
 /// `base` with the JSON `patch` merged in.
-fn patched(base: SqpSettings, patch: Option<&str>) -> Result<SqpSettings> {
+/// `flag` names the option the patch came from in an error.
+fn patched(base: SqpSettings, patch: Option<&str>, flag: &str) -> Result<SqpSettings> {
     let Some(patch) = patch else {
         return Ok(base);
     };
     let mut v = serde_json::to_value(base)?;
     merge(
         &mut v,
-        &serde_json::from_str(patch).context("settings JSON")?,
+        &serde_json::from_str(patch)
+            .with_context(|| format!("{flag} {patch}: not a JSON object of settings"))?,
     );
-    serde_json::from_value(v).context("settings JSON")
+    serde_json::from_value(v).with_context(|| format!("{flag} {patch}: not valid settings"))
 }
 
 /// One solve of the retargeting bench.
@@ -186,7 +188,13 @@ fn retarget(
         let (from, to) = w
             .split_once(':')
             .with_context(|| format!("--warm {w}: expected FROM:TO"))?;
-        let (from, to): (f64, f64) = (from.parse()?, to.parse()?);
+        let speed = |x: &str| -> Result<f64> {
+            x.parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite() && *v > 0.0)
+                .with_context(|| format!("--warm {w}: {x:?} is not a speed > 0 (m/s)"))
+        };
+        let (from, to) = (speed(from)?, speed(to)?);
         cases.push((
             format!("{to:.2} m/s from {from:.2}"),
             load(to)?,
@@ -199,9 +207,15 @@ fn retarget(
     anyhow::ensure!(!cases.is_empty(), "nothing to solve: give --warm or --cold");
     let mut variants = vec![];
     if !new_only {
-        variants.push(("old", patched(SqpSettings::legacy(), old.as_deref())?));
+        variants.push((
+            "old",
+            patched(SqpSettings::legacy(), old.as_deref(), "--old")?,
+        ));
     }
-    variants.push(("new", patched(SqpSettings::default(), new.as_deref())?));
+    variants.push((
+        "new",
+        patched(SqpSettings::default(), new.as_deref(), "--new")?,
+    ));
     let mut rows = vec![];
     println!(
         "{:<22} {:<4} {:>8} {:>5} {:>6} {:>6} {:>8} {:>8} {:>8} {:>9} {:>9} {:>8}",

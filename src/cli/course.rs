@@ -121,7 +121,7 @@ enum Command {
     },
     /// Many seeded courses at several speeds, with and without the safety layer, on one core.
     Bench {
-        /// Seeds per speed.
+        /// Seeds per speed (1 to 100000).
         #[arg(long, default_value_t = 50)]
         seeds: u64,
         /// The first seed: the courses are seeds FIRST..FIRST+SEEDS (held-out seeds, or a
@@ -267,6 +267,9 @@ fn one_core<R: Send>(f: impl FnOnce() -> R + Send) -> R {
         .install(f)
 }
 
+/// The most courses a speed `course bench` runs (about 30 h a speed on one core).
+const MAX_SEEDS: u64 = 100_000;
+
 /// Runs one course, the course benchmark, or writes a course.
 pub fn run(args: Args) -> Result<()> {
     match args.which {
@@ -307,6 +310,14 @@ pub fn run(args: Args) -> Result<()> {
             );
             let (stack, g1) = robot.load()?;
             check_course_speed("--speed", speed, &stack)?;
+            // A course read from the output folder's own course.toml is not written back
+            // (that would drop the file's comments).
+            let course_in_out = course.as_ref().is_some_and(|p| {
+                let (a, b) = (crate::cli::input(p), out.join("course.toml"));
+                a.canonicalize()
+                    .ok()
+                    .is_some_and(|a| b.canonicalize().ok() == Some(a))
+            });
             let c = match course {
                 Some(p) => Course::load(&crate::cli::input(&p))?,
                 None => Course::generate(kind.into(), seed),
@@ -383,7 +394,9 @@ pub fn run(args: Args) -> Result<()> {
                 &out.join("replay.html"),
                 chase_autonomy::replay::replay_html(&c, &r, footprint).as_bytes(),
             )?;
-            write_atomic(&out.join("course.toml"), c.to_toml().as_bytes())?;
+            if !course_in_out {
+                write_atomic(&out.join("course.toml"), c.to_toml().as_bytes())?;
+            }
             write_atomic(
                 &out.join("summary.json"),
                 serde_json::to_string_pretty(
@@ -407,7 +420,10 @@ pub fn run(args: Args) -> Result<()> {
             out,
         } => {
             crate::cli::output_folder(&out)?;
-            anyhow::ensure!(seeds >= 1, "--seeds: at least 1 course a speed, got 0");
+            anyhow::ensure!(
+                (1..=MAX_SEEDS).contains(&seeds),
+                "--seeds: 1 to {MAX_SEEDS} courses a speed, got {seeds}"
+            );
             anyhow::ensure!(!speeds.is_empty(), "--speeds: at least one speed");
             for &v in &speeds {
                 anyhow::ensure!(v > 0.0 && v.is_finite(), "--speeds: {v} must be > 0");

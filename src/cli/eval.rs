@@ -546,7 +546,19 @@ pub fn run(args: Args) -> Result<()> {
         } => {
             crate::cli::output_folder(&out)?;
             anyhow::ensure!(trials > 0, "--trials must be >= 1");
-            // Each speed on the policy of the set that runs it (one file: that policy).
+            // Each speed on the policy of the set that runs it (one file: that policy),
+            // every speed checked before the first one runs.
+            let robot_path = input_or_default(&robot, crate::cli::ROBOT);
+            let library_path = input_or_default(&library, crate::cli::LIBRARY);
+            for &v in &speeds {
+                eval::check_velocity_tracking(
+                    &policy_for(&policy, v, &robot_path)?,
+                    &library_path,
+                    &robot_path,
+                    &[v],
+                    trials,
+                )?;
+            }
             let mut res = vec![];
             for &v in &speeds {
                 res.extend(eval::velocity_tracking(

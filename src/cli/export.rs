@@ -48,6 +48,23 @@ pub fn run(args: Args) -> Result<()> {
             p.display()
         );
     }
+    if let Some(samples) = &args.samples {
+        let same = samples == &out
+            || samples
+                .canonicalize()
+                .ok()
+                .is_some_and(|s| out.canonicalize().ok() == Some(s));
+        anyhow::ensure!(
+            !same,
+            "--samples {}: the same file as the policy (--out); give it another path",
+            samples.display()
+        );
+    }
+    anyhow::ensure!(
+        out.extension().is_some_and(|e| e == "pt"),
+        "--out {}: an exported policy is a TorchScript .pt file",
+        out.display()
+    );
     let (meta, agreement) = export_run(&crate::cli::input(&args.run), &out)?;
     println!(
         "wrote {} ({} joints, {} observations, config {}); reloaded, its actions on {} \

@@ -23,8 +23,8 @@ pub struct Args {
     /// Seconds.
     #[arg(long, default_value_t = 10.0)]
     seconds: f64,
-    /// Ramp from 0.3 x speed over this many seconds (0: the speed from the start; for a
-    /// single-speed policy).
+    /// Ramp from 0.3 x speed (or the policy's lowest forward command, if higher) over this
+    /// many seconds (0: the speed from the start; for a single-speed policy).
     #[arg(long, default_value_t = 3.0)]
     ramp: f64,
     /// Output folder.

@@ -79,10 +79,13 @@ pub fn run(args: Args) -> Result<()> {
                     .unwrap_or(0);
                 PathBuf::from(format!("runs/train-{t}"))
             });
-            if out.join("run.json").exists() {
+            let marker = std::iter::once("run.json")
+                .chain(crate::cli::TRAINING_RUN_FILES)
+                .find(|f| out.join(f).exists());
+            if let Some(file) = marker {
                 if !args.force {
                     anyhow::bail!(
-                        "--out {} holds a run (run.json): --resume it, choose another --out, or pass --force to move it aside",
+                        "--out {} holds a run ({file}): --resume it, choose another --out, or pass --force to move it aside",
                         out.display()
                     );
                 }

@@ -104,8 +104,8 @@ impl DeployStart {
         let decimation = ratio.round() as usize;
         if decimation == 0 || (ratio - decimation as f64).abs() > 1e-6 {
             return Err(TrainError::Refused(format!(
-                "physics timestep {physics_dt} s does not divide the policy's {} s",
-                meta.policy_dt
+                "policy {}: the robot's physics timestep {physics_dt} s (its config's `sim.timestep`, --robot) does not divide the policy's control step {} s",
+                policy.path, meta.policy_dt
             )));
         }
         if start.qpos.len() != robot.model.nq() || start.qvel.len() != robot.model.nv() {

@@ -282,6 +282,33 @@ impl Segment {
     }
 }
 
+/// Checks what [`velocity_tracking`] would check before its first robot steps (the trials,
+/// the policy against the robot's timestep, each speed against the policy and the library)
+/// and runs nothing: a caller that runs one speed at a time checks them all first.
+pub fn check_velocity_tracking(
+    policy_path: &Path,
+    library: &Path,
+    robot_config: &Path,
+    speeds: &[f64],
+    trials: usize,
+) -> Result<(), TrainError> {
+    if !(1..=4096).contains(&trials) {
+        return Err(TrainError::Refused(format!(
+            "--trials {trials}: must be in [1, 4096]"
+        )));
+    }
+    for &v in speeds {
+        if v.is_nan() || v <= 0.0 {
+            return Err(TrainError::Refused(format!("speed {v}: must be > 0")));
+        }
+    }
+    let robot = Robot::from_config_file(robot_config)?;
+    let (policy, lib) = policy_and_library(policy_path, library, &robot, speeds)?;
+    policy_decimation(&policy, &robot, robot_config)?;
+    start_gait_speed(&policy, policy_path, &lib, library)?;
+    Ok(())
+}
+
 /// Runs the protocol for each speed of `speeds`.
 #[allow(clippy::too_many_arguments)]
 pub fn velocity_tracking(
@@ -707,7 +734,7 @@ pub fn check_speed(
 
 /// Physics steps per policy step on `robot` (its timestep keeps the policy at its rate),
 /// refused when the timestep does not divide the policy's.
-fn policy_decimation(
+pub(crate) fn policy_decimation(
     policy: &Policy,
     robot: &Robot,
     robot_config: &Path,

@@ -339,8 +339,19 @@ pub fn play(
     }
     let robot = Arc::new(Robot::load_default()?);
     let (policy, lib) = crate::eval::policy_and_library(policy_path, library, &robot, &[speed])?;
-    // The first command, and the gait the robot starts on.
-    let v_start = if ramp_s > 0.0 { 0.3 * speed } else { speed };
+    // The first command, and the gait the robot starts on: 30 % of the speed, but never
+    // under the policy's forward command range (a running policy trained on 1.1-3.7 m/s
+    // hears no 0.45 m/s).
+    let lo = policy
+        .metadata
+        .deployment
+        .as_ref()
+        .map_or(0.0, |d| d.command_ranges[0][0]);
+    let v_start = if ramp_s > 0.0 {
+        (0.3 * speed).max(lo).min(speed)
+    } else {
+        speed
+    };
     let cfg = chase_env::task::TaskConfig {
         vx: [v_start, v_start + 1e-6],
         slowest_reset_share: 0.0,
@@ -369,7 +380,7 @@ pub fn play(
         } else {
             1.0
         };
-        let cmd = [speed * ramp, 0.0, 0.0];
+        let cmd = [(speed * ramp).max(v_start), 0.0, 0.0];
         let t0 = Instant::now();
         env.set_command(0, cmd);
         env.observe(&mut obs, &mut cobs);

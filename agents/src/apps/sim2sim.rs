@@ -33,6 +33,12 @@ pub fn variants(dir: &Path) -> Result<Vec<(String, PathBuf)>, TrainError> {
         .filter(|p| p.extension().and_then(|x| x.to_str()) == Some("toml"))
         .collect();
     found.sort();
+    if found.is_empty() {
+        return Err(TrainError::Refused(format!(
+            "--variants {}: holds no robot config (*.toml)",
+            dir.display()
+        )));
+    }
     // Every variant is read and checked before the first row runs, so a bad one costs
     // nothing.
     for p in &found {
@@ -63,6 +69,13 @@ pub fn sim2sim(
     seed: u64,
     mut on_row: impl FnMut(&Sim2simRow),
 ) -> Result<Vec<Sim2simRow>, TrainError> {
+    // Every physics is checked against the policy (its control step a whole number of
+    // physics steps) before the first row runs.
+    for (_, c) in configs {
+        let robot = chase_env::Robot::from_config_file(c)?;
+        let policy = crate::export::Policy::load(policy_path, &robot)?;
+        crate::eval::policy_decimation(&policy, &robot, c)?;
+    }
     let mut rows = Vec::with_capacity(configs.len());
     for (name, c) in configs {
         let timestep = RobotConfig::load(c)?.sim.timestep;

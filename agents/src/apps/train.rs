@@ -293,21 +293,35 @@ pub fn train_until(
     })?;
     if let Some(n) = until {
         check_until(cfg, n)?;
-        if resume {
-            // Read-only: the iteration the checkpoint holds, before recovery touches a file.
-            if let Some(at) = info_iteration(out).filter(|&at| n <= at) {
+    }
+    if resume {
+        // Read-only, before recovery or the metrics touch a file: where the run stands.
+        if let Some(at) = info_iteration(out) {
+            if let Some(n) = until.filter(|&n| n <= at) {
                 return Err(TrainError::Refused(format!(
                     "--until {n}: {} is at iteration {at} already",
                     out.display()
                 )));
             }
+            if at >= cfg.iterations {
+                return Err(TrainError::Refused(format!(
+                    "{} is complete: iteration {at} of its {} (--iterations N extends it)",
+                    out.display(),
+                    cfg.iterations
+                )));
+            }
         }
     }
-    if !resume && out.join("run.json").exists() {
-        return Err(TrainError::Refused(format!(
-            "{} holds a run already (run.json): resume it or train into another folder",
-            out.display()
-        )));
+    if !resume {
+        if let Some(file) = ["run.json", "checkpoint.json", "model.ot", "env_state.json"]
+            .iter()
+            .find(|f| out.join(f).exists())
+        {
+            return Err(TrainError::Refused(format!(
+                "{} holds a run already ({file}): resume it or train into another folder",
+                out.display()
+            )));
+        }
     }
     // A fresh run reads its inputs (robot config, gait library, init_from networks)
     // before it writes anything, so a missing input leaves no run folder behind.
@@ -330,6 +344,8 @@ pub fn train_until(
         Some((robot, library, stack))
     };
     std::fs::create_dir_all(out).map_err(TrainError::io(out))?;
+    // One process writes a run folder at a time; the lock goes with the process.
+    let _lock = lock_run_folder(out)?;
     let info: Option<CheckpointInfo> = if resume {
         Some(crate::checkpoint::recover(out)?)
     } else {
@@ -680,6 +696,22 @@ pub fn check_until(cfg: &TrainConfig, n: usize) -> Result<(), TrainError> {
         )));
     }
     Ok(())
+}
+
+/// Locks the run folder `out` for this process (an advisory `flock` on the folder itself,
+/// released when the returned handle drops or the process dies, so a kill leaves no stale
+/// lock): a second `chase train` on the same folder is refused instead of interleaving
+/// its checkpoints with the first's.
+pub fn lock_run_folder(out: &Path) -> Result<std::fs::File, TrainError> {
+    let dir = std::fs::File::open(out).map_err(TrainError::io(out))?;
+    match dir.try_lock() {
+        Ok(()) => Ok(dir),
+        Err(std::fs::TryLockError::WouldBlock) => Err(TrainError::Refused(format!(
+            "{}: another `chase train` is writing this run (its folder is locked); wait for it or stop it",
+            out.display()
+        ))),
+        Err(std::fs::TryLockError::Error(e)) => Err(TrainError::io(out)(e)),
+    }
 }
 
 /// The iteration of the checkpoint in `out`, if any.
