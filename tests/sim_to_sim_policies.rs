@@ -115,13 +115,13 @@ fn every_committed_policy_runs_in_every_physics() {
                     r.falls,
                     r.final_speed.mean,
                     r.final_speed.std,
-                    r.worst_speed_error,
+                    r.worst_speed_error.unwrap_or(f64::NAN),
                     r.leg_clearance.min_m * 1e3
                 );
                 let held = matches!(expect, Expect::Holds);
                 if held
                     && (r.falls > 0
-                        || r.worst_speed_error > *speed_tolerance
+                        || r.worst_speed_error.is_none_or(|e| e > *speed_tolerance)
                         || r.leg_clearance.min_m < CLEARANCE_FLOOR_M)
                 {
                     failures.push(line.clone());

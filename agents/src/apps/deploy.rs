@@ -54,8 +54,8 @@ pub struct DeployResult {
     pub falls: usize,
     /// Per robot up at the end, the mean forward speed (heading frame) over the last 5 s.
     pub final_speed: MeanStd,
-    /// Largest |final speed - command| over the robots up.
-    pub worst_speed_error: f64,
+    /// Largest |final speed - command| over the robots up (None when every robot fell).
+    pub worst_speed_error: Option<f64>,
     /// Leg clearance while up.
     pub leg_clearance: crate::eval::ClearanceStats,
 }
@@ -399,7 +399,7 @@ pub fn run_deployed_video(
         physics_dt,
         decimation,
         falls: fell.iter().filter(|&&f| f).count(),
-        worst_speed_error: finals.iter().map(|v| (v - speed).abs()).fold(0.0, f64::max),
+        worst_speed_error: finals.iter().map(|v| (v - speed).abs()).reduce(f64::max),
         final_speed: crate::eval::mean_std(&finals),
         leg_clearance: clearance.stats(),
     };

@@ -405,6 +405,23 @@ impl PolicyMetadata {
                     )));
                 }
             }
+            // The command ranges a client keeps its commands inside: ordered, finite and
+            // within what a G1 can be asked (10 m/s, 10 rad/s).
+            for (k, [lo, hi]) in d.command_ranges.iter().enumerate() {
+                if !(lo.is_finite() && hi.is_finite() && lo <= hi && lo.abs().max(hi.abs()) <= 10.0)
+                {
+                    return Err(bad(format!(
+                        "deployment.command_ranges[{k}] = [{}, {}]: must be finite, min <= max, within +-10",
+                        chase_env::config::short_number(*lo),
+                        chase_env::config::short_number(*hi)
+                    )));
+                }
+            }
+            if d.gaits.is_empty() {
+                return Err(bad(
+                    "deployment.gaits is empty: a policy lists the gaits it trained on".into(),
+                ));
+            }
             // The clock and the starts a client runs from: a period of 0 or a start off in
             // the numbers would run it on NaN.
             for (k, g) in d.gaits.iter().enumerate() {
@@ -430,6 +447,12 @@ impl PolicyMetadata {
                     )));
                 }
             }
+        }
+        if self.gait_periods.is_empty() {
+            return Err(bad(
+                "gait_periods is empty: a policy lists the periods of the gaits it trained on"
+                    .into(),
+            ));
         }
         if self.observation != running_observation_layout() {
             return Err(bad(format!(
@@ -629,5 +652,46 @@ mod tests {
             e,
             "run/policy.pt: exported actions differ from the actor mean by 3.00e-5 (> 1e-5); nothing written there"
         );
+    }
+
+    /// Hand-edited metadata a client would run from: reversed or wild command ranges and
+    /// empty gait lists are refused by key.
+    #[test]
+    fn metadata_with_unusable_ranges_or_no_gaits_is_refused_by_key() {
+        let robot = Robot::load_default().unwrap();
+        let mut meta = PolicyMetadata::for_robot(&robot, 0.02, vec![(3.0, 0.7)], "{}");
+        meta.deployment = Some(Deployment {
+            effort_limit: robot.effort.clone(),
+            armature: robot.armature.clone(),
+            velocity_limit: robot.velocity_limit.clone(),
+            pd_law: PD_LAW.into(),
+            phase_convention: PHASE_CONVENTION.into(),
+            gaits: vec![TrainedGait {
+                speed: 3.0,
+                period: 0.7,
+                phase_zero_touchdown: "left".into(),
+            }],
+            command_ranges: [[1.1, 3.7], [-0.75, 0.75], [-0.75, 0.75]],
+            robot_config: serde_json::json!({}),
+            library: "test".into(),
+            running_starts: vec![],
+            qpos_joint_names: vec![],
+        });
+        meta.check(&robot, "p.pt").unwrap();
+        let refused = |m: &PolicyMetadata, key: &str| {
+            let e = m.check(&robot, "p.pt").unwrap_err().to_string();
+            assert!(e.contains("p.pt") && e.contains(key), "{e}");
+        };
+        for bad in [[3.7, 1.1], [-5.0, 100.0], [f64::NAN, 1.0]] {
+            let mut m = meta.clone();
+            m.deployment.as_mut().unwrap().command_ranges[0] = bad;
+            refused(&m, "deployment.command_ranges[0]");
+        }
+        let mut m = meta.clone();
+        m.deployment.as_mut().unwrap().gaits.clear();
+        refused(&m, "deployment.gaits is empty");
+        let mut m = meta.clone();
+        m.gait_periods.clear();
+        refused(&m, "gait_periods is empty");
     }
 }

@@ -81,6 +81,10 @@ pub struct SwitchThresholds {
     pub down_hold_s: Vec<f64>,
 }
 
+/// The longest `switch.down_hold_s` (s): a hold longer than any protocol's segment would
+/// keep the faster policy on for good.
+pub const MAX_DOWN_HOLD_S: f64 = 10.0;
+
 /// `policies.toml`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -107,6 +111,15 @@ impl PolicySetFile {
             return Err(("policy".into(), "no policies".into()));
         }
         for (i, p) in self.policy.iter().enumerate() {
+            if let Some(j) = self.policy[..i].iter().position(|q| q.name == p.name) {
+                return Err((
+                    format!("policy[{i}].name"),
+                    format!(
+                        "{:?} is policy[{j}]'s name too: each policy needs its own",
+                        p.name
+                    ),
+                ));
+            }
             let [lo, hi] = p.vx;
             if !(lo.is_finite() && hi.is_finite() && lo >= 0.0 && lo < hi) {
                 return Err((
@@ -168,12 +181,17 @@ impl PolicySetFile {
                     ),
                 ));
             }
-            if let Some(g) = gate.iter().find(|g| !(g.is_finite() && **g >= 0.0)) {
-                let unit = if key.ends_with("_s") { "s" } else { "m/s" };
-                return Err((
-                    key.into(),
-                    format!("must be finite and >= 0 {unit}, got {g}"),
-                ));
+            // A speed gate past the set's top speed, or a hold of minutes, never opens.
+            let (unit, max) = if key.ends_with("_s") {
+                ("s", MAX_DOWN_HOLD_S)
+            } else {
+                ("m/s", self.policy[n - 1].vx[1])
+            };
+            if let Some(g) = gate
+                .iter()
+                .find(|g| !(g.is_finite() && **g >= 0.0 && **g <= max))
+            {
+                return Err((key.into(), format!("must be in [0, {max}] {unit}, got {g}")));
             }
         }
         for i in 0..n - 1 {
@@ -518,6 +536,23 @@ mod tests {
         let (key, msg) = bad.validate().unwrap_err();
         assert_eq!(key, "switch.down_hold_s");
         assert!(msg.ends_with("s, got -1"), "{msg}");
+        // A hold or a speed gate that never opens is refused too.
+        bad.switch.down_hold_s = vec![1e300];
+        assert_eq!(bad.validate().unwrap_err().0, "switch.down_hold_s");
+        let mut bad = two();
+        bad.switch.up_speed = vec![3.8];
+        let (key, msg) = bad.validate().unwrap_err();
+        assert_eq!(key, "switch.up_speed");
+        assert!(msg.contains("[0, 3.7] m/s"), "{msg}");
+    }
+
+    #[test]
+    fn two_policies_of_a_set_never_share_a_name() {
+        let mut bad = two();
+        bad.policy[1].name = "walking".into();
+        let (key, msg) = bad.validate().unwrap_err();
+        assert_eq!(key, "policy[1].name");
+        assert!(msg.contains("policy[0]"), "{msg}");
     }
 
     /// Between the thresholds the active policy is kept (hysteresis); the command is
