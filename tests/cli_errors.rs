@@ -834,8 +834,10 @@ fn the_session_20_audit_is_refused_up_front_and_keeps_its_inputs() {
         std::fs::read_to_string(half.join("model.ot")).unwrap(),
         "kept"
     );
-    // Table I checks every speed before the first one runs.
+    // Table I checks every speed before the first one runs: refused in seconds, where
+    // running the first speed's 4096 robots on one thread first took many minutes.
     let out = dir.join("eval");
+    let started = std::time::Instant::now();
     refused(
         &[
             "eval",
@@ -846,13 +848,16 @@ fn the_session_20_audit_is_refused_up_front_and_keeps_its_inputs() {
             "--speeds",
             "2.0,9",
             "--trials",
-            "50",
+            "4096",
+            "--threads",
+            "1",
             "--out",
             &s(&out),
         ],
         "speed 9",
     );
     assert!(!out.exists());
+    assert!(started.elapsed().as_secs() < 60, "{:?}", started.elapsed());
     // Sim-to-sim checks every variant's timestep against the policy first.
     let variants = dir.join("variants");
     std::fs::create_dir_all(&variants).unwrap();
@@ -867,6 +872,7 @@ fn the_session_20_audit_is_refused_up_front_and_keeps_its_inputs() {
         format!("base = {g1:?}\n[sim]\ntimestep = 0.003\n"),
     )
     .unwrap();
+    let started = std::time::Instant::now();
     refused(
         &[
             "eval",
@@ -876,6 +882,10 @@ fn the_session_20_audit_is_refused_up_front_and_keeps_its_inputs() {
             "cache/retarget/walking-running.json",
             "--speed",
             "3.0",
+            "--envs",
+            "4096",
+            "--threads",
+            "1",
             "--variants",
             &s(&variants),
             "--out",
@@ -884,6 +894,8 @@ fn the_session_20_audit_is_refused_up_front_and_keeps_its_inputs() {
         "z-odd.toml: physics timestep 0.003 s does not divide",
     );
     assert!(!out.exists());
+    // Before, the training row and a-fine's 4096 robots on one thread ran first.
+    assert!(started.elapsed().as_secs() < 60, "{:?}", started.elapsed());
     let empty = dir.join("empty");
     std::fs::create_dir_all(&empty).unwrap();
     refused(
@@ -911,7 +923,9 @@ fn the_session_20_audit_is_refused_up_front_and_keeps_its_inputs() {
         "--seeds: 1 to 100000",
     );
     // Export: the samples never overwrite the policy, and a policy is a .pt.
+    // The same file by two spellings, neither there yet.
     let same = s(&dir.join("same.pt"));
+    let spelled = format!("{}/./sub/../same.pt", s(&dir));
     refused(
         &[
             "export",
@@ -919,7 +933,7 @@ fn the_session_20_audit_is_refused_up_front_and_keeps_its_inputs() {
             "--out",
             &same,
             "--samples",
-            &same,
+            &spelled,
         ],
         "the same file as the policy",
     );

@@ -158,7 +158,9 @@ fn killed_runs_resume_bit_for_bit() {
             let _ = std::fs::remove_dir_all(&killed);
         }
     }
-    if !done {
+    // A kill after the last checkpoint (while the curve was drawn) left a complete run,
+    // which a resume now refuses: there is nothing left to run.
+    if !done && iteration(&killed) != Some(iterations) {
         let mut c = chase();
         if killed.join("checkpoint.json").exists() {
             c.args(["train", "--resume", killed.to_str().unwrap()]);

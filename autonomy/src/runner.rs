@@ -478,6 +478,14 @@ impl StackConfig {
                 ));
             }
         }
+        // A hold longer than a policy set's longest (`policy_set::MAX_DOWN_HOLD_S`) would
+        // keep the running policy on for good.
+        if let Some(h) = self.control.gait_switch_hold_s.filter(|&h| h > 10.0) {
+            return Err(bad(
+                "control.gait_switch_hold_s",
+                format!("must be at most 10 s, got {h}"),
+            ));
+        }
         self.mpc
             .response
             .check()

@@ -519,14 +519,15 @@ fn the_mpc_turns_within_the_turning_envelope() {
     assert!(e.contains("mpc.limits"), "{e}");
 }
 
-/// The G1 config asks the policy set for a hold on its switch down; a negative or
-/// non-finite hold is refused by key, and a config without the key has none.
+/// The G1 config asks the policy set for a hold on its switch down; a negative,
+/// non-finite or endless (over 10 s) hold is refused by key, and a config without the key
+/// has none.
 #[test]
 fn the_gait_switch_hold_is_read_and_checked() {
     let text = g1_text();
     let g1 = StackConfig::parse(&text, "g1.toml").unwrap();
     assert_eq!(g1.control.gait_switch_hold_s, Some(1.5));
-    for bad in ["-1.0", "nan"] {
+    for bad in ["-1.0", "nan", "1e300"] {
         let e = StackConfig::parse(
             &text.replace(
                 "gait_switch_hold_s = 1.5",

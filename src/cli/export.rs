@@ -49,11 +49,7 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     if let Some(samples) = &args.samples {
-        let same = samples == &out
-            || samples
-                .canonicalize()
-                .ok()
-                .is_some_and(|s| out.canonicalize().ok() == Some(s));
+        let same = crate::cli::same_path(samples, &out);
         anyhow::ensure!(
             !same,
             "--samples {}: the same file as the policy (--out); give it another path",

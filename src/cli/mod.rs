@@ -1,6 +1,6 @@
 //! One module per verb of `chase`: each owns its clap `Args` and a `run` that turns the
 //! flags into calls of the crates and prints what they return.
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Default training config (`chase train`, `chase bench train`).
 pub const TRAIN_CONFIG: &str = "configs/train/running_kinematic.toml";
@@ -29,6 +29,28 @@ pub fn input_or_default(path: &Path, default: &str) -> std::path::PathBuf {
 
 /// Files that mark a folder as a training run's (`chase train` writes them).
 pub const TRAINING_RUN_FILES: [&str; 3] = ["checkpoint.json", "model.ot", "env_state.json"];
+
+/// Whether `a` and `b` name one file: the same absolute path once `.` and `..` are taken
+/// out lexically, or (where both exist) the same canonical path, links resolved.
+pub fn same_path(a: &Path, b: &Path) -> bool {
+    fn lexical(p: &Path) -> Option<PathBuf> {
+        let mut out = PathBuf::new();
+        for c in std::path::absolute(p).ok()?.components() {
+            match c {
+                std::path::Component::CurDir => {}
+                std::path::Component::ParentDir => {
+                    out.pop();
+                }
+                c => out.push(c),
+            }
+        }
+        Some(out)
+    }
+    lexical(a).is_some_and(|x| lexical(b) == Some(x))
+        || a.canonicalize()
+            .ok()
+            .is_some_and(|x| b.canonicalize().ok() == Some(x))
+}
 
 /// Makes sure `--out` names a folder this process can make and write, before any work is
 /// done, so a bad `--out` costs nothing and a refused command leaves nothing behind: `out`

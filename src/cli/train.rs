@@ -32,7 +32,8 @@ pub struct Args {
     force: bool,
     /// Stop after the checkpoint of this iteration (a multiple of the config's
     /// `checkpoint_every`, or its last iteration), so that a later --resume continues bit
-    /// for bit; the run's config is not changed.
+    /// for bit; the run's config is not changed (a run extended by --iterations resumes
+    /// with the same --iterations).
     #[arg(long)]
     until: Option<usize>,
 }
@@ -94,6 +95,8 @@ pub fn run(args: Args) -> Result<()> {
                     .map(|d| d.as_secs())
                     .unwrap_or(0);
                 let aside = PathBuf::from(format!("{}.replaced-{t}", out.display()));
+                // A run another process trains is not moved from under it.
+                let _held = chase_agents::train::lock_run_folder(&out)?;
                 std::fs::rename(&out, &aside).map_err(|e| {
                     anyhow::anyhow!(
                         "--force: cannot move {} to {}: {e}",

@@ -282,9 +282,10 @@ impl Segment {
     }
 }
 
-/// Checks what [`velocity_tracking`] would check before its first robot steps (the trials,
-/// the policy against the robot's timestep, each speed against the policy and the library)
-/// and runs nothing: a caller that runs one speed at a time checks them all first.
+/// Checks what [`velocity_tracking`] checks of its inputs before its first robot steps (the
+/// trials, the policy against the robot's timestep, each speed against the policy and the
+/// library; not the run's size) and runs nothing: a caller that runs one speed at a time
+/// checks them all first.
 pub fn check_velocity_tracking(
     policy_path: &Path,
     library: &Path,

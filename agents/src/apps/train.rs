@@ -279,7 +279,9 @@ pub fn train(
 /// schedule (a multiple of `checkpoint_every`, or the run's last iteration), so that the
 /// next `--resume` continues bit for bit. The run's config, `iterations` included, is not
 /// changed. Refused before anything is written: an `until` off the schedule, past the
-/// run's last iteration, or not past the iteration a resume starts from.
+/// run's last iteration, or not past the iteration a resume starts from; a resume of a
+/// run that is complete; a fresh run into a folder that holds one; a folder another
+/// process trains in (the folder is locked while this one writes it).
 pub fn train_until(
     cfg: &TrainConfig,
     out: &Path,
@@ -483,9 +485,9 @@ pub fn train_until(
     let mut all = vec![];
     let end = until.unwrap_or(cfg.iterations);
     if end <= start {
-        // A checkpoint at or past `until` (a stop inside the recovery's roll-forward).
+        // Only when another writer moved the checkpoint on after the checks above.
         return Err(TrainError::Refused(format!(
-            "--until {end}: {} is at iteration {start} already",
+            "{} is at iteration {start} already, this sitting was to end at {end}",
             out.display()
         )));
     }
@@ -574,9 +576,10 @@ pub fn train_until(
     learning_curve(out)?;
     if end < cfg.iterations {
         progress(&format!(
-            "stopped after the checkpoint of iteration {end} of {} (--until); `chase train --resume {}` continues it bit for bit",
+            "stopped after the checkpoint of iteration {end} of {} (--until); `chase train --resume {}` continues it bit for bit (with `--iterations {}` if this sitting extended the run)",
             cfg.iterations,
-            out.display()
+            out.display(),
+            cfg.iterations
         ));
     }
     Ok(all)
@@ -685,7 +688,7 @@ pub fn check_until(cfg: &TrainConfig, n: usize) -> Result<(), TrainError> {
     let every = cfg.checkpoint_every.max(1);
     if n == 0 || n > cfg.iterations {
         return Err(TrainError::Refused(format!(
-            "--until {n}: outside the run's iterations 1..={}",
+            "--until {n}: outside the run's iterations 1..={} (--iterations N extends the run)",
             cfg.iterations
         )));
     }
