@@ -186,41 +186,25 @@ fn an_existing_run_is_not_overwritten() {
         ],
         "--force",
     );
-    assert_eq!(
-        std::fs::read_to_string(run.join("metrics.csv")).unwrap(),
-        "kept\n"
-    );
-    let _ = std::fs::remove_dir_all(&dir);
-}
-
-/// `--until` off the config's checkpoint schedule or past its last iteration is refused
-/// by flag before `--force` moves the old run aside.
-#[test]
-fn a_stop_off_the_checkpoint_schedule_is_refused_before_anything_moves() {
-    let dir = temp("until");
-    let run = dir.join("run");
-    std::fs::create_dir_all(&run).unwrap();
-    std::fs::write(run.join("run.json"), "{}").unwrap();
-    // running_36_honest.toml checkpoints every 50 of its iterations.
+    // `--until` off the config's checkpoint schedule or past its last iteration is refused
+    // by flag before `--force` moves the old run aside (running_36_honest.toml checkpoints
+    // every 50 of its iterations).
     for (until, says) in [
         ("75", "--until 75 is off the checkpoint schedule (every 50"),
         ("0", "--until 0: outside the run's iterations"),
         ("1000000", "--until 1000000: outside the run's iterations"),
     ] {
+        let run = run.to_str().unwrap();
+        let config = "configs/train/running_36_honest.toml";
         refused(
-            &[
-                "train",
-                "configs/train/running_36_honest.toml",
-                "--out",
-                run.to_str().unwrap(),
-                "--force",
-                "--until",
-                until,
-            ],
+            &["train", config, "--out", run, "--force", "--until", until],
             says,
         );
-        assert_eq!(std::fs::read_to_string(run.join("run.json")).unwrap(), "{}");
     }
+    assert_eq!(
+        std::fs::read_to_string(run.join("metrics.csv")).unwrap(),
+        "kept\n"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -795,6 +779,15 @@ fn stack_values_that_hung_or_wrote_nan_are_refused_by_key_and_other_files_are_ke
     assert_eq!(std::fs::read_to_string(&file).unwrap(), "keep me");
 }
 
+/// Refused, naming `needle`, within a minute (where running the work before the check took
+/// many), and `out` not made.
+fn refused_at_once(args: &[&str], needle: &str, out: &std::path::Path) {
+    let started = std::time::Instant::now();
+    refused(args, needle);
+    assert!(!out.exists(), "{} was made", out.display());
+    assert!(started.elapsed().as_secs() < 60, "{:?}", started.elapsed());
+}
+
 /// Session 20's audit: checks that ran after minutes of work now run first, a refused
 /// resume leaves its folder byte for byte, and outputs never land on inputs.
 #[test]
@@ -834,68 +827,45 @@ fn the_session_20_audit_is_refused_up_front_and_keeps_its_inputs() {
         std::fs::read_to_string(half.join("model.ot")).unwrap(),
         "kept"
     );
-    // Table I checks every speed before the first one runs: refused in seconds, where
-    // running the first speed's 4096 robots on one thread first took many minutes.
+    // Table I checks every speed before the first one runs, sim-to-sim every variant's
+    // timestep against the policy before the training row: refused in seconds, where
+    // running the work before the check (4096 robots on one thread) took many minutes.
     let out = dir.join("eval");
-    let started = std::time::Instant::now();
-    refused(
-        &[
-            "eval",
-            "velocity",
-            "checkpoints/running-brake2/policy.pt",
-            "--library",
-            "cache/retarget/walking-running.json",
-            "--speeds",
-            "2.0,9",
-            "--trials",
-            "4096",
-            "--threads",
-            "1",
-            "--out",
-            &s(&out),
-        ],
-        "speed 9",
-    );
-    assert!(!out.exists());
-    assert!(started.elapsed().as_secs() < 60, "{:?}", started.elapsed());
-    // Sim-to-sim checks every variant's timestep against the policy first.
     let variants = dir.join("variants");
     std::fs::create_dir_all(&variants).unwrap();
     let g1 = s(&root().join("configs/robot/g1.toml"));
-    std::fs::write(
-        variants.join("a-fine.toml"),
-        format!("base = {g1:?}\n[sim]\ntimestep = 0.001\n"),
-    )
-    .unwrap();
-    std::fs::write(
-        variants.join("z-odd.toml"),
-        format!("base = {g1:?}\n[sim]\ntimestep = 0.003\n"),
-    )
-    .unwrap();
-    let started = std::time::Instant::now();
-    refused(
-        &[
-            "eval",
+    for (name, timestep) in [("a-fine", 0.001), ("z-odd", 0.003)] {
+        let text = format!("base = {g1:?}\n[sim]\ntimestep = {timestep}\n");
+        std::fs::write(variants.join(format!("{name}.toml")), text).unwrap();
+    }
+    let (out_arg, variants_arg) = (s(&out), s(&variants));
+    let policy = "checkpoints/running-brake2/policy.pt";
+    let library = "cache/retarget/walking-running.json";
+    for (protocol, args, needle) in [
+        (
+            "velocity",
+            ["--speeds", "2.0,9", "--trials", "4096"],
+            "speed 9".to_string(),
+        ),
+        (
             "sim2sim",
-            "checkpoints/running-brake2/policy.pt",
+            ["--envs", "4096", "--variants", &variants_arg],
+            "z-odd.toml: physics timestep 0.003 s does not divide".to_string(),
+        ),
+    ] {
+        let mut all = vec![
+            "eval",
+            protocol,
+            policy,
             "--library",
-            "cache/retarget/walking-running.json",
-            "--speed",
-            "3.0",
-            "--envs",
-            "4096",
+            library,
             "--threads",
             "1",
-            "--variants",
-            &s(&variants),
-            "--out",
-            &s(&out),
-        ],
-        "z-odd.toml: physics timestep 0.003 s does not divide",
-    );
-    assert!(!out.exists());
-    // Before, the training row and a-fine's 4096 robots on one thread ran first.
-    assert!(started.elapsed().as_secs() < 60, "{:?}", started.elapsed());
+        ];
+        all.extend(args);
+        all.extend(["--out", &out_arg]);
+        refused_at_once(&all, &needle, &out);
+    }
     let empty = dir.join("empty");
     std::fs::create_dir_all(&empty).unwrap();
     refused(

@@ -2,9 +2,7 @@
 //! policy trained on, and the start/stop runner switches between them at the set's
 //! thresholds (with hysteresis) as the schedule's command crosses them. The policies are
 //! untrained networks with hand-written metadata: this tests the plumbing, not walking.
-use chase_agents::export::{
-    export, Deployment, PolicyMetadata, RunningStart, TrainedGait, PD_LAW, PHASE_CONVENTION,
-};
+use chase_agents::export::{export, Deployment, PolicyMetadata, RunningStart, TrainedGait};
 use chase_agents::policy_set::PolicySet;
 use chase_agents::startstop::{parse_schedule, run_startstop, Start};
 use chase_agents::{ActorCriticConfig, Ppo, PpoConfig};
@@ -38,11 +36,6 @@ fn policy_on(robot: &Robot, path: &Path, vx: [f64; 2], gaits: &[(f64, f64)], foo
     let mut ppo = Ppo::new(74, 10, 21, &net, PpoConfig::default());
     let mut meta = PolicyMetadata::for_robot(robot, 0.02, gaits.to_vec(), "{}");
     meta.deployment = Some(Deployment {
-        effort_limit: robot.effort.clone(),
-        armature: robot.armature.clone(),
-        velocity_limit: robot.velocity_limit.clone(),
-        pd_law: PD_LAW.into(),
-        phase_convention: PHASE_CONVENTION.into(),
         gaits: gaits
             .iter()
             .map(|&(speed, period)| TrainedGait {
@@ -60,7 +53,7 @@ fn policy_on(robot: &Robot, path: &Path, vx: [f64; 2], gaits: &[(f64, f64)], foo
             qpos: robot.default_qpos.clone(),
             qvel: vec![0.0; robot.model.nv()],
         }],
-        qpos_joint_names: vec![],
+        ..Deployment::for_robot(robot)
     });
     export(&mut ppo.vs, &ppo.model, &meta, path).unwrap();
 }

@@ -112,6 +112,28 @@ pub struct Deployment {
     pub qpos_joint_names: Vec<String>,
 }
 
+impl Deployment {
+    /// The record's part that is `robot`'s own (its torque, armature and joint-velocity
+    /// limits, the PD law and the gait clock in words); no gaits, starts, joint names or
+    /// library, zero command ranges and an empty robot config, for the exporter (or a test)
+    /// to fill in with struct-update syntax.
+    pub fn for_robot(robot: &Robot) -> Deployment {
+        Deployment {
+            effort_limit: robot.effort.clone(),
+            armature: robot.armature.clone(),
+            velocity_limit: robot.velocity_limit.clone(),
+            pd_law: PD_LAW.to_string(),
+            phase_convention: PHASE_CONVENTION.to_string(),
+            gaits: vec![],
+            command_ranges: [[0.0; 2]; 3],
+            robot_config: serde_json::json!({}),
+            library: String::new(),
+            running_starts: vec![],
+            qpos_joint_names: vec![],
+        }
+    }
+}
+
 /// The largest magnitude of a running start's `qpos` / `qvel` entry a policy file may carry
 /// (metres, radians, their rates): far past any state of a running G1.
 pub const MAX_START_VALUE: f64 = 1e3;
@@ -661,21 +683,13 @@ mod tests {
         let robot = Robot::load_default().unwrap();
         let mut meta = PolicyMetadata::for_robot(&robot, 0.02, vec![(3.0, 0.7)], "{}");
         meta.deployment = Some(Deployment {
-            effort_limit: robot.effort.clone(),
-            armature: robot.armature.clone(),
-            velocity_limit: robot.velocity_limit.clone(),
-            pd_law: PD_LAW.into(),
-            phase_convention: PHASE_CONVENTION.into(),
             gaits: vec![TrainedGait {
                 speed: 3.0,
                 period: 0.7,
                 phase_zero_touchdown: "left".into(),
             }],
             command_ranges: [[1.1, 3.7], [-0.75, 0.75], [-0.75, 0.75]],
-            robot_config: serde_json::json!({}),
-            library: "test".into(),
-            running_starts: vec![],
-            qpos_joint_names: vec![],
+            ..Deployment::for_robot(&robot)
         });
         meta.check(&robot, "p.pt").unwrap();
         let refused = |m: &PolicyMetadata, key: &str| {

@@ -245,7 +245,7 @@ fn deployment(
     trained: &[usize],
     cfg: &TrainConfig,
 ) -> Result<crate::export::Deployment, TrainError> {
-    use crate::export::{Deployment, RunningStart, TrainedGait, PD_LAW, PHASE_CONVENTION};
+    use crate::export::{Deployment, RunningStart, TrainedGait};
     let foot = |stance: usize| if stance == 0 { "left" } else { "right" }.to_string();
     let gaits = trained
         .iter()
@@ -276,11 +276,6 @@ fn deployment(
         .collect();
     let t = &cfg.task;
     Ok(Deployment {
-        effort_limit: robot.effort.clone(),
-        armature: robot.armature.clone(),
-        velocity_limit: robot.velocity_limit.clone(),
-        pd_law: PD_LAW.to_string(),
-        phase_convention: PHASE_CONVENTION.to_string(),
         gaits,
         command_ranges: [t.vx, t.vy, t.wz],
         robot_config: serde_json::to_value(&robot.config)
@@ -288,6 +283,7 @@ fn deployment(
         library: format!("{} ({:?})", cfg.library.display(), lib.reference_type),
         running_starts,
         qpos_joint_names: qpos_joint_names(robot),
+        ..Deployment::for_robot(robot)
     })
 }
 
