@@ -807,7 +807,7 @@ fn the_session_20_audit_is_refused_up_front_and_keeps_its_inputs() {
     let metrics = std::fs::read(run.join("metrics.csv")).unwrap();
     refused(
         &["train", "--resume", &s(&run)],
-        "is complete: iteration 800 of its 800",
+        "is complete: at iteration 800, its config plans 800",
     );
     assert_eq!(std::fs::read(run.join("metrics.csv")).unwrap(), metrics);
     // A folder with a model but no run.json is a run too.

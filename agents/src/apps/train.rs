@@ -307,7 +307,7 @@ pub fn train_until(
             }
             if at >= cfg.iterations {
                 return Err(TrainError::Refused(format!(
-                    "{} is complete: iteration {at} of its {} (--iterations N extends it)",
+                    "{} is complete: at iteration {at}, its config plans {} (--iterations N, N > {at}, extends it)",
                     out.display(),
                     cfg.iterations
                 )));
