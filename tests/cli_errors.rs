@@ -828,8 +828,9 @@ fn the_session_20_audit_is_refused_up_front_and_keeps_its_inputs() {
         "kept"
     );
     // Table I checks every speed before the first one runs, sim-to-sim every variant's
-    // timestep against the policy before the training row: refused in seconds, where
-    // running the work before the check (4096 robots on one thread) took many minutes.
+    // timestep against the policy before the training row: refused in seconds and before
+    // any library is read, where the work before the check (4096 robots on one thread)
+    // took many minutes.
     let out = dir.join("eval");
     let variants = dir.join("variants");
     std::fs::create_dir_all(&variants).unwrap();
@@ -840,7 +841,9 @@ fn the_session_20_audit_is_refused_up_front_and_keeps_its_inputs() {
     }
     let (out_arg, variants_arg) = (s(&out), s(&variants));
     let policy = "checkpoints/running-brake2/policy.pt";
-    let library = "cache/retarget/walking-running.json";
+    // No library is read before these checks (a fresh clone has none built).
+    let no_library = s(&dir.join("no-library.json"));
+    let library = no_library.as_str();
     for (protocol, args, needle) in [
         (
             "velocity",

@@ -550,15 +550,11 @@ pub fn run(args: Args) -> Result<()> {
             // every speed checked before the first one runs.
             let robot_path = input_or_default(&robot, crate::cli::ROBOT);
             let library_path = input_or_default(&library, crate::cli::LIBRARY);
-            for &v in &speeds {
-                eval::check_velocity_tracking(
-                    &policy_for(&policy, v, &robot_path)?,
-                    &library_path,
-                    &robot_path,
-                    &[v],
-                    trials,
-                )?;
-            }
+            let runs = speeds
+                .iter()
+                .map(|&v| Ok((policy_for(&policy, v, &robot_path)?, v)))
+                .collect::<Result<Vec<_>>>()?;
+            eval::check_velocity_tracking(&runs, &library_path, &robot_path, trials)?;
             let mut res = vec![];
             for &v in &speeds {
                 res.extend(eval::velocity_tracking(

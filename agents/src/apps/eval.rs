@@ -14,7 +14,7 @@ use chase_env::task::{RunningTask, TaskConfig, CRITIC_OBS};
 use chase_env::vec_env::VecEnv;
 use chase_env::Robot;
 use serde::Serialize;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 /// Protocol length (s).
@@ -282,15 +282,16 @@ impl Segment {
     }
 }
 
-/// Checks what [`velocity_tracking`] checks of its inputs before its first robot steps (the
-/// trials, the policy against the robot's timestep, each speed against the policy and the
-/// library; not the run's size) and runs nothing: a caller that runs one speed at a time
-/// checks them all first.
+/// Checks what [`velocity_tracking`] checks of its inputs before its first robot steps, for
+/// each (policy file, speed) of `runs` (a policy set runs each speed on its own policy):
+/// the trials; every speed's value and its policy's command range first (no file but the
+/// policies read); then each policy against the robot's timestep and the library's gaits.
+/// Runs nothing (nor checks the run's size): a caller that runs one speed at a time checks
+/// them all first.
 pub fn check_velocity_tracking(
-    policy_path: &Path,
+    runs: &[(PathBuf, f64)],
     library: &Path,
     robot_config: &Path,
-    speeds: &[f64],
     trials: usize,
 ) -> Result<(), TrainError> {
     if !(1..=4096).contains(&trials) {
@@ -298,15 +299,20 @@ pub fn check_velocity_tracking(
             "--trials {trials}: must be in [1, 4096]"
         )));
     }
-    for &v in speeds {
-        if v.is_nan() || v <= 0.0 {
+    for (_, v) in runs {
+        if v.is_nan() || *v <= 0.0 {
             return Err(TrainError::Refused(format!("speed {v}: must be > 0")));
         }
     }
     let robot = Robot::from_config_file(robot_config)?;
-    let (policy, lib) = policy_and_library(policy_path, library, &robot, speeds)?;
-    policy_decimation(&policy, &robot, robot_config)?;
-    start_gait_speed(&policy, policy_path, &lib, library)?;
+    for (path, v) in runs {
+        check_speed_range(&Policy::load(path, &robot)?, path, *v)?;
+    }
+    for (path, v) in runs {
+        let (policy, lib) = policy_and_library(path, library, &robot, &[*v])?;
+        policy_decimation(&policy, &robot, robot_config)?;
+        start_gait_speed(&policy, path, &lib, library)?;
+    }
     Ok(())
 }
 
