@@ -80,8 +80,8 @@ pub fn run(args: Args) -> Result<()> {
                     .unwrap_or(0);
                 PathBuf::from(format!("runs/train-{t}"))
             });
-            let marker = std::iter::once("run.json")
-                .chain(crate::cli::TRAINING_RUN_FILES)
+            let marker = chase_agents::train::RUN_MARKERS
+                .into_iter()
                 .find(|f| out.join(f).exists());
             if let Some(file) = marker {
                 if !args.force {

@@ -315,10 +315,7 @@ pub fn train_until(
         }
     }
     if !resume {
-        if let Some(file) = ["run.json", "checkpoint.json", "model.ot", "env_state.json"]
-            .iter()
-            .find(|f| out.join(f).exists())
-        {
+        if let Some(file) = RUN_MARKERS.iter().find(|f| out.join(f).exists()) {
             return Err(TrainError::Refused(format!(
                 "{} holds a run already ({file}): resume it or train into another folder",
                 out.display()
@@ -680,6 +677,9 @@ fn non_finite(s: &IterationStats, ppo: &Ppo) -> Option<String> {
     }
     None
 }
+
+/// The files any one of which marks a folder as a training run's (a fresh run refuses it).
+pub const RUN_MARKERS: [&str; 4] = ["run.json", "checkpoint.json", "model.ot", "env_state.json"];
 
 /// Whether a run of `cfg` can stop after iteration `n` (`--until`) and resume bit for bit:
 /// `n` is one of its iterations and on its checkpoint schedule (a multiple of
