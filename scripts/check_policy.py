@@ -14,7 +14,9 @@ def main(policy_path: str, samples_path: str) -> int:
     extra = {"chase_metadata.json": ""}
     module = torch.jit.load(policy_path, map_location="cpu", _extra_files=extra)
     meta = json.loads(extra["chase_metadata.json"])
-    obs_dim = sum(size for _, size, _ in meta["observation"]) * (1 + meta.get("observation_history", 0))
+    obs_dim = sum(size for _, size, _ in meta["observation"]) * (1 + meta.get("observation_history", 0)) + sum(
+        size for _, size, _ in meta.get("observation_tail", [])
+    )
     act_dim = len(meta["joint_names"])
     samples = json.load(open(samples_path))
     rows = samples["rows"]

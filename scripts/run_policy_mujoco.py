@@ -5,11 +5,13 @@ file alone (in the manner of unitree_rl_gym's deploy_mujoco.py).
         [--speed 3.6] [--seconds 20] [--start running|standing] [--timestep 0.001]
         [--no-self-collision]
 
-Everything comes from the metadata inside the file (`extra/chase_metadata.json`, format 2 or 3):
+Everything comes from the metadata inside the file (`extra/chase_metadata.json`, format 2 to 4):
 the joints and their order, default pose, action scales, PD gains, effort limits and
 armature, the PD law, the observation layout and scales, the phase convention and period,
 the welded joints of the robot config, a running start, and (format 3) the frames of
-observation history the policy reads behind the current one. The model is mjlab's MJCF with
+observation history the policy reads behind the current one, and (format 4) the
+observation tail after the frames: the base's body-frame linear velocity, which a robot reads
+from its state estimator and this script from MuJoCo. The model is mjlab's MJCF with
 those joints welded (deleted from the tree), a floor, mjlab's FULL_COLLISION contacts
 (every `*_collision` geom against every other, condim 3 with priority 1 on the foot
 capsules) unless --no-self-collision, and the PD torques applied every physics step.
@@ -34,6 +36,7 @@ EXPECTED_LAYOUT = [
     "previous_action",
     "gait_phase_sin_cos",
 ]
+KNOWN_TAILS = [[], [["base_linear_velocity_body", 3, 1.0]]]
 FOOT = re.compile(r"^(left|right)_foot[1-7]_collision$")
 LEG = re.compile(r"^(left|right)_(hip|thigh|shin|linkage_brace|foot)")
 
@@ -47,6 +50,9 @@ def load_policy(path):
     names = [o[0] for o in meta["observation"]]
     if names != EXPECTED_LAYOUT:
         sys.exit(f"{path}: unknown observation layout {names}")
+    tail = [list(t) for t in meta.get("observation_tail", [])]
+    if tail not in KNOWN_TAILS:
+        sys.exit(f"{path}: unknown observation tail {tail}")
     return module, meta
 
 
@@ -175,6 +181,9 @@ def main():
             [math.sin(2 * math.pi * phi), math.cos(2 * math.pi * phi)],
         ]).astype(np.float32)
         frames = [obs] + past + [past[-1] if past else obs] * (history - len(past))
+        if meta.get("observation_tail"):
+            # The body-frame linear velocity of the free joint, R(q)^T v_world.
+            frames.append((rot.reshape(3, 3).T @ data.qvel[0:3]).astype(np.float32))
         policy_input = np.concatenate(frames)
         past = ([obs] + past)[:history]
         with torch.no_grad():

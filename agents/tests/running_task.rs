@@ -397,3 +397,47 @@ fn the_training_bench_splits_collection_into_its_parts() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A run whose actor reads the linear-velocity estimate fine-tunes a run without it (three
+/// input columns more, weighted 0), exports a policy whose metadata names the tail
+/// (format 4), and the deployed protocols run it from its metadata alone.
+#[test]
+fn a_policy_reading_the_linear_velocity_trains_exports_and_deploys() {
+    let base = fresh_dir("velocity-base");
+    let cfg = tiny_run(&base, 1);
+    chase_agents::train::train(&cfg, &base, false, |_| {}).unwrap();
+    let out = fresh_dir("velocity");
+    let mut cfg = cfg.clone();
+    cfg.init_from = Some(base.clone());
+    cfg.task.actor_linear_velocity =
+        Some(chase_env::task::LinearVelocityObservation { noise: 0.1 });
+    let said = std::cell::RefCell::new(vec![]);
+    chase_agents::train::train(&cfg, &out, false, |m| said.borrow_mut().push(m.to_string()))
+        .unwrap();
+    let said = said.into_inner();
+    assert!(said.iter().any(|m| m.contains("widened by 3")), "{said:?}");
+    let policy_path = out.join("policy.pt");
+    let (meta, agreement) = chase_agents::play::export_run(&out, &policy_path).unwrap();
+    chase_agents::export::check_agreement(&agreement, &policy_path).unwrap();
+    let frame = chase_env::task::ACTOR_OBS;
+    assert_eq!(meta.format, 4);
+    assert_eq!(meta.obs_dim(), frame + 3);
+    assert_eq!(
+        meta.observation_tail,
+        chase_agents::export::linear_velocity_tail()
+    );
+    let robot = std::sync::Arc::new(chase_env::Robot::load_default().unwrap());
+    let policy = chase_agents::export::Policy::load(&policy_path, &robot).unwrap();
+    assert!(policy.metadata.observes_linear_velocity());
+    let speed = meta.deployment.as_ref().unwrap().gaits[0].speed;
+    let r = chase_agents::deploy::run_deployed(&policy, robot.clone(), speed, 2, 6.0, None, 1, 0)
+        .unwrap();
+    assert!(r.leg_clearance.samples > 0);
+    // A tail this chase does not know is refused by name.
+    let mut odd = meta.clone();
+    odd.observation_tail = vec![("base_height".into(), 1, 1.0)];
+    let e = odd.check(&robot, "odd.pt").unwrap_err().to_string();
+    assert!(e.contains("observation_tail"), "{e}");
+    let _ = std::fs::remove_dir_all(&base);
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -96,3 +96,22 @@ pub fn stacked_actor_obs_mirror(mirror: &Mirror, history: usize) -> SignedPermut
             .collect(),
     }
 }
+
+/// The mirror of the policy's whole input: the stacked frames
+/// ([`stacked_actor_obs_mirror`]) and, when the actor observes it, the linear-velocity
+/// estimate after them ([`crate::task::observations::velocity`]), mirrored as a vector.
+pub fn actor_input_mirror(
+    mirror: &Mirror,
+    history: usize,
+    velocity_observed: bool,
+) -> SignedPermutation {
+    use crate::task::observations::velocity::LINEAR_VELOCITY_MIRROR_SIGNS;
+    let mut m = stacked_actor_obs_mirror(mirror, history);
+    if velocity_observed {
+        let start = m.perm.len();
+        m.perm
+            .extend(start..start + LINEAR_VELOCITY_MIRROR_SIGNS.len());
+        m.sign.extend(LINEAR_VELOCITY_MIRROR_SIGNS);
+    }
+    m
+}

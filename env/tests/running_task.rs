@@ -975,3 +975,92 @@ fn a_driven_environment_hears_its_drive_and_the_others_do_not() {
         assert!((c[1] - 0.75).abs() > 1e-3, "env {i} heard the drive: {c:?}");
     }
 }
+
+/// With `task.actor_linear_velocity` the policy's input ends with the base's body-frame
+/// linear velocity after its stacked frames: exact at noise 0 (the critic's first three
+/// numbers, its noise-free copy), within the noise otherwise; the frames before it are
+/// those of a task without it; a noise out of range is refused by key.
+#[test]
+fn the_actor_reads_the_linear_velocity_estimate_after_its_frames() {
+    use chase_env::task::LinearVelocityObservation;
+    let h = 1;
+    let with = |noise: Option<f64>| {
+        task_with(
+            3,
+            TaskConfig {
+                slowest_reset_share: 0.0,
+                actor_history: h,
+                actor_linear_velocity: noise.map(|noise| LinearVelocityObservation { noise }),
+                ..TaskConfig::default()
+            },
+        )
+    };
+    let (mut plain, mut exact, mut noisy) = (with(None), with(Some(0.0)), with(Some(0.2)));
+    let (n, a) = (plain.num_envs(), ACTOR_OBS);
+    let stacked = a * (h + 1);
+    assert_eq!(plain.obs_dim(), stacked);
+    assert_eq!(
+        (exact.obs_dim(), noisy.obs_dim()),
+        (stacked + 3, stacked + 3)
+    );
+    let zero = vec![0.0f32; n * 21];
+    let mut spread = 0.0f32;
+    for step in 0..6 {
+        let obs = |t: &mut chase_env::task::RunningTask| {
+            let mut o = vec![0.0; n * t.obs_dim()];
+            let mut c = vec![0.0; n * CRITIC_OBS];
+            t.observe(&mut o, &mut c);
+            (o, c)
+        };
+        let ((po, _), (eo, ec), (no, _)) = (obs(&mut plain), obs(&mut exact), obs(&mut noisy));
+        let d = stacked + 3;
+        for i in 0..n {
+            let (e, c) = (&eo[i * d..(i + 1) * d], &ec[i * CRITIC_OBS..]);
+            assert_eq!(
+                &e[..stacked],
+                &po[i * stacked..(i + 1) * stacked],
+                "step {step}"
+            );
+            assert_eq!(&no[i * d..i * d + stacked], &e[..stacked], "step {step}");
+            assert_eq!(
+                &e[stacked..],
+                &c[..3],
+                "the exact estimate is the critic's velocity"
+            );
+            for k in 0..3 {
+                let err = no[i * d + stacked + k] - e[stacked + k];
+                assert!(err.abs() <= 0.2 + 1e-6, "step {step}: noise {err}");
+                spread = spread.max(err.abs());
+            }
+        }
+        if step == 5 {
+            // The robots move: the estimate is not a constant.
+            assert!(
+                eo[stacked..stacked + 3].iter().any(|v| v.abs() > 0.05),
+                "{:?}",
+                &eo[stacked..stacked + 3]
+            );
+        }
+        for t in [&mut plain, &mut exact, &mut noisy] {
+            let out = t.step(&zero);
+            assert!(
+                out.dones.iter().all(|&x| !x),
+                "a reset within the test's steps"
+            );
+        }
+    }
+    assert!(
+        spread > 0.02,
+        "the noisy estimate carries its noise ({spread})"
+    );
+    for noise in [-0.1, 1.5, f64::NAN] {
+        let cfg = TaskConfig {
+            actor_linear_velocity: Some(LinearVelocityObservation { noise }),
+            ..TaskConfig::default()
+        };
+        assert_eq!(
+            cfg.validate().unwrap_err().0,
+            "task.actor_linear_velocity.noise"
+        );
+    }
+}

@@ -13,8 +13,9 @@ use crate::export::Policy;
 use chase_env::batch::{BatchConfig, BatchedSim};
 use chase_env::spatial::{heading_velocity, yaw_of};
 use chase_env::task::observations::history::{stacked_size, FrameHistory};
+use chase_env::task::observations::velocity::write_linear_velocity;
 use chase_env::task::observations::{write_observation, ObsInputs};
-use chase_env::task::{ACTOR_OBS, ACTOR_TERMS};
+use chase_env::task::{LinearVelocityObservation, ACTOR_OBS, ACTOR_TERMS};
 use chase_env::video::{RobotVideo, VideoConfig, VideoSummary};
 use chase_env::{DomainRandomization, Robot};
 use serde::Serialize;
@@ -164,6 +165,15 @@ impl DeployStart {
     }
 }
 
+/// The task's view of the linear-velocity estimate for a protocol that runs `meta`'s
+/// policy in the training task: observed noise-free when the policy reads it, else not.
+pub fn velocity_observation(
+    meta: &crate::export::PolicyMetadata,
+) -> Option<LinearVelocityObservation> {
+    meta.observes_linear_velocity()
+        .then_some(LinearVelocityObservation { noise: 0.0 })
+}
+
 /// The buffers of one policy step of a batch of deployed robots: this step's actor
 /// frames, their histories, the stacked observations, the last actions (the next
 /// observation reads them) and the PD targets.
@@ -267,13 +277,21 @@ impl PolicyStep {
                 continue;
             }
             // The policy's input: each robot's frame and as many past frames as it observes.
+            // The linear-velocity estimate after them when it reads one (exact here: the
+            // protocols run without observation noise).
             let h = policy.metadata.observation_history;
-            let d = stacked_size(ACTOR_OBS, h);
+            let stacked = stacked_size(ACTOR_OBS, h);
+            let d = policy.metadata.obs_dim();
             self.obs.resize(n * d, 0.0);
             for i in 0..n {
                 let frame = &self.frames[i * ACTOR_OBS..(i + 1) * ACTOR_OBS];
-                self.history
-                    .stack(i, frame, h, &mut self.obs[i * d..(i + 1) * d]);
+                let (head, tail) = self.obs[i * d..(i + 1) * d].split_at_mut(stacked);
+                self.history.stack(i, frame, h, head);
+                if policy.metadata.observes_linear_velocity() {
+                    let a = &self.actions[i * nj..(i + 1) * nj];
+                    let inputs = ObsInputs::actor(robot, sim.data(i), commands[i], a, phis[i]);
+                    write_linear_velocity(&inputs, 0.0, &mut self.no_rng, tail);
+                }
             }
             let out = policy.act(&self.obs);
             self.non_finite |= out.iter().any(|a| !a.is_finite());

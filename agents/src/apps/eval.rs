@@ -350,6 +350,7 @@ pub fn velocity_tracking(
             episode_s: DURATION_S + 1.0,
             decimation,
             actor_history: policy.metadata.observation_history,
+            actor_linear_velocity: crate::deploy::velocity_observation(&policy.metadata),
             ..TaskConfig::default()
         };
         let mut env = RunningTask::new(
@@ -784,6 +785,7 @@ fn fixed_speed_task(
         episode_s: seconds + 1.0,
         decimation,
         actor_history: policy.metadata.observation_history,
+        actor_linear_velocity: crate::deploy::velocity_observation(&policy.metadata),
         ..TaskConfig::default()
     };
     let mut env = RunningTask::new(

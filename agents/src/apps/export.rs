@@ -13,8 +13,9 @@ use tch::{nn, CModule, Kind, Tensor};
 /// Name of the metadata record inside the archive.
 pub const METADATA_FILE: &str = "chase_metadata.json";
 
-/// The newest metadata format this chase writes and reads (3: the observation history).
-pub const METADATA_FORMAT: u32 = 3;
+/// The newest metadata format this chase writes and reads (3: the observation history;
+/// 4: the observation tail, the linear-velocity estimate).
+pub const METADATA_FORMAT: u32 = 4;
 
 /// Everything a client needs to run the policy with nothing else.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -41,6 +42,13 @@ pub struct PolicyMetadata {
     /// frame alone (format 3; absent, so 0, in formats 1 and 2).
     #[serde(default)]
     pub observation_history: usize,
+    /// Terms after the stacked frames, (name, size, scale) in order: the input is
+    /// `[f_t, ..., f_{t-H}, tail]`. Empty (the paper's actor) or the body-frame linear
+    /// velocity of the base, `("base_linear_velocity_body", 3, 1.0)`: `R(q)^T v_world` of
+    /// the free joint in m/s, as a state estimator gives it
+    /// (`chase_env::task::observations::velocity`; format 4, absent, so empty, before).
+    #[serde(default)]
+    pub observation_tail: Vec<(String, usize, f64)>,
     /// Command scales (vx, vy, yaw rate).
     pub command_scale: [f64; 3],
     /// Gait cycle period (s) of the phase clock, per library gait speed.
@@ -265,6 +273,13 @@ pub fn running_observation_layout() -> Vec<(String, usize, f64)> {
     chase_env::task::observations::observation_layout(chase_env::task::ACTOR_TERMS)
 }
 
+/// The observation tail of a policy that reads the linear-velocity estimate
+/// ([`chase_env::task::observations::velocity::LINEAR_VELOCITY_TERM`]).
+pub fn linear_velocity_tail() -> Vec<(String, usize, f64)> {
+    let (name, size, scale) = chase_env::task::observations::velocity::LINEAR_VELOCITY_TERM;
+    vec![(name.to_string(), size, scale)]
+}
+
 impl PolicyMetadata {
     /// Metadata for `robot` with the running task's observation.
     pub fn for_robot(
@@ -282,6 +297,7 @@ impl PolicyMetadata {
             kd: robot.kd.clone(),
             observation: running_observation_layout(),
             observation_history: 0,
+            observation_tail: vec![],
             command_scale: [chase_env::task::observations::COMMAND_SCALE; 3],
             gait_periods,
             physics_dt: robot.model.timestep(),
@@ -297,12 +313,17 @@ impl PolicyMetadata {
         self.observation.iter().map(|o| o.1).sum()
     }
 
-    /// Size of the policy's input: the frame and its history.
+    /// Size of the policy's input: the frame, its history and the tail.
     pub fn obs_dim(&self) -> usize {
         chase_env::task::observations::history::stacked_size(
             self.frame_dim(),
             self.observation_history,
-        )
+        ) + self.observation_tail.iter().map(|o| o.1).sum::<usize>()
+    }
+
+    /// Whether the policy reads the linear-velocity estimate after its frames.
+    pub fn observes_linear_velocity(&self) -> bool {
+        !self.observation_tail.is_empty()
     }
 
     /// Checks that the gait `library` picks for forward speed `vx` is one the policy was
@@ -480,6 +501,13 @@ impl PolicyMetadata {
             return Err(bad(format!(
                 "observation layout differs ({} numbers)",
                 self.frame_dim()
+            )));
+        }
+        if !(self.observation_tail.is_empty() || self.observation_tail == linear_velocity_tail()) {
+            return Err(bad(format!(
+                "observation_tail {:?}: this chase knows none or {:?}",
+                self.observation_tail,
+                linear_velocity_tail()
             )));
         }
         let most = chase_env::task::config::MAX_ACTOR_HISTORY;

@@ -4,7 +4,6 @@ use crate::export::{export, fnv_hash, Policy, PolicyMetadata};
 use crate::train::{TrainConfig, TrainError};
 use crate::Ppo;
 use chase_env::gait::GaitLibrary;
-use chase_env::task::observations::history;
 use chase_env::task::{RunningTask, ACTOR_OBS, CRITIC_OBS};
 use chase_env::vec_env::VecEnv;
 use chase_env::video::{RobotVideo, VideoConfig};
@@ -95,7 +94,11 @@ fn export_checked(
         .map_err(|e| TrainError::format(&run_json)(format!("config: {e}")))?;
     let robot = crate::train::run_robot(run_dir, &cfg)?;
     let lib = GaitLibrary::load(&chase_env::config::resolve(&cfg.library), &robot)?;
-    let obs_dim = history::stacked_size(ACTOR_OBS, cfg.task.actor_history);
+    let obs_dim = chase_env::task::observations::velocity::actor_input_size(
+        ACTOR_OBS,
+        cfg.task.actor_history,
+        cfg.task.actor_linear_velocity.is_some(),
+    );
     let mut ppo = Ppo::new(
         obs_dim as i64,
         CRITIC_OBS as i64,
@@ -121,6 +124,9 @@ fn export_checked(
     meta.config_hash = fnv_hash(&config_json);
     meta.format = crate::export::METADATA_FORMAT;
     meta.observation_history = cfg.task.actor_history;
+    if cfg.task.actor_linear_velocity.is_some() {
+        meta.observation_tail = crate::export::linear_velocity_tail();
+    }
     meta.deployment = Some(deployment(&robot, &lib, &trained, &cfg)?);
     meta.training = Some(training_record(run_dir, &record, &cfg)?);
     export(&mut ppo.vs, &ppo.model, &meta, staged)?;
@@ -353,6 +359,7 @@ pub fn play(
         slowest_reset_share: 0.0,
         episode_s: seconds + 1.0,
         actor_history: policy.metadata.observation_history,
+        actor_linear_velocity: crate::deploy::velocity_observation(&policy.metadata),
         ..Default::default()
     };
     let mut env = RunningTask::new(robot.clone(), lib, cfg, 1, 1, 7, None);

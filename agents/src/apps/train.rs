@@ -399,7 +399,7 @@ pub fn train_until(
         progress(&format!("networks from {}", model.display()));
         if widened > 0 {
             progress(&format!(
-                "the actor's input widened by {widened} (task.actor_history), the new weights 0"
+                "the actor's input widened by {widened} (task.actor_history, task.actor_linear_velocity), the new weights 0"
             ));
         }
     }
@@ -645,7 +645,11 @@ pub fn task_and_learner(
     if cfg.ppo.symmetry_coef > 0.0 || cfg.ppo.symmetry_augmentation {
         let mirror = &env.sim().robot().mirror;
         let (om, am) = (
-            chase_env::symmetry::stacked_actor_obs_mirror(mirror, cfg.task.actor_history),
+            chase_env::symmetry::actor_input_mirror(
+                mirror,
+                cfg.task.actor_history,
+                cfg.task.actor_linear_velocity.is_some(),
+            ),
             chase_env::symmetry::action_mirror(mirror),
         );
         ppo.set_symmetry(&om.perm, &om.sign, &am.perm, &am.sign);

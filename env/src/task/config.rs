@@ -238,6 +238,12 @@ pub struct TaskConfig {
     /// alone, the paper's actor (default).
     #[serde(default)]
     pub actor_history: usize,
+    /// The base's linear velocity in the body frame, as a state estimator gives it, at the
+    /// end of the actor's input, after its frames and their history
+    /// ([`LinearVelocityObservation`]); None: the actor does not observe it, the paper's
+    /// actor (default). The critic reads it either way.
+    #[serde(default)]
+    pub actor_linear_velocity: Option<LinearVelocityObservation>,
     /// Weaving commands, as an avoidance stack's pure pursuit sends them ([`Weave`]);
     /// None: no episode weaves (default).
     #[serde(default)]
@@ -348,13 +354,39 @@ impl Default for TaskConfig {
             min_pelvis_upright: 0.0,
             zero_command_share: 0.0,
             actor_history: 0,
+            actor_linear_velocity: None,
         }
     }
 }
 
+/// The actor's view of the base's linear velocity: `v_b + n`, `v_b` the body-frame
+/// velocity of the free joint (m/s; `R(q)^T v_world`) and `n ~ U(-a, a)` per component,
+/// drawn per step, after the actor frame's and the critic's draws. The deployed robot
+/// reads it from its state estimator (a kinematic-inertial filter on the G1), so the
+/// noise stands for that estimator's error; the protocols run noise-free, as they do for
+/// every other term.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinearVelocityObservation {
+    /// `a` (m/s), in `[0, MAX_VELOCITY_NOISE]`.
+    pub noise: f64,
+}
+
+/// The largest accepted `actor_linear_velocity.noise` (m/s): past it the estimate says
+/// less than its noise at walking speeds.
+pub const MAX_VELOCITY_NOISE: f64 = 1.0;
+
 impl TaskConfig {
     /// Checks ranges and shares; on error returns (key, message).
     pub fn validate(&self) -> Result<(), (String, String)> {
+        if let Some(LinearVelocityObservation { noise }) = self.actor_linear_velocity {
+            if !(0.0..=MAX_VELOCITY_NOISE).contains(&noise) {
+                return Err((
+                    "task.actor_linear_velocity.noise".into(),
+                    format!("must be in [0, {MAX_VELOCITY_NOISE}] m/s, got {noise}"),
+                ));
+            }
+        }
         if self.actor_history > MAX_ACTOR_HISTORY {
             return Err((
                 "task.actor_history".into(),

@@ -39,7 +39,9 @@ pub mod rewards;
 pub mod state;
 pub mod terminations;
 
-pub use config::{LateralSteps, Replay, RewardConfig, Sidestep, TaskConfig, Weave};
+pub use config::{
+    LateralSteps, LinearVelocityObservation, Replay, RewardConfig, Sidestep, TaskConfig, Weave,
+};
 pub use observations::{ACTOR_OBS, ACTOR_TERMS, CRITIC_OBS, CRITIC_TERMS};
 pub use outputs::{adjust_reference, clf_p, clf_weights, mimic_errors, NUM_JOINTS, NUM_OUTPUTS};
 pub use rewards::{reward_term_names, REWARD_TERMS};
@@ -512,7 +514,11 @@ impl VecEnv for RunningTask {
         self.sim.num_envs()
     }
     fn obs_dim(&self) -> usize {
-        observations::history::stacked_size(ACTOR_OBS, self.config.actor_history)
+        observations::velocity::actor_input_size(
+            ACTOR_OBS,
+            self.config.actor_history,
+            self.config.actor_linear_velocity.is_some(),
+        )
     }
     fn critic_obs_dim(&self) -> usize {
         CRITIC_OBS
@@ -545,10 +551,16 @@ impl VecEnv for RunningTask {
                     let inputs = observations::inputs(robot, d, t, phi, &outputs);
                     let mut rng = observation_rng(i, t);
                     let noise = &this.config.noise;
-                    let (now, past) = o.split_at_mut(ACTOR_OBS);
+                    let (now, rest) = o.split_at_mut(ACTOR_OBS);
+                    let (past, tail) = rest.split_at_mut(ACTOR_OBS * history);
                     observations::write_observation(ACTOR_TERMS, &inputs, noise, &mut rng, now);
                     observations::write_observation(CRITIC_TERMS, &inputs, noise, &mut rng, co);
                     observations::history::write_past(now, &t.past_frames, history, past);
+                    if let Some(v) = this.config.actor_linear_velocity {
+                        observations::velocity::write_linear_velocity(
+                            &inputs, v.noise, &mut rng, tail,
+                        );
+                    }
                 });
         });
     }

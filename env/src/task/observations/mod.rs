@@ -6,8 +6,9 @@
 //! metadata's layout is written from ([`observation_layout`]). No other code spells out an
 //! offset: a term added here shows up in all three.
 //!
-//! The actor sees proprioception, the command and the gait clock;
-//! the critic also sees the base's linear velocity and orientation, the stance foot, and
+//! The actor sees proprioception, the command and the gait clock (and, with
+//! `task.actor_linear_velocity`, a linear-velocity estimate after its frames:
+//! [`velocity`]); the critic also sees the base's linear velocity and orientation, the stance foot, and
 //! the desired and actual CLF outputs.
 use crate::gait::Reference;
 use crate::robot::Robot;
@@ -18,6 +19,7 @@ use rand::Rng;
 
 pub mod history;
 mod terms;
+pub mod velocity;
 pub use terms::{ACTOR_TERMS, COMMAND_SCALE, CRITIC_TERMS, JOINT_VELOCITY_SCALE, OUTPUT_RATE_CLIP};
 
 /// Where a term's noise amplitude comes from: the entry of
