@@ -950,3 +950,31 @@ fn the_session_20_audit_is_refused_up_front_and_keeps_its_inputs() {
     assert!(course_dir.join("summary.json").is_file());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Table I's `--velocity-noise` (the linear-velocity estimate's noise for a policy that
+/// reads one) out of range is refused by flag before any output folder or library.
+#[test]
+fn a_velocity_noise_out_of_range_is_refused_by_flag() {
+    let dir = temp("velocity-noise");
+    let out = dir.join("eval");
+    let out_arg = out.to_str().unwrap().to_string();
+    let no_library = dir.join("no-library.json");
+    for noise in ["-0.1", "1.5", "NaN"] {
+        let flag = format!("--velocity-noise={noise}");
+        refused_at_once(
+            &[
+                "eval",
+                "velocity",
+                "checkpoints/running-brake2/policy.pt",
+                "--library",
+                no_library.to_str().unwrap(),
+                &flag,
+                "--out",
+                &out_arg,
+            ],
+            "--velocity-noise",
+            &out,
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -211,6 +211,11 @@ enum Command {
         /// directory has none.
         #[arg(long, default_value = crate::cli::ROBOT)]
         robot: PathBuf,
+        /// Noise of the linear-velocity estimate (m/s, U(-a, a) per component and step) for
+        /// a policy that reads one (export format 4, `observation_tail`); the other
+        /// observation terms keep their training noise. Ignored by a policy without it.
+        #[arg(long, default_value_t = chase_env::task::config::PROTOCOL_VELOCITY_NOISE)]
+        velocity_noise: f64,
         /// Output folder.
         #[arg(long, default_value = "runs/eval-velocity")]
         out: PathBuf,
@@ -542,8 +547,10 @@ pub fn run(args: Args) -> Result<()> {
             trials,
             threads,
             seed,
+            velocity_noise,
             out,
         } => {
+            eval::check_velocity_noise(velocity_noise)?;
             crate::cli::output_folder(&out)?;
             anyhow::ensure!(trials > 0, "--trials must be >= 1");
             // Each speed on the policy of the set that runs it (one file: that policy),
@@ -565,6 +572,7 @@ pub fn run(args: Args) -> Result<()> {
                     trials,
                     threads,
                     seed,
+                    velocity_noise,
                 )?);
             }
             println!(
@@ -617,7 +625,7 @@ pub fn run(args: Args) -> Result<()> {
             }
             let record = RunRecord::new(
                 seed,
-                serde_json::json!({"policy": policy, "library": library, "robot": robot, "speeds": speeds, "trials": trials}),
+                serde_json::json!({"policy": policy, "library": library, "robot": robot, "speeds": speeds, "trials": trials, "velocity_noise": velocity_noise}),
             );
             eval::write_velocity_tracking(&res, &record, &out)?;
             println!("wrote {}", out.join("velocity_tracking.json").display());

@@ -166,12 +166,15 @@ impl DeployStart {
 }
 
 /// The task's view of the linear-velocity estimate for a protocol that runs `meta`'s
-/// policy in the training task: observed noise-free when the policy reads it, else not.
+/// policy in the training task: observed with `noise` (m/s) when the policy reads it, else
+/// not ([`chase_env::task::config::PROTOCOL_VELOCITY_NOISE`] keeps it as noisy as the
+/// task's other terms).
 pub fn velocity_observation(
     meta: &crate::export::PolicyMetadata,
+    noise: f64,
 ) -> Option<LinearVelocityObservation> {
     meta.observes_linear_velocity()
-        .then_some(LinearVelocityObservation { noise: 0.0 })
+        .then_some(LinearVelocityObservation { noise })
 }
 
 /// The buffers of one policy step of a batch of deployed robots: this step's actor

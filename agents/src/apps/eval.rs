@@ -316,7 +316,20 @@ pub fn check_velocity_tracking(
     Ok(())
 }
 
-/// Runs the protocol for each speed of `speeds`.
+/// Refuses a linear-velocity noise outside `[0, MAX_VELOCITY_NOISE]` m/s (`--velocity-noise`).
+pub fn check_velocity_noise(noise: f64) -> Result<(), TrainError> {
+    let most = chase_env::task::config::MAX_VELOCITY_NOISE;
+    if !(0.0..=most).contains(&noise) {
+        return Err(TrainError::Refused(format!(
+            "--velocity-noise {noise}: must be in [0, {most}] m/s"
+        )));
+    }
+    Ok(())
+}
+
+/// Runs the protocol for each speed of `speeds`, the linear-velocity estimate of a policy
+/// that reads one drawn with `velocity_noise` (m/s; the task's other terms keep their
+/// training noise).
 #[allow(clippy::too_many_arguments)]
 pub fn velocity_tracking(
     policy_path: &Path,
@@ -326,7 +339,9 @@ pub fn velocity_tracking(
     trials: usize,
     threads: usize,
     seed: u64,
+    velocity_noise: f64,
 ) -> Result<Vec<SpeedResult>, TrainError> {
+    check_velocity_noise(velocity_noise)?;
     if !(1..=4096).contains(&trials) {
         return Err(TrainError::Refused(format!(
             "--trials {trials}: must be in [1, 4096]"
@@ -350,7 +365,10 @@ pub fn velocity_tracking(
             episode_s: DURATION_S + 1.0,
             decimation,
             actor_history: policy.metadata.observation_history,
-            actor_linear_velocity: crate::deploy::velocity_observation(&policy.metadata),
+            actor_linear_velocity: crate::deploy::velocity_observation(
+                &policy.metadata,
+                velocity_noise,
+            ),
             ..TaskConfig::default()
         };
         let mut env = RunningTask::new(
@@ -785,7 +803,10 @@ fn fixed_speed_task(
         episode_s: seconds + 1.0,
         decimation,
         actor_history: policy.metadata.observation_history,
-        actor_linear_velocity: crate::deploy::velocity_observation(&policy.metadata),
+        actor_linear_velocity: crate::deploy::velocity_observation(
+            &policy.metadata,
+            chase_env::task::config::PROTOCOL_VELOCITY_NOISE,
+        ),
         ..TaskConfig::default()
     };
     let mut env = RunningTask::new(

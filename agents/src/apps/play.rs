@@ -359,7 +359,10 @@ pub fn play(
         slowest_reset_share: 0.0,
         episode_s: seconds + 1.0,
         actor_history: policy.metadata.observation_history,
-        actor_linear_velocity: crate::deploy::velocity_observation(&policy.metadata),
+        actor_linear_velocity: crate::deploy::velocity_observation(
+            &policy.metadata,
+            chase_env::task::config::PROTOCOL_VELOCITY_NOISE,
+        ),
         ..Default::default()
     };
     let mut env = RunningTask::new(robot.clone(), lib, cfg, 1, 1, 7, None);

@@ -363,14 +363,20 @@ impl Default for TaskConfig {
 /// velocity of the free joint (m/s; `R(q)^T v_world`) and `n ~ U(-a, a)` per component,
 /// drawn per step, after the actor frame's and the critic's draws. The deployed robot
 /// reads it from its state estimator (a kinematic-inertial filter on the G1), so the
-/// noise stands for that estimator's error; the protocols run noise-free, as they do for
-/// every other term.
+/// noise stands for that estimator's error. The protocols that run in the training task
+/// (Table I, `chase play`), which keep the training noise of the other terms
+/// (`TaskConfig::default().noise`), draw it at [`PROTOCOL_VELOCITY_NOISE`]; the deployed
+/// ones (the policy sets, the courses, sim-to-sim) run every term noise-free.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LinearVelocityObservation {
     /// `a` (m/s), in `[0, MAX_VELOCITY_NOISE]`.
     pub noise: f64,
 }
+
+/// The linear-velocity noise (m/s) of the protocols that run a policy in the training task
+/// (the amplitude `configs/train` trains with).
+pub const PROTOCOL_VELOCITY_NOISE: f64 = 0.2;
 
 /// The largest accepted `actor_linear_velocity.noise` (m/s): past it the estimate says
 /// less than its noise at walking speeds.

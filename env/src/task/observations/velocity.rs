@@ -4,7 +4,9 @@
 //! `o_t = [f_t, f_{t-1}, ..., f_{t-H}, v_b + n]`, `v_b = R(q)^T v_world`,
 //!
 //! `n ~ U(-a, a)` per component in training ([`crate::task::config::LinearVelocityObservation`])
-//! and 0 in the protocols. It is not part of a frame: the history holds proprioception
+//! and in the protocols that run in the training task (Table I,
+//! [`crate::task::config::PROTOCOL_VELOCITY_NOISE`]), 0 in the deployed ones. It is not part
+//! of a frame: the history holds proprioception
 //! alone, and a policy trained without it fine-tunes with three more input columns at the
 //! end of its input layer, weighted 0 (`load_widening_actor_input`).
 //!
