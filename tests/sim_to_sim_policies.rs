@@ -32,7 +32,9 @@ use std::sync::Arc;
 ///   worst robot 0.173 (mjlab full collision, 0.5 m/s; it walks 0.34-0.45 m/s at a 0.5
 ///   command): 0.25;
 /// - the headline set's walking policy since session 14, `walking-stop-forward-std05`, at
-///   0.5 and 1 m/s: worst robot 0.102 (RK4 and CG, 1 m/s): the 0.15.
+///   0.5 and 1 m/s: worst robot 0.102 (RK4 and CG, 1 m/s): the 0.15;
+/// - `running-brake2-velocity` (session 21; its actor reads the linear-velocity estimate,
+///   export format 4, fed noise-free from each physics) at 2 and 3 m/s: the issue's 0.15.
 const POLICIES: &[(&str, &[f64], f64)] = &[
     ("checkpoints/running-36-honest/policy.pt", &[3.6], 0.45),
     ("checkpoints/running-36-symmetric/policy.pt", &[3.6], 0.35),
@@ -46,6 +48,11 @@ const POLICIES: &[(&str, &[f64], f64)] = &[
     (
         "checkpoints/walking-stop-forward-std05/policy.pt",
         &[0.5, 1.0],
+        0.15,
+    ),
+    (
+        "checkpoints/running-brake2-velocity/policy.pt",
+        &[2.0, 3.0],
         0.15,
     ),
 ];
