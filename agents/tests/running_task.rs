@@ -107,22 +107,31 @@ fn a_short_training_run_writes_metrics_and_a_checkpoint() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// Trains a one-iteration run in `NAME-base`, then fine-tunes it in `NAME` with `change`
+/// applied to its config; returns both folders and what the fine-tune said.
+fn fine_tune_a_tiny_run(
+    name: &str,
+    change: impl FnOnce(&mut chase_agents::train::TrainConfig),
+) -> (std::path::PathBuf, std::path::PathBuf, Vec<String>) {
+    let base = fresh_dir(&format!("{name}-base"));
+    let cfg = tiny_run(&base, 1);
+    chase_agents::train::train(&cfg, &base, false, |_| {}).unwrap();
+    let out = fresh_dir(name);
+    let mut cfg = cfg.clone();
+    cfg.init_from = Some(base.clone());
+    change(&mut cfg);
+    let said = std::cell::RefCell::new(vec![]);
+    chase_agents::train::train(&cfg, &out, false, |m| said.borrow_mut().push(m.to_string()))
+        .unwrap();
+    (base, out, said.into_inner())
+}
+
 /// A run with an observation history fine-tunes a run without one (its actor's input
 /// widened, the new weights 0), exports a policy whose metadata says how many frames it
 /// reads, and that file runs from its metadata alone.
 #[test]
 fn a_policy_with_an_observation_history_trains_exports_and_deploys() {
-    let base = fresh_dir("history-base");
-    let cfg = tiny_run(&base, 1);
-    chase_agents::train::train(&cfg, &base, false, |_| {}).unwrap();
-    let out = fresh_dir("history");
-    let mut cfg = cfg.clone();
-    cfg.init_from = Some(base.clone());
-    cfg.task.actor_history = 2;
-    let said = std::cell::RefCell::new(vec![]);
-    chase_agents::train::train(&cfg, &out, false, |m| said.borrow_mut().push(m.to_string()))
-        .unwrap();
-    let said = said.into_inner();
+    let (base, out, said) = fine_tune_a_tiny_run("history", |cfg| cfg.task.actor_history = 2);
     assert!(
         said.iter().any(|m| m.contains("widened by 148")),
         "{said:?}"
@@ -403,18 +412,10 @@ fn the_training_bench_splits_collection_into_its_parts() {
 /// (format 4), and the deployed protocols run it from its metadata alone.
 #[test]
 fn a_policy_reading_the_linear_velocity_trains_exports_and_deploys() {
-    let base = fresh_dir("velocity-base");
-    let cfg = tiny_run(&base, 1);
-    chase_agents::train::train(&cfg, &base, false, |_| {}).unwrap();
-    let out = fresh_dir("velocity");
-    let mut cfg = cfg.clone();
-    cfg.init_from = Some(base.clone());
-    cfg.task.actor_linear_velocity =
-        Some(chase_env::task::LinearVelocityObservation { noise: 0.1 });
-    let said = std::cell::RefCell::new(vec![]);
-    chase_agents::train::train(&cfg, &out, false, |m| said.borrow_mut().push(m.to_string()))
-        .unwrap();
-    let said = said.into_inner();
+    let (base, out, said) = fine_tune_a_tiny_run("velocity", |cfg| {
+        cfg.task.actor_linear_velocity =
+            Some(chase_env::task::LinearVelocityObservation { noise: 0.1 })
+    });
     assert!(said.iter().any(|m| m.contains("widened by 3")), "{said:?}");
     let policy_path = out.join("policy.pt");
     let (meta, agreement) = chase_agents::play::export_run(&out, &policy_path).unwrap();
