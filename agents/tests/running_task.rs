@@ -74,7 +74,11 @@ fn a_short_training_run_writes_metrics_and_a_checkpoint() {
     let policy_path = out.join("policy.pt");
     let (meta, agreement) = chase_agents::play::export_run(&out, &policy_path).unwrap();
     chase_agents::export::check_agreement(&agreement, &policy_path).unwrap();
-    assert_eq!((meta.format, meta.observation_history), (3, 0));
+    assert_eq!((meta.format, meta.observation_history), (4, 0));
+    assert!(
+        meta.observation_tail.is_empty(),
+        "a run without the estimate has no tail"
+    );
     let dep = meta.deployment.as_ref().unwrap();
     let robot = std::sync::Arc::new(chase_env::Robot::load_default().unwrap());
     assert_eq!(dep.gaits.len(), 1);
