@@ -15,4 +15,12 @@ pub trait VelocityDriven {
     fn velocity(&self) -> BodyCommand;
     /// Simulated time (s).
     fn time(&self) -> f64;
+    /// The slowest forward speed the robot follows now (m/s): a forward command below it
+    /// is heard as this. A policy set's running policy trained on 1.1-3.7 m/s hears a brake
+    /// to a stop as 1.1 m/s until the set hands the robot to its walking policy
+    /// (`switch.down`, its gates and holds), so braking does not slow it below this
+    /// meanwhile. 0 (the default): it follows any forward command within the limits.
+    fn forward_floor(&self) -> f64 {
+        0.0
+    }
 }

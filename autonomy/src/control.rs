@@ -295,6 +295,16 @@ pub struct DetourConfig {
     pub step: f64,
     /// Keep the current target while its score is at least this share of the best.
     pub hysteresis: f64,
+    /// Keep the current target while its score is at least this share of the best, when
+    /// the best lies on the other side of the path: a smaller share than `hysteresis`
+    /// commits the robot to the side it chose. A flip of side reverses the lateral
+    /// command at once (from +2 m to -2 m of offset the layered command saturates both
+    /// ways), and the G1's stack flipped and flipped back within half a second beside a
+    /// post as the map filled in, steering the robot into the post it was passing
+    /// (`chase course run --policy checkpoints/headline --speed 2.0 --seed 17`). None (the
+    /// default): `hysteresis` for either side.
+    #[serde(default)]
+    pub side_hysteresis: Option<f64>,
     /// Look-ahead time (s): at a nominal speed `v` the look-ahead distance is
     /// `max(lookahead, lookahead_s v)`, so that a faster robot starts its detour as many
     /// seconds ahead (0 = the fixed distance; default 0). The map must see that far.
@@ -319,6 +329,7 @@ impl Default for DetourConfig {
             max_offset: 2.0,
             step: 0.1,
             hysteresis: 0.8,
+            side_hysteresis: None,
             lookahead_s: 0.0,
             goal_line_h: 0.0,
         }
@@ -379,9 +390,13 @@ impl Detour {
         }
         let keep_path = score(0.0);
         let keep_current = score(self.offset);
+        let keep_share = match c.side_hysteresis {
+            Some(side) if self.offset * best.1 < 0.0 => side,
+            _ => c.hysteresis,
+        };
         self.offset = if keep_path >= c.hysteresis * best.0 && keep_path > 0.2 {
             0.0
-        } else if keep_current >= c.hysteresis * best.0 && keep_current > 0.0 {
+        } else if keep_current >= keep_share * best.0 && keep_current > 0.0 {
             self.offset
         } else {
             best.1
@@ -497,6 +512,38 @@ mod tests {
         assert!(fast.update(0.0, 0.0, h) >= 0.8);
         let mut slow = Detour::new(c);
         assert_eq!(slow.update(0.0, 0.0, h), 0.0);
+    }
+
+    #[test]
+    fn the_side_hysteresis_keeps_a_detour_on_the_side_it_chose() {
+        // An obstacle 2 m ahead on the path; its right side is clearer (h 1.0) than its
+        // left (0.6), and the detour already passes it on the left (+1 m).
+        let h = |along: f64, lat: f64| {
+            if lat.abs() < 0.5 && along > 2.0 {
+                -1.0
+            } else if lat >= 0.0 {
+                0.6
+            } else {
+                1.0
+            }
+        };
+        let c = DetourConfig {
+            lookahead: 4.0,
+            ..DetourConfig::default()
+        };
+        let mut both = Detour::new(c.clone());
+        both.offset = 1.0;
+        // 0.6 is under 0.8 of the right side's 1.0: without a side hysteresis it flips.
+        assert!(both.update(0.0, 0.0, h) < 0.0);
+        let mut committed = Detour::new(DetourConfig {
+            side_hysteresis: Some(0.5),
+            ..c
+        });
+        committed.offset = 1.0;
+        assert_eq!(committed.update(0.0, 0.0, h), 1.0);
+        // A side that closes is left all the same.
+        let closed = |along: f64, lat: f64| if lat >= 0.0 { -0.2 } else { h(along, lat) };
+        assert!(committed.update(0.0, 0.0, closed) < 0.0);
     }
 
     #[test]

@@ -20,7 +20,8 @@
 //!        b(h) = rho h,  rho = exp(-w_n dt), or with a braking limit a
 //!        b(h) = max(rho h, h - dt sqrt(2 a h))  (h > 0)
 //!        s >= 0                                                   (L1 slack: always feasible)
-//!        R(psi_k)^T u_k within the policy's body-frame velocity limits,
+//!        R(psi_k)^T u_k within the policy's body-frame velocity limits (the forward one
+//!        from the robot's forward floor up, with `plan_at_forward_floor`),
 //!        |yaw rate_k| <= min(w_max, a_turn / v_k)                   (turning envelope)
 //!
 //! with v_k the larger of the linearization input's forward speed and the model's
@@ -66,6 +67,17 @@ pub struct MpcConfig {
     pub limits: VelocityLimits,
     /// How the robot answers a command, for the prediction.
     pub response: ResponseModel,
+    /// Plan at the robot's forward floor ([`CbfMpc::set_forward_floor`], from
+    /// `VelocityDriven::forward_floor`): the horizon's body-frame forward speed is held
+    /// at or above it, the candidates of the linearization with it, and the response model
+    /// hears a slower command as the floor. A policy set's running policy hears a brake to
+    /// a stop as 1.1 m/s until the set hands over to walking (1.5 s later on the G1's
+    /// stack), so a plan that brakes to avoid an obstacle ahead runs into it; at the floor
+    /// the plan steers round it instead. The real-time filter after the MPC still brakes
+    /// below the floor, which is what starts the handover. false (the default): the
+    /// horizon's forward speed starts at `limits.vx[0]`.
+    #[serde(default)]
+    pub plan_at_forward_floor: bool,
 }
 
 impl MpcConfig {
@@ -218,6 +230,7 @@ impl Default for MpcConfig {
             sqp_iterations: 1,
             limits: VelocityLimits::default(),
             response: ResponseModel::default(),
+            plan_at_forward_floor: false,
         }
     }
 }
@@ -246,6 +259,8 @@ pub struct CbfMpc {
     u_prev: Vec<[f64; 3]>,
     /// The response model's velocity (world frame) from the commands sent so far.
     v_model: [f64; 3],
+    /// The robot's forward floor (m/s; 0 unless `plan_at_forward_floor`).
+    floor: f64,
     solver: Option<DefaultSolver<f64>>,
 }
 
@@ -276,14 +291,45 @@ impl CbfMpc {
             config,
             u_prev: vec![],
             v_model: [0.0; 3],
+            floor: 0.0,
             solver: None,
         }
     }
 
+    /// Sets the robot's forward floor (m/s; `VelocityDriven::forward_floor`) for the next
+    /// ticks; ignored (kept 0) without `plan_at_forward_floor`.
+    pub fn set_forward_floor(&mut self, floor: f64) {
+        self.floor = if self.config.plan_at_forward_floor && floor.is_finite() {
+            floor.max(0.0)
+        } else {
+            0.0
+        };
+    }
+
+    /// The body-frame forward speeds the plan may use: `limits.vx` with its lower end
+    /// raised to the forward floor (not past the upper end).
+    pub fn forward_range(&self) -> [f64; 2] {
+        let [lo, hi] = self.config.limits.vx;
+        [lo.max(self.floor.min(hi)), hi]
+    }
+
+    /// `u` (world frame) with its body-frame forward speed at heading `yaw` raised to the
+    /// forward floor.
+    fn at_floor(&self, u: [f64; 3], yaw: f64) -> [f64; 3] {
+        let lo = self.forward_range()[0];
+        let b = BodyCommand::from_world(u, yaw);
+        if b.vx >= lo {
+            u
+        } else {
+            BodyCommand { vx: lo, ..b }.to_world(yaw)
+        }
+    }
+
     /// Advances the response model by `dt` under the command `sent` (body frame) at
-    /// heading `yaw`: call once per control tick with what was sent to the robot.
+    /// heading `yaw`: call once per control tick with what was sent to the robot (heard
+    /// at the forward floor if slower).
     pub fn observe_sent(&mut self, sent: BodyCommand, yaw: f64, dt: f64) {
-        let u = sent.to_world(yaw);
+        let u = self.at_floor(sent.to_world(yaw), yaw);
         self.v_model = self.config.response.step(self.v_model, u, yaw, dt);
     }
 
@@ -348,6 +394,15 @@ impl CbfMpc {
         if gn > 1e-9 {
             candidates.push(vec![[0.5 * g[0] / gn, 0.5 * g[1] / gn, 0.0]; n]);
         }
+        // At the floor the robot cannot stand still: each candidate's forward speed is
+        // raised to it (at the start's heading; the QP then holds it at each step's).
+        if self.floor > 0.0 {
+            for c in &mut candidates {
+                for u in c.iter_mut() {
+                    *u = self.at_floor(*u, x0.yaw);
+                }
+            }
+        }
         let mut ubar = candidates[0].clone();
         let mut best_score = cbf_score(&ubar);
         for c in &candidates[1..] {
@@ -409,7 +464,7 @@ impl CbfMpc {
                         .config
                         .limits
                         .saturate_at(nominal, self.model_forward_speed(x0.yaw));
-                    out.u0 = sat.to_world(x0.yaw);
+                    out.u0 = self.at_floor(sat.to_world(x0.yaw), x0.yaw);
                     break;
                 }
             }
@@ -510,6 +565,7 @@ impl CbfMpc {
         // envelope at the larger of the linearization input's forward speed and the model
         // speed left after k + 1 steps of the lag.
         let lim = self.config.limits;
+        let [vx_lo, vx_hi] = self.forward_range();
         let beta = self.config.response.beta(self.config.dt);
         let v0 = self.model_forward_speed(xbar[0][2]).abs();
         for k in 0..n {
@@ -519,8 +575,8 @@ impl CbfMpc {
                 .max(v0 * beta.powi(k as i32 + 1));
             let wz = lim.wz_max(speed);
             let rows: [([f64; 3], f64); 6] = [
-                ([c, s, 0.0], lim.vx[1]),
-                ([-c, -s, 0.0], -lim.vx[0]),
+                ([c, s, 0.0], vx_hi),
+                ([-c, -s, 0.0], -vx_lo),
                 ([-s, c, 0.0], lim.vy),
                 ([s, -c, 0.0], lim.vy),
                 ([0.0, 0.0, 1.0], wz),

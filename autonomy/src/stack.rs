@@ -13,7 +13,8 @@
 //! 4. with the safety layer and a map: CBF-MPC, the closed-form real-time filter
 //!    `u + max(0, -(dh/du u + alpha(h))) ...` (see [`crate::mpc::realtime_filter`]), the
 //!    limits and the optional low-pass; then the optional forward rise limit;
-//! 5. the sent command updates the MPC's response model.
+//! 5. the sent command updates the MPC's response model (heard at the robot's forward
+//!    floor if slower, with `mpc.plan_at_forward_floor`).
 use crate::control::{Detour, GoalApproach, LayeredController, Path};
 use crate::course::Course;
 use crate::course_robot::CourseRobot;
@@ -144,6 +145,9 @@ impl StackRun {
         let dt = 1.0 / stack.control_hz;
         let truth = robot.pose();
         self.ctrl.observe(robot.time(), truth, &mut self.rng);
+        // The forward speed the robot cannot brake below right now (its gait's), for the
+        // plan (`mpc.plan_at_forward_floor`).
+        self.mpc.set_forward_floor(robot.forward_floor());
         let frame = self.k.is_multiple_of(self.frame_every);
         if self.safety && frame {
             self.perceive(robot, truth, stack);

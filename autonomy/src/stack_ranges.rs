@@ -132,6 +132,9 @@ pub fn check(c: &StackConfig) -> Result<(), (String, String)> {
         closed("detour.max_offset", d.max_offset, 0.0, 50.0),
         closed("detour.hysteresis", d.hysteresis, 0.0, 100.0),
     ];
+    if let Some(side) = d.side_hysteresis {
+        ranges.push(closed("detour.side_hysteresis", side, 0.0, 100.0));
+    }
     for (k, w) in mpc.weights.iter().enumerate() {
         ranges.push(above(&format!("mpc.weights[{k}]"), *w, 0.0, 1e6));
     }

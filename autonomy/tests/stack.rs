@@ -726,3 +726,90 @@ fn the_final_approach_waits_for_a_clear_line_to_the_goal() {
         assert!(e.contains("detour.goal_line_h"), "{e}");
     }
 }
+
+#[test]
+fn at_the_forward_floor_the_mpc_steers_round_a_post_it_would_brake_for() {
+    // A post 1.6 m ahead, a little left of the path, and a robot running at 2 m/s under
+    // a 0.5 s lag: without the floor the plan brakes; a running policy that cannot go
+    // below 1.1 m/s (the set's running range) is planned round the post instead.
+    let c = course(
+        vec![Obstacle::Post {
+            x: 1.6,
+            y: 0.1,
+            radius: 0.2,
+        }],
+        10.0,
+    );
+    let (map, _) = sensed_map(&c, 5);
+    let mut h = PoissonSafety::new(StackConfig::default().poisson.clone(), map.frame);
+    h.solve(&map, Forcing::AverageFlux);
+    let nominal = BodyCommand {
+        vx: 2.0,
+        ..BodyCommand::default()
+    };
+    let mut cfg = StackConfig::default().mpc;
+    cfg.response = ResponseModel {
+        gains: [1.0, 0.7, 0.9],
+        lag_s: 0.5,
+    };
+    let plan = |floor_on: bool| {
+        let mut mpc = CbfMpc::new(chase_autonomy::mpc::MpcConfig {
+            plan_at_forward_floor: floor_on,
+            ..cfg.clone()
+        });
+        mpc.set_forward_floor(1.1);
+        for _ in 0..200 {
+            mpc.observe_sent(nominal, 0.0, 0.01);
+        }
+        let mut out = mpc.solve(&h, Pose2::default(), nominal);
+        for _ in 0..3 {
+            out = mpc.solve(&h, Pose2::default(), nominal);
+        }
+        assert!(out.solved, "{out:?}");
+        // A brake to a stop is heard at the floor.
+        let mut after = CbfMpc::new(mpc.config.clone());
+        after.set_forward_floor(1.1);
+        for _ in 0..500 {
+            after.observe_sent(BodyCommand::default(), 0.0, 0.01);
+        }
+        (out.u0, after.model_forward_speed(0.0))
+    };
+    let (braked, stopped) = plan(false);
+    let (steered, floored) = plan(true);
+    println!(
+        "without the floor {braked:?} (stops at {stopped}), with it {steered:?} (at {floored})"
+    );
+    assert!(
+        braked[0] < 1.1,
+        "without the floor the plan brakes: {braked:?}"
+    );
+    assert!(stopped.abs() < 1e-3, "{stopped}");
+    assert!(steered[0] >= 1.1 - 1e-4, "at the floor: {steered:?}");
+    assert!(
+        steered[1] < -0.1 || steered[2] < -0.1,
+        "round the post's right side: {steered:?}"
+    );
+    assert!((floored - 1.1).abs() < 1e-3, "{floored}");
+    // The floor is ignored unless the config asks for it.
+    let mut off = CbfMpc::new(cfg);
+    off.set_forward_floor(1.1);
+    assert_eq!(off.forward_range()[0], 0.0);
+}
+
+#[test]
+fn the_g1_stack_plans_at_the_floor_and_commits_to_a_side_and_refuses_a_bad_share() {
+    let g1 = StackConfig::parse(&g1_text(), "g1.toml").unwrap();
+    assert!(g1.mpc.plan_at_forward_floor);
+    assert_eq!(g1.detour.side_hysteresis, Some(0.5));
+    for bad in ["-0.5", "nan", "1000.0"] {
+        let e = g1_refusal("side_hysteresis", bad);
+        assert!(e.contains("detour.side_hysteresis"), "{e}");
+    }
+    let e = StackConfig::parse(
+        &g1_text().replace("plan_at_forward_floor = true", "plan_at_forward_floor = 1"),
+        "g1.toml",
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("plan_at_forward_floor"), "{e}");
+}

@@ -276,6 +276,10 @@ impl VelocityDriven for G1CourseRobot<'_> {
     fn time(&self) -> f64 {
         self.time
     }
+
+    fn forward_floor(&self) -> f64 {
+        self.driver.forward_floor(0)
+    }
 }
 
 impl CourseRobot for G1CourseRobot<'_> {
