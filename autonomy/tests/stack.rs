@@ -141,20 +141,21 @@ fn mpc_slows_or_turns_in_front_of_a_wall_and_keeps_h_nonnegative() {
     );
 }
 
-/// `h` solved for a 6 m wall across the path at `x`, sensed from the origin.
-fn wall_across(x: f64) -> PoissonSafety {
-    let c = course(
-        vec![Obstacle::Wall {
-            from: [x, -3.0],
-            to: [x, 3.0],
-            thickness: 0.2,
-        }],
-        10.0,
-    );
-    let (map, _) = sensed_map(&c, 5);
+/// `h` solved for `obstacles` on a 10 m course, sensed from the origin.
+fn sensed_safety(obstacles: Vec<Obstacle>) -> PoissonSafety {
+    let (map, _) = sensed_map(&course(obstacles, 10.0), 5);
     let mut h = PoissonSafety::new(StackConfig::default().poisson.clone(), map.frame);
     h.solve(&map, Forcing::AverageFlux);
     h
+}
+
+/// `h` solved for a 6 m wall across the path at `x`, sensed from the origin.
+fn wall_across(x: f64) -> PoissonSafety {
+    sensed_safety(vec![Obstacle::Wall {
+        from: [x, -3.0],
+        to: [x, 3.0],
+        thickness: 0.2,
+    }])
 }
 
 #[test]
@@ -732,17 +733,11 @@ fn at_the_forward_floor_the_mpc_steers_round_a_post_it_would_brake_for() {
     // A post 1.6 m ahead, a little left of the path, and a robot running at 2 m/s under
     // a 0.5 s lag: without the floor the plan brakes; a running policy that cannot go
     // below 1.1 m/s (the set's running range) is planned round the post instead.
-    let c = course(
-        vec![Obstacle::Post {
-            x: 1.6,
-            y: 0.1,
-            radius: 0.2,
-        }],
-        10.0,
-    );
-    let (map, _) = sensed_map(&c, 5);
-    let mut h = PoissonSafety::new(StackConfig::default().poisson.clone(), map.frame);
-    h.solve(&map, Forcing::AverageFlux);
+    let h = sensed_safety(vec![Obstacle::Post {
+        x: 1.6,
+        y: 0.1,
+        radius: 0.2,
+    }]);
     let nominal = BodyCommand {
         vx: 2.0,
         ..BodyCommand::default()
