@@ -134,11 +134,11 @@ impl<'a> SetDriver<'a> {
         &self.gaits[self.active[i]][self.gait[i]]
     }
 
-    /// The slowest forward command robot `i`'s active policy follows (m/s): the lower end
-    /// of the forward range it trained on, where a slower command is clipped
-    /// ([`SetDriver::command_for`]).
+    /// The slowest forward command robot `i`'s active policy follows (m/s): what a stop is
+    /// heard as through the set's clip to the policy's forward range
+    /// ([`PolicySet::command_for`]).
     pub fn forward_floor(&self, i: usize) -> f64 {
-        self.set.entries[self.active[i]].vx[0].max(0.0)
+        self.set.command_for(self.active[i], 0.0).max(0.0)
     }
 
     /// The policy most robots run (the lower on a tie).
