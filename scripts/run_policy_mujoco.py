@@ -5,13 +5,14 @@ file alone (in the manner of unitree_rl_gym's deploy_mujoco.py).
         [--speed 3.6] [--seconds 20] [--start running|standing] [--timestep 0.001]
         [--no-self-collision]
 
-Everything comes from the metadata inside the file (`extra/chase_metadata.json`, format 2 to 4):
+Everything comes from the metadata inside the file (`extra/chase_metadata.json`, format 2 to 5):
 the joints and their order, default pose, action scales, PD gains, effort limits and
 armature, the PD law, the observation layout and scales, the phase convention and period,
 the welded joints of the robot config, a running start, and (format 3) the frames of
 observation history the policy reads behind the current one, and (format 4) the
 observation tail after the frames: the base's body-frame linear velocity, which a robot reads
-from its state estimator and this script from MuJoCo. The model is mjlab's MJCF with
+from its state estimator and this script from MuJoCo (format 5 adds the noise it trained
+with, which a client need not add). The model is mjlab's MJCF with
 those joints welded (deleted from the tree), a floor, mjlab's FULL_COLLISION contacts
 (every `*_collision` geom against every other, condim 3 with priority 1 on the foot
 capsules) unless --no-self-collision, and the PD torques applied every physics step.

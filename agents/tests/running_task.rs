@@ -413,7 +413,9 @@ fn the_training_bench_splits_collection_into_its_parts() {
 
 /// A run whose actor reads the linear-velocity estimate fine-tunes a run without it (three
 /// input columns more, weighted 0), exports a policy whose metadata names the tail
-/// (format 4), and the deployed protocols run it from its metadata alone.
+/// (format 4) and the estimate's training noise (format 5), Table I draws the estimate
+/// with that noise unless told otherwise, and the deployed protocols run it from its
+/// metadata alone.
 #[test]
 fn a_policy_reading_the_linear_velocity_trains_exports_and_deploys() {
     let (base, out, said) = fine_tune_a_tiny_run("velocity", |cfg| {
@@ -425,7 +427,8 @@ fn a_policy_reading_the_linear_velocity_trains_exports_and_deploys() {
     let (meta, agreement) = chase_agents::play::export_run(&out, &policy_path).unwrap();
     chase_agents::export::check_agreement(&agreement, &policy_path).unwrap();
     let frame = chase_env::task::ACTOR_OBS;
-    assert_eq!(meta.format, 4);
+    assert_eq!(meta.format, 5);
+    assert_eq!(meta.linear_velocity_noise, Some(0.1));
     assert_eq!(meta.obs_dim(), frame + 3);
     assert_eq!(
         meta.observation_tail,
@@ -438,6 +441,39 @@ fn a_policy_reading_the_linear_velocity_trains_exports_and_deploys() {
     let r = chase_agents::deploy::run_deployed(&policy, robot.clone(), speed, 2, 6.0, None, 1, 0)
         .unwrap();
     assert!(r.leg_clearance.samples > 0);
+    // Table I keeps the policy's own training noise on the estimate, or the flag's.
+    let lib = base.join("lib.json");
+    let robot_config = chase_env::config::RobotConfig::default_path();
+    for (flag, drawn) in [(None, 0.1), (Some(0.0), 0.0)] {
+        let r = chase_agents::eval::velocity_tracking(
+            &policy_path,
+            &lib,
+            &robot_config,
+            &[speed],
+            1,
+            1,
+            0,
+            flag,
+        )
+        .unwrap();
+        assert_eq!(r[0].velocity_noise, Some(drawn), "--velocity-noise {flag:?}");
+    }
+    // A noise outside its range, or one without the estimate, is refused by name; an
+    // export before format 5 trained with the protocol's amplitude.
+    let mut loud = meta.clone();
+    loud.linear_velocity_noise = Some(1.5);
+    let e = loud.check(&robot, "loud.pt").unwrap_err().to_string();
+    assert!(e.contains("linear_velocity_noise = 1.5"), "{e}");
+    let mut blind = meta.clone();
+    blind.observation_tail.clear();
+    let e = blind.check(&robot, "blind.pt").unwrap_err().to_string();
+    assert!(e.contains("linear_velocity_noise without"), "{e}");
+    let mut before = meta.clone();
+    (before.format, before.linear_velocity_noise) = (4, None);
+    assert_eq!(
+        before.training_velocity_noise(),
+        chase_env::task::config::PROTOCOL_VELOCITY_NOISE
+    );
     // A tail this chase does not know is refused by name.
     let mut odd = meta.clone();
     odd.observation_tail = vec![("base_height".into(), 1, 1.0)];

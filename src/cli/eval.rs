@@ -213,9 +213,11 @@ enum Command {
         robot: PathBuf,
         /// Noise of the linear-velocity estimate (m/s, U(-a, a) per component and step) for
         /// a policy that reads one (export format 4, `observation_tail`); the other
-        /// observation terms keep their training noise. Ignored by a policy without it.
-        #[arg(long, default_value_t = chase_env::task::config::PROTOCOL_VELOCITY_NOISE)]
-        velocity_noise: f64,
+        /// observation terms keep their training noise. Default: each policy's own training
+        /// amplitude as its export records it (format 5), 0.2 for an earlier export.
+        /// Ignored by a policy without it.
+        #[arg(long)]
+        velocity_noise: Option<f64>,
         /// Output folder.
         #[arg(long, default_value = "runs/eval-velocity")]
         out: PathBuf,
@@ -550,7 +552,9 @@ pub fn run(args: Args) -> Result<()> {
             velocity_noise,
             out,
         } => {
-            eval::check_velocity_noise(velocity_noise)?;
+            if let Some(a) = velocity_noise {
+                eval::check_velocity_noise(a)?;
+            }
             crate::cli::output_folder(&out)?;
             anyhow::ensure!(trials > 0, "--trials must be >= 1");
             // Each speed on the policy of the set that runs it (one file: that policy),

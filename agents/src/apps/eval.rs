@@ -84,6 +84,9 @@ pub struct SpeedResult {
     pub e_wz: MeanStd,
     /// Mean achieved forward speed over the last 3 s of the straight part (4-6 s), m/s.
     pub vx_4_6s: f64,
+    /// The noise amplitude (m/s) the linear-velocity estimate was drawn with (`None`: the
+    /// policy reads no estimate).
+    pub velocity_noise: Option<f64>,
     /// Leg clearance of the trials while up.
     pub leg_clearance: ClearanceStats,
     /// Failures by the protocol segment they fell in (see [`FailureSegments`]).
@@ -328,8 +331,9 @@ pub fn check_velocity_noise(noise: f64) -> Result<(), TrainError> {
 }
 
 /// Runs the protocol for each speed of `speeds`, the linear-velocity estimate of a policy
-/// that reads one drawn with `velocity_noise` (m/s; the task's other terms keep their
-/// training noise).
+/// that reads one drawn with `velocity_noise` (m/s; `None`: the policy's own training
+/// amplitude, [`crate::export::PolicyMetadata::training_velocity_noise`]), as the task's
+/// other terms keep their training noise.
 #[allow(clippy::too_many_arguments)]
 pub fn velocity_tracking(
     policy_path: &Path,
@@ -339,9 +343,11 @@ pub fn velocity_tracking(
     trials: usize,
     threads: usize,
     seed: u64,
-    velocity_noise: f64,
+    velocity_noise: Option<f64>,
 ) -> Result<Vec<SpeedResult>, TrainError> {
-    check_velocity_noise(velocity_noise)?;
+    if let Some(a) = velocity_noise {
+        check_velocity_noise(a)?;
+    }
     if !(1..=4096).contains(&trials) {
         return Err(TrainError::Refused(format!(
             "--trials {trials}: must be in [1, 4096]"
@@ -358,6 +364,10 @@ pub fn velocity_tracking(
         if v.is_nan() || v <= 0.0 {
             return Err(TrainError::Refused(format!("speed {v}: must be > 0")));
         }
+        let actor_linear_velocity = crate::deploy::velocity_observation(
+            &policy.metadata,
+            velocity_noise.unwrap_or_else(|| policy.metadata.training_velocity_noise()),
+        );
         let cfg = TaskConfig {
             vx: [v0, v0 + 1e-6],
             slowest_reset_share: 1.0,
@@ -365,10 +375,7 @@ pub fn velocity_tracking(
             episode_s: DURATION_S + 1.0,
             decimation,
             actor_history: policy.metadata.observation_history,
-            actor_linear_velocity: crate::deploy::velocity_observation(
-                &policy.metadata,
-                velocity_noise,
-            ),
+            actor_linear_velocity,
             ..TaskConfig::default()
         };
         let mut env = RunningTask::new(
@@ -457,6 +464,7 @@ pub fn velocity_tracking(
             e_vy: mean_std(&ey),
             e_wz: mean_std(&ew),
             vx_4_6s: mean_std(&vx46).mean,
+            velocity_noise: actor_linear_velocity.map(|o| o.noise),
             leg_clearance: clearance.stats(),
             failures_by_segment: segments,
             step_gains: StepGains {
@@ -1173,6 +1181,7 @@ mod tests {
             e_vy: MeanStd::default(),
             e_wz: MeanStd::default(),
             vx_4_6s: 2.0,
+            velocity_noise: None,
             leg_clearance: ClearanceStats {
                 min_m: 0.03,
                 share_below_5mm: 0.0,

@@ -14,8 +14,8 @@ use tch::{nn, CModule, Kind, Tensor};
 pub const METADATA_FILE: &str = "chase_metadata.json";
 
 /// The newest metadata format this chase writes and reads (3: the observation history;
-/// 4: the observation tail, the linear-velocity estimate).
-pub const METADATA_FORMAT: u32 = 4;
+/// 4: the observation tail, the linear-velocity estimate; 5: the estimate's training noise).
+pub const METADATA_FORMAT: u32 = 5;
 
 /// Everything a client needs to run the policy with nothing else.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -49,6 +49,13 @@ pub struct PolicyMetadata {
     /// (`chase_env::task::observations::velocity`; format 4, absent, so empty, before).
     #[serde(default)]
     pub observation_tail: Vec<(String, usize, f64)>,
+    /// The amplitude `a` (m/s) of the noise `U(-a, a)` on the linear-velocity estimate the
+    /// policy trained with (`task.actor_linear_velocity.noise`; format 5). Absent in a
+    /// policy without the estimate and in exports before format 5, whose runs all trained
+    /// with [`chase_env::task::config::PROTOCOL_VELOCITY_NOISE`]. The protocols that keep
+    /// the training noise (Table I, `chase play`) draw the estimate with it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub linear_velocity_noise: Option<f64>,
     /// Command scales (vx, vy, yaw rate).
     pub command_scale: [f64; 3],
     /// Gait cycle period (s) of the phase clock, per library gait speed.
@@ -298,6 +305,7 @@ impl PolicyMetadata {
             observation: running_observation_layout(),
             observation_history: 0,
             observation_tail: vec![],
+            linear_velocity_noise: None,
             command_scale: [chase_env::task::observations::COMMAND_SCALE; 3],
             gait_periods,
             physics_dt: robot.model.timestep(),
@@ -324,6 +332,14 @@ impl PolicyMetadata {
     /// Whether the policy reads the linear-velocity estimate after its frames.
     pub fn observes_linear_velocity(&self) -> bool {
         !self.observation_tail.is_empty()
+    }
+
+    /// The noise amplitude (m/s) of the linear-velocity estimate in training: the recorded
+    /// one, or [`chase_env::task::config::PROTOCOL_VELOCITY_NOISE`] for an export before
+    /// the record (format 4, whose runs all trained with it).
+    pub fn training_velocity_noise(&self) -> f64 {
+        self.linear_velocity_noise
+            .unwrap_or(chase_env::task::config::PROTOCOL_VELOCITY_NOISE)
     }
 
     /// Checks that the gait `library` picks for forward speed `vx` is one the policy was
@@ -409,6 +425,19 @@ impl PolicyMetadata {
                 "metadata format {} (this chase reads formats 1 to {METADATA_FORMAT})",
                 self.format
             )));
+        }
+        if let Some(a) = self.linear_velocity_noise {
+            let most = chase_env::task::config::MAX_VELOCITY_NOISE;
+            if !(0.0..=most).contains(&a) {
+                return Err(bad(format!(
+                    "linear_velocity_noise = {a}: must be in [0, {most}] m/s"
+                )));
+            }
+            if !self.observes_linear_velocity() {
+                return Err(bad(
+                    "linear_velocity_noise without the estimate in observation_tail".into(),
+                ));
+            }
         }
         for (key, dt) in [
             ("physics_dt", self.physics_dt),

@@ -124,8 +124,9 @@ fn export_checked(
     meta.config_hash = fnv_hash(&config_json);
     meta.format = crate::export::METADATA_FORMAT;
     meta.observation_history = cfg.task.actor_history;
-    if cfg.task.actor_linear_velocity.is_some() {
+    if let Some(v) = cfg.task.actor_linear_velocity {
         meta.observation_tail = crate::export::linear_velocity_tail();
+        meta.linear_velocity_noise = Some(v.noise);
     }
     meta.deployment = Some(deployment(&robot, &lib, &trained, &cfg)?);
     meta.training = Some(training_record(run_dir, &record, &cfg)?);
@@ -361,7 +362,7 @@ pub fn play(
         actor_history: policy.metadata.observation_history,
         actor_linear_velocity: crate::deploy::velocity_observation(
             &policy.metadata,
-            chase_env::task::config::PROTOCOL_VELOCITY_NOISE,
+            policy.metadata.training_velocity_noise(),
         ),
         ..Default::default()
     };
