@@ -84,6 +84,12 @@ fn bad_numbers_are_named() {
     );
     refused(&["eval", "deployed", POLICY, "--envs", "0"], "--envs 0");
     refused(&["eval", "deployed", POLICY, "--speed=nan"], "speed NaN");
+    for f in ["0", "-1", "nan", "11"] {
+        refused(
+            &["eval", "deployed", POLICY, &format!("--foot-friction={f}")],
+            &format!("--foot-friction {}", f.parse::<f64>().unwrap()),
+        );
+    }
 }
 
 #[test]

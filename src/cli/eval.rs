@@ -63,6 +63,11 @@ enum Command {
         /// root's file when the working directory has none.
         #[arg(long, default_value = crate::cli::ROBOT)]
         robot: PathBuf,
+        /// Replace the robot config's foot friction (`collision.foot_friction`, in (0, 10]):
+        /// the floor the policy runs on (the training draws U(0.3, 1.6); g1.toml's 0.6 is
+        /// the floor of Table I).
+        #[arg(long)]
+        foot_friction: Option<f64>,
         /// Commanded forward speed (m/s).
         #[arg(long, default_value_t = 3.6)]
         speed: f64,
@@ -368,6 +373,7 @@ pub fn run(args: Args) -> Result<()> {
         Command::Deployed {
             policy,
             robot,
+            foot_friction,
             speed,
             envs,
             seconds,
@@ -375,9 +381,19 @@ pub fn run(args: Args) -> Result<()> {
             seed,
             video,
         } => {
-            let robot = std::sync::Arc::new(chase_env::Robot::from_config_file(
-                &input_or_default(&robot, crate::cli::ROBOT),
-            )?);
+            let robot_path = input_or_default(&robot, crate::cli::ROBOT);
+            let robot = std::sync::Arc::new(match foot_friction {
+                None => chase_env::Robot::from_config_file(&robot_path)?,
+                Some(f) => {
+                    anyhow::ensure!(
+                        f.is_finite() && f > 0.0 && f <= 10.0,
+                        "--foot-friction {f}: must be in (0, 10]"
+                    );
+                    let mut cfg = chase_env::config::RobotConfig::load(&robot_path)?;
+                    cfg.collision.foot_friction = f;
+                    chase_env::Robot::build(cfg)?
+                }
+            });
             // One exported policy, or a policy set: its policy for the commanded speed.
             let mut set = chase_agents::policy_set::PolicySet::load(&input(&policy), &robot)?;
             let p = set.policies.swap_remove(set.initial(speed));

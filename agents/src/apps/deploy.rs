@@ -51,6 +51,9 @@ pub struct DeployResult {
     pub physics_dt: f64,
     /// Physics steps per policy step.
     pub decimation: usize,
+    /// Sliding friction of the foot geoms (the robot config's `collision.foot_friction`;
+    /// the Table I randomization leaves it as it is).
+    pub foot_friction: f64,
     /// Robots that fell (pelvis below [`FALL_HEIGHT_M`]).
     pub falls: usize,
     /// Per robot up at the end, the mean forward speed (heading frame) over the last 5 s.
@@ -419,6 +422,7 @@ pub fn run_deployed_video(
         seconds,
         physics_dt,
         decimation,
+        foot_friction: robot.config.collision.foot_friction,
         falls: fell.iter().filter(|&&f| f).count(),
         worst_speed_error: finals.iter().map(|v| (v - speed).abs()).reduce(f64::max),
         final_speed: crate::eval::mean_std(&finals),
