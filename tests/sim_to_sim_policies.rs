@@ -37,7 +37,9 @@ use std::sync::Arc;
 ///   (its actor reads the linear-velocity estimate, export format 4, fed noise-free from
 ///   each physics), at 2 and 3 m/s: worst robot 0.068 (RK4, 3 m/s): the 0.15. Its base `running-brake2-velocity`
 ///   passed the same bar in every variant (worst robot 0.073, 0 falls, clearance >= +22.8
-///   mm; session 21) and is left out to keep the suite's time.
+///   mm; session 21) and is left out to keep the suite's time;
+/// - the headline set's running policy since session 23, `running-brake2-velocity-feedback`
+///   (export format 5), at 2 and 3 m/s: the issue's 0.15.
 const POLICIES: &[(&str, &[f64], f64)] = &[
     ("checkpoints/running-36-honest/policy.pt", &[3.6], 0.45),
     ("checkpoints/running-36-symmetric/policy.pt", &[3.6], 0.35),
@@ -55,6 +57,11 @@ const POLICIES: &[(&str, &[f64], f64)] = &[
     ),
     (
         "checkpoints/running-brake2-velocity-drive/policy.pt",
+        &[2.0, 3.0],
+        0.15,
+    ),
+    (
+        "checkpoints/running-brake2-velocity-feedback/policy.pt",
         &[2.0, 3.0],
         0.15,
     ),
