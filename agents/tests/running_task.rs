@@ -456,7 +456,11 @@ fn a_policy_reading_the_linear_velocity_trains_exports_and_deploys() {
             flag,
         )
         .unwrap();
-        assert_eq!(r[0].velocity_noise, Some(drawn), "--velocity-noise {flag:?}");
+        assert_eq!(
+            r[0].velocity_noise,
+            Some(drawn),
+            "--velocity-noise {flag:?}"
+        );
     }
     // A noise outside its range, or one without the estimate, is refused by name; an
     // export before format 5 trained with the protocol's amplitude.
