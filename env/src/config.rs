@@ -300,6 +300,9 @@ pub enum SelfCollision {
     All,
 }
 
+/// The largest accepted `collision.foot_friction` (the range is `(0, MAX_FOOT_FRICTION]`).
+pub const MAX_FOOT_FRICTION: f64 = 10.0;
+
 /// Contact geometry of the robot.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -514,7 +517,11 @@ impl RobotConfig {
             ));
         }
         within("collision.corner_radius", c.corner_radius, 0.2)?;
-        within("collision.foot_friction", c.foot_friction, 10.0)?;
+        within(
+            "collision.foot_friction",
+            c.foot_friction,
+            MAX_FOOT_FRICTION,
+        )?;
         self.sim
             .validate()
             .map_err(|(k, m)| bad(&format!("sim.{k}"), m))?;

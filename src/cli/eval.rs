@@ -385,9 +385,10 @@ pub fn run(args: Args) -> Result<()> {
             let robot = std::sync::Arc::new(match foot_friction {
                 None => chase_env::Robot::from_config_file(&robot_path)?,
                 Some(f) => {
+                    let most = chase_env::config::MAX_FOOT_FRICTION;
                     anyhow::ensure!(
-                        f.is_finite() && f > 0.0 && f <= 10.0,
-                        "--foot-friction {f}: must be in (0, 10]"
+                        f.is_finite() && f > 0.0 && f <= most,
+                        "--foot-friction {f}: must be in (0, {most}]"
                     );
                     let mut cfg = chase_env::config::RobotConfig::load(&robot_path)?;
                     cfg.collision.foot_friction = f;
