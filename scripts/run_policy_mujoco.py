@@ -5,14 +5,16 @@ file alone (in the manner of unitree_rl_gym's deploy_mujoco.py).
         [--speed 3.6] [--seconds 20] [--start running|standing] [--timestep 0.001]
         [--no-self-collision]
 
-Everything comes from the metadata inside the file (`extra/chase_metadata.json`, format 2 to 5):
+Everything comes from the metadata inside the file (`extra/chase_metadata.json`, format 2 to 6):
 the joints and their order, default pose, action scales, PD gains, effort limits and
 armature, the PD law, the observation layout and scales, the phase convention and period,
 the welded joints of the robot config, a running start, and (format 3) the frames of
 observation history the policy reads behind the current one, and (format 4) the
 observation tail after the frames: the base's body-frame linear velocity, which a robot reads
 from its state estimator and this script from MuJoCo (format 5 adds the noise it trained
-with, which a client need not add). The model is mjlab's MJCF with
+with, which a client need not add; format 6 a second tail term, the leaky integral of the
+planar velocity error in the heading frame with its time constant
+`velocity_error_integral_s`, computed here as the metadata says). The model is mjlab's MJCF with
 those joints welded (deleted from the tree), a floor, mjlab's FULL_COLLISION contacts
 (every `*_collision` geom against every other, condim 3 with priority 1 on the foot
 capsules) unless --no-self-collision, and the PD torques applied every physics step.
@@ -37,7 +39,9 @@ EXPECTED_LAYOUT = [
     "previous_action",
     "gait_phase_sin_cos",
 ]
-KNOWN_TAILS = [[], [["base_linear_velocity_body", 3, 1.0]]]
+VELOCITY_TERM = ["base_linear_velocity_body", 3, 1.0]
+ERROR_INTEGRAL_TERM = ["velocity_error_integral_heading", 2, 5.0]
+KNOWN_TAILS = [[], [VELOCITY_TERM], [VELOCITY_TERM, ERROR_INTEGRAL_TERM]]
 FOOT = re.compile(r"^(left|right)_foot[1-7]_collision$")
 LEG = re.compile(r"^(left|right)_(hip|thigh|shin|linkage_brace|foot)")
 
@@ -54,6 +58,8 @@ def load_policy(path):
     tail = [list(t) for t in meta.get("observation_tail", [])]
     if tail not in KNOWN_TAILS:
         sys.exit(f"{path}: unknown observation tail {tail}")
+    if (ERROR_INTEGRAL_TERM in tail) != (meta.get("velocity_error_integral_s") is not None):
+        sys.exit(f"{path}: the error integral's term and its time constant come together")
     return module, meta
 
 
@@ -164,6 +170,10 @@ def main():
     window = round(5.0 / meta["policy_dt"])
     speeds, clearance, up_s = [], 0.1, 0.0
     cmd_scale = np.array(meta["command_scale"])
+    # The velocity error integral (format 6): zeta_0 = 0, then
+    # zeta_k = lambda zeta_{k-1} + (1 - lambda) (c_{k-1} - v_k), v_k the heading-frame velocity.
+    tau = meta.get("velocity_error_integral_s")
+    zeta, last_command = np.zeros(2), None
     for k in range(steps):
         t = k * meta["policy_dt"]
         phi = ((t + phase0 * period) / period) % 1.0
@@ -172,6 +182,13 @@ def main():
         mujoco.mju_quat2Mat(rot, quat)
         gravity = rot.reshape(3, 3).T @ np.array([0.0, 0.0, -1.0])
         command = np.array([args.speed, 0.0, 0.0])
+        if tau is not None and last_command is not None:
+            lam = math.exp(-meta["policy_dt"] / tau)
+            yaw_now = math.atan2(2 * (quat[0] * quat[3] + quat[1] * quat[2]), 1 - 2 * (quat[2] ** 2 + quat[3] ** 2))
+            c, s = math.cos(yaw_now), math.sin(yaw_now)
+            v = np.array([c * data.qvel[0] + s * data.qvel[1], -s * data.qvel[0] + c * data.qvel[1]])
+            zeta = lam * zeta + (1 - lam) * (last_command[:2] - v)
+        last_command = command
         obs = np.concatenate([
             data.qvel[3:6],
             gravity,
@@ -185,6 +202,8 @@ def main():
         if meta.get("observation_tail"):
             # The body-frame linear velocity of the free joint, R(q)^T v_world.
             frames.append((rot.reshape(3, 3).T @ data.qvel[0:3]).astype(np.float32))
+            if tau is not None:
+                frames.append((ERROR_INTEGRAL_TERM[2] * zeta).astype(np.float32))
         policy_input = np.concatenate(frames)
         past = ([obs] + past)[:history]
         with torch.no_grad():

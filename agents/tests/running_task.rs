@@ -419,15 +419,18 @@ fn the_training_bench_splits_collection_into_its_parts() {
 #[test]
 fn a_policy_reading_the_linear_velocity_trains_exports_and_deploys() {
     let (base, out, said) = fine_tune_a_tiny_run("velocity", |cfg| {
-        cfg.task.actor_linear_velocity =
-            Some(chase_env::task::LinearVelocityObservation { noise: 0.1 })
+        cfg.task.actor_linear_velocity = Some(chase_env::task::LinearVelocityObservation {
+            noise: 0.1,
+            error_integral_s: None,
+        })
     });
     assert!(said.iter().any(|m| m.contains("widened by 3")), "{said:?}");
     let policy_path = out.join("policy.pt");
     let (meta, agreement) = chase_agents::play::export_run(&out, &policy_path).unwrap();
     chase_agents::export::check_agreement(&agreement, &policy_path).unwrap();
     let frame = chase_env::task::ACTOR_OBS;
-    assert_eq!(meta.format, 5);
+    assert_eq!(meta.format, chase_agents::export::METADATA_FORMAT);
+    assert_eq!(meta.velocity_error_integral_s, None);
     assert_eq!(meta.linear_velocity_noise, Some(0.1));
     assert_eq!(meta.obs_dim(), frame + 3);
     assert_eq!(
@@ -483,6 +486,93 @@ fn a_policy_reading_the_linear_velocity_trains_exports_and_deploys() {
     odd.observation_tail = vec![("base_height".into(), 1, 1.0)];
     let e = odd.check(&robot, "odd.pt").unwrap_err().to_string();
     assert!(e.contains("observation_tail"), "{e}");
+    let _ = std::fs::remove_dir_all(&base);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// A run whose actor reads the velocity error integral fine-tunes a run without the tail
+/// (five columns more, weighted 0), exports format 6 with the integral's term and time
+/// constant, and the deployed robots compute the integral as the metadata says: `zeta_0 =
+/// 0`, then `lambda zeta + (1 - lambda) (c - v)` with the last step's command and the
+/// heading-frame velocity at each step. A term without its time constant, or one out of
+/// range, is refused by name.
+#[test]
+fn a_policy_reading_the_velocity_error_integral_trains_exports_and_deploys() {
+    let tau = 0.8;
+    let (base, out, said) = fine_tune_a_tiny_run("integral", |cfg| {
+        cfg.task.actor_linear_velocity = Some(chase_env::task::LinearVelocityObservation {
+            noise: 0.1,
+            error_integral_s: Some(tau),
+        })
+    });
+    assert!(said.iter().any(|m| m.contains("widened by 5")), "{said:?}");
+    let policy_path = out.join("policy.pt");
+    let (meta, agreement) = chase_agents::play::export_run(&out, &policy_path).unwrap();
+    chase_agents::export::check_agreement(&agreement, &policy_path).unwrap();
+    assert_eq!(meta.format, 6);
+    assert_eq!(meta.velocity_error_integral_s, Some(tau));
+    assert_eq!(meta.obs_dim(), chase_env::task::ACTOR_OBS + 5);
+    let names: Vec<&str> = meta.observation_tail.iter().map(|t| t.0.as_str()).collect();
+    assert_eq!(
+        names,
+        [
+            "base_linear_velocity_body",
+            "velocity_error_integral_heading"
+        ]
+    );
+    let robot = std::sync::Arc::new(chase_env::Robot::load_default().unwrap());
+    let policy = chase_agents::export::Policy::load(&policy_path, &robot).unwrap();
+    let speed = meta.deployment.as_ref().unwrap().gaits[0].speed;
+    // The deployed integral, step by step, against the recurrence.
+    let start = chase_agents::deploy::DeployStart::new(&policy, &robot, speed).unwrap();
+    let envs = 2;
+    let mut sim = start.sim(robot.clone(), envs, 1, 0, None);
+    let policies = std::slice::from_ref(&policy);
+    let mut buffers =
+        chase_agents::deploy::PolicyStep::for_policies(envs, robot.num_joints(), policies);
+    let command = [speed + 0.4, 0.2, 0.0];
+    let lambda = (-meta.policy_dt / tau).exp();
+    let mut zeta = vec![[0.0f64; 2]; envs];
+    let mut largest = 0.0f64;
+    for k in 0..10 {
+        for (i, z) in zeta.iter_mut().enumerate().filter(|_| k > 0) {
+            let d = sim.data(i);
+            let yaw = chase_env::spatial::yaw_of(&d.qpos()[3..7]);
+            let v = chase_env::spatial::heading_velocity(yaw, d.qvel());
+            for c in 0..2 {
+                z[c] = lambda * z[c] + (1.0 - lambda) * (command[c] - v[c]);
+            }
+        }
+        buffers.step(&policy, &robot, &mut sim, command, 0.0);
+        for (i, want) in zeta.iter().enumerate() {
+            let got = buffers.error_integral(policies, 0, i).unwrap();
+            for c in 0..2 {
+                assert!(
+                    (got[c] - want[c]).abs() < 1e-12,
+                    "step {k}: {got:?} against {want:?}"
+                );
+                largest = largest.max(want[c].abs());
+            }
+        }
+    }
+    assert!(largest > 0.02, "the integral moved ({largest})");
+    let r = chase_agents::deploy::run_deployed(&policy, robot.clone(), speed, 2, 6.0, None, 1, 0)
+        .unwrap();
+    assert!(r.leg_clearance.samples > 0);
+    // The tail and its time constant come together, and the constant is in range.
+    let mut untimed = meta.clone();
+    untimed.velocity_error_integral_s = None;
+    let e = untimed.check(&robot, "untimed.pt").unwrap_err().to_string();
+    assert!(e.contains("observation_tail"), "{e}");
+    let mut slow = meta.clone();
+    slow.velocity_error_integral_s = Some(60.0);
+    let e = slow.check(&robot, "slow.pt").unwrap_err().to_string();
+    assert!(e.contains("velocity_error_integral_s = 60"), "{e}");
+    let mut blind = meta.clone();
+    blind.observation_tail.clear();
+    blind.linear_velocity_noise = None;
+    let e = blind.check(&robot, "blind.pt").unwrap_err().to_string();
+    assert!(e.contains("velocity_error_integral_s without"), "{e}");
     let _ = std::fs::remove_dir_all(&base);
     let _ = std::fs::remove_dir_all(&out);
 }

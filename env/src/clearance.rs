@@ -47,3 +47,40 @@ impl LegClearance {
             .fold(CLEARANCE_CAP_M, f64::min)
     }
 }
+
+/// Per geom, the leg it belongs to (0 left, 1 right) when it is a leg collision geom:
+/// reads how deep the two legs press into each other from the contacts MuJoCo found,
+/// at no extra collision query (the training model has leg self-collision on, so a
+/// press there is a contact).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct LegContacts {
+    side: Vec<Option<u8>>,
+}
+
+impl LegContacts {
+    /// The leg geoms of `robot`'s model, chosen as [`LegClearance::new`] chooses them.
+    pub fn new(robot: &Robot) -> LegContacts {
+        let m = &robot.model;
+        let side = (0..m.ngeom())
+            .map(|g| {
+                let collides = m.geom_contype()[g] != 0 || m.geom_conaffinity()[g] != 0;
+                m.name(ObjType::Geom, g)
+                    .and_then(leg_of_geom)
+                    .filter(|_| collides)
+                    .map(|s| s as u8)
+            })
+            .collect();
+        LegContacts { side }
+    }
+
+    /// `max(0, max -dist)` over the contacts of `data` between a left-leg and a right-leg
+    /// geom (m): 0 when none penetrates (or the model does not collide the legs).
+    pub fn deepest_press(&self, data: &Data) -> f64 {
+        let side = |g: i32| self.side.get(g as usize).copied().flatten();
+        data.contacts()
+            .iter()
+            .filter(|c| matches!((side(c.geom[0]), side(c.geom[1])), (Some(a), Some(b)) if a != b))
+            .map(|c| -c.dist)
+            .fold(0.0, f64::max)
+    }
+}

@@ -99,19 +99,26 @@ pub fn stacked_actor_obs_mirror(mirror: &Mirror, history: usize) -> SignedPermut
 
 /// The mirror of the policy's whole input: the stacked frames
 /// ([`stacked_actor_obs_mirror`]) and, when the actor observes it, the linear-velocity
-/// estimate after them ([`crate::task::observations::velocity`]), mirrored as a vector.
+/// estimate after them ([`crate::task::observations::velocity`]), mirrored as a vector, and
+/// its error integral (the lateral error changes sign).
 pub fn actor_input_mirror(
     mirror: &Mirror,
     history: usize,
-    velocity_observed: bool,
+    observed: Option<crate::task::LinearVelocityObservation>,
 ) -> SignedPermutation {
-    use crate::task::observations::velocity::LINEAR_VELOCITY_MIRROR_SIGNS;
+    use crate::task::observations::velocity::{
+        ERROR_INTEGRAL_MIRROR_SIGNS, LINEAR_VELOCITY_MIRROR_SIGNS,
+    };
     let mut m = stacked_actor_obs_mirror(mirror, history);
-    if velocity_observed {
-        let start = m.perm.len();
-        m.perm
-            .extend(start..start + LINEAR_VELOCITY_MIRROR_SIGNS.len());
-        m.sign.extend(LINEAR_VELOCITY_MIRROR_SIGNS);
+    let mut tail: Vec<f32> = vec![];
+    if let Some(v) = observed {
+        tail.extend(LINEAR_VELOCITY_MIRROR_SIGNS);
+        if v.error_integral_s.is_some() {
+            tail.extend(ERROR_INTEGRAL_MIRROR_SIGNS);
+        }
     }
+    let start = m.perm.len();
+    m.perm.extend(start..start + tail.len());
+    m.sign.extend(tail);
     m
 }

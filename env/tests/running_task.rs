@@ -990,7 +990,10 @@ fn the_actor_reads_the_linear_velocity_estimate_after_its_frames() {
             TaskConfig {
                 slowest_reset_share: 0.0,
                 actor_history: h,
-                actor_linear_velocity: noise.map(|noise| LinearVelocityObservation { noise }),
+                actor_linear_velocity: noise.map(|noise| LinearVelocityObservation {
+                    noise,
+                    error_integral_s: None,
+                }),
                 ..TaskConfig::default()
             },
         )
@@ -1055,12 +1058,103 @@ fn the_actor_reads_the_linear_velocity_estimate_after_its_frames() {
     );
     for noise in [-0.1, 1.5, f64::NAN] {
         let cfg = TaskConfig {
-            actor_linear_velocity: Some(LinearVelocityObservation { noise }),
+            actor_linear_velocity: Some(LinearVelocityObservation {
+                noise,
+                error_integral_s: None,
+            }),
             ..TaskConfig::default()
         };
         assert_eq!(
             cfg.validate().unwrap_err().0,
             "task.actor_linear_velocity.noise"
+        );
+    }
+}
+
+/// With `error_integral_s` two numbers follow the estimate: `5 zeta`, zeta starting at 0
+/// after the reset and moving by `lambda zeta + (1 - lambda) (c - v)` with the command of
+/// each step and the heading-frame velocity after it, which is what the export metadata
+/// tells a client to compute; the frames and the estimate before it are unchanged; a time
+/// constant out of range is refused by key.
+#[test]
+fn the_actor_reads_the_velocity_error_integral_after_the_estimate() {
+    use chase_env::task::observations::velocity::ERROR_INTEGRAL_TERM;
+    use chase_env::task::LinearVelocityObservation;
+    let tau = 0.5;
+    let with = |error_integral_s: Option<f64>| {
+        task_with(
+            3,
+            TaskConfig {
+                slowest_reset_share: 0.0,
+                actor_linear_velocity: Some(LinearVelocityObservation {
+                    noise: 0.0,
+                    error_integral_s,
+                }),
+                ..TaskConfig::default()
+            },
+        )
+    };
+    let (mut plain, mut integral) = (with(None), with(Some(tau)));
+    let n = integral.num_envs();
+    assert_eq!(integral.obs_dim(), plain.obs_dim() + 2);
+    let command = [2.0, 0.3, 0.0];
+    for t in [&mut plain, &mut integral] {
+        for i in 0..n {
+            t.set_command(i, command);
+        }
+    }
+    let lambda = (-integral.dt() / tau).exp();
+    let mut zeta = vec![[0.0f64; 2]; n];
+    let zero = vec![0.0f32; n * 21];
+    let mut largest = 0.0f64;
+    for step in 0..8 {
+        let obs = |t: &mut chase_env::task::RunningTask| {
+            let mut o = vec![0.0; n * t.obs_dim()];
+            let mut c = vec![0.0; n * CRITIC_OBS];
+            t.observe(&mut o, &mut c);
+            o
+        };
+        let (po, io) = (obs(&mut plain), obs(&mut integral));
+        let (dp, di) = (plain.obs_dim(), integral.obs_dim());
+        for i in 0..n {
+            let row = &io[i * di..(i + 1) * di];
+            assert_eq!(&row[..dp], &po[i * dp..(i + 1) * dp], "step {step}");
+            for k in 0..2 {
+                let want = ERROR_INTEGRAL_TERM.2 * zeta[i][k];
+                assert!(
+                    (row[dp + k] as f64 - want).abs() < 1e-5,
+                    "step {step} env {i}: observed {} against {want}",
+                    row[dp + k]
+                );
+                largest = largest.max(want.abs());
+            }
+        }
+        for t in [&mut plain, &mut integral] {
+            let out = t.step(&zero);
+            assert!(
+                out.dones.iter().all(|&x| !x),
+                "a reset within the test's steps"
+            );
+        }
+        for (i, z) in zeta.iter_mut().enumerate() {
+            let v = integral.base_velocity(i);
+            for k in 0..2 {
+                z[k] = lambda * z[k] + (1.0 - lambda) * (command[k] - v[k]);
+            }
+        }
+    }
+    assert!(largest > 0.05, "the integral moved ({largest})");
+    for tau in [0.0, -1.0, 10.5, f64::NAN] {
+        let cfg = TaskConfig {
+            actor_linear_velocity: Some(LinearVelocityObservation {
+                noise: 0.1,
+                error_integral_s: Some(tau),
+            }),
+            ..TaskConfig::default()
+        };
+        assert_eq!(
+            cfg.validate().unwrap_err().0,
+            "task.actor_linear_velocity.error_integral_s"
         );
     }
 }

@@ -1,7 +1,7 @@
 //! Self-collision and leg clearance: the training model's legs collide with each other, the
 //! model without self-collision lets them pass, and the clearance measure sees both; robot
 //! config overlays (`base = ...`) are the base with their changes.
-use chase_env::clearance::LegClearance;
+use chase_env::clearance::{LegClearance, LegContacts};
 use chase_env::config::RobotConfig;
 use chase_env::robot::{SELF_CONTACT_BIT, WORLD_CONTACT_BIT};
 use chase_env::{Robot, SelfCollision};
@@ -63,6 +63,19 @@ fn crossed_legs_collide_only_with_self_collision_on() {
         let c1 = clearance.measure(&r.model, &mut crossed);
         assert!(c1 < -0.01, "{mode:?}: crossed clearance {c1}");
         assert_eq!(leg_contacts(&r, &crossed) > 0, collide, "{mode:?}");
+        // The contacts' depth (what `task.max_leg_press_m` ends an episode on) sees the
+        // press where the legs collide, about as deep as the clearance says; none apart.
+        let press = LegContacts::new(&r);
+        assert_eq!(press.deepest_press(&apart), 0.0, "{mode:?}");
+        let depth = press.deepest_press(&crossed);
+        if collide {
+            assert!(
+                depth > 0.01 && (depth + c1).abs() < 0.01,
+                "{mode:?}: press {depth}, clearance {c1}"
+            );
+        } else {
+            assert_eq!(depth, 0.0, "{mode:?}");
+        }
     }
 }
 

@@ -84,25 +84,37 @@ fn a_stacked_observation_mirrors_frame_by_frame() {
     assert_eq!(x, z);
 }
 
-/// The policy's whole input with the linear-velocity estimate: the frames mirror as
-/// stacked frames, the estimate as a vector (its lateral component changes sign), and the
-/// mirror is its own inverse.
+/// The policy's whole input with the linear-velocity estimate (and its error integral):
+/// the frames mirror as stacked frames, the estimate as a vector (its lateral component
+/// changes sign), the integral's lateral error too, and the mirror is its own inverse.
 #[test]
 fn the_linear_velocity_estimate_mirrors_as_a_vector() {
+    use chase_env::task::LinearVelocityObservation;
     let robot = Robot::load_default().unwrap();
     let stacked = chase_env::symmetry::stacked_actor_obs_mirror(&robot.mirror, 1);
-    let whole = chase_env::symmetry::actor_input_mirror(&robot.mirror, 1, true);
-    let plain = chase_env::symmetry::actor_input_mirror(&robot.mirror, 1, false);
+    let with = |error_integral_s| {
+        Some(LinearVelocityObservation {
+            noise: 0.1,
+            error_integral_s,
+        })
+    };
+    let plain = chase_env::symmetry::actor_input_mirror(&robot.mirror, 1, None);
     assert_eq!(plain.perm, stacked.perm);
     let d = 2 * ACTOR_OBS;
-    let x = rand_vec(d + 3, 9);
-    let mut y = vec![0.0; d + 3];
-    whole.apply(&x, &mut y);
-    let mut head = vec![0.0; d];
-    stacked.apply(&x[..d], &mut head);
-    assert_eq!(&y[..d], &head[..]);
-    assert_eq!(&y[d..], &[x[d], -x[d + 1], x[d + 2]]);
-    let mut z = vec![0.0; d + 3];
-    whole.apply(&y, &mut z);
-    assert_eq!(x, z);
+    for (observed, tail) in [(with(None), 3), (with(Some(1.0)), 5)] {
+        let whole = chase_env::symmetry::actor_input_mirror(&robot.mirror, 1, observed);
+        let x = rand_vec(d + tail, 9);
+        let mut y = vec![0.0; d + tail];
+        whole.apply(&x, &mut y);
+        let mut head = vec![0.0; d];
+        stacked.apply(&x[..d], &mut head);
+        assert_eq!(&y[..d], &head[..]);
+        assert_eq!(&y[d..d + 3], &[x[d], -x[d + 1], x[d + 2]]);
+        if tail == 5 {
+            assert_eq!(&y[d + 3..], &[x[d + 3], -x[d + 4]]);
+        }
+        let mut z = vec![0.0; d + tail];
+        whole.apply(&y, &mut z);
+        assert_eq!(x, z);
+    }
 }

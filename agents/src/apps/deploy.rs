@@ -13,7 +13,9 @@ use crate::export::Policy;
 use chase_env::batch::{BatchConfig, BatchedSim};
 use chase_env::spatial::{heading_velocity, yaw_of};
 use chase_env::task::observations::history::{stacked_size, FrameHistory};
-use chase_env::task::observations::velocity::write_linear_velocity;
+use chase_env::task::observations::velocity::{
+    update_error_integral, write_error_integral, write_linear_velocity, LINEAR_VELOCITY_TERM,
+};
 use chase_env::task::observations::{write_observation, ObsInputs};
 use chase_env::task::{LinearVelocityObservation, ACTOR_OBS, ACTOR_TERMS};
 use chase_env::video::{RobotVideo, VideoConfig, VideoSummary};
@@ -176,16 +178,22 @@ pub fn velocity_observation(
     meta: &crate::export::PolicyMetadata,
     noise: f64,
 ) -> Option<LinearVelocityObservation> {
-    meta.observes_linear_velocity()
-        .then_some(LinearVelocityObservation { noise })
+    meta.velocity_observation(noise)
 }
 
 /// The buffers of one policy step of a batch of deployed robots: this step's actor
 /// frames, their histories, the stacked observations, the last actions (the next
-/// observation reads them) and the PD targets.
+/// observation reads them), the PD targets and, for the policies that read one, the
+/// velocity error integral of each robot.
 pub struct PolicyStep {
     frames: Vec<f32>,
     history: FrameHistory,
+    /// Per policy, per robot: the error integral `zeta` (`velocity_error_integral_s`;
+    /// updated for every policy that reads it, whichever policy a robot runs, so that a
+    /// switch finds it current).
+    error_integrals: Vec<Vec<[f64; 2]>>,
+    /// The commands of the last step (None before the first).
+    last_commands: Option<Vec<[f64; 3]>>,
     obs: Vec<f32>,
     actions: Vec<f64>,
     targets: Vec<f64>,
@@ -200,6 +208,19 @@ impl PolicyStep {
         self.non_finite
     }
 
+    /// Robot `robot`'s velocity error integral `zeta` as policy `policy` (an index into
+    /// the policies of [`PolicyStep::for_policies`]) reads it at the last step; None when
+    /// that policy reads none.
+    pub fn error_integral(
+        &self,
+        policies: &[Policy],
+        policy: usize,
+        robot: usize,
+    ) -> Option<[f64; 2]> {
+        policies.get(policy)?.metadata.velocity_error_integral_s?;
+        self.error_integrals.get(policy)?.get(robot).copied()
+    }
+
     /// Zeroed buffers for `envs` robots with `joints` actuated joints driven by
     /// `policies`, keeping as many past frames as the longest `observation_history` among
     /// them.
@@ -212,6 +233,8 @@ impl PolicyStep {
         PolicyStep {
             frames: vec![0.0; envs * ACTOR_OBS],
             history: FrameHistory::new(envs, ACTOR_OBS, history),
+            error_integrals: vec![vec![[0.0; 2]; envs]; policies.len()],
+            last_commands: None,
             obs: vec![],
             actions: vec![0.0; envs * joints],
             targets: vec![0.0; envs * joints],
@@ -272,6 +295,21 @@ impl PolicyStep {
         after_substep: &(dyn Fn(usize, &mujoco_sys::Model, &mujoco_sys::Data) + Sync),
     ) {
         let (nj, n) = (robot.num_joints(), sim.num_envs());
+        // The error integrals move by the step that ended here (zeta_0 = 0 at the first).
+        if let Some(last) = &self.last_commands {
+            for (p, policy) in policies.iter().enumerate() {
+                let Some(tau) = policy.metadata.velocity_error_integral_s else {
+                    continue;
+                };
+                for (i, zeta) in self.error_integrals[p].iter_mut().enumerate() {
+                    let d = sim.data(i);
+                    let v = heading_velocity(yaw_of(&d.qpos()[3..7]), d.qvel());
+                    let c = [last[i][0], last[i][1]];
+                    update_error_integral(zeta, tau, policy.metadata.policy_dt, c, v);
+                }
+            }
+        }
+        self.last_commands = Some(commands.to_vec());
         for i in 0..n {
             let a = &self.actions[i * nj..(i + 1) * nj];
             let inputs = ObsInputs::actor(robot, sim.data(i), commands[i], a, phis[i]);
@@ -296,7 +334,11 @@ impl PolicyStep {
                 if policy.metadata.observes_linear_velocity() {
                     let a = &self.actions[i * nj..(i + 1) * nj];
                     let inputs = ObsInputs::actor(robot, sim.data(i), commands[i], a, phis[i]);
-                    write_linear_velocity(&inputs, 0.0, &mut self.no_rng, tail);
+                    let (estimate, integral) = tail.split_at_mut(LINEAR_VELOCITY_TERM.1);
+                    write_linear_velocity(&inputs, 0.0, &mut self.no_rng, estimate);
+                    if policy.metadata.velocity_error_integral_s.is_some() {
+                        write_error_integral(self.error_integrals[p][i], integral);
+                    }
                 }
             }
             let out = policy.act(&self.obs);

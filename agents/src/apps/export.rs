@@ -14,8 +14,9 @@ use tch::{nn, CModule, Kind, Tensor};
 pub const METADATA_FILE: &str = "chase_metadata.json";
 
 /// The newest metadata format this chase writes and reads (3: the observation history;
-/// 4: the observation tail, the linear-velocity estimate; 5: the estimate's training noise).
-pub const METADATA_FORMAT: u32 = 5;
+/// 4: the observation tail, the linear-velocity estimate; 5: the estimate's training noise;
+/// 6: the velocity error integral).
+pub const METADATA_FORMAT: u32 = 6;
 
 /// Everything a client needs to run the policy with nothing else.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -46,9 +47,18 @@ pub struct PolicyMetadata {
     /// `[f_t, ..., f_{t-H}, tail]`. Empty (the paper's actor) or the body-frame linear
     /// velocity of the base, `("base_linear_velocity_body", 3, 1.0)`: `R(q)^T v_world` of
     /// the free joint in m/s, as a state estimator gives it
-    /// (`chase_env::task::observations::velocity`; format 4, absent, so empty, before).
+    /// (`chase_env::task::observations::velocity`; format 4, absent, so empty, before);
+    /// and after it, with `velocity_error_integral_s`,
+    /// `("velocity_error_integral_heading", 2, 5.0)` (format 6).
     #[serde(default)]
     pub observation_tail: Vec<(String, usize, f64)>,
+    /// The time constant `tau` (s) of the tail's velocity error integral: `zeta_0 = 0` at the
+    /// first policy step, then `zeta_k = lambda zeta_{k-1} + (1 - lambda) (c_{k-1} - v_k)`,
+    /// `lambda = exp(-policy_dt / tau)`, `c_{k-1}` the (vx, vy) command of the previous
+    /// policy step and `v_k` the base's planar velocity in the heading frame (yaw only) now,
+    /// observed times 5 (format 6; absent without the term).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub velocity_error_integral_s: Option<f64>,
     /// The amplitude `a` (m/s) of the noise `U(-a, a)` on the linear-velocity estimate the
     /// policy trained with (`task.actor_linear_velocity.noise`; format 5). Absent in a
     /// policy without the estimate and in exports before format 5, whose runs all trained
@@ -287,6 +297,23 @@ pub fn linear_velocity_tail() -> Vec<(String, usize, f64)> {
     vec![(name.to_string(), size, scale)]
 }
 
+/// The observation tail of a policy with `observed` after its frames: none, the
+/// linear-velocity estimate, or the estimate and its error integral
+/// ([`chase_env::task::observations::velocity::ERROR_INTEGRAL_TERM`]).
+pub fn observation_tail(
+    observed: Option<chase_env::task::LinearVelocityObservation>,
+) -> Vec<(String, usize, f64)> {
+    let mut tail = vec![];
+    if let Some(v) = observed {
+        tail = linear_velocity_tail();
+        if v.error_integral_s.is_some() {
+            let (name, size, scale) = chase_env::task::observations::velocity::ERROR_INTEGRAL_TERM;
+            tail.push((name.to_string(), size, scale));
+        }
+    }
+    tail
+}
+
 impl PolicyMetadata {
     /// Metadata for `robot` with the running task's observation.
     pub fn for_robot(
@@ -306,6 +333,7 @@ impl PolicyMetadata {
             observation_history: 0,
             observation_tail: vec![],
             linear_velocity_noise: None,
+            velocity_error_integral_s: None,
             command_scale: [chase_env::task::observations::COMMAND_SCALE; 3],
             gait_periods,
             physics_dt: robot.model.timestep(),
@@ -332,6 +360,19 @@ impl PolicyMetadata {
     /// Whether the policy reads the linear-velocity estimate after its frames.
     pub fn observes_linear_velocity(&self) -> bool {
         !self.observation_tail.is_empty()
+    }
+
+    /// What the policy reads after its frames, as the task's setting, with the estimate
+    /// drawn at `noise` (m/s): None without the estimate.
+    pub fn velocity_observation(
+        &self,
+        noise: f64,
+    ) -> Option<chase_env::task::LinearVelocityObservation> {
+        self.observes_linear_velocity()
+            .then_some(chase_env::task::LinearVelocityObservation {
+                noise,
+                error_integral_s: self.velocity_error_integral_s,
+            })
     }
 
     /// The noise amplitude (m/s) of the linear-velocity estimate in training: the recorded
@@ -439,6 +480,19 @@ impl PolicyMetadata {
                 ));
             }
         }
+        if let Some(tau) = self.velocity_error_integral_s {
+            let most = chase_env::task::config::MAX_ERROR_INTEGRAL_S;
+            if !(tau > 0.0 && tau <= most) {
+                return Err(bad(format!(
+                    "velocity_error_integral_s = {tau}: must be in (0, {most}] s"
+                )));
+            }
+            if !self.observes_linear_velocity() {
+                return Err(bad(
+                    "velocity_error_integral_s without the estimate in observation_tail".into(),
+                ));
+            }
+        }
         for (key, dt) in [
             ("physics_dt", self.physics_dt),
             ("policy_dt", self.policy_dt),
@@ -532,11 +586,22 @@ impl PolicyMetadata {
                 self.frame_dim()
             )));
         }
-        if !(self.observation_tail.is_empty() || self.observation_tail == linear_velocity_tail()) {
+        // The tail must be the one its settings give: a client computes what the names say.
+        let expected = if self.observation_tail.is_empty() {
+            vec![]
+        } else {
+            observation_tail(self.velocity_observation(0.0))
+        };
+        if self.observation_tail != expected {
+            let with = observation_tail(Some(chase_env::task::LinearVelocityObservation {
+                noise: 0.0,
+                error_integral_s: Some(1.0),
+            }));
             return Err(bad(format!(
-                "observation_tail {:?}: this chase knows none or {:?}",
+                "observation_tail {:?}: this chase knows none, {:?}, or {:?} with velocity_error_integral_s",
                 self.observation_tail,
-                linear_velocity_tail()
+                linear_velocity_tail(),
+                with
             )));
         }
         let most = chase_env::task::config::MAX_ACTOR_HISTORY;

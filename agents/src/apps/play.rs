@@ -97,7 +97,7 @@ fn export_checked(
     let obs_dim = chase_env::task::observations::velocity::actor_input_size(
         ACTOR_OBS,
         cfg.task.actor_history,
-        cfg.task.actor_linear_velocity.is_some(),
+        cfg.task.actor_linear_velocity,
     );
     let mut ppo = Ppo::new(
         obs_dim as i64,
@@ -125,8 +125,9 @@ fn export_checked(
     meta.format = crate::export::METADATA_FORMAT;
     meta.observation_history = cfg.task.actor_history;
     if let Some(v) = cfg.task.actor_linear_velocity {
-        meta.observation_tail = crate::export::linear_velocity_tail();
+        meta.observation_tail = crate::export::observation_tail(Some(v));
         meta.linear_velocity_noise = Some(v.noise);
+        meta.velocity_error_integral_s = v.error_integral_s;
     }
     meta.deployment = Some(deployment(&robot, &lib, &trained, &cfg)?);
     meta.training = Some(training_record(run_dir, &record, &cfg)?);

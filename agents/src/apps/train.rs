@@ -648,7 +648,7 @@ pub fn task_and_learner(
             chase_env::symmetry::actor_input_mirror(
                 mirror,
                 cfg.task.actor_history,
-                cfg.task.actor_linear_velocity.is_some(),
+                cfg.task.actor_linear_velocity,
             ),
             chase_env::symmetry::action_mirror(mirror),
         );

@@ -213,6 +213,14 @@ pub struct TaskConfig {
     /// `[-max_lead_m, max_lag_m]` of the commanded one over every command segment.
     #[serde(default)]
     pub max_lead_m: f64,
+    /// Early termination on legs pressed into each other: the episode fails when a contact
+    /// between a left-leg and a right-leg collision geom is deeper than this (m; the
+    /// contact's `-dist`). The protocols count a leg clearance below -5 mm as a defect; a
+    /// penalty on the depth pays per step and barely weighs on a press that lasts one step,
+    /// where ending the episode costs the return that would have followed (0 = off;
+    /// default 0).
+    #[serde(default)]
+    pub max_leg_press_m: f64,
     /// Slew-rate limit of the forward command (m/s^2). A resampled forward speed is
     /// approached at this rate instead of stepped to, as a deployed stack ramps its
     /// commands (the start/stop protocol ramps at 0.8 m/s^2), and a reset on the
@@ -347,6 +355,7 @@ impl Default for TaskConfig {
             lateral_steps: None,
             max_lag_m: 0.0,
             max_lead_m: 0.0,
+            max_leg_press_m: 0.0,
             vx_rate_limit: None,
             weave: None,
             replay: None,
@@ -372,7 +381,18 @@ impl Default for TaskConfig {
 pub struct LinearVelocityObservation {
     /// `a` (m/s), in `[0, MAX_VELOCITY_NOISE]`.
     pub noise: f64,
+    /// With a time constant `tau` (s), the actor also reads the leaky integral of the
+    /// planar velocity error, `zeta_k = lambda zeta_{k-1} + (1 - lambda) (c_{k-1} - v_k)`,
+    /// `lambda = exp(-dt / tau)` (`observations::velocity`): what a memoryless policy needs
+    /// to hold a speed against what it cannot see (the floor's friction) rather than by a
+    /// calibration. In `(0, MAX_ERROR_INTEGRAL_S]`; None: not observed (default).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error_integral_s: Option<f64>,
 }
+
+/// The longest accepted `actor_linear_velocity.error_integral_s` (s): past it the integral
+/// outlasts a command segment.
+pub const MAX_ERROR_INTEGRAL_S: f64 = 10.0;
 
 /// The linear-velocity noise (m/s) of the protocols that run a policy in the training task
 /// (the amplitude `configs/train` trains with).
@@ -385,12 +405,24 @@ pub const MAX_VELOCITY_NOISE: f64 = 1.0;
 impl TaskConfig {
     /// Checks ranges and shares; on error returns (key, message).
     pub fn validate(&self) -> Result<(), (String, String)> {
-        if let Some(LinearVelocityObservation { noise }) = self.actor_linear_velocity {
+        if let Some(LinearVelocityObservation {
+            noise,
+            error_integral_s,
+        }) = self.actor_linear_velocity
+        {
             if !(0.0..=MAX_VELOCITY_NOISE).contains(&noise) {
                 return Err((
                     "task.actor_linear_velocity.noise".into(),
                     format!("must be in [0, {MAX_VELOCITY_NOISE}] m/s, got {noise}"),
                 ));
+            }
+            if let Some(tau) = error_integral_s {
+                if !(tau > 0.0 && tau <= MAX_ERROR_INTEGRAL_S) {
+                    return Err((
+                        "task.actor_linear_velocity.error_integral_s".into(),
+                        format!("must be in (0, {MAX_ERROR_INTEGRAL_S}] s, got {tau}"),
+                    ));
+                }
             }
         }
         if self.actor_history > MAX_ACTOR_HISTORY {
@@ -422,6 +454,7 @@ impl TaskConfig {
         for (key, value) in [
             ("task.max_lag_m", self.max_lag_m),
             ("task.max_lead_m", self.max_lead_m),
+            ("task.max_leg_press_m", self.max_leg_press_m),
         ] {
             if !value.is_finite() || value < 0.0 {
                 return Err((key.into(), format!("must be finite and >= 0, got {value}")));

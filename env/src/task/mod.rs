@@ -75,6 +75,7 @@ pub struct RunningTask {
     tasks: Vec<EnvTask>,
     non_foot_geoms: Vec<bool>,
     robot_geoms: Vec<bool>,
+    leg_contacts: crate::clearance::LegContacts,
     /// How the episodes ended since the last [`RunningTask::take_episode_ends`].
     ends: terminations::EpisodeEnds,
     /// The replay group's recording (`task.replay`), once given.
@@ -138,6 +139,7 @@ impl RunningTask {
             roll_joints,
             non_foot_geoms,
             robot_geoms,
+            leg_contacts: crate::clearance::LegContacts::new(&robot),
             ends: terminations::EpisodeEnds::new(),
             recording: None,
             drive: None,
@@ -332,6 +334,16 @@ impl RunningTask {
             cfg.rewards.goal_filter_s,
         );
         t.goal_filtered = Some(measured);
+        if let Some(tau) = cfg.actor_linear_velocity.and_then(|o| o.error_integral_s) {
+            let command = [t.command[0], t.command[1]];
+            observations::velocity::update_error_integral(
+                &mut t.velocity_error,
+                tau,
+                dt,
+                command,
+                hv,
+            );
+        }
         let inputs = rewards::RewardInputs {
             robot,
             data: d,
@@ -357,6 +369,11 @@ impl RunningTask {
             config: cfg,
             qpos: q,
             lag: t.lag,
+            leg_press: if cfg.max_leg_press_m > 0.0 {
+                self.leg_contacts.deepest_press(d)
+            } else {
+                0.0
+            },
         });
         let timeout = terminations::timed_out(cfg, t.steps, dt);
         t.cache = Some((r, ya, dya));
@@ -517,7 +534,7 @@ impl VecEnv for RunningTask {
         observations::velocity::actor_input_size(
             ACTOR_OBS,
             self.config.actor_history,
-            self.config.actor_linear_velocity.is_some(),
+            self.config.actor_linear_velocity,
         )
     }
     fn critic_obs_dim(&self) -> usize {
@@ -557,9 +574,17 @@ impl VecEnv for RunningTask {
                     observations::write_observation(CRITIC_TERMS, &inputs, noise, &mut rng, co);
                     observations::history::write_past(now, &t.past_frames, history, past);
                     if let Some(v) = this.config.actor_linear_velocity {
+                        let (estimate, integral) =
+                            tail.split_at_mut(observations::velocity::LINEAR_VELOCITY_TERM.1);
                         observations::velocity::write_linear_velocity(
-                            &inputs, v.noise, &mut rng, tail,
+                            &inputs, v.noise, &mut rng, estimate,
                         );
+                        if v.error_integral_s.is_some() {
+                            observations::velocity::write_error_integral(
+                                t.velocity_error,
+                                integral,
+                            );
+                        }
                     }
                 });
         });

@@ -118,6 +118,11 @@ pub(crate) struct EnvTask {
     /// outside that group and once its sequence has run out.
     #[serde(default)]
     pub replay: Option<crate::task::replay::ReplayState>,
+    /// The leaky integral `zeta` of the (vx, vy) error in the heading frame
+    /// (`task.actor_linear_velocity.error_integral_s`; [`super::observations::velocity`]);
+    /// zeros after a reset and without it.
+    #[serde(default)]
+    pub velocity_error: [f64; 2],
     /// Reference and actual outputs at the current state, computed by `step` for its
     /// rewards and reused by the next `observe` (None after a reset, a latch or a new
     /// command).

@@ -10,6 +10,9 @@ pub struct TerminationInputs<'a> {
     pub qpos: &'a [f64],
     /// The lag integral after the step (m).
     pub lag: f64,
+    /// The deepest contact between the two legs' geoms after the step (m, `max -dist`;
+    /// 0 when none penetrates).
+    pub leg_press: f64,
 }
 
 /// One failure condition.
@@ -45,6 +48,10 @@ pub const TERMINATION_TERMS: &[TerminationTerm] = &[
             i.config.min_pelvis_upright > 0.0
                 && pelvis_upright(i.qpos) < i.config.min_pelvis_upright
         },
+    },
+    TerminationTerm {
+        name: "legs_pressed",
+        fires: |i| i.config.max_leg_press_m > 0.0 && i.leg_press > i.config.max_leg_press_m,
     },
 ];
 
@@ -108,6 +115,7 @@ pub fn episode_end_names() -> Vec<&'static str> {
         "end_fell_behind_command",
         "end_ran_ahead_of_command",
         "end_pelvis_tilted",
+        "end_legs_pressed",
         "end_time_limit",
     ];
     debug_assert_eq!(NAMES.len(), TERMINATION_TERMS.len() + 2);
@@ -154,6 +162,7 @@ mod tests {
                 config: &config,
                 qpos,
                 lag: 0.0,
+                leg_press: 0.0,
             })
             .map(|k| TERMINATION_TERMS[k].name)
         };
@@ -161,6 +170,29 @@ mod tests {
         assert_eq!(fires(0.0, &qpos), None);
         let upright = [0.0, 0.0, 0.7, 1.0, 0.0, 0.0, 0.0];
         assert_eq!(fires(0.7, &upright), None);
+    }
+
+    /// Legs pressed deeper than `max_leg_press_m` end the episode; not at the bound, and
+    /// not without one.
+    #[test]
+    fn pressed_legs_end_the_episode_past_the_bound() {
+        let upright = [0.0, 0.0, 0.7, 1.0, 0.0, 0.0, 0.0];
+        let fires = |max_leg_press_m: f64, leg_press: f64| {
+            let config = TaskConfig {
+                max_leg_press_m,
+                ..TaskConfig::default()
+            };
+            failure(&TerminationInputs {
+                config: &config,
+                qpos: &upright,
+                lag: 0.0,
+                leg_press,
+            })
+            .map(|k| TERMINATION_TERMS[k].name)
+        };
+        assert_eq!(fires(0.003, 0.004), Some("legs_pressed"));
+        assert_eq!(fires(0.003, 0.003), None);
+        assert_eq!(fires(0.0, 0.05), None);
     }
 
     #[test]

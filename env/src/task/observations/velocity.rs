@@ -14,8 +14,25 @@
 //! speed is to be read from the joint velocities alone, so a lateral step is answered
 //! feed-forward. A G1 has the estimate from its state estimator (leg kinematics and the
 //! IMU), at the policy's rate.
+//!
+//! With `error_integral_s = tau` two more numbers follow: the leaky integral of the planar
+//! velocity error in the heading frame (the frame of the command),
+//!
+//! `zeta_k = lambda zeta_{k-1} + (1 - lambda) (c_{k-1} - v_h,k)`, `lambda = exp(-dt / tau)`,
+//! `zeta_0 = 0`,
+//!
+//! `c_{k-1}` the (vx, vy) command of the policy step that ended at state `k`, `v_h,k` the
+//! base's velocity in the heading frame there (m/s), observed as
+//! `ERROR_INTEGRAL_TERM.2 zeta_k`. It is `(1/tau) int e^{-(t-s)/tau} e(s) ds`, the error's
+//! mean over about the last `tau`: where a memoryless policy answers an error only in
+//! proportion, so that its speed at a command is a calibration that moves with the floor,
+//! this lets it answer the error's history (integral action with a leak, so that it
+//! forgets a command segment it has left). It integrates the exact velocity: the estimate's
+//! noise, independent per step, averages out of it; an estimator's bias would not, and is
+//! not modelled.
 use super::ObsInputs;
 use crate::spatial::rotate_to_body;
+use crate::task::config::LinearVelocityObservation;
 use rand::Rng;
 
 /// The estimate's layout in the export metadata's `observation_tail`: name, size, scale.
@@ -24,18 +41,53 @@ pub const LINEAR_VELOCITY_TERM: (&str, usize, f64) = ("base_linear_velocity_body
 /// Its mirror under `y -> -y`: a vector, so the lateral component changes sign.
 pub const LINEAR_VELOCITY_MIRROR_SIGNS: [f32; 3] = [1.0, -1.0, 1.0];
 
-/// Numbers after the stacked frames: 3 with the estimate, else 0.
-pub const fn tail_size(observed: bool) -> usize {
-    if observed {
-        LINEAR_VELOCITY_TERM.1
-    } else {
-        0
+/// The error integral's layout in `observation_tail`, after the estimate: name, size, scale
+/// (5: the steady error of a speed calibration, a few cm/s, reads a few tenths).
+pub const ERROR_INTEGRAL_TERM: (&str, usize, f64) = ("velocity_error_integral_heading", 2, 5.0);
+
+/// Its mirror under `y -> -y`: the lateral error changes sign.
+pub const ERROR_INTEGRAL_MIRROR_SIGNS: [f32; 2] = [1.0, -1.0];
+
+/// Numbers after the stacked frames: 3 with the estimate, 2 more with its error integral,
+/// else 0.
+pub fn tail_size(observed: Option<LinearVelocityObservation>) -> usize {
+    match observed {
+        None => 0,
+        Some(v) if v.error_integral_s.is_some() => LINEAR_VELOCITY_TERM.1 + ERROR_INTEGRAL_TERM.1,
+        Some(_) => LINEAR_VELOCITY_TERM.1,
     }
 }
 
 /// The policy's input size: `frame (history + 1)` numbers of stacked frames and the tail.
-pub const fn actor_input_size(frame: usize, history: usize, velocity_observed: bool) -> usize {
-    super::history::stacked_size(frame, history) + tail_size(velocity_observed)
+pub fn actor_input_size(
+    frame: usize,
+    history: usize,
+    observed: Option<LinearVelocityObservation>,
+) -> usize {
+    super::history::stacked_size(frame, history) + tail_size(observed)
+}
+
+/// One step of the error integral: `zeta <- lambda zeta + (1 - lambda) (command - v)`,
+/// `lambda = exp(-dt / tau)`, with `command` the (vx, vy) command of the step that ended
+/// and `v` the heading-frame planar velocity at its end (m/s).
+pub fn update_error_integral(
+    zeta: &mut [f64; 2],
+    tau: f64,
+    dt: f64,
+    command: [f64; 2],
+    v: [f64; 2],
+) {
+    let lambda = (-dt / tau).exp();
+    for k in 0..2 {
+        zeta[k] = lambda * zeta[k] + (1.0 - lambda) * (command[k] - v[k]);
+    }
+}
+
+/// Writes the observed error integral `scale zeta` into `out` (2 numbers).
+pub fn write_error_integral(zeta: [f64; 2], out: &mut [f32]) {
+    for (o, z) in out.iter_mut().zip(zeta) {
+        *o = (ERROR_INTEGRAL_TERM.2 * z) as f32;
+    }
 }
 
 /// Writes `v_b + n` into `out` (3 numbers), `n ~ U(-noise, noise)` drawn from `rng`
@@ -50,5 +102,38 @@ pub fn write_linear_velocity(inputs: &ObsInputs, noise: f64, rng: &mut impl Rng,
             0.0
         };
         *o = (LINEAR_VELOCITY_TERM.2 * (x + n)) as f32;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A constant error is approached as `1 - lambda^k`: after `tau` about 63 %, and it is
+    /// forgotten at the same rate once the error is gone.
+    #[test]
+    fn the_error_integral_is_a_leaky_mean_of_the_error() {
+        let (tau, dt) = (1.0, 0.02);
+        let mut zeta = [0.0; 2];
+        for _ in 0..50 {
+            update_error_integral(&mut zeta, tau, dt, [3.2, 0.0], [3.0, 0.1]);
+        }
+        let reached = 1.0 - (-1.0f64).exp();
+        assert!((zeta[0] - 0.2 * reached).abs() < 1e-9, "{zeta:?}");
+        assert!((zeta[1] + 0.1 * reached).abs() < 1e-9, "{zeta:?}");
+        for _ in 0..50 {
+            update_error_integral(&mut zeta, tau, dt, [3.2, 0.0], [3.2, 0.0]);
+        }
+        assert!((zeta[0] - 0.2 * reached * (-1.0f64).exp()).abs() < 1e-9);
+        let mut out = [0.0f32; 2];
+        write_error_integral(zeta, &mut out);
+        assert!((out[0] as f64 - ERROR_INTEGRAL_TERM.2 * zeta[0]).abs() < 1e-6);
+        let with = |error_integral_s| LinearVelocityObservation {
+            noise: 0.0,
+            error_integral_s,
+        };
+        assert_eq!(tail_size(None), 0);
+        assert_eq!(tail_size(Some(with(None))), 3);
+        assert_eq!(tail_size(Some(with(Some(1.0)))), 5);
     }
 }
