@@ -172,7 +172,7 @@ def main():
     cmd_scale = np.array(meta["command_scale"])
     # The velocity error integral (format 6): zeta_0 = 0, then
     # zeta_k = lambda zeta_{k-1} + (1 - lambda) (c_{k-1} - v_k), v_k the heading-frame velocity.
-    tau = meta.get("velocity_error_integral_s")
+    integral_s = meta.get("velocity_error_integral_s")
     zeta, last_command = np.zeros(2), None
     for k in range(steps):
         t = k * meta["policy_dt"]
@@ -182,8 +182,8 @@ def main():
         mujoco.mju_quat2Mat(rot, quat)
         gravity = rot.reshape(3, 3).T @ np.array([0.0, 0.0, -1.0])
         command = np.array([args.speed, 0.0, 0.0])
-        if tau is not None and last_command is not None:
-            lam = math.exp(-meta["policy_dt"] / tau)
+        if integral_s is not None and last_command is not None:
+            lam = math.exp(-meta["policy_dt"] / integral_s)
             yaw_now = math.atan2(2 * (quat[0] * quat[3] + quat[1] * quat[2]), 1 - 2 * (quat[2] ** 2 + quat[3] ** 2))
             c, s = math.cos(yaw_now), math.sin(yaw_now)
             v = np.array([c * data.qvel[0] + s * data.qvel[1], -s * data.qvel[0] + c * data.qvel[1]])
@@ -202,7 +202,7 @@ def main():
         if meta.get("observation_tail"):
             # The body-frame linear velocity of the free joint, R(q)^T v_world.
             frames.append((rot.reshape(3, 3).T @ data.qvel[0:3]).astype(np.float32))
-            if tau is not None:
+            if integral_s is not None:
                 frames.append((ERROR_INTEGRAL_TERM[2] * zeta).astype(np.float32))
         policy_input = np.concatenate(frames)
         past = ([obs] + past)[:history]

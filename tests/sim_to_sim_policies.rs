@@ -33,13 +33,16 @@ use std::sync::Arc;
 ///   command): 0.25;
 /// - the headline set's walking policy since session 14, `walking-stop-forward-std05`, at
 ///   0.5 and 1 m/s: worst robot 0.102 (RK4 and CG, 1 m/s): the 0.15;
-/// - the headline set's running policy since session 21, `running-brake2-velocity-drive`
+/// - the headline set's running policy of sessions 21-22, `running-brake2-velocity-drive`
 ///   (its actor reads the linear-velocity estimate, export format 4, fed noise-free from
-///   each physics), at 2 and 3 m/s: worst robot 0.068 (RK4, 3 m/s): the 0.15. Its base `running-brake2-velocity`
-///   passed the same bar in every variant (worst robot 0.073, 0 falls, clearance >= +22.8
-///   mm; session 21) and is left out to keep the suite's time;
-/// - the headline set's running policy since session 23, `running-brake2-velocity-feedback`
-///   (export format 5), at 2 and 3 m/s: the issue's 0.15.
+///   each physics), at 2 and 3 m/s: worst robot 0.068 (RK4, 3 m/s), 0 falls, in sessions
+///   21-23; its base `running-brake2-velocity` passed the same bar (worst robot 0.073, 0
+///   falls, clearance >= +22.8 mm; session 21); both are left out to keep the suite's time;
+/// - the headline set's running policy of session 23, `running-brake2-velocity-feedback`
+///   (export format 5), at 2 and 3 m/s: the issue's 0.15;
+/// - the headline set's running policy since session 24, `running-brake2-velocity-integral`
+///   (export format 6: the actor also reads the leaky integral of the velocity error, which
+///   `chase_agents::deploy` computes as the metadata says), at 2 and 3 m/s: the 0.15.
 const POLICIES: &[(&str, &[f64], f64)] = &[
     ("checkpoints/running-36-honest/policy.pt", &[3.6], 0.45),
     ("checkpoints/running-36-symmetric/policy.pt", &[3.6], 0.35),
@@ -56,12 +59,12 @@ const POLICIES: &[(&str, &[f64], f64)] = &[
         0.15,
     ),
     (
-        "checkpoints/running-brake2-velocity-drive/policy.pt",
+        "checkpoints/running-brake2-velocity-feedback/policy.pt",
         &[2.0, 3.0],
         0.15,
     ),
     (
-        "checkpoints/running-brake2-velocity-feedback/policy.pt",
+        "checkpoints/running-brake2-velocity-integral/policy.pt",
         &[2.0, 3.0],
         0.15,
     ),
