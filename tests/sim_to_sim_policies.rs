@@ -42,7 +42,8 @@ use std::sync::Arc;
 ///   (export format 5), at 2 and 3 m/s: the issue's 0.15;
 /// - the headline set's running policy since session 24, `running-brake2-velocity-integral`
 ///   (export format 6: the actor also reads the leaky integral of the velocity error, which
-///   `chase_agents::deploy` computes as the metadata says), at 2 and 3 m/s: the 0.15.
+///   `chase_agents::deploy` computes as the metadata says), at 2 and 3 m/s: worst robot
+///   0.046 (RK4, 3 m/s; session 24), 0 falls even on elliptic cones: the 0.15.
 const POLICIES: &[(&str, &[f64], f64)] = &[
     ("checkpoints/running-36-honest/policy.pt", &[3.6], 0.45),
     ("checkpoints/running-36-symmetric/policy.pt", &[3.6], 0.35),

@@ -74,10 +74,15 @@ fn a_short_training_run_writes_metrics_and_a_checkpoint() {
     let policy_path = out.join("policy.pt");
     let (meta, agreement) = chase_agents::play::export_run(&out, &policy_path).unwrap();
     chase_agents::export::check_agreement(&agreement, &policy_path).unwrap();
-    assert_eq!((meta.format, meta.observation_history), (5, 0));
+    assert_eq!(
+        (meta.format, meta.observation_history),
+        (chase_agents::export::METADATA_FORMAT, 0)
+    );
     assert!(
-        meta.observation_tail.is_empty() && meta.linear_velocity_noise.is_none(),
-        "a run without the estimate has no tail and no estimate noise"
+        meta.observation_tail.is_empty()
+            && meta.linear_velocity_noise.is_none()
+            && meta.velocity_error_integral_s.is_none(),
+        "a run without the estimate has no tail, no estimate noise and no integral"
     );
     let dep = meta.deployment.as_ref().unwrap();
     let robot = std::sync::Arc::new(chase_env::Robot::load_default().unwrap());
