@@ -550,7 +550,7 @@ fn a_policy_reading_the_velocity_error_integral_trains_exports_and_deploys() {
         }
         buffers.step(&policy, &robot, &mut sim, command, 0.0);
         for (i, want) in zeta.iter().enumerate() {
-            let got = buffers.error_integral(policies, 0, i).unwrap();
+            let got = buffers.error_integral(0, i).unwrap();
             for c in 0..2 {
                 assert!(
                     (got[c] - want[c]).abs() < 1e-12,

@@ -106,19 +106,11 @@ pub fn actor_input_mirror(
     history: usize,
     observed: Option<crate::task::LinearVelocityObservation>,
 ) -> SignedPermutation {
-    use crate::task::observations::velocity::{
-        ERROR_INTEGRAL_MIRROR_SIGNS, LINEAR_VELOCITY_MIRROR_SIGNS,
-    };
     let mut m = stacked_actor_obs_mirror(mirror, history);
-    let mut tail: Vec<f32> = vec![];
-    if let Some(v) = observed {
-        tail.extend(LINEAR_VELOCITY_MIRROR_SIGNS);
-        if v.error_integral_s.is_some() {
-            tail.extend(ERROR_INTEGRAL_MIRROR_SIGNS);
-        }
+    for term in crate::task::observations::velocity::tail_terms(observed) {
+        let start = m.perm.len();
+        m.perm.extend(start..start + term.mirror_signs.len());
+        m.sign.extend(term.mirror_signs);
     }
-    let start = m.perm.len();
-    m.perm.extend(start..start + tail.len());
-    m.sign.extend(tail);
     m
 }

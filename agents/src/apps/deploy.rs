@@ -17,7 +17,7 @@ use chase_env::task::observations::velocity::{
     update_error_integral, write_error_integral, write_linear_velocity, LINEAR_VELOCITY_TERM,
 };
 use chase_env::task::observations::{write_observation, ObsInputs};
-use chase_env::task::{LinearVelocityObservation, ACTOR_OBS, ACTOR_TERMS};
+use chase_env::task::{ACTOR_OBS, ACTOR_TERMS};
 use chase_env::video::{RobotVideo, VideoConfig, VideoSummary};
 use chase_env::{DomainRandomization, Robot};
 use serde::Serialize;
@@ -170,17 +170,6 @@ impl DeployStart {
     }
 }
 
-/// The task's view of the linear-velocity estimate for a protocol that runs `meta`'s
-/// policy in the training task: observed with `noise` (m/s) when the policy reads it, else
-/// not ([`chase_env::task::config::PROTOCOL_VELOCITY_NOISE`] keeps it as noisy as the
-/// task's other terms).
-pub fn velocity_observation(
-    meta: &crate::export::PolicyMetadata,
-    noise: f64,
-) -> Option<LinearVelocityObservation> {
-    meta.velocity_observation(noise)
-}
-
 /// The buffers of one policy step of a batch of deployed robots: this step's actor
 /// frames, their histories, the stacked observations, the last actions (the next
 /// observation reads them), the PD targets and, for the policies that read one, the
@@ -188,10 +177,10 @@ pub fn velocity_observation(
 pub struct PolicyStep {
     frames: Vec<f32>,
     history: FrameHistory,
-    /// Per policy, per robot: the error integral `zeta` (`velocity_error_integral_s`;
-    /// updated for every policy that reads it, whichever policy a robot runs, so that a
-    /// switch finds it current).
-    error_integrals: Vec<Vec<[f64; 2]>>,
+    /// Per policy that reads one (`velocity_error_integral_s`; None for the others), per
+    /// robot: the error integral `zeta`, updated whichever policy a robot runs, so that a
+    /// switch finds it current.
+    error_integrals: Vec<Option<Vec<[f64; 2]>>>,
     /// The commands of the last step (None before the first).
     last_commands: Option<Vec<[f64; 3]>>,
     obs: Vec<f32>,
@@ -211,14 +200,12 @@ impl PolicyStep {
     /// Robot `robot`'s velocity error integral `zeta` as policy `policy` (an index into
     /// the policies of [`PolicyStep::for_policies`]) reads it at the last step; None when
     /// that policy reads none.
-    pub fn error_integral(
-        &self,
-        policies: &[Policy],
-        policy: usize,
-        robot: usize,
-    ) -> Option<[f64; 2]> {
-        policies.get(policy)?.metadata.velocity_error_integral_s?;
-        self.error_integrals.get(policy)?.get(robot).copied()
+    pub fn error_integral(&self, policy: usize, robot: usize) -> Option<[f64; 2]> {
+        self.error_integrals
+            .get(policy)?
+            .as_ref()?
+            .get(robot)
+            .copied()
     }
 
     /// Zeroed buffers for `envs` robots with `joints` actuated joints driven by
@@ -233,7 +220,13 @@ impl PolicyStep {
         PolicyStep {
             frames: vec![0.0; envs * ACTOR_OBS],
             history: FrameHistory::new(envs, ACTOR_OBS, history),
-            error_integrals: vec![vec![[0.0; 2]; envs]; policies.len()],
+            error_integrals: policies
+                .iter()
+                .map(|p| {
+                    let reads = p.metadata.velocity_error_integral_s.is_some();
+                    reads.then(|| vec![[0.0; 2]; envs])
+                })
+                .collect(),
             last_commands: None,
             obs: vec![],
             actions: vec![0.0; envs * joints],
@@ -297,11 +290,12 @@ impl PolicyStep {
         let (nj, n) = (robot.num_joints(), sim.num_envs());
         // The error integrals move by the step that ended here (zeta_0 = 0 at the first).
         if let Some(last) = &self.last_commands {
-            for (p, policy) in policies.iter().enumerate() {
-                let Some(tau) = policy.metadata.velocity_error_integral_s else {
+            for (zetas, policy) in self.error_integrals.iter_mut().zip(policies) {
+                let (Some(zetas), Some(tau)) = (zetas, policy.metadata.velocity_error_integral_s)
+                else {
                     continue;
                 };
-                for (i, zeta) in self.error_integrals[p].iter_mut().enumerate() {
+                for (i, zeta) in zetas.iter_mut().enumerate() {
                     let d = sim.data(i);
                     let v = heading_velocity(yaw_of(&d.qpos()[3..7]), d.qvel());
                     let c = [last[i][0], last[i][1]];
@@ -336,8 +330,8 @@ impl PolicyStep {
                     let inputs = ObsInputs::actor(robot, sim.data(i), commands[i], a, phis[i]);
                     let (estimate, integral) = tail.split_at_mut(LINEAR_VELOCITY_TERM.1);
                     write_linear_velocity(&inputs, 0.0, &mut self.no_rng, estimate);
-                    if policy.metadata.velocity_error_integral_s.is_some() {
-                        write_error_integral(self.error_integrals[p][i], integral);
+                    if let Some(zetas) = &self.error_integrals[p] {
+                        write_error_integral(zetas[i], integral);
                     }
                 }
             }

@@ -364,8 +364,7 @@ pub fn velocity_tracking(
         if v.is_nan() || v <= 0.0 {
             return Err(TrainError::Refused(format!("speed {v}: must be > 0")));
         }
-        let actor_linear_velocity = crate::deploy::velocity_observation(
-            &policy.metadata,
+        let actor_linear_velocity = policy.metadata.velocity_observation(
             velocity_noise.unwrap_or_else(|| policy.metadata.training_velocity_noise()),
         );
         let cfg = TaskConfig {
@@ -811,10 +810,9 @@ fn fixed_speed_task(
         episode_s: seconds + 1.0,
         decimation,
         actor_history: policy.metadata.observation_history,
-        actor_linear_velocity: crate::deploy::velocity_observation(
-            &policy.metadata,
-            chase_env::task::config::PROTOCOL_VELOCITY_NOISE,
-        ),
+        actor_linear_velocity: policy
+            .metadata
+            .velocity_observation(chase_env::task::config::PROTOCOL_VELOCITY_NOISE),
         ..TaskConfig::default()
     };
     let mut env = RunningTask::new(

@@ -303,15 +303,10 @@ pub fn linear_velocity_tail() -> Vec<(String, usize, f64)> {
 pub fn observation_tail(
     observed: Option<chase_env::task::LinearVelocityObservation>,
 ) -> Vec<(String, usize, f64)> {
-    let mut tail = vec![];
-    if let Some(v) = observed {
-        tail = linear_velocity_tail();
-        if v.error_integral_s.is_some() {
-            let (name, size, scale) = chase_env::task::observations::velocity::ERROR_INTEGRAL_TERM;
-            tail.push((name.to_string(), size, scale));
-        }
-    }
-    tail
+    chase_env::task::observations::velocity::tail_terms(observed)
+        .iter()
+        .map(|t| (t.layout.0.to_string(), t.layout.1, t.layout.2))
+        .collect()
 }
 
 impl PolicyMetadata {
@@ -362,8 +357,10 @@ impl PolicyMetadata {
         !self.observation_tail.is_empty()
     }
 
-    /// What the policy reads after its frames, as the task's setting, with the estimate
-    /// drawn at `noise` (m/s): None without the estimate.
+    /// What the policy reads after its frames, as the task's setting for a protocol that
+    /// runs it in the training task, with the estimate drawn at `noise` (m/s): None without
+    /// the estimate ([`chase_env::task::config::PROTOCOL_VELOCITY_NOISE`] keeps it as noisy
+    /// as the task's other terms).
     pub fn velocity_observation(
         &self,
         noise: f64,

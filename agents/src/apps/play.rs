@@ -361,10 +361,9 @@ pub fn play(
         slowest_reset_share: 0.0,
         episode_s: seconds + 1.0,
         actor_history: policy.metadata.observation_history,
-        actor_linear_velocity: crate::deploy::velocity_observation(
-            &policy.metadata,
-            policy.metadata.training_velocity_noise(),
-        ),
+        actor_linear_velocity: policy
+            .metadata
+            .velocity_observation(policy.metadata.training_velocity_noise()),
         ..Default::default()
     };
     let mut env = RunningTask::new(robot.clone(), lib, cfg, 1, 1, 7, None);

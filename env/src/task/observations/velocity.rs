@@ -48,14 +48,43 @@ pub const ERROR_INTEGRAL_TERM: (&str, usize, f64) = ("velocity_error_integral_he
 /// Its mirror under `y -> -y`: the lateral error changes sign.
 pub const ERROR_INTEGRAL_MIRROR_SIGNS: [f32; 2] = [1.0, -1.0];
 
+/// One term after the stacked frames: its layout (name, size, scale) and its mirror signs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TailTerm {
+    /// Name, size, scale (the export metadata's `observation_tail` entry).
+    pub layout: (&'static str, usize, f64),
+    /// Per component, its sign under the mirror `y -> -y`.
+    pub mirror_signs: &'static [f32],
+}
+
+/// Every tail term in input order; a policy's tail is a prefix of it ([`tail_terms`]).
+const TAIL_TERMS: [TailTerm; 2] = [
+    TailTerm {
+        layout: LINEAR_VELOCITY_TERM,
+        mirror_signs: &LINEAR_VELOCITY_MIRROR_SIGNS,
+    },
+    TailTerm {
+        layout: ERROR_INTEGRAL_TERM,
+        mirror_signs: &ERROR_INTEGRAL_MIRROR_SIGNS,
+    },
+];
+
+/// The terms after the stacked frames, in order: none, the estimate, or the estimate and
+/// its error integral. What the input size, the mirror and the export's `observation_tail`
+/// are all read from.
+pub fn tail_terms(observed: Option<LinearVelocityObservation>) -> &'static [TailTerm] {
+    let n = match observed {
+        None => 0,
+        Some(v) if v.error_integral_s.is_some() => 2,
+        Some(_) => 1,
+    };
+    &TAIL_TERMS[..n]
+}
+
 /// Numbers after the stacked frames: 3 with the estimate, 2 more with its error integral,
 /// else 0.
 pub fn tail_size(observed: Option<LinearVelocityObservation>) -> usize {
-    match observed {
-        None => 0,
-        Some(v) if v.error_integral_s.is_some() => LINEAR_VELOCITY_TERM.1 + ERROR_INTEGRAL_TERM.1,
-        Some(_) => LINEAR_VELOCITY_TERM.1,
-    }
+    tail_terms(observed).iter().map(|t| t.layout.1).sum()
 }
 
 /// The policy's input size: `frame (history + 1)` numbers of stacked frames and the tail.
